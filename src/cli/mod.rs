@@ -1,0 +1,84 @@
+//! The `sssfit` command line.
+//!
+//! Every subcommand validates all of its input before it writes anything, writes its outputs
+//! atomically ([`crate::io::write_atomic`]), and exits with code 2 on bad input (a usage error, a
+//! malformed or missing input file, an invalid value), 1 on any other failure, 0 on success.
+
+mod bssrdf;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+pub use bssrdf::{BssrdfArgs, QueryError, parse_queries};
+
+/// sssfit: measure the scattering coefficients of a translucent sphere by inverse rendering.
+#[derive(Debug, Parser)]
+#[command(name = "sssfit", version, about, long_about = None)]
+pub struct Cli {
+    /// Silence progress output on stderr.
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
+    /// The command to run.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Evaluate a BSSRDF model and its derivatives at the queries of a JSON file.
+    Bssrdf(BssrdfArgs),
+}
+
+/// A failure of a command, with the exit code it maps to.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// Bad input: a malformed or missing file, an invalid value (exit code 2).
+    #[error("{0}")]
+    Input(String),
+    /// Anything else, such as an output that cannot be written (exit code 1).
+    #[error("{0}")]
+    Failure(String),
+}
+
+impl CliError {
+    /// The process exit code of this error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::Input(_) => 2,
+            CliError::Failure(_) => 1,
+        }
+    }
+}
+
+impl From<crate::io::WriteError> for CliError {
+    fn from(e: crate::io::WriteError) -> Self {
+        CliError::Failure(e.to_string())
+    }
+}
+
+/// Run a parsed command line.
+pub fn run(cli: Cli) -> Result<(), CliError> {
+    match cli.command {
+        Command::Bssrdf(args) => bssrdf::run(&args),
+    }
+}
+
+/// The entry point of the binary: parse the arguments, run, print any error and map it to an exit code.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("sssfit: error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}

@@ -1,0 +1,148 @@
+//! Fresnel reflectance and transmittance of a smooth dielectric boundary, and the moments of the
+//! reflectance that set the boundary conditions of the diffusion models.
+//!
+//! Conventions (`docs/models.md`): `eta = n_inside / n_outside`. Light crossing the boundary is
+//! unpolarised; the reflectance is the mean of the s- and p-polarised ones. The BSSRDF models always
+//! evaluate the transmittances with the *external* angle, as light entering the material
+//! ([`transmittance_external`]); this is reciprocal with the internal evaluation at the refracted angle,
+//! so no total-internal-reflection branch is reached that way.
+//!
+//! The moments `C_n(eta) = integral_0^1 F_r(mu) mu^n dmu` of the reflectance seen from inside are the
+//! polynomial fits of d'Eon and Irving (2011), used by Frisvad et al. (2014) and by every public
+//! implementation of the directional dipole; the reference values of the models are computed with them.
+
+/// Unpolarised Fresnel reflectance for light in a medium of index `n1` that strikes a medium of index
+/// `n2` with `cos_1 = cos theta_1` (the cosine with the normal on the side of `n1`).
+///
+/// Total internal reflection (`n1 > n2` beyond the critical angle) gives 1. `cos_1` is clamped to
+/// `[0, 1]`: a cosine a rounding error above 1 is 1, and a direction at or below the tangent plane is
+/// grazing, where the reflectance is 1. An index-matched boundary (`n1 == n2`) reflects nothing.
+pub fn reflectance(cos_1: f64, n1: f64, n2: f64) -> f64 {
+    if n1 == n2 {
+        return 0.0;
+    }
+    // Clamp: a unit-vector dot product can exceed 1 by rounding; cosines <= 0 are grazing.
+    let c1 = cos_1.clamp(0.0, 1.0);
+    // 1. Snell's law: sin^2 theta_2 = (n1/n2)^2 (1 - c1^2).
+    let ratio = n1 / n2;
+    let sin2_t = ratio * ratio * (1.0 - c1 * c1);
+    if sin2_t >= 1.0 {
+        // Total internal reflection (also the exactly grazing case c1 = 0 when n1 > n2).
+        return 1.0;
+    }
+    let c2 = (1.0 - sin2_t).sqrt();
+    // 2. The two polarisations; at c1 = 0 (n1 < n2) both ratios are exactly -1 or 1.
+    let r_s = (n1 * c1 - n2 * c2) / (n1 * c1 + n2 * c2);
+    let r_p = (n2 * c1 - n1 * c2) / (n2 * c1 + n1 * c2);
+    0.5 * (r_s * r_s + r_p * r_p)
+}
+
+/// Reflectance for light arriving from outside (index 1) onto a material of relative index `eta`,
+/// at the external cosine `cos_theta`.
+#[inline]
+pub fn reflectance_external(eta: f64, cos_theta: f64) -> f64 {
+    reflectance(cos_theta, 1.0, eta)
+}
+
+/// Reflectance for light inside a material of relative index `eta` that strikes the boundary toward
+/// the outside, at the internal cosine `cos_theta`; 1 under total internal reflection.
+#[inline]
+pub fn reflectance_internal(eta: f64, cos_theta: f64) -> f64 {
+    reflectance(cos_theta, eta, 1.0)
+}
+
+/// Transmittance `1 - F_r` for light entering from outside at the external cosine `cos_theta`: the
+/// `T12` and `T21` of the BSSRDF models.
+#[inline]
+pub fn transmittance_external(eta: f64, cos_theta: f64) -> f64 {
+    1.0 - reflectance_external(eta, cos_theta)
+}
+
+/// Transmittance `1 - F_r` for light leaving the material at the internal cosine `cos_theta`; 0 under
+/// total internal reflection.
+#[inline]
+pub fn transmittance_internal(eta: f64, cos_theta: f64) -> f64 {
+    1.0 - reflectance_internal(eta, cos_theta)
+}
+
+/// `2 C1(eta)`: the hemispherical (diffuse) reflectance of the boundary seen from inside a medium of
+/// relative index `eta`, by the polynomial fits of d'Eon and Irving (2011).
+///
+/// For `eta > 1` it is the internal diffuse reflectance (about 0.473 at 1.33, total internal reflection
+/// included); `two_c1(1/eta)` is the diffuse reflectance for light arriving from outside (about 0.066).
+/// The branch `eta < 1` is used below 1 and the branch `eta > 1` from 1 up.
+pub fn two_c1(eta: f64) -> f64 {
+    if eta < 1.0 {
+        horner(
+            eta,
+            &[0.919317, -3.4793, 6.75335, -7.80989, 4.98554, -1.36881],
+        )
+    } else {
+        horner(
+            eta,
+            &[-9.23372, 22.2272, -20.9292, 10.2291, -2.54396, 0.254913],
+        )
+    }
+}
+
+/// `3 C2(eta)`: three times the second moment of the internal reflectance, by the polynomial fits of
+/// d'Eon and Irving (2011); about 0.3255 at eta = 1.33.
+///
+/// The branch `eta > 1` is a sum of terms of size 1e3 that cancel down to about 0.3: it is evaluated in
+/// f64 by Horner's rule in `eta` and in `1/eta`, which keeps about 12 significant digits.
+pub fn three_c2(eta: f64) -> f64 {
+    if eta < 1.0 {
+        horner(
+            eta,
+            &[0.828421, -2.62051, 3.36231, -1.95284, 0.236494, 0.145787],
+        )
+    } else {
+        let u = 1.0 / eta;
+        -1641.1
+            + eta * horner(eta, &[1213.67, -568.556, 164.798, -27.0181, 1.91826])
+            + u * horner(u, &[1376.53, -656.175, 135.926])
+    }
+}
+
+/// The internal diffuse reflectance fit used by Jensen et al. (2001), after Groenhuis et al. (1983):
+/// `F_dr(eta) = -1.440/eta^2 + 0.710/eta + 0.668 + 0.0636 eta` (0.472357 at 1.33).
+pub fn f_dr_jensen(eta: f64) -> f64 {
+    -1.440 / (eta * eta) + 0.710 / eta + 0.668 + 0.0636 * eta
+}
+
+/// `C_phi(eta) = (1 - 2 C1(eta)) / 4`, the fluence boundary constant of d'Eon's better dipole.
+#[inline]
+pub fn c_phi(eta: f64) -> f64 {
+    0.25 * (1.0 - two_c1(eta))
+}
+
+/// `C_E(eta) = (1 - 3 C2(eta)) / 2`, the flux boundary constant of d'Eon's better dipole.
+#[inline]
+pub fn c_e(eta: f64) -> f64 {
+    0.5 * (1.0 - three_c2(eta))
+}
+
+/// Evaluate `c[0] + c[1] x + c[2] x^2 + ...` by Horner's rule.
+#[inline]
+fn horner(x: f64, c: &[f64]) -> f64 {
+    c.iter().rev().fold(0.0, |acc, &ci| acc * x + ci)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn horner_matches_the_expanded_polynomial() {
+        let x = 1.7;
+        let expanded = 2.0 - 3.0 * x + 0.5 * x * x + 4.0 * x * x * x;
+        assert!((horner(x, &[2.0, -3.0, 0.5, 4.0]) - expanded).abs() < 1e-13);
+    }
+
+    #[test]
+    fn index_matched_boundary_is_invisible() {
+        for c in [0.0, 0.3, 1.0] {
+            assert_eq!(reflectance(c, 1.4, 1.4), 0.0);
+        }
+    }
+}

@@ -1,0 +1,38 @@
+//! # sssfit
+//!
+//! Measure how a translucent material scatters light: given an image of a homogeneous sphere under a
+//! directional light, estimate its absorption and scattering coefficients (`sigma_a`, `sigma_s`, in
+//! mm^-1) by inverse rendering with analytic BSSRDF models.
+//!
+//! The crate reads like the pipeline:
+//!
+//! | module | what it holds |
+//! |---|---|
+//! | [`scalar`] | the number trait every model is generic over (f64 or a num-dual dual number) |
+//! | [`material`] | the coefficients, their validation and the derived constants of both models |
+//! | [`fresnel`] | Fresnel reflectance and transmittance, the moments 2C1, 3C2 and F_dr |
+//! | [`models`] | the BSSRDF trait and the two models: directional dipole and classic dipole |
+//! | [`derivatives`] | exact derivatives of a model with respect to (sigma_a, sigma_s) or their logs |
+//! | [`cli`] | the `sssfit` command line |
+//!
+//! ## Example
+//!
+//! ```
+//! use sssfit::{material::Material, models::{BssrdfModel, DirectionalDipole, Query}};
+//! let material = Material::new(0.01, 1.0, 0.0, 1.33)?; // sigma_a, sigma_s (mm^-1), g, eta
+//! let query = Query::plane_normal_incidence([1.0, 0.0, 0.0].into()); // x_o 1 mm from x_i
+//! let s = DirectionalDipole.s(&material.coefficients(), &query);
+//! assert!((DirectionalDipole.sd(&material.coefficients(), &query) - 1.1410341e-2).abs() < 1e-8);
+//! # assert!(s > 0.0);
+//! # Ok::<(), sssfit::material::MaterialError>(())
+//! ```
+#![warn(missing_docs)]
+
+pub mod cli;
+pub mod derivatives;
+pub mod fresnel;
+pub mod io;
+pub mod material;
+pub mod models;
+pub mod numerics;
+pub mod scalar;

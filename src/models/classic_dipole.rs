@@ -1,0 +1,73 @@
+//! The classic dipole of Jensen, Marschner, Levoy and Hanrahan (SIGGRAPH 2001).
+
+use super::{BssrdfModel, Query};
+use crate::material::Coefficients;
+use crate::scalar::Scalar;
+use std::f64::consts::PI;
+
+/// The classic dipole BSSRDF (Jensen et al. 2001) with Jensen's `1/pi` normalisation:
+/// `S = T12 R_d(|x_o - x_i|) / pi T21`.
+///
+/// | parameter | unit | default | meaning |
+/// |---|---|---|---|
+/// | `sigma_a` | mm^-1 | - | absorption coefficient |
+/// | `sigma_s` | mm^-1 | - | scattering coefficient |
+/// | `g` | - | 0 | mean cosine of the phase function (enters through `sigma_s' = sigma_s (1 - g)`) |
+/// | `eta` | - | 1.33 | relative index of refraction, inside / outside (through Jensen's `F_dr` fit) |
+///
+/// A point source one reduced mean free path below the surface (`z_r = 1 / sigma_t'`) and a negative
+/// virtual source at `z_v = z_r + 4 A_J D` above it, with `A_J = (1 + F_dr)/(1 - F_dr)`:
+///
+/// ```text
+/// R_d(r) = alpha'/(4 pi) [ z_r (1 + sigma_tr d_r) exp(-sigma_tr d_r) / d_r^3
+///                        + z_v (1 + sigma_tr d_v) exp(-sigma_tr d_v) / d_v^3 ],
+/// d_r = sqrt(r^2 + z_r^2),  d_v = sqrt(r^2 + z_v^2),
+/// ```
+///
+/// with `r` the Euclidean chord between the points, also on curved surfaces. `R_d` is positive and
+/// finite everywhere (`d_r >= z_r > 0`), so no clamp is needed. This is the multiple-scattering term
+/// only; Jensen's separate single-scattering term is not part of the model here. The
+/// `1 / (4 C_phi(1/eta))` normalisation of d'Eon (2012) and pbrt-v3 is *not* applied (multiply by
+/// 1.070558 at eta = 1.33 to get it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ClassicDipole;
+
+impl ClassicDipole {
+    /// The diffuse reflectance profile `R_d(r)` (mm^-2) at the distance `r` (mm).
+    pub fn r_d<T: Scalar>(c: &Coefficients<T>, r: f64) -> T {
+        let r2 = r * r;
+        let d_r = (c.z_r * c.z_r + r2).sqrt();
+        let d_v = (c.z_v * c.z_v + r2).sqrt();
+        let source = |z: T, d: T| {
+            let sigma_tr_d = c.sigma_tr * d;
+            let inv_d = d.recip();
+            z * (sigma_tr_d + 1.0) * (-sigma_tr_d).exp() * inv_d * inv_d * inv_d
+        };
+        (source(c.z_r, d_r) + source(c.z_v, d_v)) * c.alpha_p * (0.25 / PI)
+    }
+
+    /// The closed-form total diffuse reflectance of the plane, `integral of R_d dA =
+    /// (alpha'/2) (1 + exp(-(4/3) A_J sqrt(3 (1 - alpha')))) exp(-sqrt(3 (1 - alpha')))`.
+    pub fn total_diffuse_reflectance<T: Scalar>(c: &Coefficients<T>) -> T {
+        let one_minus_alpha = -c.alpha_p + 1.0;
+        // At alpha' = 1 (sigma_a = 0) the square root has an infinite derivative: the value is 0 there,
+        // and it is given a zero derivative so that no 0 * inf = NaN reaches the other derivatives.
+        let root = if one_minus_alpha.value() > 0.0 {
+            (one_minus_alpha * 3.0).sqrt()
+        } else {
+            T::from(0.0)
+        };
+        c.alpha_p * 0.5 * ((root * (-4.0 / 3.0 * c.a_j)).exp() + 1.0) * (-root).exp()
+    }
+}
+
+impl BssrdfModel for ClassicDipole {
+    fn name(&self) -> &'static str {
+        "dipole"
+    }
+
+    /// `S_d = R_d(|x_o - x_i|) / pi`.
+    fn sd<T: Scalar>(&self, c: &Coefficients<T>, q: &Query) -> T {
+        Self::r_d(c, (q.xo - q.xi).length()) * (1.0 / PI)
+    }
+}

@@ -1,0 +1,186 @@
+//! The directional dipole of Frisvad, Hachisuka and Kjeldsen (ACM TOG 34(1):5, 2014).
+
+use super::{BssrdfModel, Query};
+use crate::material::Coefficients;
+use crate::scalar::Scalar;
+use glam::DVec3;
+
+/// Below this sine of the angle between `n_i` and `x_o - x_i` (with `r > 0`), the modified normal
+/// `n_i*` is undefined: the point of emergence is the antipode of the point of incidence (on a sphere)
+/// or straight above it. The direction of `n_i - (n_i . x^) x^` is then rounding noise (its error is
+/// about 1e-16 / sine), the configuration is a set of measure zero, and its contribution on a sphere is
+/// of order `exp(-2 sigma_tr R)`: `S_d` is 0 there, as in appleseed.
+const ANTIPODE_SINE: f64 = 1e-12;
+
+/// The directional dipole BSSRDF (Frisvad et al. 2014), as implemented by the authors' reference program.
+///
+/// | parameter | unit | default | meaning |
+/// |---|---|---|---|
+/// | `sigma_a` | mm^-1 | - | absorption coefficient |
+/// | `sigma_s` | mm^-1 | - | scattering coefficient |
+/// | `g` | - | 0 | mean cosine of the phase function (enters through `sigma_s' = sigma_s (1 - g)`) |
+/// | `eta` | - | 1.33 | relative index of refraction, inside / outside |
+///
+/// The light that enters at `x_i` along the refracted direction `w12` is a ray source of diffusion,
+/// mirrored in the modified tangent plane (normal `n_i*`, containing `x_o`) into a virtual source at the
+/// height `2 A d_e`. [`sd`](BssrdfModel::sd) is the difference of the two ray-source profiles `S'_d`,
+/// clamped at 0, with the real-source distance `d_r` modified so that it never vanishes (section 4 of
+/// `docs/models.md`):
+///
+/// * `r = 0` (coincident points): `n_i* = n_i`, the paper's rule; `S_d` is finite there.
+/// * the antipode (`n_i` parallel to `x_o - x_i`, `r > 0`): `n_i*` is undefined and `S_d = 0`.
+/// * `mu0 = -n_o . w12 > 0` (front-lit) or not (back-lit) selects the form of `d_r`; the switch depends
+///   only on geometry, so derivatives with respect to the coefficients are exact on either side.
+///
+/// **The reduced-intensity term `S_deltaE` is left out.** It is a Dirac delta that carries light that
+/// never scattered: it is non-zero only where `x_o` lies on the refracted ray from `x_i` and `w_o` is the
+/// exit direction of that ray. The images this project fits hold, by definition, only light that
+/// scattered at least once (the unscattered glint and straight-through beam are excluded, see
+/// `docs/models.md`), and in the default 45-degree view the straight-through beam never reaches the
+/// camera anyway; so `S_deltaE` contributes nothing to them. The authors' program and every public
+/// implementation leave it out as well.
+///
+/// The model is not reciprocal; the optional averaging of `S(i -> o)` and `S(o -> i)` that the paper
+/// suggests is *not* applied (the reference images and values are made without it).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DirectionalDipole;
+
+/// The two sources of the directional dipole at one query, before their difference is clamped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DipoleTerms<T: Scalar = f64> {
+    /// Modified distance to the real source, `d_r` (mm).
+    pub d_r: T,
+    /// Distance to the virtual source, `d_v` (mm).
+    pub d_v: T,
+    /// The real-source profile `S'_d(x_o - x_i, w12, d_r)` (mm^-2 sr^-1).
+    pub real: T,
+    /// The virtual-source profile `S'_d(x_o - x_v, w_v, d_v)` (mm^-2 sr^-1); it can be negative.
+    pub virtual_source: T,
+}
+
+impl DirectionalDipole {
+    /// The dipole construction of section 4.4 of `docs/models.md`: both sources and their distances.
+    /// `None` at the antipode, where the modified normal `n_i*` is undefined.
+    pub fn terms<T: Scalar>(c: &Coefficients<T>, q: &Query) -> Option<DipoleTerms<T>> {
+        // 1. The separation x = x_o - x_i and r = |x|.
+        let x = q.xo - q.xi;
+        let r2 = x.length_squared();
+        let r = r2.sqrt();
+        // 2. The refracted direction of the real source, w12 (into the medium).
+        let w12 = refracted_direction(q.ni, q.wi, c.eta());
+        // 3. The modified tangent-plane normal n_i* (perpendicular to x, so that x_o lies in the plane).
+        let ni_star = if r == 0.0 {
+            q.ni
+        } else {
+            let x_hat = x / r;
+            let perp = q.ni - q.ni.dot(x_hat) * x_hat;
+            let sine = perp.length();
+            if sine < ANTIPODE_SINE {
+                return None;
+            }
+            perp / sine
+        };
+        // 4. The virtual source x_v = x_i + 2 A d_e n_i*, its distance d_v (exact, since n_i* is
+        //    perpendicular to x) and direction w_v (w12 mirrored in the modified tangent plane).
+        let z_v = c.z_v_dd;
+        let d_v = (z_v * z_v + r2).sqrt();
+        let w_v = w12 - 2.0 * w12.dot(ni_star) * ni_star;
+        //    (x_o - x_v) . w_v and (x_o - x_v) . n_o, with x_o - x_v = x - 2 A d_e n_i*.
+        let xv_dot_wv = z_v * (-ni_star.dot(w_v)) + x.dot(w_v);
+        let xv_dot_no = z_v * (-ni_star.dot(q.no)) + x.dot(q.no);
+        // 5. The real-source distance d_r, modified so that it never vanishes.
+        let x_dot_w12 = x.dot(w12);
+        let mu0 = -q.no.dot(w12);
+        let d_r = if mu0 > 0.0 {
+            // Front-lit. The radicand r^2 - (x . w12)^2 is >= 0 in exact arithmetic but goes slightly
+            // negative in floating point when x_o lies on the refracted ray: clamp it at 0.
+            let radicand = (r2 - x_dot_w12 * x_dot_w12).max(0.0);
+            let cos_beta = -((c.d_e * c.d_e + r2).sqrt().recip() * radicand.sqrt());
+            let d_mu0 = c.d * mu0;
+            (d_mu0 * (d_mu0 - c.d_e * cos_beta * 2.0) + r2).sqrt()
+        } else {
+            // Back-lit: d_r^2 = r^2 + (1 / (3 sigma_t))^2, with the unreduced sigma_t.
+            (c.d_back_sq + r2).sqrt()
+        };
+        // 6. The two ray-source profiles.
+        Some(DipoleTerms {
+            d_r,
+            d_v,
+            real: sp_d(c, d_r, T::from(x_dot_w12), -mu0, T::from(x.dot(q.no))),
+            virtual_source: sp_d(c, d_v, xv_dot_wv, w_v.dot(q.no), xv_dot_no),
+        })
+    }
+}
+
+impl BssrdfModel for DirectionalDipole {
+    fn name(&self) -> &'static str {
+        "directional"
+    }
+
+    /// `S_d = max(S'_d(x_o - x_i, w12, d_r) - S'_d(x_o - x_v, w_v, d_v), 0)` (section 4.4 of
+    /// `docs/models.md`); 0 at the antipode.
+    fn sd<T: Scalar>(&self, c: &Coefficients<T>, q: &Query) -> T {
+        let Some(terms) = Self::terms(c, q) else {
+            return T::from(0.0);
+        };
+        let s_d = terms.real - terms.virtual_source;
+        // Clamp at 0, as in all implementations: the difference can be slightly negative at low albedo,
+        // oblique incidence and large r, where the diffusion approximation is not valid anyway.
+        if s_d.value() > 0.0 { s_d } else { T::from(0.0) }
+    }
+}
+
+/// The refracted direction `w12 = -(1/eta) w_i - n_i (sqrt(1 - (1 - c^2)/eta^2) - c/eta)`, `c = n_i . w_i`:
+/// the direction of the light that enters at `x_i`, pointing into the medium (`w12 . n_i < 0`).
+pub fn refracted_direction(ni: DVec3, wi: DVec3, eta: f64) -> DVec3 {
+    // Clamp: light from at or below the tangent plane (c <= 0) is treated as grazing; T12 = 0 there.
+    let c = ni.dot(wi).clamp(0.0, 1.0);
+    let inv_eta = 1.0 / eta;
+    // Clamp: for eta < 1 the radicand is negative beyond the critical angle (no light enters, T12 = 0);
+    // the direction is then the grazing one.
+    let cos_t = (1.0 - (1.0 - c * c) * inv_eta * inv_eta).max(0.0).sqrt();
+    -inv_eta * wi - (cos_t - c * inv_eta) * ni
+}
+
+/// The ray-source diffusion profile `S'_d(x, w, r)` of section 4.3 of `docs/models.md`, given the
+/// distance `r`, `x . w`, `w . n_o` and `x . n_o`:
+///
+/// ```text
+/// S'_d = [1 / (4 C_phi(1/eta))] [1 / (4 pi^2)] exp(-sigma_tr r) / r^3
+///        { C_phi(eta) [ r^2 / D + 3 (1 + sigma_tr r) (x.w) ]
+///          - C_E(eta) [ 3 D (1 + sigma_tr r) (w.n_o)
+///                       - ( (1 + sigma_tr r) + (3 D / r^2) (3 (1 + sigma_tr r) + (sigma_tr r)^2) (x.w) ) (x.n_o) ] }
+/// ```
+#[inline]
+fn sp_d<T: Scalar>(c: &Coefficients<T>, r: T, x_dot_w: T, w_dot_n: f64, x_dot_n: T) -> T {
+    let sigma_tr_r = c.sigma_tr * r;
+    let one_plus = sigma_tr_r + 1.0;
+    let inv_r = r.recip();
+    let inv_r2 = inv_r * inv_r;
+    let three_d = c.d * 3.0;
+    let fluence = r * r * c.sigma_t_p * 3.0 + one_plus * x_dot_w * 3.0;
+    let flux = three_d * one_plus * w_dot_n
+        - (one_plus + three_d * inv_r2 * (one_plus * 3.0 + sigma_tr_r * sigma_tr_r) * x_dot_w)
+            * x_dot_n;
+    (-sigma_tr_r).exp() * inv_r2 * inv_r * (fluence * c.c_phi - flux * c.c_e) * c.sp_d_prefactor
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn refracted_direction_is_unit_and_inward() {
+        let ni = DVec3::Z;
+        for deg in [0.0f64, 30.0, 60.0, 89.0] {
+            let t = deg.to_radians();
+            let wi = DVec3::new(t.sin(), 0.0, t.cos());
+            let w12 = refracted_direction(ni, wi, 1.33);
+            assert!((w12.length() - 1.0).abs() < 1e-14);
+            assert!(w12.dot(ni) < 0.0);
+            // Snell: sin theta_t = sin theta_i / eta, on the far side of the normal.
+            assert!((w12.x + t.sin() / 1.33).abs() < 1e-14);
+        }
+        assert_eq!(refracted_direction(ni, ni, 1.33), -ni);
+    }
+}

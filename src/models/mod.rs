@@ -1,0 +1,136 @@
+//! The BSSRDF models: one trait, and the two analytic models of the project.
+//!
+//! A BSSRDF `S(x_i, w_i; x_o, w_o)` (mm^-2 sr^-1) relates the radiance leaving `x_o` toward `w_o` to
+//! the flux arriving at `x_i` from `w_i`. Both models factor it as `S = T12 S_d T21`, with the Fresnel
+//! transmittances `T12 = 1 - F_r(n_i . w_i)` and `T21 = 1 - F_r(n_o . w_o)` evaluated at the external
+//! angles ([`crate::fresnel::transmittance_external`]) and a spatial part `S_d` that does not depend
+//! on `w_o`. A model implements [`BssrdfModel::sd`]; [`BssrdfModel::s`] supplies the Fresnel factors.
+//!
+//! Conventions: `n_i`, `n_o` are outward unit normals; `w_i` is the unit vector from `x_i` **toward the
+//! light**; `w_o` the unit vector from `x_o` **toward the camera**; lengths in mm.
+
+mod classic_dipole;
+mod directional_dipole;
+
+pub use classic_dipole::ClassicDipole;
+pub use directional_dipole::{DipoleTerms, DirectionalDipole, refracted_direction};
+
+use crate::fresnel;
+use crate::material::Coefficients;
+use crate::scalar::Scalar;
+use glam::DVec3;
+
+/// One BSSRDF query: a point of incidence and a point of emergence, with their normals and directions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Query {
+    /// Point of incidence `x_i` (mm).
+    pub xi: DVec3,
+    /// Outward unit normal `n_i` at `x_i`.
+    pub ni: DVec3,
+    /// Unit vector from `x_i` toward the light, `w_i`.
+    pub wi: DVec3,
+    /// Point of emergence `x_o` (mm).
+    pub xo: DVec3,
+    /// Outward unit normal `n_o` at `x_o`.
+    pub no: DVec3,
+    /// Unit vector from `x_o` toward the camera, `w_o`.
+    pub wo: DVec3,
+}
+
+impl Query {
+    /// A query on the plane `z = 0` (normals `+z`) with the light and the camera overhead, `x_i` at the
+    /// origin and `x_o` given.
+    pub fn plane_normal_incidence(xo: DVec3) -> Self {
+        Self {
+            xi: DVec3::ZERO,
+            ni: DVec3::Z,
+            wi: DVec3::Z,
+            xo,
+            no: DVec3::Z,
+            wo: DVec3::Z,
+        }
+    }
+}
+
+/// An analytic BSSRDF `S = T12 S_d T21`, generic over the scalar type so that one implementation gives
+/// values (`T = f64`) and exact derivatives (`T` a dual number).
+///
+/// Implement [`sd`](BssrdfModel::sd) for a new model; the derived coefficients of the material are
+/// computed once by [`crate::material::Material::coefficients`] and passed to every evaluation.
+pub trait BssrdfModel: Send + Sync {
+    /// A short name (`"directional"`, `"dipole"`).
+    fn name(&self) -> &'static str;
+
+    /// The spatial part `S_d(x_i, w_i; x_o)` (mm^-2 sr^-1), without the two Fresnel transmittances.
+    fn sd<T: Scalar>(&self, c: &Coefficients<T>, q: &Query) -> T;
+
+    /// The product of the two Fresnel transmittances `T12 T21`, at the external angles `n_i . w_i` and
+    /// `n_o . w_o`. It depends on the geometry and `eta` only, never on `sigma_a` or `sigma_s`.
+    fn transmittance(&self, eta: f64, q: &Query) -> f64 {
+        fresnel::transmittance_external(eta, q.ni.dot(q.wi))
+            * fresnel::transmittance_external(eta, q.no.dot(q.wo))
+    }
+
+    /// The full BSSRDF `S = T12 S_d T21` (mm^-2 sr^-1).
+    fn s<T: Scalar>(&self, c: &Coefficients<T>, q: &Query) -> T {
+        self.sd(c, q) * self.transmittance(c.eta(), q)
+    }
+}
+
+/// The models that ship with sssfit, chosen by name on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// The directional dipole of Frisvad, Hachisuka and Kjeldsen (2014).
+    Directional,
+    /// The classic dipole of Jensen, Marschner, Levoy and Hanrahan (2001).
+    Dipole,
+}
+
+impl ModelKind {
+    /// Every shipped model.
+    pub const ALL: [ModelKind; 2] = [ModelKind::Directional, ModelKind::Dipole];
+
+    /// The command-line name of the model.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Directional => DirectionalDipole.name(),
+            ModelKind::Dipole => ClassicDipole.name(),
+        }
+    }
+
+    /// `S_d` of the chosen model.
+    pub fn sd<T: Scalar>(self, c: &Coefficients<T>, q: &Query) -> T {
+        match self {
+            ModelKind::Directional => DirectionalDipole.sd(c, q),
+            ModelKind::Dipole => ClassicDipole.sd(c, q),
+        }
+    }
+
+    /// `S` of the chosen model.
+    pub fn s<T: Scalar>(self, c: &Coefficients<T>, q: &Query) -> T {
+        match self {
+            ModelKind::Directional => DirectionalDipole.s(c, q),
+            ModelKind::Dipole => ClassicDipole.s(c, q),
+        }
+    }
+}
+
+impl std::fmt::Display for ModelKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ModelKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "directional" => Ok(ModelKind::Directional),
+            "dipole" => Ok(ModelKind::Dipole),
+            other => Err(format!(
+                "unknown model `{other}`: expected `directional` or `dipole`"
+            )),
+        }
+    }
+}
