@@ -18,12 +18,12 @@
 //! ## Example
 //!
 //! ```
-//! use sssfit::{material::Material, models::{BssrdfModel, DirectionalDipole, Query}};
+//! use sssfit::{derivatives, material::Material, models::{BssrdfModel, DirectionalDipole, Query}};
 //! let material = Material::new(0.01, 1.0, 0.0, 1.33)?; // sigma_a, sigma_s (mm^-1), g, eta
 //! let query = Query::plane_normal_incidence([1.0, 0.0, 0.0].into()); // x_o 1 mm from x_i
-//! let s = DirectionalDipole.s(&material.coefficients(), &query);
-//! assert!((DirectionalDipole.sd(&material.coefficients(), &query) - 1.1410341e-2).abs() < 1e-8);
-//! # assert!(s > 0.0);
+//! let s_d: f64 = DirectionalDipole.sd(&material.coefficients(), &query);
+//! let grad = derivatives::wrt_sigma(&material, |c| DirectionalDipole.sd(c, &query));
+//! assert!((s_d - 1.1410341e-2).abs() < 1e-9 && grad.gradient[0] < 0.0);
 //! # Ok::<(), sssfit::material::MaterialError>(())
 //! ```
 #![warn(missing_docs)]
@@ -36,3 +36,8 @@ pub mod material;
 pub mod models;
 pub mod numerics;
 pub mod scalar;
+
+/// The examples of the README, compiled and run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -136,6 +136,16 @@ pub struct Coefficients<T: Scalar = f64> {
     pub c_e: f64,
     /// Height of the directional dipole's virtual source above the surface, `2 A d_e` (mm).
     pub z_v_dd: T,
+    /// `d_e^2` (mm^2).
+    pub d_e_sq: T,
+    /// `D^2` (mm^2).
+    pub d_sq: T,
+    /// `D d_e` (mm^2).
+    pub d_d_e: T,
+    /// `C_phi(eta) / D = 3 C_phi(eta) sigma_t'` (mm^-1), the fluence weight of `S'_d`.
+    pub c_phi_over_d: T,
+    /// `3 C_E(eta) D` (mm), the flux weight of `S'_d`.
+    pub c_e_3d: T,
     /// The back-lit real-source offset of the directional dipole, `(1 / (3 sigma_t))^2` (mm^2): the
     /// unreduced `sigma_t`, as in the authors' reference program.
     pub d_back_sq: T,
@@ -199,6 +209,11 @@ impl<T: Scalar> Coefficients<T> {
             c_phi_ext,
             c_e,
             z_v_dd,
+            d_e_sq: d_e * d_e,
+            d_sq: d * d,
+            d_d_e: d * d_e,
+            c_phi_over_d: sigma_t_p * (3.0 * c_phi),
+            c_e_3d: d * (3.0 * c_e),
             d_back_sq: d_back * d_back,
             sp_d_prefactor,
             f_dr,

@@ -36,9 +36,12 @@ pub struct MaterialQuery {
 /// A query of a queries file that is not valid.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum QueryError {
-    /// The file is not a JSON array.
-    #[error("the queries are not a JSON array of objects: {0}")]
-    NotAnArray(String),
+    /// The file is not valid JSON (the message has the line and column).
+    #[error("not valid JSON: {0}")]
+    Malformed(String),
+    /// The file is valid JSON but not an array.
+    #[error("the queries are not a JSON array of objects")]
+    NotAnArray,
     /// A query is invalid; `index` is its 0-based position in the array.
     #[error("query {index}: field `{field}`: {problem}")]
     Invalid {
@@ -58,11 +61,9 @@ const FIELDS: [&str; 10] = [
 /// Parse and validate a queries file (the format of `sssfit bssrdf --queries`).
 pub fn parse_queries(text: &str) -> Result<Vec<MaterialQuery>, QueryError> {
     let value: Value =
-        serde_json::from_str(text).map_err(|e| QueryError::NotAnArray(e.to_string()))?;
+        serde_json::from_str(text).map_err(|e| QueryError::Malformed(e.to_string()))?;
     let Value::Array(items) = value else {
-        return Err(QueryError::NotAnArray(
-            "the top level is not an array".into(),
-        ));
+        return Err(QueryError::NotAnArray);
     };
     items
         .iter()

@@ -83,7 +83,7 @@ impl DirectionalDipole {
         // 4. The virtual source x_v = x_i + 2 A d_e n_i*, its distance d_v (exact, since n_i* is
         //    perpendicular to x) and direction w_v (w12 mirrored in the modified tangent plane).
         let z_v = c.z_v_dd;
-        let d_v = (z_v * z_v + r2).sqrt();
+        let d_v_sq = z_v * z_v + r2;
         let w_v = w12 - 2.0 * w12.dot(ni_star) * ni_star;
         //    (x_o - x_v) . w_v and (x_o - x_v) . n_o, with x_o - x_v = x - 2 A d_e n_i*.
         let xv_dot_wv = z_v * (-ni_star.dot(w_v)) + x.dot(w_v);
@@ -91,23 +91,31 @@ impl DirectionalDipole {
         // 5. The real-source distance d_r, modified so that it never vanishes.
         let x_dot_w12 = x.dot(w12);
         let mu0 = -q.no.dot(w12);
-        let d_r = if mu0 > 0.0 {
-            // Front-lit. The radicand r^2 - (x . w12)^2 is >= 0 in exact arithmetic but goes slightly
-            // negative in floating point when x_o lies on the refracted ray: clamp it at 0.
+        let d_r_sq = if mu0 > 0.0 {
+            // Front-lit: d_r^2 = r^2 + D mu0 (D mu0 - 2 d_e cos_beta), with
+            // cos_beta = -sqrt((r^2 - (x . w12)^2) / (r^2 + d_e^2)).
+            // The radicand r^2 - (x . w12)^2 is >= 0 in exact arithmetic but goes slightly negative in
+            // floating point when x_o lies on the refracted ray: clamp it at 0. Where it is 0 the square
+            // root is skipped, since its derivative would be 0 * inf = NaN.
             let radicand = (r2 - x_dot_w12 * x_dot_w12).max(0.0);
-            let cos_beta = -((c.d_e * c.d_e + r2).sqrt().recip() * radicand.sqrt());
-            let d_mu0 = c.d * mu0;
-            (d_mu0 * (d_mu0 - c.d_e * cos_beta * 2.0) + r2).sqrt()
+            let minus_cos_beta = if radicand > 0.0 {
+                ((c.d_e_sq + r2).recip() * radicand).sqrt()
+            } else {
+                T::from(0.0)
+            };
+            c.d_sq * (mu0 * mu0) + c.d_d_e * minus_cos_beta * (2.0 * mu0) + r2
         } else {
             // Back-lit: d_r^2 = r^2 + (1 / (3 sigma_t))^2, with the unreduced sigma_t.
-            (c.d_back_sq + r2).sqrt()
+            c.d_back_sq + r2
         };
         // 6. The two ray-source profiles.
+        let real = sp_d(c, d_r_sq, T::from(x_dot_w12), -mu0, T::from(x.dot(q.no)));
+        let virt = sp_d(c, d_v_sq, xv_dot_wv, w_v.dot(q.no), xv_dot_no);
         Some(DipoleTerms {
-            d_r,
-            d_v,
-            real: sp_d(c, d_r, T::from(x_dot_w12), -mu0, T::from(x.dot(q.no))),
-            virtual_source: sp_d(c, d_v, xv_dot_wv, w_v.dot(q.no), xv_dot_no),
+            d_r: real.0,
+            d_v: virt.0,
+            real: real.1,
+            virtual_source: virt.1,
         })
     }
 }
@@ -142,8 +150,8 @@ pub fn refracted_direction(ni: DVec3, wi: DVec3, eta: f64) -> DVec3 {
     -inv_eta * wi - (cos_t - c * inv_eta) * ni
 }
 
-/// The ray-source diffusion profile `S'_d(x, w, r)` of section 4.3 of `docs/models.md`, given the
-/// distance `r`, `x . w`, `w . n_o` and `x . n_o`:
+/// The ray-source diffusion profile `S'_d(x, w, r)` of section 4.3 of `docs/models.md`, given `r^2`,
+/// `x . w`, `w . n_o` and `x . n_o`; returns `(r, S'_d)`:
 ///
 /// ```text
 /// S'_d = [1 / (4 C_phi(1/eta))] [1 / (4 pi^2)] exp(-sigma_tr r) / r^3
@@ -151,18 +159,28 @@ pub fn refracted_direction(ni: DVec3, wi: DVec3, eta: f64) -> DVec3 {
 ///          - C_E(eta) [ 3 D (1 + sigma_tr r) (w.n_o)
 ///                       - ( (1 + sigma_tr r) + (3 D / r^2) (3 (1 + sigma_tr r) + (sigma_tr r)^2) (x.w) ) (x.n_o) ] }
 /// ```
+///
+/// It is evaluated in the equivalent form
+///
+/// ```text
+/// exp(-sigma_tr r) / r^3 { (C_phi / D) r^2 + (1 + sigma_tr r) (3 C_phi x.w + C_E x.n_o - 3 C_E D w.n_o)
+///                          + 3 C_E D (3 (1 + sigma_tr r) + (sigma_tr r)^2) (x.w) (x.n_o) / r^2 }
+/// ```
+///
+/// (times the same prefactors), which needs fewer operations on dual numbers.
 #[inline]
-fn sp_d<T: Scalar>(c: &Coefficients<T>, r: T, x_dot_w: T, w_dot_n: f64, x_dot_n: T) -> T {
-    let sigma_tr_r = c.sigma_tr * r;
-    let one_plus = sigma_tr_r + 1.0;
+fn sp_d<T: Scalar>(c: &Coefficients<T>, r2: T, x_dot_w: T, w_dot_n: f64, x_dot_n: T) -> (T, T) {
+    let r = r2.sqrt();
     let inv_r = r.recip();
     let inv_r2 = inv_r * inv_r;
-    let three_d = c.d * 3.0;
-    let fluence = r * r * c.sigma_t_p * 3.0 + one_plus * x_dot_w * 3.0;
-    let flux = three_d * one_plus * w_dot_n
-        - (one_plus + three_d * inv_r2 * (one_plus * 3.0 + sigma_tr_r * sigma_tr_r) * x_dot_w)
-            * x_dot_n;
-    (-sigma_tr_r).exp() * inv_r2 * inv_r * (fluence * c.c_phi - flux * c.c_e) * c.sp_d_prefactor
+    let sigma_tr_r = c.sigma_tr * r;
+    let one_plus = sigma_tr_r + 1.0;
+    let linear = x_dot_w * (3.0 * c.c_phi) + x_dot_n * c.c_e - c.c_e_3d * w_dot_n;
+    let quadratic =
+        c.c_e_3d * inv_r2 * (one_plus * 3.0 + sigma_tr_r * sigma_tr_r) * (x_dot_w * x_dot_n);
+    let bracket = c.c_phi_over_d * r2 + one_plus * linear + quadratic;
+    let value = (-sigma_tr_r).exp() * (inv_r2 * inv_r) * bracket * c.sp_d_prefactor;
+    (r, value)
 }
 
 #[cfg(test)]
