@@ -70,9 +70,11 @@ pub fn transmittance_internal(eta: f64, cos_theta: f64) -> f64 {
 ///
 /// For `eta > 1` it is the internal diffuse reflectance (about 0.473 at 1.33, total internal reflection
 /// included); `two_c1(1/eta)` is the diffuse reflectance for light arriving from outside (about 0.066).
-/// The branch `eta < 1` is used below 1 and the branch `eta > 1` from 1 up.
+/// The branch `eta > 1` is used above 1 and the branch `eta < 1` up to and including 1, as in the
+/// authors' reference program: at `eta = 1` this gives 0.0002, close to the exact 0 (the other fit gives
+/// 0.0043).
 pub fn two_c1(eta: f64) -> f64 {
-    if eta < 1.0 {
+    if eta <= 1.0 {
         horner(
             eta,
             &[0.919317, -3.4793, 6.75335, -7.80989, 4.98554, -1.36881],
@@ -89,7 +91,9 @@ pub fn two_c1(eta: f64) -> f64 {
 /// d'Eon and Irving (2011); about 0.3255 at eta = 1.33.
 ///
 /// The branch `eta > 1` is a sum of terms of size 1e3 that cancel down to about 0.3: it is evaluated in
-/// f64 by Horner's rule in `eta` and in `1/eta`, which keeps about 12 significant digits.
+/// f64 by Horner's rule in `eta` and in `1/eta`, which keeps about 12 significant digits. The branch
+/// `eta > 1` is used from 1 up (the authors' reference program has only that one), the branch `eta < 1`
+/// below.
 pub fn three_c2(eta: f64) -> f64 {
     if eta < 1.0 {
         horner(

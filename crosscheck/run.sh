@@ -1,0 +1,104 @@
+#!/usr/bin/env bash
+# Cross-check the Rust BSSRDF models against independent JAX and Dr.Jit reimplementations.
+#
+#   crosscheck/run.sh            tables + JAX/Dr.Jit + (if available) Rust comparison
+#
+# Steps: (1) setup.sh if the venv is missing; (2) check_tables (the reference values of
+# shared/docs/bssrdf-model.md, for both Python models); (3) generate the query file; (4) compare JAX and
+# Dr.Jit on it; (5) if `target/release/sssfit bssrdf` exists: run it for --model directional and
+# --model dipole and compare its output with both Python models.
+#
+# Environment:
+#   CROSSCHECK_OUT=DIR     scratch/output folder (default crosscheck/out, git-ignored)
+#   CROSSCHECK_BUILD=0     do not run `cargo build --release` (use target/release/sssfit if present)
+#   CROSSCHECK_SLOW=1      also the end-to-end sphere radiance checks (adds ~1-2 min)
+#   CROSSCHECK_SEED=N      seed of the query generator (default 20240601)
+#   CROSSCHECK_ETA1_BRANCH=reference|high|low
+#                          moment-fit branch rule at eta == 1 exactly (default reference = the authors'
+#                          reference code; see sssfit_xc/config.py and README.md)
+# Exit status: non-zero if any check or comparison fails (a missing `bssrdf` subcommand is a skip).
+set -euo pipefail
+
+HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+ROOT="$(cd "$HERE/.." && pwd)"
+OUT="${CROSSCHECK_OUT:-$HERE/out}"
+SEED="${CROSSCHECK_SEED:-20240601}"
+PY="$HERE/.venv/bin/python"
+T0=$SECONDS
+
+if [ ! -x "$PY" ] || [ ! -f "$HERE/env.sh" ]; then
+    bash "$HERE/setup.sh"
+fi
+# shellcheck disable=SC1091
+source "$HERE/env.sh"
+if [ ! -e "$DRJIT_LIBLLVM_PATH" ]; then
+    bash "$HERE/setup.sh"
+    # shellcheck disable=SC1091
+    source "$HERE/env.sh"
+fi
+export SSSFIT_XC_ETA1_BRANCH="${CROSSCHECK_ETA1_BRANCH:-${SSSFIT_XC_ETA1_BRANCH:-reference}}"
+mkdir -p "$OUT"
+cd "$HERE"
+
+FAILED=()
+step() { echo; echo "=== $* ==="; }
+
+step "reference tables (bssrdf-model.md sections 2, 3, 9)"
+SLOWARG=()
+if [ "${CROSSCHECK_SLOW:-0}" = 1 ]; then SLOWARG=(--slow); fi
+"$PY" -m sssfit_xc.check_tables "${SLOWARG[@]}" || FAILED+=("check_tables")
+
+step "query file"
+Q="$OUT/queries.json"
+"$PY" -m sssfit_xc.gen_queries --out "$Q" --seed "$SEED" || FAILED+=("gen_queries")
+
+BIN="$ROOT/target/release/sssfit"
+HAVE_RUST=0
+if [ "${CROSSCHECK_BUILD:-1}" != 0 ] && [ -f "$ROOT/Cargo.toml" ]; then
+    step "cargo build --release"
+    if (cd "$ROOT" && cargo build --release 2>&1 | tail -n 5; exit "${PIPESTATUS[0]}"); then
+        :
+    else
+        echo "cargo build --release failed"
+        FAILED+=("cargo build")
+    fi
+fi
+if [ -x "$BIN" ] && "$BIN" bssrdf --help >/dev/null 2>&1; then
+    HAVE_RUST=1
+else
+    echo
+    echo "SKIP: Rust comparison: '$BIN bssrdf --help' failed (binary missing or no 'bssrdf' subcommand yet)."
+    echo "      Only the JAX/Dr.Jit comparison runs."
+fi
+
+for MODEL in directional dipole; do
+    if [ "$HAVE_RUST" = 1 ]; then
+        step "sssfit bssrdf --model $MODEL"
+        RO="$OUT/rust_$MODEL.json"
+        rm -f "$RO"
+        if "$BIN" bssrdf --model "$MODEL" --queries "$Q" --output "$RO"; then
+            step "compare ($MODEL): rust, jax, drjit"
+            "$PY" -m sssfit_xc.compare_bssrdf --model "$MODEL" --queries "$Q" --rust "$RO" \
+                --write-ref "$OUT/jax_$MODEL.json" || FAILED+=("compare $MODEL")
+        else
+            echo "sssfit bssrdf --model $MODEL failed"
+            FAILED+=("sssfit bssrdf $MODEL")
+        fi
+    else
+        step "compare ($MODEL): jax, drjit"
+        "$PY" -m sssfit_xc.compare_bssrdf --model "$MODEL" --queries "$Q" \
+            --write-ref "$OUT/jax_$MODEL.json" || FAILED+=("compare $MODEL")
+    fi
+done
+
+echo
+echo "crosscheck: $((SECONDS - T0)) s; outputs in $OUT"
+if [ "${#FAILED[@]}" -gt 0 ]; then
+    echo "crosscheck: FAILED: ${FAILED[*]}"
+    exit 1
+fi
+if [ "$HAVE_RUST" = 1 ]; then
+    echo "crosscheck: OK (Rust, JAX and Dr.Jit agree)"
+else
+    echo "crosscheck: OK (JAX and Dr.Jit; Rust comparison skipped)"
+fi
