@@ -36,6 +36,7 @@ pub mod material;
 pub mod models;
 pub mod numerics;
 pub mod scalar;
+pub mod scene;
 
 /// The examples of the README, compiled and run as doctests.
 #[cfg(doctest)]

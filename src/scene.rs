@@ -1,0 +1,607 @@
+//! The scene: a sphere, a light, a camera and the fixed material constants, read from TOML.
+//!
+//! The format is that of `docs/scene-format.md`; every tool of the project (forward model, renderer,
+//! fits) reads it, so that an image made by one can be fitted by another.
+//!
+//! | section | key | default | meaning |
+//! |---|---|---|---|
+//! | `[sphere]` | `radius` | required | radius `R` (mm), `> 0` |
+//! | | `center` | `[0, 0, 0]` | centre (mm) |
+//! | `[light]` | `kind` | `"directional"` | `"directional"` or `"constant"` (uniform environment) |
+//! | | `direction` | `[0, 0, 1]` | directional: unit vector from the scene **toward** the light |
+//! | | `irradiance` | `1` | directional: irradiance on a plane perpendicular to the beam |
+//! | | `radiance` | `1` | constant: the environment radiance |
+//! | `[camera]` | `kind` | `"orthographic"` | `"orthographic"` or `"pinhole"` |
+//! | | `direction` | `[sin 45, 0, cos 45]` | unit vector from the sphere centre **toward** the camera |
+//! | | `up` | `[0, 1, 0]` | up vector (not parallel to `direction`) |
+//! | | `width`, `height` | `128` | image size in pixels |
+//! | | `extent` | `2.2 R` | orthographic: full width of the view (mm) |
+//! | | `distance` | required for pinhole | pinhole: eye distance from the sphere centre (mm), `> R` |
+//! | | `fov_deg` | required for pinhole | pinhole: horizontal field of view (degrees), in (0, 180) |
+//! | `[material]` | `eta` | `1.33` | relative index of refraction, inside / outside |
+//! | | `g` | `0` | mean cosine of the phase function |
+//!
+//! Missing sections take their defaults, so that the paper's scene needs only `[sphere] radius`.
+//! Direction vectors are normalised on load; unknown keys are errors.
+
+use glam::DVec3;
+use serde::Deserialize;
+use std::path::Path;
+
+/// A scene that cannot be read or is not valid.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SceneError {
+    /// The file cannot be read.
+    #[error("cannot read the scene {path}: {message}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The system's message.
+        message: String,
+    },
+    /// The TOML is malformed, or has an unknown key or a value of the wrong type.
+    #[error("invalid scene TOML: {0}")]
+    Toml(String),
+    /// A value is out of its domain.
+    #[error("invalid scene: `{key}` {problem}")]
+    Invalid {
+        /// The key, as `section.key`.
+        key: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+}
+
+fn invalid(key: &str, problem: impl Into<String>) -> SceneError {
+    SceneError::Invalid {
+        key: key.to_string(),
+        problem: problem.into(),
+    }
+}
+
+/// The sphere.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sphere {
+    /// Centre (mm).
+    pub center: DVec3,
+    /// Radius (mm).
+    pub radius: f64,
+}
+
+impl Sphere {
+    /// The outward unit normal at a point of the surface.
+    #[inline]
+    pub fn normal(&self, x: DVec3) -> DVec3 {
+        (x - self.center) / self.radius
+    }
+
+    /// The nearest intersection distance `t > 0` of the ray `origin + t dir` (unit `dir`) with the
+    /// sphere, from outside, or `None` if it misses. Numerically stable form of the quadratic.
+    pub fn intersect(&self, origin: DVec3, dir: DVec3) -> Option<f64> {
+        let oc = origin - self.center;
+        let b = oc.dot(dir);
+        // Distance of the centre from the ray's line, squared, computed without cancellation.
+        let perp = oc - b * dir;
+        let disc = self.radius * self.radius - perp.length_squared();
+        if disc <= 0.0 {
+            return None;
+        }
+        let root = disc.sqrt();
+        let (t0, t1) = (-b - root, -b + root);
+        if t0 > 0.0 {
+            Some(t0)
+        } else if t1 > 0.0 {
+            Some(t1)
+        } else {
+            None
+        }
+    }
+}
+
+/// The light.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Light {
+    /// A directional light: `L_i(w) = irradiance * delta(w - direction)`.
+    Directional {
+        /// Unit vector from the scene toward the light, `w_L`.
+        direction: DVec3,
+        /// Irradiance on a plane perpendicular to the beam.
+        irradiance: f64,
+    },
+    /// A uniform environment of the given radiance.
+    Constant {
+        /// The radiance.
+        radiance: f64,
+    },
+}
+
+/// The projection of the camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Projection {
+    /// Parallel rays along `-direction`; `extent` is the full width of the view (mm).
+    Orthographic {
+        /// Full width of the view (mm).
+        extent: f64,
+    },
+    /// Rays from the eye at `center + distance * direction`, horizontal field of view `fov_deg`.
+    Pinhole {
+        /// Distance of the eye from the sphere centre (mm).
+        distance: f64,
+        /// Horizontal field of view (degrees).
+        fov_deg: f64,
+    },
+}
+
+/// The camera and its orthonormal frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Camera {
+    /// The projection.
+    pub projection: Projection,
+    /// `back`: unit vector from the sphere centre toward the camera.
+    pub back: DVec3,
+    /// `right = normalize(up x back)`.
+    pub right: DVec3,
+    /// `up' = back x right`.
+    pub up: DVec3,
+    /// Image width in pixels.
+    pub width: usize,
+    /// Image height in pixels.
+    pub height: usize,
+}
+
+/// A camera ray.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ray {
+    /// Origin.
+    pub origin: DVec3,
+    /// Unit direction of travel.
+    pub dir: DVec3,
+}
+
+impl Camera {
+    /// The normalised image-plane coordinates of the point `(column + dx, row + dy)` of the image, with
+    /// `(dx, dy) = (0.5, 0.5)` at the pixel centre: `((j + dx)/W - 0.5, (0.5 - (i + dy)/H) H/W)`.
+    #[inline]
+    pub fn image_plane(&self, row: usize, column: usize, dx: f64, dy: f64) -> (f64, f64) {
+        let (w, h) = (self.width as f64, self.height as f64);
+        (
+            (column as f64 + dx) / w - 0.5,
+            (0.5 - (row as f64 + dy) / h) * (h / w),
+        )
+    }
+
+    /// The ray through the point `(dx, dy)` (in `[0, 1)^2`, 0.5 at the centre) of pixel `(row, column)`.
+    pub fn ray(&self, center: DVec3, row: usize, column: usize, dx: f64, dy: f64) -> Ray {
+        let (sx, sy) = self.image_plane(row, column, dx, dy);
+        match self.projection {
+            Projection::Orthographic { extent } => Ray {
+                origin: center + extent * (sx * self.right + sy * self.up),
+                dir: -self.back,
+            },
+            Projection::Pinhole { distance, fov_deg } => {
+                let half_width = (0.5 * fov_deg.to_radians()).tan();
+                let dir = -self.back + 2.0 * half_width * (sx * self.right + sy * self.up);
+                Ray {
+                    origin: center + distance * self.back,
+                    dir: dir.normalize(),
+                }
+            }
+        }
+    }
+
+    /// The number of pixels.
+    #[inline]
+    pub fn pixel_count(&self) -> usize {
+        self.width * self.height
+    }
+}
+
+/// What a pixel's centre ray sees on the sphere: the point of emergence, its normal and the direction
+/// toward the camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurfaceView {
+    /// The visible point `x_o` (mm).
+    pub xo: DVec3,
+    /// The outward normal `n_o` there.
+    pub no: DVec3,
+    /// Unit vector from `x_o` toward the camera, `w_o`.
+    pub wo: DVec3,
+}
+
+/// A complete, validated scene.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scene {
+    /// The sphere.
+    pub sphere: Sphere,
+    /// The light.
+    pub light: Light,
+    /// The camera.
+    pub camera: Camera,
+    /// Relative index of refraction (inside / outside).
+    pub eta: f64,
+    /// Mean cosine of the phase function.
+    pub g: f64,
+}
+
+/// The paper's light direction: +z.
+const PAPER_LIGHT: DVec3 = DVec3::Z;
+
+impl Scene {
+    /// The scene of the paper's experiment for a sphere of radius `radius` (mm): light along +z, camera
+    /// 45 degrees away in the x-z plane, orthographic, extent `2.2 R`, 128 x 128 pixels, eta 1.33, g 0.
+    pub fn paper_default(radius: f64) -> Result<Scene, SceneError> {
+        SceneFile {
+            sphere: SphereFile {
+                radius: Some(radius),
+                center: None,
+            },
+            ..SceneFile::default()
+        }
+        .validate()
+    }
+
+    /// Parse and validate a scene from TOML text.
+    pub fn from_toml(text: &str) -> Result<Scene, SceneError> {
+        let file: SceneFile = toml::from_str(text).map_err(|e| SceneError::Toml(e.to_string()))?;
+        file.validate()
+    }
+
+    /// Read a scene file.
+    pub fn from_file(path: &Path) -> Result<Scene, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SceneError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml(&text)
+    }
+
+    /// The scene as TOML, in the format it is read from.
+    pub fn to_toml(&self) -> String {
+        let v = |x: DVec3| format!("[{:?}, {:?}, {:?}]", x.x, x.y, x.z);
+        let mut s = format!(
+            "[sphere]\nradius = {:?}\ncenter = {}\n\n[light]\n",
+            self.sphere.radius,
+            v(self.sphere.center)
+        );
+        match self.light {
+            Light::Directional {
+                direction,
+                irradiance,
+            } => s += &format!(
+                "kind = \"directional\"\ndirection = {}\nirradiance = {irradiance:?}\n",
+                v(direction)
+            ),
+            Light::Constant { radiance } => {
+                s += &format!("kind = \"constant\"\nradiance = {radiance:?}\n")
+            }
+        }
+        let c = &self.camera;
+        s += "\n[camera]\n";
+        match c.projection {
+            Projection::Orthographic { extent } => {
+                s += &format!("kind = \"orthographic\"\nextent = {extent:?}\n")
+            }
+            Projection::Pinhole { distance, fov_deg } => {
+                s += &format!(
+                    "kind = \"pinhole\"\ndistance = {distance:?}\nfov_deg = {fov_deg:?}\n"
+                )
+            }
+        }
+        // `up` is written as the orthogonalised up' (the same frame results on reading).
+        s += &format!(
+            "direction = {}\nup = {}\nwidth = {}\nheight = {}\n\n[material]\neta = {:?}\ng = {:?}\n",
+            v(c.back),
+            v(c.up),
+            c.width,
+            c.height,
+            self.eta,
+            self.g
+        );
+        s
+    }
+
+    /// The view of pixel `(row, column)` through its centre, or `None` for a background pixel.
+    pub fn pixel_view(&self, row: usize, column: usize) -> Option<SurfaceView> {
+        self.view(row, column, 0.5, 0.5)
+    }
+
+    /// The view of the point `(dx, dy)` in `[0, 1)^2` of pixel `(row, column)`.
+    pub fn view(&self, row: usize, column: usize, dx: f64, dy: f64) -> Option<SurfaceView> {
+        let ray = self.camera.ray(self.sphere.center, row, column, dx, dy);
+        let xo = match self.camera.projection {
+            Projection::Orthographic { .. } => {
+                // The ray starts in the plane through the centre: x_o = p + sqrt(R^2 - |p - c|^2) back.
+                let d2 = (ray.origin - self.sphere.center).length_squared();
+                let r2 = self.sphere.radius * self.sphere.radius;
+                if d2 >= r2 {
+                    return None;
+                }
+                ray.origin + (r2 - d2).sqrt() * self.camera.back
+            }
+            Projection::Pinhole { .. } => {
+                let t = self.sphere.intersect(ray.origin, ray.dir)?;
+                ray.origin + t * ray.dir
+            }
+        };
+        Some(SurfaceView {
+            xo,
+            no: self.sphere.normal(xo),
+            wo: -ray.dir,
+        })
+    }
+
+    /// The mask of sphere pixels (centre ray hits the sphere), row-major.
+    pub fn sphere_mask(&self) -> Vec<bool> {
+        let (w, h) = (self.camera.width, self.camera.height);
+        (0..w * h)
+            .map(|k| self.pixel_view(k / w, k % w).is_some())
+            .collect()
+    }
+
+    /// The directional light's `(w_L, E)`, or `None` for another light.
+    pub fn directional_light(&self) -> Option<(DVec3, f64)> {
+        match self.light {
+            Light::Directional {
+                direction,
+                irradiance,
+            } => Some((direction, irradiance)),
+            Light::Constant { .. } => None,
+        }
+    }
+
+    /// The mirror symmetry of the image, if the scene has one: the plane through the sphere centre that
+    /// contains the light and camera directions, when the camera frame maps it onto the middle row
+    /// ([`Mirror::Rows`]: pixel rows `i` and `H - 1 - i` see mirror points) or the middle column.
+    pub fn mirror(&self) -> Option<Mirror> {
+        let (w_l, _) = self.directional_light()?;
+        let normal = w_l.cross(self.camera.back);
+        // Light and camera (anti)parallel: no unique plane; do not exploit it.
+        let normal = normal.try_normalize().filter(|_| normal.length() > 1e-9)?;
+        // Tolerance for "parallel": the frame is built from normalised f64 vectors.
+        const PARALLEL: f64 = 1.0 - 1e-12;
+        if self.camera.up.dot(normal).abs() > PARALLEL {
+            Some(Mirror::Rows)
+        } else if self.camera.right.dot(normal).abs() > PARALLEL {
+            Some(Mirror::Columns)
+        } else {
+            None
+        }
+    }
+}
+
+/// A mirror symmetry of the image (see [`Scene::mirror`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mirror {
+    /// Rows `i` and `H - 1 - i` are mirror images.
+    Rows,
+    /// Columns `j` and `W - 1 - j` are mirror images.
+    Columns,
+}
+
+impl Mirror {
+    /// The pixel `(row, column)`'s mirror pixel in an image of `width x height`.
+    pub fn partner(self, row: usize, column: usize, width: usize, height: usize) -> (usize, usize) {
+        match self {
+            Mirror::Rows => (height - 1 - row, column),
+            Mirror::Columns => (row, width - 1 - column),
+        }
+    }
+
+    /// Whether pixel `(row, column)` is in the half that is computed (the other half is copied).
+    pub fn is_primary(self, row: usize, column: usize, width: usize, height: usize) -> bool {
+        match self {
+            Mirror::Rows => row <= (height - 1) / 2,
+            Mirror::Columns => column <= (width - 1) / 2,
+        }
+    }
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SceneFile {
+    #[serde(default)]
+    sphere: SphereFile,
+    #[serde(default)]
+    light: LightFile,
+    #[serde(default)]
+    camera: CameraFile,
+    #[serde(default)]
+    material: MaterialFile,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SphereFile {
+    radius: Option<f64>,
+    center: Option<[f64; 3]>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LightFile {
+    kind: Option<String>,
+    direction: Option<[f64; 3]>,
+    irradiance: Option<f64>,
+    radiance: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CameraFile {
+    kind: Option<String>,
+    direction: Option<[f64; 3]>,
+    up: Option<[f64; 3]>,
+    width: Option<i64>,
+    height: Option<i64>,
+    extent: Option<f64>,
+    distance: Option<f64>,
+    fov_deg: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MaterialFile {
+    eta: Option<f64>,
+    g: Option<f64>,
+}
+
+fn finite(key: &str, x: f64) -> Result<f64, SceneError> {
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(invalid(key, format!("= {x} is not a finite number")))
+    }
+}
+
+fn positive(key: &str, x: f64) -> Result<f64, SceneError> {
+    if finite(key, x)? > 0.0 {
+        Ok(x)
+    } else {
+        Err(invalid(key, format!("= {x} must be > 0")))
+    }
+}
+
+fn point(key: &str, v: [f64; 3]) -> Result<DVec3, SceneError> {
+    for x in v {
+        finite(key, x)?;
+    }
+    Ok(DVec3::from_array(v))
+}
+
+fn direction(key: &str, v: [f64; 3]) -> Result<DVec3, SceneError> {
+    let p = point(key, v)?;
+    // A vector too short to normalise in f64 has no direction.
+    p.try_normalize()
+        .filter(|_| p.length() > 1e-150)
+        .ok_or_else(|| invalid(key, format!("= {v:?} has zero length and no direction")))
+}
+
+fn not_for(key: &str, value: Option<impl Sized>, kind: &str) -> Result<(), SceneError> {
+    match value {
+        Some(_) => Err(invalid(key, format!("does not apply to kind = \"{kind}\""))),
+        None => Ok(()),
+    }
+}
+
+fn pixels(key: &str, n: Option<i64>) -> Result<usize, SceneError> {
+    match n.unwrap_or(128) {
+        n if n <= 0 => Err(invalid(key, format!("= {n} must be at least 1"))),
+        n if n > 65536 => Err(invalid(key, format!("= {n} is larger than 65536"))),
+        n => Ok(n as usize),
+    }
+}
+
+impl SceneFile {
+    fn validate(self) -> Result<Scene, SceneError> {
+        // Sphere.
+        let radius = positive(
+            "sphere.radius",
+            self.sphere
+                .radius
+                .ok_or_else(|| invalid("sphere.radius", "is missing"))?,
+        )?;
+        let center = point("sphere.center", self.sphere.center.unwrap_or([0.0; 3]))?;
+        let sphere = Sphere { center, radius };
+        // Light.
+        let l = self.light;
+        let light = match l.kind.as_deref().unwrap_or("directional") {
+            "directional" => {
+                not_for("light.radiance", l.radiance, "directional")?;
+                Light::Directional {
+                    direction: direction(
+                        "light.direction",
+                        l.direction.unwrap_or(PAPER_LIGHT.to_array()),
+                    )?,
+                    irradiance: positive("light.irradiance", l.irradiance.unwrap_or(1.0))?,
+                }
+            }
+            "constant" => {
+                not_for("light.direction", l.direction, "constant")?;
+                not_for("light.irradiance", l.irradiance, "constant")?;
+                Light::Constant {
+                    radiance: positive("light.radiance", l.radiance.unwrap_or(1.0))?,
+                }
+            }
+            other => {
+                return Err(invalid(
+                    "light.kind",
+                    format!("= \"{other}\" is unknown (expected \"directional\" or \"constant\")"),
+                ));
+            }
+        };
+        // Camera.
+        let c = self.camera;
+        let s45 = std::f64::consts::FRAC_1_SQRT_2;
+        let back = direction("camera.direction", c.direction.unwrap_or([s45, 0.0, s45]))?;
+        let up_in = direction("camera.up", c.up.unwrap_or([0.0, 1.0, 0.0]))?;
+        let right = up_in.cross(back);
+        // `up` within 1e-6 rad of `direction` leaves the image's horizontal axis undefined.
+        if right.length() < 1e-6 {
+            return Err(invalid(
+                "camera.up",
+                "is parallel to camera.direction: the image's horizontal axis is undefined",
+            ));
+        }
+        let right = right.normalize();
+        let up = back.cross(right);
+        let (width, height) = (pixels("camera.width", c.width)?, pixels("camera.height", c.height)?);
+        let projection = match c.kind.as_deref().unwrap_or("orthographic") {
+            "orthographic" => {
+                not_for("camera.distance", c.distance, "orthographic")?;
+                not_for("camera.fov_deg", c.fov_deg, "orthographic")?;
+                Projection::Orthographic {
+                    extent: positive("camera.extent", c.extent.unwrap_or(2.2 * radius))?,
+                }
+            }
+            "pinhole" => {
+                not_for("camera.extent", c.extent, "pinhole")?;
+                let distance = positive(
+                    "camera.distance",
+                    c.distance
+                        .ok_or_else(|| invalid("camera.distance", "is required for a pinhole camera"))?,
+                )?;
+                if distance <= radius {
+                    return Err(invalid(
+                        "camera.distance",
+                        format!("= {distance} puts the eye inside the sphere (radius {radius})"),
+                    ));
+                }
+                let fov_deg = finite(
+                    "camera.fov_deg",
+                    c.fov_deg
+                        .ok_or_else(|| invalid("camera.fov_deg", "is required for a pinhole camera"))?,
+                )?;
+                if !(fov_deg > 0.0 && fov_deg < 180.0) {
+                    return Err(invalid("camera.fov_deg", format!("= {fov_deg} must be in (0, 180)")));
+                }
+                Projection::Pinhole { distance, fov_deg }
+            }
+            other => {
+                return Err(invalid(
+                    "camera.kind",
+                    format!("= \"{other}\" is unknown (expected \"orthographic\" or \"pinhole\")"),
+                ));
+            }
+        };
+        // Material constants.
+        let eta = positive("material.eta", self.material.eta.unwrap_or(1.33))?;
+        let g = finite("material.g", self.material.g.unwrap_or(0.0))?;
+        if g.abs() >= 1.0 {
+            return Err(invalid("material.g", format!("= {g} must be in (-1, 1)")));
+        }
+        Ok(Scene {
+            sphere,
+            light,
+            camera: Camera {
+                projection,
+                back,
+                right,
+                up,
+                width,
+                height,
+            },
+            eta,
+            g,
+        })
+    }
+}
