@@ -31,6 +31,7 @@
 pub mod cli;
 pub mod derivatives;
 pub mod fresnel;
+pub mod image;
 pub mod io;
 pub mod material;
 pub mod models;

@@ -267,10 +267,12 @@ impl Scene {
             Light::Directional {
                 direction,
                 irradiance,
-            } => s += &format!(
-                "kind = \"directional\"\ndirection = {}\nirradiance = {irradiance:?}\n",
-                v(direction)
-            ),
+            } => {
+                s += &format!(
+                    "kind = \"directional\"\ndirection = {}\nirradiance = {irradiance:?}\n",
+                    v(direction)
+                )
+            }
             Light::Constant { radiance } => {
                 s += &format!("kind = \"constant\"\nradiance = {radiance:?}\n")
             }
@@ -282,9 +284,8 @@ impl Scene {
                 s += &format!("kind = \"orthographic\"\nextent = {extent:?}\n")
             }
             Projection::Pinhole { distance, fov_deg } => {
-                s += &format!(
-                    "kind = \"pinhole\"\ndistance = {distance:?}\nfov_deg = {fov_deg:?}\n"
-                )
+                s +=
+                    &format!("kind = \"pinhole\"\ndistance = {distance:?}\nfov_deg = {fov_deg:?}\n")
             }
         }
         // `up` is written as the orthogonalised up' (the same frame results on reading).
@@ -544,7 +545,10 @@ impl SceneFile {
         }
         let right = right.normalize();
         let up = back.cross(right);
-        let (width, height) = (pixels("camera.width", c.width)?, pixels("camera.height", c.height)?);
+        let (width, height) = (
+            pixels("camera.width", c.width)?,
+            pixels("camera.height", c.height)?,
+        );
         let projection = match c.kind.as_deref().unwrap_or("orthographic") {
             "orthographic" => {
                 not_for("camera.distance", c.distance, "orthographic")?;
@@ -557,8 +561,9 @@ impl SceneFile {
                 not_for("camera.extent", c.extent, "pinhole")?;
                 let distance = positive(
                     "camera.distance",
-                    c.distance
-                        .ok_or_else(|| invalid("camera.distance", "is required for a pinhole camera"))?,
+                    c.distance.ok_or_else(|| {
+                        invalid("camera.distance", "is required for a pinhole camera")
+                    })?,
                 )?;
                 if distance <= radius {
                     return Err(invalid(
@@ -568,11 +573,15 @@ impl SceneFile {
                 }
                 let fov_deg = finite(
                     "camera.fov_deg",
-                    c.fov_deg
-                        .ok_or_else(|| invalid("camera.fov_deg", "is required for a pinhole camera"))?,
+                    c.fov_deg.ok_or_else(|| {
+                        invalid("camera.fov_deg", "is required for a pinhole camera")
+                    })?,
                 )?;
                 if !(fov_deg > 0.0 && fov_deg < 180.0) {
-                    return Err(invalid("camera.fov_deg", format!("= {fov_deg} must be in (0, 180)")));
+                    return Err(invalid(
+                        "camera.fov_deg",
+                        format!("= {fov_deg} must be in (0, 180)"),
+                    ));
                 }
                 Projection::Pinhole { distance, fov_deg }
             }
