@@ -36,6 +36,8 @@ pub mod io;
 pub mod material;
 pub mod models;
 pub mod numerics;
+pub mod progress;
+pub mod rng;
 pub mod scalar;
 pub mod scene;
 

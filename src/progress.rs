@@ -1,0 +1,53 @@
+//! Progress on stderr for long work (indicatif), silenced by `--quiet`.
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+/// A progress bar on stderr, or nothing when quiet. Cheap to clone and to update from many threads.
+#[derive(Debug, Clone)]
+pub struct Progress {
+    bar: ProgressBar,
+    quiet: bool,
+}
+
+impl Progress {
+    /// A bar of `total` steps labelled `message`; hidden if `quiet`.
+    pub fn new(total: u64, message: &str, quiet: bool) -> Self {
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::stderr());
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{msg:>12} [{elapsed_precise}] {wide_bar} {pos}/{len} (eta {eta})",
+                )
+                .expect("a valid template"),
+            );
+            bar
+        };
+        bar.set_message(message.to_string());
+        Self { bar, quiet }
+    }
+
+    /// A progress that shows nothing.
+    pub fn hidden() -> Self {
+        Self::new(0, "", true)
+    }
+
+    /// Advance by `n` steps.
+    #[inline]
+    pub fn inc(&self, n: u64) {
+        self.bar.inc(n);
+    }
+
+    /// Print a line to stderr (above the bar, if one is drawn), unless quiet.
+    pub fn println(&self, line: &str) {
+        if !self.quiet {
+            self.bar.suspend(|| eprintln!("{line}"));
+        }
+    }
+
+    /// Finish and clear the bar.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
