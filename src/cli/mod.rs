@@ -6,7 +6,10 @@
 
 mod bssrdf;
 
+use crate::material::Material;
+use crate::scene::Scene;
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 pub use bssrdf::{BssrdfArgs, QueryError, parse_queries};
@@ -55,6 +58,34 @@ impl From<crate::io::WriteError> for CliError {
     fn from(e: crate::io::WriteError) -> Self {
         CliError::Failure(e.to_string())
     }
+}
+
+/// The scene of a command: a TOML file, or the paper's default scene for a given radius.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SceneArgs {
+    /// The scene TOML file (docs/scene-format.md).
+    #[arg(long, conflicts_with = "radius", required_unless_present = "radius")]
+    pub scene: Option<PathBuf>,
+    /// Use the paper's default scene with a sphere of this radius (mm) instead of a scene file.
+    #[arg(long)]
+    pub radius: Option<f64>,
+}
+
+impl SceneArgs {
+    /// Read and validate the scene.
+    pub fn load(&self) -> Result<Scene, CliError> {
+        let result = match (&self.scene, self.radius) {
+            (Some(path), _) => Scene::from_file(path),
+            (None, Some(radius)) => Scene::paper_default(radius),
+            (None, None) => unreachable!("clap requires --scene or --radius"),
+        };
+        result.map_err(|e| CliError::Input(e.to_string()))
+    }
+}
+
+/// The material of a command: the coefficients from the command line, `eta` and `g` from the scene.
+pub fn scene_material(scene: &Scene, sigma_a: f64, sigma_s: f64) -> Result<Material, CliError> {
+    Material::new(sigma_a, sigma_s, scene.g, scene.eta).map_err(|e| CliError::Input(e.to_string()))
 }
 
 /// Run a parsed command line.
