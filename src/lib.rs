@@ -13,7 +13,11 @@
 //! | [`fresnel`] | Fresnel reflectance and transmittance, the moments 2C1, 3C2 and F_dr |
 //! | [`models`] | the BSSRDF trait and the two models: directional dipole and classic dipole |
 //! | [`derivatives`] | exact derivatives of a model with respect to (sigma_a, sigma_s) or their logs |
+//! | [`scene`] | the scene TOML: sphere, light, camera, pixel mapping, mirror symmetry |
+//! | [`image`] | images with their sphere mask; OpenEXR and PNG files |
+//! | [`forward`] | the forward model: the predicted image and its Jacobian, three integrators |
 //! | [`cli`] | the `sssfit` command line |
+//! | [`io`], [`rng`], [`progress`], [`numerics`] | atomic writes, seeded streams, progress bars, quadrature rules |
 //!
 //! ## Example
 //!
@@ -30,6 +34,7 @@
 
 pub mod cli;
 pub mod derivatives;
+pub mod forward;
 pub mod fresnel;
 pub mod image;
 pub mod io;

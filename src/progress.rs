@@ -33,6 +33,13 @@ impl Progress {
         Self::new(0, "", true)
     }
 
+    /// Start again at 0 of `total` steps with a new label (the elapsed time and the estimate restart).
+    pub fn restart(&self, total: u64, message: &str) {
+        self.bar.reset();
+        self.bar.set_length(total);
+        self.bar.set_message(message.to_string());
+    }
+
     /// Advance by `n` steps.
     #[inline]
     pub fn inc(&self, n: u64) {

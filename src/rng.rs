@@ -18,7 +18,8 @@ pub fn mix64(mut z: u64) -> u64 {
 
 /// The stream `index` of the family `seed`: independent for different `(seed, index)` pairs.
 pub fn stream(seed: u64, index: u64) -> Rng {
-    let key = mix64(seed.wrapping_add(0x9e37_79b9_7f4a_7c15)) ^ mix64(index.wrapping_mul(0xd1b5_4a32_d192_ed03) ^ 0x632b_e59b_d9b4_e019);
+    let key = mix64(seed.wrapping_add(0x9e37_79b9_7f4a_7c15))
+        ^ mix64(index.wrapping_mul(0xd1b5_4a32_d192_ed03) ^ 0x632b_e59b_d9b4_e019);
     Rng::seed_from_u64(mix64(key))
 }
 

@@ -5,6 +5,7 @@
 //! malformed or missing input file, an invalid value), 1 on any other failure, 0 on success.
 
 mod bssrdf;
+mod predict;
 
 use crate::material::Material;
 use crate::scene::Scene;
@@ -13,6 +14,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 pub use bssrdf::{BssrdfArgs, QueryError, parse_queries};
+pub use predict::{PredictArgs, default_samples};
 
 /// sssfit: measure the scattering coefficients of a translucent sphere by inverse rendering.
 #[derive(Debug, Parser)]
@@ -31,6 +33,8 @@ pub struct Cli {
 pub enum Command {
     /// Evaluate a BSSRDF model and its derivatives at the queries of a JSON file.
     Bssrdf(BssrdfArgs),
+    /// Predict the image of a scene with a model (the forward model), optionally with its derivatives.
+    Predict(PredictArgs),
 }
 
 /// A failure of a command, with the exit code it maps to.
@@ -92,6 +96,7 @@ pub fn scene_material(scene: &Scene, sigma_a: f64, sigma_s: f64) -> Result<Mater
 pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Bssrdf(args) => bssrdf::run(&args),
+        Command::Predict(args) => predict::run(&args, cli.quiet),
     }
 }
 

@@ -1,0 +1,459 @@
+//! The sample sets of the three integrators of the image integral: `mc`, `qmc` and `quadrature`.
+//!
+//! Every integrator works in coordinates centred on the pixel's point of emergence `x_o`: a point of
+//! incidence is `n_i = cos(theta) n_o + sin(theta) (cos(phi) t1 + sin(phi) t2)` on the sphere, at the
+//! geodesic angle `theta` from `x_o` and the azimuth `phi`, with `dA = R^2 sin(theta) dtheta dphi`. Along
+//! every azimuth the lit part of the sphere (`n_i . w_L > 0`) is one interval of `theta` with an end at 0
+//! or at `pi`, found in closed form, so only the lit cap is ever sampled.
+//!
+//! The radial coordinate is mapped by [`RadialMap`], a two-scale map that puts the nodes (quadrature) or
+//! the samples (mc, qmc) where the diffusion profile is: uniformly within about one mean free path of
+//! `x_o`, logarithmically out to a few diffusion lengths `1 / sigma_tr`, and with a `1/theta^2` density
+//! beyond. Its two scales come from a *reference material* fixed when the sample set is built, never from
+//! the coefficients being evaluated: every sample set is independent of `sigma` (common random numbers),
+//! so that the estimate is a smooth, deterministic function of `(sigma_a, sigma_s)` with exact derivatives.
+//!
+//! Each sample carries its weight `E T12 (n_i . w_L) dA / pdf`; the pixel value is then
+//! `T21 sum_k weight_k S_d(x_i,k; x_o)`.
+
+use crate::fresnel;
+use crate::material::Coefficients;
+use crate::models::refracted_direction;
+use crate::numerics::gauss_legendre;
+use crate::rng;
+use crate::scene::{Scene, SurfaceView};
+use glam::DVec3;
+use rand::RngExt;
+use std::f64::consts::{PI, TAU};
+
+/// The integrator of the image integral.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum IntegratorKind {
+    /// The paper's estimator: independent random points (seeded), importance-sampled around `x_o`.
+    Mc,
+    /// Randomised quasi-Monte Carlo: the R2 low-discrepancy sequence with a random shift per pixel and
+    /// batch, importance-sampled around `x_o`.
+    Qmc,
+    /// A deterministic product rule: the midpoint rule in azimuth and Gauss-Legendre in the mapped radial
+    /// coordinate, split at the front-lit/back-lit switch of the directional dipole.
+    Quadrature,
+}
+
+impl IntegratorKind {
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            IntegratorKind::Mc => "mc",
+            IntegratorKind::Qmc => "qmc",
+            IntegratorKind::Quadrature => "quadrature",
+        }
+    }
+}
+
+impl std::fmt::Display for IntegratorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for IntegratorKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "mc" => Ok(IntegratorKind::Mc),
+            "qmc" => Ok(IntegratorKind::Qmc),
+            "quadrature" => Ok(IntegratorKind::Quadrature),
+            other => Err(format!(
+                "unknown integrator `{other}`: expected `mc`, `qmc` or `quadrature`"
+            )),
+        }
+    }
+}
+
+/// One point of incidence of a pixel's integral.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// The outward normal `n_i` at the point (the point is `center + R n_i`).
+    pub ni: DVec3,
+    /// `E T12 (n_i . w_L) dA / pdf`, divided by the number of samples for the Monte Carlo integrators.
+    pub weight: f64,
+}
+
+/// The two-scale radial map `theta(v)` with density `1 / ((theta + a)(theta + b))` in `theta`:
+/// `v = ln((theta + a) / (theta + b))`, `dtheta/dv = (theta + a)(theta + b) / (b - a)`.
+///
+/// `a` is the core scale (about one reduced mean free path, in radians of the sphere) and `b > a` the
+/// tail scale (a few diffusion lengths `1 / sigma_tr`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RadialMap {
+    /// Core scale (radians).
+    pub a: f64,
+    /// Tail scale (radians), `> a`.
+    pub b: f64,
+}
+
+/// The core scale of the radial map, in reduced mean free paths `1 / sigma_t'`.
+const CORE_MEAN_FREE_PATHS: f64 = 0.5;
+/// The tail scale of the radial map, in diffusion lengths `1 / sigma_tr`.
+const TAIL_DIFFUSION_LENGTHS: f64 = 2.0;
+
+impl RadialMap {
+    /// The map that follows the profile of the reference material on a sphere of radius `radius`.
+    pub fn for_profile(reference: &Coefficients, radius: f64) -> Self {
+        let a = CORE_MEAN_FREE_PATHS / reference.sigma_t_p / radius;
+        // sigma_tr = 0 (no absorption): the profile has no exponential tail; the map is then
+        // logarithmic out to pi. The tail scale is kept at least 2 a so that b - a is well conditioned.
+        let tail = if reference.sigma_tr > 0.0 {
+            TAIL_DIFFUSION_LENGTHS / reference.sigma_tr / radius
+        } else {
+            f64::INFINITY
+        };
+        let b = tail.clamp(2.0 * a, 1e3 * PI.max(a));
+        Self { a, b }
+    }
+
+    /// `v(theta)`.
+    #[inline]
+    pub fn v(&self, theta: f64) -> f64 {
+        ((theta + self.a) / (theta + self.b)).ln()
+    }
+
+    /// `theta(v)`, the inverse of [`RadialMap::v`].
+    #[inline]
+    pub fn theta(&self, v: f64) -> f64 {
+        // theta = (b e^v - a) / (1 - e^v), with 1 - e^v = -expm1(v) > 0 (v < 0 since b > a). Clamp:
+        // rounding can give a value a hair below 0 at the start of the range.
+        ((self.b * v.exp() - self.a) / -v.exp_m1()).max(0.0)
+    }
+
+    /// `dtheta/dv` at `theta`.
+    #[inline]
+    pub fn jacobian(&self, theta: f64) -> f64 {
+        (theta + self.a) * (theta + self.b) / (self.b - self.a)
+    }
+}
+
+/// The geometry of one computed pixel: its view, the frame at `x_o` and the Fresnel factor `T21`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PixelGeometry {
+    /// Row-major index of the pixel in the image.
+    pub index: usize,
+    /// What the pixel's centre ray sees.
+    pub view: SurfaceView,
+    /// `T21 = 1 - F_r(n_o . w_o)`.
+    pub t21: f64,
+    /// First tangent at `x_o`.
+    pub t1: DVec3,
+    /// Second tangent at `x_o`.
+    pub t2: DVec3,
+}
+
+impl PixelGeometry {
+    /// The geometry of a pixel view.
+    pub fn new(index: usize, view: SurfaceView, eta: f64) -> Self {
+        let (t1, t2) = view.no.any_orthonormal_pair();
+        Self {
+            index,
+            view,
+            t21: fresnel::transmittance_external(eta, view.no.dot(view.wo)),
+            t1,
+            t2,
+        }
+    }
+
+    /// The unit tangent at `x_o` toward the azimuth `phi`.
+    #[inline]
+    fn tangent(&self, phi: f64) -> DVec3 {
+        let (s, c) = phi.sin_cos();
+        c * self.t1 + s * self.t2
+    }
+}
+
+/// What the integrators need of the scene and the settings, shared by every pixel.
+#[derive(Debug, Clone)]
+pub struct SamplingContext {
+    /// The sphere's centre (mm).
+    pub center: DVec3,
+    /// The sphere's radius (mm).
+    pub radius: f64,
+    /// Unit vector toward the light.
+    pub w_l: DVec3,
+    /// Irradiance of the light.
+    pub irradiance: f64,
+    /// Relative index of refraction.
+    pub eta: f64,
+    /// The radial map.
+    pub map: RadialMap,
+    /// Integrate only the lit cap (the default); otherwise the whole sphere, with the unlit part zero.
+    pub lit_cap_only: bool,
+    /// Split the quadrature at the directional dipole's front-lit/back-lit switch.
+    pub split_at_switch: bool,
+}
+
+impl SamplingContext {
+    /// The context of a scene with a directional light.
+    pub fn new(scene: &Scene, w_l: DVec3, irradiance: f64, map: RadialMap) -> Self {
+        Self {
+            center: scene.sphere.center,
+            radius: scene.sphere.radius,
+            w_l,
+            irradiance,
+            eta: scene.eta,
+            map,
+            lit_cap_only: true,
+            split_at_switch: true,
+        }
+    }
+
+    /// The lit interval `[theta_lo, theta_hi]` along the tangent `t` (empty when `lo >= hi`).
+    ///
+    /// `n_i . w_L = A cos(theta) + B sin(theta)` with `A = n_o . w_L`, `B = t . w_L` has one root in
+    /// `[0, pi)`; the lit side is the one that contains `theta = 0` when `A > 0`, `theta = pi` when
+    /// `A < 0`.
+    fn lit_interval(&self, no: DVec3, t: DVec3) -> (f64, f64) {
+        if !self.lit_cap_only {
+            return (0.0, PI);
+        }
+        let (a, b) = (no.dot(self.w_l), t.dot(self.w_l));
+        if a >= 0.0 {
+            (0.0, a.atan2(-b))
+        } else {
+            ((-a).atan2(b), PI)
+        }
+    }
+
+    /// The point and normal at `(theta, phi)` and the sample weight for the area density `pdf_area`
+    /// (per unit of `theta phi`, i.e. the weight is `E T12 cos R^2 sin(theta) / pdf`).
+    #[inline]
+    fn sample(&self, px: &PixelGeometry, t: DVec3, theta: f64, density: f64) -> Sample {
+        let (s, c) = theta.sin_cos();
+        // Normalised: rounding in the rotation would otherwise accumulate off the unit sphere.
+        let ni = (c * px.view.no + s * t).normalize();
+        // Clamp: the unlit part (only reached when integrating the whole sphere) contributes 0.
+        let cos_i = ni.dot(self.w_l).max(0.0);
+        let t12 = fresnel::transmittance_external(self.eta, cos_i);
+        let weight = self.irradiance * t12 * cos_i * self.radius * self.radius * s / density;
+        Sample { ni, weight }
+    }
+
+    /// `n_o . w12(n_i)` at `theta` along `t`: its sign is that of `-mu0`, the front-lit/back-lit switch
+    /// of the directional dipole.
+    fn switch_function(&self, px: &PixelGeometry, t: DVec3, theta: f64) -> f64 {
+        let (s, c) = theta.sin_cos();
+        let ni = c * px.view.no + s * t;
+        px.view.no.dot(refracted_direction(ni, self.w_l, self.eta))
+    }
+
+    /// The breakpoints of the front-lit/back-lit switch in `(lo, hi)` along `t`, in increasing order:
+    /// sign changes on a grid of the mapped coordinate, refined by bisection.
+    fn switch_points(&self, px: &PixelGeometry, t: DVec3, lo: f64, hi: f64) -> Vec<f64> {
+        const GRID: usize = 24;
+        // The grid of the radial map, from the near end of the interval.
+        let (v_lo, v_hi) = (self.map.v(0.0), self.map.v(hi - lo));
+        let at = |k: usize| {
+            (lo + self
+                .map
+                .theta(v_lo + (v_hi - v_lo) * k as f64 / GRID as f64))
+            .clamp(lo, hi)
+        };
+        let mut points = Vec::new();
+        let (mut t0, mut g0) = (lo, self.switch_function(px, t, lo));
+        for k in 1..=GRID {
+            let t1 = at(k);
+            let g1 = self.switch_function(px, t, t1);
+            if (g0 > 0.0) != (g1 > 0.0) {
+                // Bisection to the resolution of f64 (the switch function is smooth and monotone enough
+                // within one cell; 60 halvings reach 1e-18 of the cell).
+                let (mut a, mut b, ga) = (t0, t1, g0 > 0.0);
+                for _ in 0..60 {
+                    let m = 0.5 * (a + b);
+                    if (self.switch_function(px, t, m) > 0.0) == ga {
+                        a = m;
+                    } else {
+                        b = m;
+                    }
+                }
+                points.push(0.5 * (a + b));
+            }
+            (t0, g0) = (t1, g1);
+        }
+        points
+    }
+
+    /// The quadrature samples of a pixel: about `n_phi` azimuths times `n_theta` radial nodes.
+    ///
+    /// Azimuth: Gauss-Legendre on the two halves split at the directions along the terminator seen from
+    /// `x_o` (`t . w_L = 0`): near the terminator the lit interval of an azimuth jumps from nearly
+    /// nothing to nearly everything across them, which a periodic rule would resolve only slowly.
+    /// Radius: Gauss-Legendre in the mapped coordinate of every piece of the lit interval, the pieces
+    /// split at the switch points of the directional dipole.
+    pub fn quadrature(
+        &self,
+        px: &PixelGeometry,
+        n_phi: usize,
+        n_theta: usize,
+        rules: &GaussRules,
+        out: &mut Vec<Sample>,
+    ) {
+        // The azimuth of the light's projection on the tangent plane (0 when the light is along n_o).
+        let phi0 = self.w_l.dot(px.t2).atan2(self.w_l.dot(px.t1));
+        let half_rule = rules.rule((n_phi / 2).clamp(1, rules.max()));
+        for side in [-1.0, 1.0] {
+            let center = phi0 + if side > 0.0 { 0.0 } else { PI };
+            for &(x, wx) in half_rule {
+                let phi = center + 0.5 * PI * x;
+                let t = px.tangent(phi);
+                let d_phi = 0.5 * PI * wx;
+                self.radial_quadrature(px, t, d_phi, n_theta, rules, out);
+            }
+        }
+    }
+
+    /// The radial nodes of one azimuth of weight `d_phi`.
+    fn radial_quadrature(
+        &self,
+        px: &PixelGeometry,
+        t: DVec3,
+        d_phi: f64,
+        n_theta: usize,
+        rules: &GaussRules,
+        out: &mut Vec<Sample>,
+    ) {
+        let (lo, hi) = self.lit_interval(px.view.no, t);
+        if hi <= lo {
+            return;
+        }
+        // The map starts at the near end of the lit interval: at x_o when it is lit, at the terminator
+        // when x_o is in shadow (the profile peaks just inside the lit cap then).
+        let origin = lo;
+        let mut edges = vec![lo];
+        if self.split_at_switch {
+            edges.extend(self.switch_points(px, t, lo, hi));
+        }
+        edges.push(hi);
+        let v = |theta: f64| self.map.v(theta - origin);
+        let v_total = v(hi) - v(lo);
+        for w in edges.windows(2) {
+            let (v0, v1) = (v(w[0]), v(w[1]));
+            // Nodes in proportion to the mapped length of the piece, at least 2 per piece.
+            let n = ((n_theta as f64 * (v1 - v0) / v_total).round() as usize).clamp(2, rules.max());
+            let (half, mid) = (0.5 * (v1 - v0), 0.5 * (v1 + v0));
+            for &(x, wx) in rules.rule(n) {
+                let u = self.map.theta(mid + half * x);
+                let density = 1.0 / (d_phi * half * wx * self.map.jacobian(u));
+                out.push(self.sample(px, t, origin + u, density));
+            }
+        }
+    }
+
+    /// One importance sample at the unit-square point `(u1, u2)`: `phi = 2 pi u1`, and `theta` with the
+    /// map's density restricted to the lit interval of that azimuth. `scale` divides the weight (the
+    /// number of samples of the estimate).
+    fn importance(&self, px: &PixelGeometry, u1: f64, u2: f64, scale: f64) -> Sample {
+        let phi = TAU * u1;
+        let t = px.tangent(phi);
+        let (lo, hi) = self.lit_interval(px.view.no, t);
+        if hi <= lo {
+            return Sample {
+                ni: px.view.no,
+                weight: 0.0,
+            };
+        }
+        // The map starts at the near end of the lit interval, as for the quadrature.
+        let (v0, v1) = (self.map.v(0.0), self.map.v(hi - lo));
+        let u = self.map.theta(v0 + u2 * (v1 - v0)).clamp(0.0, hi - lo);
+        let theta = lo + u;
+        // pdf in (theta, phi): 1/(2 pi) * 1/((v1 - v0) dtheta/dv).
+        let density = scale / (TAU * (v1 - v0) * self.map.jacobian(u));
+        self.sample(px, t, theta, density)
+    }
+
+    /// `n` independent random samples of pixel `px` from the stream `(seed, pixel index)`.
+    pub fn monte_carlo(&self, px: &PixelGeometry, n: usize, seed: u64, out: &mut Vec<Sample>) {
+        let mut rng = rng::stream(seed, px.index as u64);
+        for _ in 0..n {
+            let (u1, u2): (f64, f64) = (rng.random(), rng.random());
+            out.push(self.importance(px, u1, u2, n as f64));
+        }
+    }
+
+    /// `batches` randomly shifted copies of the first `n / batches` points of the R2 sequence (Roberts
+    /// 2018), each shift from the stream `(seed, pixel index, batch)`.
+    pub fn quasi_monte_carlo(
+        &self,
+        px: &PixelGeometry,
+        n: usize,
+        batches: usize,
+        seed: u64,
+        out: &mut Vec<Sample>,
+    ) {
+        // The plastic number, the R2 sequence's generator: alpha = (1/p, 1/p^2).
+        const P: f64 = 1.324_717_957_244_746;
+        const ALPHA: (f64, f64) = (1.0 / P, 1.0 / (P * P));
+        let per_batch = n / batches;
+        for b in 0..batches {
+            let mut rng = rng::stream2(seed, px.index as u64, b as u64);
+            let (s1, s2): (f64, f64) = (rng.random(), rng.random());
+            for j in 0..per_batch {
+                let u1 = (s1 + ALPHA.0 * j as f64).fract();
+                let u2 = (s2 + ALPHA.1 * j as f64).fract();
+                out.push(self.importance(px, u1, u2, (per_batch * batches) as f64));
+            }
+        }
+    }
+}
+
+/// Gauss-Legendre rules on `[-1, 1]` for every size up to a maximum, computed once.
+#[derive(Debug, Clone)]
+pub struct GaussRules {
+    rules: Vec<Vec<(f64, f64)>>,
+}
+
+impl GaussRules {
+    /// Rules of 1 to `max` points.
+    pub fn new(max: usize) -> Self {
+        let rules = (0..=max)
+            .map(|n| {
+                let (x, w) = gauss_legendre(n);
+                x.into_iter().zip(w).collect()
+            })
+            .collect();
+        Self { rules }
+    }
+
+    /// The largest rule.
+    pub fn max(&self) -> usize {
+        self.rules.len() - 1
+    }
+
+    /// The `n`-point rule.
+    pub fn rule(&self, n: usize) -> &[(f64, f64)] {
+        &self.rules[n]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::material::Material;
+
+    #[test]
+    fn the_radial_map_is_inverse_and_its_jacobian_is_exact() {
+        let c = Material::new(0.01, 0.3, 0.0, 1.33).unwrap().coefficients();
+        for radius in [1.0, 10.0, 100.0] {
+            let map = RadialMap::for_profile(&c, radius);
+            for theta in [0.0, 1e-6, 0.01, 0.3, 1.0, 3.0, PI] {
+                let back = map.theta(map.v(theta));
+                assert!(
+                    (back - theta).abs() <= 1e-12 * theta.max(1e-3),
+                    "{radius} {theta} {back}"
+                );
+                let h = 1e-6;
+                let numeric =
+                    (map.theta(map.v(theta) + h) - map.theta(map.v(theta) - h)) / (2.0 * h);
+                assert!((numeric - map.jacobian(theta)).abs() < 1e-6 * map.jacobian(theta));
+            }
+        }
+    }
+}

@@ -1,0 +1,516 @@
+//! The forward model: the predicted image of the sphere (the paper's Eq. 5) and its exact derivatives.
+//!
+//! ```text
+//! L(x_o, w_o) = T21(n_o . w_o) E  integral over the lit cap {n_i . w_L > 0} of
+//!               T12(n_i . w_L) S_d(x_i, w_L; x_o) (n_i . w_L) dA(x_i)
+//! ```
+//!
+//! for every pixel whose centre ray hits the sphere, with any [`BssrdfModel`], over any [`Scalar`]:
+//! `f64` gives the image, a dual number its derivatives (for example [`ForwardModel::image_and_jacobian`]
+//! with respect to `sigma_a` and `sigma_s`).
+//!
+//! A [`ForwardModel`] is built once per scene and integrator: the sample set of every pixel (points of
+//! incidence and their weights, which depend on the geometry and a fixed reference material only) is
+//! generated then, kept in memory when it fits the budget, and every evaluation is then just the sums of
+//! the BSSRDF over it. What the scene does not need is skipped: background pixels have no samples, only
+//! the lit cap is sampled, the coefficients are derived once per evaluation, and where the scene has a
+//! mirror plane only half of the pixels are computed.
+
+mod integrators;
+
+pub use integrators::{
+    GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
+};
+
+use crate::image::Image;
+use crate::material::{Coefficients, Material};
+use crate::models::{BssrdfModel, Query};
+use crate::progress::Progress;
+use crate::scalar::{Grad2, Scalar, grad2_parts};
+use crate::scene::{Mirror, Scene};
+use rayon::prelude::*;
+
+/// A forward model that cannot be built for a scene or a setting.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ForwardError {
+    /// The light is not directional.
+    #[error(
+        "the forward model needs a directional light: the BSSRDF models do not cover a `{0}` light (render it with `sssfit render` instead)"
+    )]
+    UnsupportedLight(&'static str),
+    /// An integrator setting is out of range.
+    #[error("invalid integrator setting: {0}")]
+    Setting(String),
+}
+
+/// The settings of the image integral.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IntegratorConfig {
+    /// The integrator.
+    pub kind: IntegratorKind,
+    /// Points of incidence per pixel (approximate for the quadrature, whose pieces are rounded).
+    pub samples: usize,
+    /// Seed of the random streams (mc and qmc).
+    pub seed: u64,
+    /// Independent batches per pixel for the standard error of qmc (mc uses every sample).
+    pub qmc_batches: usize,
+    /// Integrate only the lit cap (default `true`; `false` integrates the whole sphere with the unlit
+    /// part zero, which is slower and gives the same value).
+    pub lit_cap_only: bool,
+    /// Compute only half of the pixels where the scene has a mirror plane (default `true`).
+    pub use_mirror: bool,
+    /// Keep the sample set in memory when it needs at most this many bytes (default 1 GiB); otherwise
+    /// it is regenerated, identically, at every evaluation.
+    pub cache_bytes: usize,
+}
+
+impl Default for IntegratorConfig {
+    /// The default integrator, chosen from the run-time-against-error benchmark (docs/benchmarks.md).
+    fn default() -> Self {
+        Self {
+            kind: IntegratorKind::Quadrature,
+            samples: 256,
+            seed: 1,
+            qmc_batches: 8,
+            lit_cap_only: true,
+            use_mirror: true,
+            cache_bytes: 1 << 30,
+        }
+    }
+}
+
+impl IntegratorConfig {
+    /// The default settings for an integrator.
+    pub fn of(kind: IntegratorKind, samples: usize) -> Self {
+        Self {
+            kind,
+            samples,
+            ..Self::default()
+        }
+    }
+
+    fn validate(&self) -> Result<(), ForwardError> {
+        let minimum = match self.kind {
+            IntegratorKind::Mc => 2,
+            IntegratorKind::Qmc => 2 * self.qmc_batches.max(1),
+            IntegratorKind::Quadrature => 8,
+        };
+        if self.samples < minimum || self.samples > 1 << 24 {
+            return Err(ForwardError::Setting(format!(
+                "{} needs between {minimum} and {} samples per pixel, not {}",
+                self.kind,
+                1 << 24,
+                self.samples
+            )));
+        }
+        if self.kind == IntegratorKind::Qmc && self.qmc_batches < 2 {
+            return Err(ForwardError::Setting(
+                "qmc needs at least 2 batches for its standard error".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The split of the quadrature's samples into azimuths and radial nodes: `n_phi * n_theta` about
+    /// `samples`, with twice as many radial nodes as azimuths.
+    fn quadrature_split(&self) -> (usize, usize) {
+        let n_phi = ((self.samples as f64 / 2.0).sqrt().round() as usize).max(2);
+        (n_phi, (self.samples / n_phi).max(4))
+    }
+}
+
+/// A predicted image and, where asked, its derivative images and standard errors.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    /// The radiance image.
+    pub value: Image,
+    /// `dL/dsigma_a` and `dL/dsigma_s`, if derivatives were computed.
+    pub jacobian: Option<[Image; 2]>,
+    /// The standard error of each pixel of a Monte Carlo estimate (None for the quadrature).
+    pub stderr: Option<Image>,
+}
+
+/// The forward model of one scene with one integrator and its fixed sample set.
+#[derive(Debug, Clone)]
+pub struct ForwardModel {
+    scene: Scene,
+    config: IntegratorConfig,
+    context: SamplingContext,
+    mask: Vec<bool>,
+    /// The computed pixels (one half of the sphere pixels when the mirror is used).
+    pixels: Vec<PixelGeometry>,
+    /// For every pixel of the image, the index into `pixels` of the pixel whose value it takes.
+    source: Vec<Option<usize>>,
+    rules: GaussRules,
+    /// The sample sets of `pixels`, when they fit the memory budget: `offsets[k]..offsets[k + 1]`.
+    cache: Option<(Vec<Sample>, Vec<usize>)>,
+    /// Where the evaluations report their progress (hidden by default).
+    progress: Progress,
+}
+
+impl ForwardModel {
+    /// Build the forward model of `scene`: the pixel geometry and the sample sets, whose radial map
+    /// follows the profile of `reference` (usually the material to be evaluated, or the starting point
+    /// of a fit). The sample set does not change afterwards.
+    pub fn new(
+        scene: &Scene,
+        config: IntegratorConfig,
+        reference: &Material,
+    ) -> Result<Self, ForwardError> {
+        Self::build(scene, config, reference, Progress::hidden())
+    }
+
+    /// As [`ForwardModel::new`], reporting the generation of the sample sets, and later every
+    /// evaluation, pixel by pixel to `progress`.
+    pub fn build(
+        scene: &Scene,
+        config: IntegratorConfig,
+        reference: &Material,
+        progress: Progress,
+    ) -> Result<Self, ForwardError> {
+        config.validate()?;
+        let (w_l, irradiance) = scene
+            .directional_light()
+            .ok_or(ForwardError::UnsupportedLight("constant"))?;
+        let map = RadialMap::for_profile(&reference.coefficients(), scene.sphere.radius);
+        let mut context = SamplingContext::new(scene, w_l, irradiance, map);
+        context.lit_cap_only = config.lit_cap_only;
+        let (width, height) = (scene.camera.width, scene.camera.height);
+        let mirror = scene.mirror().filter(|_| config.use_mirror);
+        let mask = scene.sphere_mask();
+        let mut pixels = Vec::new();
+        let mut primary_slot = vec![None; width * height];
+        for row in 0..height {
+            for column in 0..width {
+                let index = row * width + column;
+                let primary =
+                    mirror.is_none_or(|m: Mirror| m.is_primary(row, column, width, height));
+                if primary && let Some(view) = scene.pixel_view(row, column) {
+                    primary_slot[index] = Some(pixels.len());
+                    pixels.push(PixelGeometry::new(index, view, scene.eta));
+                }
+            }
+        }
+        let source = (0..width * height)
+            .map(|index| {
+                let (row, column) = (index / width, index % width);
+                match mirror {
+                    _ if !mask[index] => None,
+                    Some(m) if !m.is_primary(row, column, width, height) => {
+                        let (r, c) = m.partner(row, column, width, height);
+                        primary_slot[r * width + c]
+                    }
+                    _ => primary_slot[index],
+                }
+            })
+            .collect();
+        let (_, n_theta) = config.quadrature_split();
+        let mut model = Self {
+            scene: *scene,
+            config,
+            context,
+            mask,
+            pixels,
+            source,
+            rules: GaussRules::new(n_theta.max(2) * 2),
+            cache: None,
+            progress,
+        };
+        let bytes = model.pixels.len() * config.samples * std::mem::size_of::<Sample>();
+        if bytes <= config.cache_bytes {
+            model.progress.restart(model.pixels.len() as u64, "samples");
+            let sets: Vec<Vec<Sample>> = model
+                .pixels
+                .par_iter()
+                .map(|px| {
+                    model.progress.inc(1);
+                    model.samples_of(px)
+                })
+                .collect();
+            model.progress.finish();
+            let mut offsets = Vec::with_capacity(sets.len() + 1);
+            offsets.push(0);
+            let mut flat = Vec::with_capacity(sets.iter().map(Vec::len).sum());
+            for set in sets {
+                flat.extend_from_slice(&set);
+                offsets.push(flat.len());
+            }
+            model.cache = Some((flat, offsets));
+        }
+        Ok(model)
+    }
+
+    /// The scene.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// The integrator settings.
+    pub fn config(&self) -> &IntegratorConfig {
+        &self.config
+    }
+
+    /// The mask of sphere pixels.
+    pub fn mask(&self) -> &[bool] {
+        &self.mask
+    }
+
+    /// The number of computed pixels (about half the sphere pixels when the mirror is used).
+    pub fn computed_pixels(&self) -> usize {
+        self.pixels.len()
+    }
+
+    /// The total number of points of incidence over the computed pixels.
+    pub fn sample_count(&self) -> usize {
+        match &self.cache {
+            Some((flat, _)) => flat.len(),
+            None => self.pixels.iter().map(|px| self.samples_of(px).len()).sum(),
+        }
+    }
+
+    /// The sampling context (light, sphere, radial map).
+    pub fn context(&self) -> &SamplingContext {
+        &self.context
+    }
+
+    /// The computed pixels' geometry and their sample sets, in order (for export and cross-checks).
+    pub fn pixel_samples(&self) -> Vec<(PixelGeometry, Vec<Sample>)> {
+        self.pixels
+            .iter()
+            .enumerate()
+            .map(|(k, px)| {
+                (
+                    *px,
+                    self.cached(k)
+                        .map_or_else(|| self.samples_of(px), <[Sample]>::to_vec),
+                )
+            })
+            .collect()
+    }
+
+    fn cached(&self, k: usize) -> Option<&[Sample]> {
+        self.cache
+            .as_ref()
+            .map(|(flat, offsets)| &flat[offsets[k]..offsets[k + 1]])
+    }
+
+    /// Generate the sample set of one pixel (deterministic: the same every time).
+    fn samples_of(&self, px: &PixelGeometry) -> Vec<Sample> {
+        let mut out = Vec::with_capacity(self.config.samples + 16);
+        match self.config.kind {
+            IntegratorKind::Quadrature => {
+                let (n_phi, n_theta) = self.config.quadrature_split();
+                self.context
+                    .quadrature(px, n_phi, n_theta, &self.rules, &mut out);
+            }
+            IntegratorKind::Mc => {
+                self.context
+                    .monte_carlo(px, self.config.samples, self.config.seed, &mut out)
+            }
+            IntegratorKind::Qmc => self.context.quasi_monte_carlo(
+                px,
+                self.config.samples,
+                self.config.qmc_batches,
+                self.config.seed,
+                &mut out,
+            ),
+        }
+        out
+    }
+
+    /// The radiance leaving an arbitrary surface point toward `view.wo`, with this model's integrator
+    /// and sample settings (the pixel index only seeds the random streams).
+    pub fn radiance_at<T: Scalar, M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<T>,
+        view: crate::scene::SurfaceView,
+        index: usize,
+    ) -> T {
+        let px = PixelGeometry::new(index, view, self.scene.eta);
+        self.pixel_sum(model, c, &px, &self.samples_of(&px))
+    }
+
+    /// The number of batches the samples of a pixel are split into for the standard error.
+    fn batches(&self, len: usize) -> usize {
+        match self.config.kind {
+            IntegratorKind::Mc => len,
+            IntegratorKind::Qmc => self.config.qmc_batches,
+            IntegratorKind::Quadrature => 1,
+        }
+    }
+
+    /// `T21 sum_k weight_k S_d(x_i,k; x_o)` over a sample set, summed in order.
+    #[inline]
+    fn pixel_sum<T: Scalar, M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<T>,
+        px: &PixelGeometry,
+        samples: &[Sample],
+    ) -> T {
+        let (center, radius, w_l) = (self.context.center, self.context.radius, self.context.w_l);
+        let mut sum = T::from(0.0);
+        for s in samples {
+            let q = Query {
+                xi: center + radius * s.ni,
+                ni: s.ni,
+                wi: w_l,
+                xo: px.view.xo,
+                no: px.view.no,
+                wo: px.view.wo,
+            };
+            sum += model.sd(c, &q) * s.weight;
+        }
+        sum * px.t21
+    }
+
+    /// The value of every computed pixel, over any scalar type: the generic core of the forward model.
+    /// Returns one value per image pixel (background pixels 0), computed in parallel over pixels and
+    /// identical whatever the thread count.
+    pub fn evaluate<T: Scalar, M: BssrdfModel>(&self, model: &M, c: &Coefficients<T>) -> Vec<T> {
+        self.progress.restart(self.pixels.len() as u64, "pixels");
+        let computed: Vec<T> = self
+            .pixels
+            .par_iter()
+            .enumerate()
+            .map(|(k, px)| {
+                self.progress.inc(1);
+                match self.cached(k) {
+                    Some(samples) => self.pixel_sum(model, c, px, samples),
+                    None => self.pixel_sum(model, c, px, &self.samples_of(px)),
+                }
+            })
+            .collect();
+        self.progress.finish();
+        self.expand(computed)
+    }
+
+    fn image_of(&self, values: Vec<f64>) -> Image {
+        Image {
+            width: self.scene.camera.width,
+            height: self.scene.camera.height,
+            values,
+            mask: self.mask.clone(),
+        }
+    }
+
+    /// The predicted image for `material` (f64 only: no derivative arithmetic).
+    pub fn image<M: BssrdfModel>(&self, model: &M, material: &Material) -> Image {
+        self.image_of(self.evaluate(model, &material.coefficients()))
+    }
+
+    /// The predicted image and its derivatives with respect to `sigma_a` and `sigma_s`, in one pass
+    /// over a 2-gradient dual number.
+    pub fn image_and_jacobian<M: BssrdfModel>(
+        &self,
+        model: &M,
+        material: &Material,
+    ) -> (Image, [Image; 2]) {
+        let c = crate::derivatives::seed_sigma(material).coefficients();
+        let values: Vec<Grad2> = self.evaluate(model, &c);
+        let parts: Vec<[f64; 2]> = values.iter().map(grad2_parts).collect();
+        (
+            self.image_of(values.iter().map(|v| v.re).collect()),
+            [
+                self.image_of(parts.iter().map(|p| p[0]).collect()),
+                self.image_of(parts.iter().map(|p| p[1]).collect()),
+            ],
+        )
+    }
+
+    /// The estimate and its standard error for one pixel's sample set, from the spread of its batches
+    /// (every sample for mc, the shifted sequences for qmc; `None` for the quadrature).
+    fn pixel_statistics<M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients,
+        px: &PixelGeometry,
+        samples: &[Sample],
+    ) -> (f64, Option<f64>) {
+        let batches = self.batches(samples.len());
+        if batches < 2 {
+            return (self.pixel_sum(model, c, px, samples), None);
+        }
+        let per = samples.len() / batches;
+        let means: Vec<f64> = samples
+            .chunks(per)
+            .map(|chunk| self.pixel_sum(model, c, px, chunk) * batches as f64)
+            .collect();
+        let b = means.len() as f64;
+        let mean = means.iter().sum::<f64>() / b;
+        let var = means.iter().map(|m| (m - mean) * (m - mean)).sum::<f64>() / (b - 1.0);
+        (mean, Some((var / b).sqrt()))
+    }
+
+    /// The radiance leaving an arbitrary surface point toward `view.wo` and its standard error (`None`
+    /// for the quadrature), with this model's integrator; `index` seeds the random streams.
+    pub fn radiance_and_stderr_at<M: BssrdfModel>(
+        &self,
+        model: &M,
+        material: &Material,
+        view: crate::scene::SurfaceView,
+        index: usize,
+    ) -> (f64, Option<f64>) {
+        let px = PixelGeometry::new(index, view, self.scene.eta);
+        self.pixel_statistics(model, &material.coefficients(), &px, &self.samples_of(&px))
+    }
+
+    /// The predicted image and the standard error of every pixel, from the spread of the batches of a
+    /// Monte Carlo integrator (`None` for the deterministic quadrature).
+    pub fn image_and_stderr<M: BssrdfModel>(
+        &self,
+        model: &M,
+        material: &Material,
+    ) -> (Image, Option<Image>) {
+        let c = material.coefficients();
+        if self.config.kind == IntegratorKind::Quadrature {
+            return (self.image_of(self.evaluate(model, &c)), None);
+        }
+        let computed: Vec<(f64, Option<f64>)> = self
+            .pixels
+            .par_iter()
+            .enumerate()
+            .map(|(k, px)| match self.cached(k) {
+                Some(samples) => self.pixel_statistics(model, &c, px, samples),
+                None => self.pixel_statistics(model, &c, px, &self.samples_of(px)),
+            })
+            .collect();
+        let values = self.expand(computed.iter().map(|p| p.0).collect());
+        let stderr = self.expand(computed.iter().map(|p| p.1.unwrap_or(0.0)).collect());
+        (self.image_of(values), Some(self.image_of(stderr)))
+    }
+
+    /// The full image from the values of the computed pixels (mirror copies filled, background 0).
+    fn expand<T: Scalar>(&self, computed: Vec<T>) -> Vec<T> {
+        self.source
+            .iter()
+            .map(|s| s.map_or(T::from(0.0), |k| computed[k]))
+            .collect()
+    }
+
+    /// A full prediction: the image, with derivatives if `gradients`, and standard errors for the Monte
+    /// Carlo integrators.
+    pub fn predict<M: BssrdfModel>(
+        &self,
+        model: &M,
+        material: &Material,
+        gradients: bool,
+    ) -> Prediction {
+        let (value, stderr) = self.image_and_stderr(model, material);
+        if gradients {
+            let (value, jacobian) = self.image_and_jacobian(model, material);
+            Prediction {
+                value,
+                jacobian: Some(jacobian),
+                stderr,
+            }
+        } else {
+            Prediction {
+                value,
+                jacobian: None,
+                stderr,
+            }
+        }
+    }
+}
