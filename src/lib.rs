@@ -34,6 +34,7 @@
 
 pub mod cli;
 pub mod derivatives;
+pub mod fit;
 pub mod forward;
 pub mod fresnel;
 pub mod image;
@@ -41,6 +42,7 @@ pub mod io;
 pub mod material;
 pub mod models;
 pub mod numerics;
+pub mod plot;
 pub mod progress;
 pub mod rng;
 pub mod scalar;

@@ -298,10 +298,12 @@ impl SamplingContext {
     ) {
         // The azimuth of the light's projection on the tangent plane (0 when the light is along n_o).
         let phi0 = self.w_l.dot(px.t2).atan2(self.w_l.dot(px.t1));
-        let half_rule = rules.rule((n_phi / 2).clamp(1, rules.max()));
-        for side in [-1.0, 1.0] {
-            let center = phi0 + if side > 0.0 { 0.0 } else { PI };
-            for &(x, wx) in half_rule {
+        // The azimuths split evenly between the half toward the light and the half away from it (an
+        // uneven split by the distance to the terminator was measured to be worse).
+        let n_near = n_phi.div_ceil(2);
+        let n_far = (n_phi - n_near).max(1);
+        for (center, n) in [(phi0, n_near), (phi0 + PI, n_far)] {
+            for &(x, wx) in rules.rule(n.clamp(1, rules.max())) {
                 let phi = center + 0.5 * PI * x;
                 let t = px.tangent(phi);
                 let d_phi = 0.5 * PI * wx;

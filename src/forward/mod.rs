@@ -111,10 +111,18 @@ impl IntegratorConfig {
         Ok(())
     }
 
-    /// The split of the quadrature's samples into azimuths and radial nodes: `n_phi * n_theta` about
-    /// `samples`, with twice as many radial nodes as azimuths.
-    fn quadrature_split(&self) -> (usize, usize) {
-        let n_phi = ((self.samples as f64 / 2.0).sqrt().round() as usize).max(2);
+    /// The split of the quadrature's samples into azimuths and radial nodes, `n_phi * n_theta` about
+    /// `samples`, for a sphere of optical radius `sigma_t' R` (of the reference material).
+    ///
+    /// Optically small spheres need more azimuths: the front-lit/back-lit switch of the directional
+    /// dipole, a jump of `d_r^2` by `(1/(3 sigma_t))^2`, crosses the cap near the point of emergence and
+    /// makes the azimuthal integrand rough, while the radial integrals converge fast. Optically large
+    /// ones need more radial nodes for the profile's long tail. Measured (docs/benchmarks.md): the ratio
+    /// `n_theta / n_phi = clamp(sigma_t' R, 1, 2)` halves to quarters the worst error of either fixed
+    /// ratio over radii 1 to 100 mm.
+    fn quadrature_split(&self, optical_radius: f64) -> (usize, usize) {
+        let ratio = optical_radius.clamp(1.0, 2.0);
+        let n_phi = ((self.samples as f64 / ratio).sqrt().round() as usize).max(2);
         (n_phi, (self.samples / n_phi).max(4))
     }
 }
@@ -131,7 +139,7 @@ pub struct Prediction {
 }
 
 /// The forward model of one scene with one integrator and its fixed sample set.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct ForwardModel {
     scene: Scene,
     config: IntegratorConfig,
@@ -146,6 +154,24 @@ pub struct ForwardModel {
     cache: Option<(Vec<Sample>, Vec<usize>)>,
     /// Where the evaluations report their progress (hidden by default).
     progress: Progress,
+    /// `sigma_t' R` of the reference material.
+    optical_radius: f64,
+}
+
+impl std::fmt::Debug for ForwardModel {
+    /// A summary: the scene, the settings and the size of the sample set (not the samples).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ForwardModel")
+            .field("scene", &self.scene)
+            .field("config", &self.config)
+            .field("map", &self.context.map)
+            .field("computed_pixels", &self.pixels.len())
+            .field(
+                "cached_samples",
+                &self.cache.as_ref().map(|(flat, _)| flat.len()),
+            )
+            .finish_non_exhaustive()
+    }
 }
 
 impl ForwardModel {
@@ -204,7 +230,8 @@ impl ForwardModel {
                 }
             })
             .collect();
-        let (_, n_theta) = config.quadrature_split();
+        let optical_radius = reference.coefficients().sigma_t_p * scene.sphere.radius;
+        let (_, n_theta) = config.quadrature_split(optical_radius);
         let mut model = Self {
             scene: *scene,
             config,
@@ -215,6 +242,7 @@ impl ForwardModel {
             rules: GaussRules::new(n_theta.max(2) * 2),
             cache: None,
             progress,
+            optical_radius,
         };
         let bytes = model.pixels.len() * config.samples * std::mem::size_of::<Sample>();
         if bytes <= config.cache_bytes {
@@ -299,7 +327,7 @@ impl ForwardModel {
         let mut out = Vec::with_capacity(self.config.samples + 16);
         match self.config.kind {
             IntegratorKind::Quadrature => {
-                let (n_phi, n_theta) = self.config.quadrature_split();
+                let (n_phi, n_theta) = self.config.quadrature_split(self.optical_radius);
                 self.context
                     .quadrature(px, n_phi, n_theta, &self.rules, &mut out);
             }

@@ -1,0 +1,300 @@
+//! Levenberg-Marquardt for a small number of parameters, over nalgebra.
+//!
+//! The damped Gauss-Newton step `(J^T J + lambda diag(J^T J)) delta = -J^T r` (Marquardt's scaling, so
+//! that the step is invariant under rescaling of the parameters), with Nielsen's (1999) update of the
+//! damping from the gain ratio `rho` of the actual to the predicted decrease of the cost. Every trial
+//! point is evaluated with its Jacobian (the dual-number forward model gives both in one pass, and near
+//! the optimum nearly every trial is accepted).
+
+use nalgebra::{DMatrix, DVector};
+
+/// Why the iteration stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LmTermination {
+    /// The relative step fell below `x_tol`.
+    SmallStep,
+    /// The relative decrease of the cost fell below `f_tol`.
+    SmallCostDecrease,
+    /// The gradient `J^T r` fell below `g_tol` (relative to the cost).
+    SmallGradient,
+    /// The residuals are (numerically) zero.
+    ZeroResidual,
+    /// The iteration limit.
+    MaxIterations,
+    /// No step decreased the cost, even with the largest damping.
+    NoProgress,
+}
+
+impl LmTermination {
+    /// Whether the stop means convergence.
+    pub fn converged(self) -> bool {
+        !matches!(
+            self,
+            LmTermination::MaxIterations | LmTermination::NoProgress
+        )
+    }
+}
+
+/// The tolerances and limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LmSettings {
+    /// Stop when `|delta| <= x_tol (|p| + x_tol)`.
+    pub x_tol: f64,
+    /// Stop when an accepted step decreases the cost by less than `f_tol` relative.
+    pub f_tol: f64,
+    /// Stop when `|J^T r|_inf <= g_tol * cost`.
+    pub g_tol: f64,
+    /// Iteration limit (accepted or rejected trials).
+    pub max_iterations: usize,
+}
+
+impl Default for LmSettings {
+    fn default() -> Self {
+        Self {
+            x_tol: 1e-10,
+            f_tol: 1e-15,
+            g_tol: 1e-14,
+            max_iterations: 200,
+        }
+    }
+}
+
+/// The outcome of a Levenberg-Marquardt minimisation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LmOutcome {
+    /// The parameters at the end.
+    pub params: Vec<f64>,
+    /// `sum r^2` at the end.
+    pub cost: f64,
+    /// Iterations (trial steps, accepted or not).
+    pub iterations: usize,
+    /// Evaluations of the residuals (each with its Jacobian).
+    pub evaluations: usize,
+    /// Why it stopped.
+    pub termination: LmTermination,
+}
+
+/// Minimise `sum r(p)^2` from `p0` within the box `[lower, upper]` (trial points are projected onto
+/// it). `evaluate(p)` returns the residuals and their Jacobian (rows: residuals, columns: parameters),
+/// or `None` where the model cannot be evaluated (the step is then rejected and the damping increased).
+pub fn levenberg_marquardt(
+    p0: &[f64],
+    lower: &[f64],
+    upper: &[f64],
+    settings: &LmSettings,
+    mut evaluate: impl FnMut(&[f64]) -> Option<(DVector<f64>, DMatrix<f64>)>,
+) -> Option<LmOutcome> {
+    let n = p0.len();
+    let project =
+        |v: DVector<f64>| DVector::from_iterator(n, (0..n).map(|i| v[i].clamp(lower[i], upper[i])));
+    let mut p = project(DVector::from_column_slice(p0));
+    let (mut r, mut j) = evaluate(p.as_slice())?;
+    let mut evaluations = 1;
+    let mut cost = r.norm_squared();
+    // Initial damping relative to the curvature (Nielsen's tau = 1e-3).
+    let mut a = j.transpose() * &j;
+    let mut g = j.transpose() * &r;
+    let mut lambda = 1e-3 * (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
+    let mut nu = 2.0;
+    let mut iterations = 0;
+    let done = |termination, p: &DVector<f64>, cost, iterations, evaluations| {
+        Some(LmOutcome {
+            params: p.as_slice().to_vec(),
+            cost,
+            iterations,
+            evaluations,
+            termination,
+        })
+    };
+    loop {
+        if cost == 0.0 {
+            return done(
+                LmTermination::ZeroResidual,
+                &p,
+                cost,
+                iterations,
+                evaluations,
+            );
+        }
+        // Parameters on a face of the box whose gradient pushes outward are held (the active set); the
+        // step is taken in the others.
+        let active: Vec<bool> = (0..n)
+            .map(|i| (p[i] <= lower[i] && g[i] > 0.0) || (p[i] >= upper[i] && g[i] < 0.0))
+            .collect();
+        let free_gradient =
+            DVector::from_iterator(n, (0..n).map(|i| if active[i] { 0.0 } else { g[i] }));
+        if free_gradient.amax() <= settings.g_tol * cost {
+            return done(
+                LmTermination::SmallGradient,
+                &p,
+                cost,
+                iterations,
+                evaluations,
+            );
+        }
+        if iterations >= settings.max_iterations {
+            return done(
+                LmTermination::MaxIterations,
+                &p,
+                cost,
+                iterations,
+                evaluations,
+            );
+        }
+        // Damping beyond 1e16 of the curvature: steps below rounding, no decrease possible.
+        let scale = (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
+        if lambda > 1e16 * scale.max(f64::MIN_POSITIVE) {
+            return done(LmTermination::NoProgress, &p, cost, iterations, evaluations);
+        }
+        iterations += 1;
+        // 1. The damped step, with Marquardt's diagonal scaling (a zero diagonal entry is floored so that
+        //    the damped matrix stays positive definite).
+        let mut damped = a.clone();
+        for i in 0..n {
+            damped[(i, i)] += lambda * a[(i, i)].max(1e-30 * scale.max(f64::MIN_POSITIVE));
+        }
+        for i in (0..n).filter(|&i| active[i]) {
+            for k in 0..n {
+                damped[(i, k)] = 0.0;
+                damped[(k, i)] = 0.0;
+            }
+            damped[(i, i)] = 1.0;
+        }
+        let Some(step) = damped.cholesky().map(|c| c.solve(&(-&free_gradient))) else {
+            lambda *= nu;
+            nu *= 2.0;
+            continue;
+        };
+        // The trial point, projected onto the box; the step actually taken.
+        let trial = project(&p + &step);
+        let delta = &trial - &p;
+        if delta.norm() <= settings.x_tol * (p.norm() + settings.x_tol) {
+            return done(LmTermination::SmallStep, &p, cost, iterations, evaluations);
+        }
+        // 2. The gain ratio.
+        let evaluated = evaluate(trial.as_slice());
+        evaluations += 1;
+        let accepted = evaluated.and_then(|(r_new, j_new)| {
+            let cost_new = r_new.norm_squared();
+            // Predicted decrease of sum r^2 by the linear model: -(2 g.delta + delta^T A delta).
+            let predicted = -(2.0 * g.dot(&delta) + delta.dot(&(&a * &delta)));
+            let rho = (cost - cost_new) / predicted;
+            (cost_new.is_finite() && predicted > 0.0 && rho > 0.0)
+                .then_some((r_new, j_new, cost_new, rho))
+        });
+        match accepted {
+            Some((r_new, j_new, cost_new, rho)) => {
+                let decrease = (cost - cost_new) / cost;
+                p = trial;
+                r = r_new;
+                j = j_new;
+                cost = cost_new;
+                a = j.transpose() * &j;
+                g = j.transpose() * &r;
+                lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+                nu = 2.0;
+                if decrease < settings.f_tol {
+                    return done(
+                        LmTermination::SmallCostDecrease,
+                        &p,
+                        cost,
+                        iterations,
+                        evaluations,
+                    );
+                }
+            }
+            None => {
+                lambda *= nu;
+                nu *= 2.0;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rosenbrock as least squares: r = (10 (y - x^2), 1 - x); minimum (1, 1), cost 0.
+    #[test]
+    fn minimises_rosenbrock() {
+        let out = levenberg_marquardt(
+            &[-1.2, 1.0],
+            &[-10.0; 2],
+            &[10.0; 2],
+            &LmSettings::default(),
+            |p| {
+                let (x, y) = (p[0], p[1]);
+                let r = DVector::from_vec(vec![10.0 * (y - x * x), 1.0 - x]);
+                let j = DMatrix::from_row_slice(2, 2, &[-20.0 * x, 10.0, -1.0, 0.0]);
+                Some((r, j))
+            },
+        )
+        .unwrap();
+        assert!(out.termination.converged(), "{out:?}");
+        assert!(
+            (out.params[0] - 1.0).abs() < 1e-8 && (out.params[1] - 1.0).abs() < 1e-8,
+            "{out:?}"
+        );
+        assert!(out.evaluations < 40);
+    }
+
+    /// A non-zero-residual problem: fit y = a exp(b t) to noisy-free data off the model.
+    #[test]
+    fn minimises_an_exponential_fit_with_a_residual() {
+        let t: Vec<f64> = (0..20).map(|k| k as f64 * 0.1).collect();
+        let y: Vec<f64> = t
+            .iter()
+            .map(|t| 2.0 * (-1.5 * t).exp() + 0.01 * (7.0 * t).sin())
+            .collect();
+        let out = levenberg_marquardt(
+            &[1.0, -0.5],
+            &[-10.0; 2],
+            &[10.0; 2],
+            &LmSettings::default(),
+            |p| {
+                let r = DVector::from_iterator(
+                    t.len(),
+                    t.iter().zip(&y).map(|(t, y)| p[0] * (p[1] * t).exp() - y),
+                );
+                let j = DMatrix::from_fn(t.len(), 2, |i, k| {
+                    let e = (p[1] * t[i]).exp();
+                    if k == 0 { e } else { p[0] * t[i] * e }
+                });
+                Some((r, j))
+            },
+        )
+        .unwrap();
+        assert!(out.termination.converged(), "{out:?}");
+        // The normal equations hold at the optimum.
+        let e: Vec<f64> = t.iter().map(|t| (out.params[1] * t).exp()).collect();
+        let g0: f64 = t
+            .iter()
+            .zip(&y)
+            .zip(&e)
+            .map(|((_, y), e)| (out.params[0] * e - y) * e)
+            .sum();
+        assert!(g0.abs() < 1e-10, "{g0}");
+    }
+
+    /// With the minimum outside the box, the fit stops on the box face.
+    #[test]
+    fn stays_in_the_box() {
+        let out = levenberg_marquardt(
+            &[0.0, 0.0],
+            &[-1.0, -1.0],
+            &[0.5, 1.0],
+            &LmSettings::default(),
+            |p| {
+                let r = DVector::from_vec(vec![p[0] - 2.0, p[1] - 0.25]);
+                Some((r, DMatrix::identity(2, 2)))
+            },
+        )
+        .unwrap();
+        assert!(
+            (out.params[0] - 0.5).abs() < 1e-12 && (out.params[1] - 0.25).abs() < 1e-8,
+            "{out:?}"
+        );
+    }
+}

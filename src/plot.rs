@@ -1,0 +1,355 @@
+//! Plots as PNG files: line plots (linear or logarithmic axes) and image panels with a colour bar.
+//!
+//! Drawn with plotters' bitmap backend; text uses the DejaVu Sans font embedded by the `dejavu` crate,
+//! so no system font is needed; the PNG is encoded by [`crate::image`] and written atomically.
+
+use crate::image::{Image, ImageError, write_png_rgb};
+use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
+use std::path::Path;
+use std::sync::Once;
+
+/// The colours of successive series (a colour-blind-safe palette, Okabe and Ito 2008).
+pub const PALETTE: [RGBColor; 8] = [
+    RGBColor(0, 114, 178),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
+    RGBColor(230, 159, 0),
+    RGBColor(86, 180, 233),
+    RGBColor(0, 0, 0),
+    RGBColor(240, 228, 66),
+];
+
+/// One series of a line plot.
+#[derive(Debug, Clone)]
+pub struct Series {
+    /// Legend label.
+    pub label: String,
+    /// The points, in drawing order.
+    pub points: Vec<(f64, f64)>,
+    /// Index into [`PALETTE`].
+    pub color: usize,
+    /// Draw markers at the points.
+    pub markers: bool,
+    /// Draw the line dashed.
+    pub dashed: bool,
+}
+
+impl Series {
+    /// A solid line with markers.
+    pub fn new(label: impl Into<String>, points: Vec<(f64, f64)>, color: usize) -> Self {
+        Self {
+            label: label.into(),
+            points,
+            color,
+            markers: true,
+            dashed: false,
+        }
+    }
+}
+
+/// A line plot.
+#[derive(Debug, Clone)]
+pub struct LinePlot {
+    /// Title above the plot.
+    pub title: String,
+    /// Label of the horizontal axis.
+    pub x_label: String,
+    /// Label of the vertical axis.
+    pub y_label: String,
+    /// Logarithmic horizontal axis.
+    pub log_x: bool,
+    /// Logarithmic vertical axis.
+    pub log_y: bool,
+    /// The series.
+    pub series: Vec<Series>,
+    /// Size in pixels.
+    pub size: (u32, u32),
+}
+
+impl LinePlot {
+    /// An empty plot of 900 x 600 pixels with linear axes.
+    pub fn new(
+        title: impl Into<String>,
+        x_label: impl Into<String>,
+        y_label: impl Into<String>,
+    ) -> Self {
+        Self {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            log_x: false,
+            log_y: false,
+            series: Vec::new(),
+            size: (900, 600),
+        }
+    }
+}
+
+fn register_fonts() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // The embedded font parses; an error here would be a broken build of the `dejavu` crate.
+        let _ = register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+        let _ = register_font("sans-serif", FontStyle::Bold, dejavu::sans::bold());
+    });
+}
+
+fn draw_error(path: &Path, e: impl std::fmt::Display) -> ImageError {
+    ImageError::Encode {
+        path: path.display().to_string(),
+        message: format!("cannot draw the plot: {e}"),
+    }
+}
+
+/// The range of the finite values (positive ones on a log axis), padded.
+fn range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite() && (!log || *v > 0.0)) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return if log { (0.1, 10.0) } else { (0.0, 1.0) };
+    }
+    if log {
+        (lo / 1.5, hi * 1.5)
+    } else {
+        let pad = if hi > lo {
+            0.05 * (hi - lo)
+        } else {
+            0.5 * lo.abs().max(1.0)
+        };
+        (lo - pad, hi + pad)
+    }
+}
+
+/// Draw a line plot into a PNG file.
+pub fn write_line_plot(path: &Path, plot: &LinePlot) -> Result<(), ImageError> {
+    register_fonts();
+    let (w, h) = plot.size;
+    let mut buffer = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_error(path, e))?;
+        let xs = plot
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.0));
+        let ys = plot
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.1));
+        let (x0, x1) = range(xs, plot.log_x);
+        let (y0, y1) = range(ys, plot.log_y);
+        macro_rules! draw {
+            ($x:expr, $y:expr) => {{
+                let mut chart = ChartBuilder::on(&root)
+                    .caption(&plot.title, ("sans-serif", 22))
+                    .margin(12)
+                    .x_label_area_size(48)
+                    .y_label_area_size(80)
+                    .build_cartesian_2d($x, $y)
+                    .map_err(|e| draw_error(path, e))?;
+                chart
+                    .configure_mesh()
+                    .x_desc(&plot.x_label)
+                    .y_desc(&plot.y_label)
+                    .label_style(("sans-serif", 15))
+                    .axis_desc_style(("sans-serif", 17))
+                    .x_label_formatter(&|v| format_tick(*v))
+                    .y_label_formatter(&|v| format_tick(*v))
+                    .draw()
+                    .map_err(|e| draw_error(path, e))?;
+                for s in &plot.series {
+                    let color = PALETTE[s.color % PALETTE.len()];
+                    let points: Vec<(f64, f64)> = s
+                        .points
+                        .iter()
+                        .copied()
+                        .filter(|(x, y)| {
+                            x.is_finite()
+                                && y.is_finite()
+                                && (!plot.log_x || *x > 0.0)
+                                && (!plot.log_y || *y > 0.0)
+                        })
+                        .collect();
+                    let style = color.stroke_width(2);
+                    let anno = if s.dashed {
+                        chart
+                            .draw_series(DashedLineSeries::new(points.clone(), 8, 5, style))
+                            .map_err(|e| draw_error(path, e))?
+                    } else {
+                        chart
+                            .draw_series(LineSeries::new(points.clone(), style))
+                            .map_err(|e| draw_error(path, e))?
+                    };
+                    anno.label(&s.label).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    });
+                    if s.markers {
+                        chart
+                            .draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))
+                            .map_err(|e| draw_error(path, e))?;
+                    }
+                }
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 15))
+                    .position(SeriesLabelPosition::UpperRight)
+                    .draw()
+                    .map_err(|e| draw_error(path, e))?;
+            }};
+        }
+        match (plot.log_x, plot.log_y) {
+            (true, true) => draw!((x0..x1).log_scale(), (y0..y1).log_scale()),
+            (true, false) => draw!((x0..x1).log_scale(), y0..y1),
+            (false, true) => draw!(x0..x1, (y0..y1).log_scale()),
+            (false, false) => draw!(x0..x1, y0..y1),
+        }
+        root.present().map_err(|e| draw_error(path, e))?;
+    }
+    write_png_rgb(path, w as usize, h as usize, &buffer)
+}
+
+/// A compact tick label: plain for moderate magnitudes, scientific otherwise.
+fn format_tick(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 {
+        "0".into()
+    } else if (1e-3..1e4).contains(&a) {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        format!("{v:.0e}")
+    }
+}
+
+/// The colour of `t` in `[0, 1]` on the viridis map.
+pub fn viridis(t: f64) -> RGBColor {
+    let c = ViridisRGB::get_color(t.clamp(0.0, 1.0));
+    RGBColor(c.0, c.1, c.2)
+}
+
+/// A row of image panels with one shared colour scale `[0, max]` and a colour bar: `scale(v)` maps a
+/// value to `[0, 1]` (for example linear or square-root); background pixels are drawn white.
+pub fn write_image_panels(
+    path: &Path,
+    title: &str,
+    panels: &[(String, &Image)],
+    max: f64,
+    bar_label: &str,
+) -> Result<(), ImageError> {
+    register_fonts();
+    let cell = 220u32;
+    let (w, h) = (panels.len() as u32 * (cell + 20) + 120, cell + 110);
+    let mut buffer = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_error(path, e))?;
+        root.draw(&Text::new(
+            title.to_string(),
+            (12, 8),
+            ("sans-serif", 20).into_font(),
+        ))
+        .map_err(|e| draw_error(path, e))?;
+        for (k, (label, image)) in panels.iter().enumerate() {
+            let x0 = 12 + k as i32 * (cell as i32 + 20);
+            let y0 = 64;
+            root.draw(&Text::new(
+                label.clone(),
+                (x0, 40),
+                ("sans-serif", 16).into_font(),
+            ))
+            .map_err(|e| draw_error(path, e))?;
+            for py in 0..cell {
+                for px in 0..cell {
+                    let column = (px as usize * image.width) / cell as usize;
+                    let row = (py as usize * image.height) / cell as usize;
+                    let index = row * image.width + column;
+                    let color = if image.mask[index] {
+                        viridis(image.values[index] / max)
+                    } else {
+                        WHITE
+                    };
+                    root.draw_pixel((x0 + px as i32, y0 + py as i32), &color)
+                        .map_err(|e| draw_error(path, e))?;
+                }
+            }
+        }
+        // The colour bar.
+        let bx = w as i32 - 96;
+        for py in 0..cell as i32 {
+            let t = 1.0 - py as f64 / (cell as f64 - 1.0);
+            for px in 0..18 {
+                root.draw_pixel((bx + px, 64 + py), &viridis(t))
+                    .map_err(|e| draw_error(path, e))?;
+            }
+        }
+        for (t, y) in [
+            (1.0, 64),
+            (0.5, 64 + cell as i32 / 2),
+            (0.0, 64 + cell as i32 - 14),
+        ] {
+            root.draw(&Text::new(
+                format_tick(t * max),
+                (bx + 22, y),
+                ("sans-serif", 13).into_font(),
+            ))
+            .map_err(|e| draw_error(path, e))?;
+        }
+        root.draw(&Text::new(
+            bar_label.to_string(),
+            (bx - 30, 64 + cell as i32 + 12),
+            ("sans-serif", 13).into_font(),
+        ))
+        .map_err(|e| draw_error(path, e))?;
+        root.present().map_err(|e| draw_error(path, e))?;
+    }
+    write_png_rgb(path, w as usize, h as usize, &buffer)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plots_are_written_as_png() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut plot = LinePlot::new("test", "x", "y");
+        plot.log_x = true;
+        plot.log_y = true;
+        plot.series.push(Series::new(
+            "a",
+            vec![(1.0, 1.0), (10.0, 0.1), (100.0, 0.01)],
+            0,
+        ));
+        plot.series.push(Series {
+            dashed: true,
+            ..Series::new("b", vec![(1.0, 2.0), (100.0, 0.5)], 1)
+        });
+        let path = dir.path().join("p.png");
+        write_line_plot(&path, &plot).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        let image = Image {
+            width: 4,
+            height: 4,
+            values: (0..16).map(f64::from).collect(),
+            mask: vec![true; 16],
+        };
+        let path = dir.path().join("i.png");
+        write_image_panels(
+            &path,
+            "panels",
+            &[("one".into(), &image), ("two".into(), &image)],
+            15.0,
+            "value",
+        )
+        .unwrap();
+        assert!(std::fs::metadata(&path).unwrap().len() > 100);
+    }
+}

@@ -1,0 +1,309 @@
+//! Fits: self-consistency from far starts, coverage of the reported standard errors under noise, and
+//! the error cases.
+
+use sssfit::fit::{FitError, FitOptions, Method, Observation, fit};
+use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::image::{ExrImage, channel};
+use sssfit::material::Material;
+use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::scene::Scene;
+
+fn small_scene(radius: f64, size: usize) -> Scene {
+    let mut scene = Scene::paper_default(radius).unwrap();
+    scene.camera.width = size;
+    scene.camera.height = size;
+    scene
+}
+
+fn integrator() -> IntegratorConfig {
+    IntegratorConfig::of(IntegratorKind::Quadrature, 128)
+}
+
+/// The image predicted by the forward model, as an observation (R = G = B, optional stderr).
+fn predicted(scene: &Scene, model: ModelKind, sigma: [f64; 2], stderr: Option<f64>) -> ExrImage {
+    let m = Material::new(sigma[0], sigma[1], scene.g, scene.eta).unwrap();
+    let fm = ForwardModel::new(scene, integrator(), &m).unwrap();
+    let image = match model {
+        ModelKind::Directional => fm.image(&DirectionalDipole, &m),
+        ModelKind::Dipole => fm.image(&ClassicDipole, &m),
+    };
+    let v: Vec<f32> = image.values.iter().map(|&x| x as f32).collect();
+    let mut channels = vec![
+        (channel::B.to_string(), v.clone()),
+        (channel::G.to_string(), v.clone()),
+        (channel::R.to_string(), v),
+    ];
+    if let Some(s) = stderr {
+        channels.push((
+            channel::STDERR.to_string(),
+            vec![s as f32; image.values.len()],
+        ));
+    }
+    ExrImage {
+        width: scene.camera.width,
+        height: scene.camera.height,
+        channels,
+    }
+}
+
+#[test]
+fn self_consistent_fits_recover_the_parameters_from_far_starts() {
+    // Starts one to two decades away; the gradient methods from all of them, Nelder-Mead from one
+    // (it is the slow baseline). The observation is stored in f32 (as in an EXR), which limits the
+    // recovery to about 1e-7.
+    let truth = [0.01, 0.3];
+    for radius in [1.0, 10.0, 100.0] {
+        let scene = small_scene(radius, 24);
+        for model in ModelKind::ALL {
+            let exr = predicted(&scene, model, truth, None);
+            let obs = Observation::from_exr(&exr, "prediction", &scene, false).unwrap();
+            for (k, init) in [[0.1, 3.0], [0.001, 0.03], [0.5, 0.05]]
+                .into_iter()
+                .enumerate()
+            {
+                for (method, tolerance) in [
+                    (Method::Lm, 1e-6),
+                    (Method::Lbfgs, 1e-6),
+                    (Method::NelderMead, 1e-4),
+                ] {
+                    if method == Method::NelderMead && k != 1 {
+                        continue;
+                    }
+                    let options = FitOptions {
+                        method,
+                        init,
+                        integrator: integrator(),
+                        ..FitOptions::default()
+                    };
+                    let (report, _) = fit(&scene, model, &obs, &options).unwrap();
+                    let c = &report.channels[0];
+                    let err = ((c.sigma_a - truth[0]) / truth[0])
+                        .abs()
+                        .max(((c.sigma_s - truth[1]) / truth[1]).abs());
+                    println!(
+                        "R {radius} {model} {method} from {init:?}: ({:.8}, {:.8}) err {err:.1e}, {} it, {} res, {} jac, {} phases, {}",
+                        c.sigma_a,
+                        c.sigma_s,
+                        c.iterations,
+                        c.residual_evaluations,
+                        c.jacobian_evaluations,
+                        c.phases,
+                        c.termination
+                    );
+                    assert!(
+                        err < tolerance,
+                        "R {radius} {model} {method} from {init:?}: relative error {err:.2e} ({c:?})"
+                    );
+                    assert!(c.converged);
+                }
+            }
+        }
+    }
+}
+
+/// Seeded Gaussian noise of standard deviation `sigma` on every sphere pixel, with the stderr channel.
+fn noisy(exr: &ExrImage, scene: &Scene, sigma: f64, seed: u64) -> ExrImage {
+    use rand::RngExt;
+    let mut rng = sssfit::rng::stream(seed, 0);
+    let mask = scene.sphere_mask();
+    let clean = exr.channel(channel::R).unwrap();
+    let values: Vec<f32> = clean
+        .iter()
+        .zip(&mask)
+        .map(|(&v, &m)| {
+            if !m {
+                return v;
+            }
+            // Box-Muller.
+            let (u1, u2): (f64, f64) = (rng.random(), rng.random());
+            let z = (-2.0 * (1.0 - u1).ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+            (v as f64 + sigma * z) as f32
+        })
+        .collect();
+    ExrImage {
+        width: exr.width,
+        height: exr.height,
+        channels: vec![
+            (channel::B.into(), values.clone()),
+            (channel::G.into(), values.clone()),
+            (channel::R.into(), values),
+            (channel::STDERR.into(), vec![sigma as f32; clean.len()]),
+        ],
+    }
+}
+
+#[test]
+fn reported_standard_errors_cover_the_truth_under_noise() {
+    let truth = [0.02, 0.5];
+    let scene = small_scene(5.0, 24);
+    let clean = predicted(&scene, ModelKind::Directional, truth, None);
+    let max = clean
+        .channel(channel::R)
+        .unwrap()
+        .iter()
+        .fold(0.0f32, |a, &b| a.max(b)) as f64;
+    let sigma = 0.02 * max;
+    let (mut inside, mut total, mut z2) = ([0; 2], 0, [0.0; 2]);
+    for seed in 0..60 {
+        let obs =
+            Observation::from_exr(&noisy(&clean, &scene, sigma, seed), "noisy", &scene, false)
+                .unwrap();
+        let options = FitOptions {
+            integrator: integrator(),
+            ..FitOptions::default()
+        };
+        let (report, _) = fit(&scene, ModelKind::Directional, &obs, &options).unwrap();
+        let c = &report.channels[0];
+        assert!(c.converged, "seed {seed}: {c:?}");
+        // Weighted by 1/stderr^2 with the true noise: the residual variance is about 1.
+        assert!(
+            (c.residual_variance - 1.0).abs() < 0.25,
+            "seed {seed}: s^2 = {}",
+            c.residual_variance
+        );
+        for (k, (estimate, se)) in [(c.sigma_a, c.stderr_sigma_a), (c.sigma_s, c.stderr_sigma_s)]
+            .into_iter()
+            .enumerate()
+        {
+            let z = (estimate - truth[k]) / se;
+            z2[k] += z * z;
+            if z.abs() <= 3.0 {
+                inside[k] += 1;
+            }
+        }
+        total += 1;
+    }
+    // At least 90% within 3 reported standard errors (99.7% expected), and calibrated on average.
+    for k in 0..2 {
+        assert!(
+            inside[k] as f64 >= 0.9 * total as f64,
+            "parameter {k}: {} of {total}",
+            inside[k]
+        );
+        let rms = (z2[k] / total as f64).sqrt();
+        assert!((0.6..1.5).contains(&rms), "parameter {k}: rms z {rms}");
+    }
+}
+
+#[test]
+fn bad_observations_are_refused_with_a_clear_message() {
+    let scene = small_scene(5.0, 16);
+    let clean = predicted(&scene, ModelKind::Directional, [0.02, 0.5], None);
+    // The wrong size.
+    let other = small_scene(5.0, 20);
+    let e = Observation::from_exr(&clean, "obs.exr", &other, false).unwrap_err();
+    assert!(
+        e.to_string().contains("16 x 16") && e.to_string().contains("20 x 20"),
+        "{e}"
+    );
+    // Non-finite values in sphere pixels: refused, or left out on request.
+    let mask = scene.sphere_mask();
+    let first = mask.iter().position(|m| *m).unwrap();
+    let mut nan = clean.clone();
+    for (_, v) in nan.channels.iter_mut() {
+        v[first] = f32::NAN;
+    }
+    let e = Observation::from_exr(&nan, "obs.exr", &scene, false).unwrap_err();
+    assert!(
+        e.to_string().contains("non-finite") && e.to_string().contains("--ignore-nonfinite"),
+        "{e}"
+    );
+    let obs = Observation::from_exr(&nan, "obs.exr", &scene, true).unwrap();
+    assert_eq!(obs.skipped, 1);
+    assert_eq!(obs.pixels.len(), mask.iter().filter(|m| **m).count() - 1);
+    // Every sphere pixel non-finite: nothing to fit.
+    let mut all_nan = clean.clone();
+    for (_, v) in all_nan.channels.iter_mut() {
+        v.iter_mut().for_each(|x| *x = f32::INFINITY);
+    }
+    let e = Observation::from_exr(&all_nan, "obs.exr", &scene, true).unwrap_err();
+    assert!(e.to_string().contains("no pixel to fit"), "{e}");
+    // All zero.
+    let mut zero = clean.clone();
+    for (_, v) in zero.channels.iter_mut() {
+        v.iter_mut().for_each(|x| *x = 0.0);
+    }
+    let e = Observation::from_exr(&zero, "obs.exr", &scene, false).unwrap_err();
+    assert!(e.to_string().contains("zero in every sphere pixel"), "{e}");
+    // No radiance channel.
+    let odd = ExrImage {
+        channels: vec![("A".into(), vec![1.0; 256]), ("Z".into(), vec![1.0; 256])],
+        ..clean.clone()
+    };
+    let e = Observation::from_exr(&odd, "obs.exr", &scene, false).unwrap_err();
+    assert!(e.to_string().contains("A, Z"), "{e}");
+    // An invalid initial guess.
+    let obs = Observation::from_exr(&clean, "obs.exr", &scene, false).unwrap();
+    let options = FitOptions {
+        init: [-1.0, 0.5],
+        integrator: integrator(),
+        ..FitOptions::default()
+    };
+    assert!(matches!(
+        fit(&scene, ModelKind::Directional, &obs, &options),
+        Err(FitError::Init(_))
+    ));
+}
+
+#[test]
+fn an_observation_no_model_can_explain_diverges_clearly() {
+    // Fifty times brighter than the brightest image the model can make: sigma_s runs off to infinity.
+    let scene = small_scene(5.0, 16);
+    let mut bright = predicted(&scene, ModelKind::Directional, [0.02, 0.5], None);
+    for (_, v) in bright.channels.iter_mut() {
+        v.iter_mut().for_each(|x| *x *= 50.0);
+    }
+    let obs = Observation::from_exr(&bright, "obs.exr", &scene, false).unwrap();
+    for method in [Method::Lm, Method::Lbfgs] {
+        let options = FitOptions {
+            method,
+            integrator: integrator(),
+            ..FitOptions::default()
+        };
+        match fit(&scene, ModelKind::Directional, &obs, &options) {
+            Err(FitError::Diverged { reason, .. }) => {
+                assert!(
+                    reason.contains("left the range") || reason.contains("still moving"),
+                    "{reason}"
+                )
+            }
+            Err(other) => panic!("{method}: expected a divergence, got {other}"),
+            Ok((report, _)) => panic!("{method}: expected a divergence, got {:?}", report.channels),
+        }
+    }
+}
+
+#[test]
+fn rgb_channels_are_fitted_one_by_one() {
+    let scene = small_scene(5.0, 16);
+    let truths = [[0.01, 0.5], [0.03, 0.4], [0.1, 0.3]];
+    let mut channels = Vec::new();
+    for (name, truth) in ["R", "G", "B"].iter().zip(truths) {
+        let exr = predicted(&scene, ModelKind::Dipole, truth, None);
+        channels.push((name.to_string(), exr.channel(channel::R).unwrap().to_vec()));
+    }
+    let exr = ExrImage {
+        width: 16,
+        height: 16,
+        channels,
+    };
+    let obs = Observation::from_exr(&exr, "rgb", &scene, false).unwrap();
+    assert_eq!(obs.channels.len(), 3);
+    let options = FitOptions {
+        integrator: integrator(),
+        ..FitOptions::default()
+    };
+    let (report, _) = fit(&scene, ModelKind::Dipole, &obs, &options).unwrap();
+    for (c, truth) in report.channels.iter().zip(truths) {
+        assert!(((c.sigma_a - truth[0]) / truth[0]).abs() < 1e-5, "{c:?}");
+        assert!(((c.sigma_s - truth[1]) / truth[1]).abs() < 1e-5, "{c:?}");
+    }
+    assert_eq!(
+        report
+            .channels
+            .iter()
+            .map(|c| c.name.as_str())
+            .collect::<Vec<_>>(),
+        ["R", "G", "B"]
+    );
+}
