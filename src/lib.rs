@@ -34,6 +34,7 @@
 
 pub mod cli;
 pub mod derivatives;
+pub mod export;
 pub mod fit;
 pub mod forward;
 pub mod fresnel;

@@ -5,6 +5,8 @@
 //! malformed or missing input file, an invalid value), 1 on any other failure, 0 on success.
 
 mod bssrdf;
+mod export;
+mod fit;
 mod predict;
 
 use crate::material::Material;
@@ -14,6 +16,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 pub use bssrdf::{BssrdfArgs, QueryError, parse_queries};
+pub use export::ExportArgs;
+pub use fit::{FitArgs, summary};
 pub use predict::{PredictArgs, default_samples};
 
 /// sssfit: measure the scattering coefficients of a translucent sphere by inverse rendering.
@@ -35,6 +39,10 @@ pub enum Command {
     Bssrdf(BssrdfArgs),
     /// Predict the image of a scene with a model (the forward model), optionally with its derivatives.
     Predict(PredictArgs),
+    /// Fit sigma_a and sigma_s to an observed image.
+    Fit(FitArgs),
+    /// Export the forward model's sample set and values (for the cross-checks).
+    ExportSamples(ExportArgs),
 }
 
 /// A failure of a command, with the exit code it maps to.
@@ -97,6 +105,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Bssrdf(args) => bssrdf::run(&args),
         Command::Predict(args) => predict::run(&args, cli.quiet),
+        Command::Fit(args) => fit::run(&args, cli.quiet),
+        Command::ExportSamples(args) => export::run(&args, cli.quiet),
     }
 }
 

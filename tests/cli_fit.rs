@@ -1,0 +1,311 @@
+//! `sssfit predict` and `sssfit fit` end to end: a prediction is fitted back, the report has its
+//! fields, and the error cases exit non-zero without writing a report.
+
+use serde_json::Value;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn sssfit(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sssfit"))
+        .args(args)
+        .output()
+        .expect("the sssfit binary runs")
+}
+
+fn write_scene(dir: &Path, size: usize) -> String {
+    let path = dir.join("scene.toml");
+    std::fs::write(
+        &path,
+        format!("[sphere]\nradius = 5.0\n[camera]\nwidth = {size}\nheight = {size}\n"),
+    )
+    .unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+#[test]
+fn a_prediction_is_fitted_back_and_the_report_is_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write_scene(dir.path(), 20);
+    let obs = dir.path().join("obs.exr");
+    let out = sssfit(&[
+        "-q",
+        "predict",
+        "--scene",
+        &scene,
+        "--model",
+        "dipole",
+        "--sigma-a",
+        "0.02",
+        "--sigma-s",
+        "0.6",
+        "--samples",
+        "128",
+        "--gradients",
+        "--out",
+        obs.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(dir.path().join("obs.png").exists());
+    let report = dir.path().join("fit.json");
+    let pred = dir.path().join("pred.exr");
+    let out = sssfit(&[
+        "-q",
+        "fit",
+        "--scene",
+        &scene,
+        "--observed",
+        obs.to_str().unwrap(),
+        "--model",
+        "dipole",
+        "--samples",
+        "128",
+        "--init",
+        "0.1,2",
+        "--report",
+        report.to_str().unwrap(),
+        "--prediction",
+        pred.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("sigma_a") && stdout.contains("E'"),
+        "{stdout}"
+    );
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["model"], "dipole");
+    assert_eq!(r["method"], "lm");
+    let c = &r["channels"][0];
+    for key in [
+        "sigma_a",
+        "sigma_s",
+        "stderr_sigma_a",
+        "stderr_sigma_s",
+        "correlation",
+        "cost",
+        "e_prime",
+        "iterations",
+        "residual_evaluations",
+        "jacobian_evaluations",
+        "wall_seconds",
+        "termination",
+        "converged",
+    ] {
+        assert!(!c[key].is_null(), "missing {key} in {c}");
+    }
+    assert!(
+        (c["sigma_a"].as_f64().unwrap() / 0.02 - 1.0).abs() < 1e-5,
+        "{c}"
+    );
+    assert!(
+        (c["sigma_s"].as_f64().unwrap() / 0.6 - 1.0).abs() < 1e-5,
+        "{c}"
+    );
+    assert_eq!(c["converged"], true);
+    assert!(pred.exists() && dir.path().join("pred.png").exists());
+}
+
+/// A bad fit: non-zero exit, the message contains `fragment`, no report written.
+#[track_caller]
+fn fails(args: &[&str], code: i32, fragment: &str, report: &Path) {
+    let out = sssfit(args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "{stderr}");
+    assert!(stderr.contains(fragment), "`{fragment}` not in: {stderr}");
+    assert!(!report.exists(), "a report was written");
+}
+
+#[test]
+fn bad_fits_exit_non_zero_without_a_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write_scene(dir.path(), 16);
+    let other = dir.path().join("other.toml");
+    std::fs::write(
+        &other,
+        "[sphere]\nradius = 5.0\n[camera]\nwidth = 12\nheight = 12\n",
+    )
+    .unwrap();
+    let obs = dir.path().join("obs.exr");
+    assert!(
+        sssfit(&[
+            "-q",
+            "predict",
+            "--scene",
+            &scene,
+            "--model",
+            "directional",
+            "--sigma-a",
+            "0.02",
+            "--sigma-s",
+            "0.6",
+            "--samples",
+            "64",
+            "--out",
+            obs.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    let report = dir.path().join("fit.json");
+    let rep = report.to_str().unwrap();
+    let o = obs.to_str().unwrap();
+    fails(
+        &[
+            "fit",
+            "--scene",
+            other.to_str().unwrap(),
+            "--observed",
+            o,
+            "--model",
+            "directional",
+            "--report",
+            rep,
+        ],
+        2,
+        "16 x 16",
+        &report,
+    );
+    fails(
+        &[
+            "fit",
+            "--scene",
+            &scene,
+            "--observed",
+            "/nonexistent.exr",
+            "--model",
+            "directional",
+            "--report",
+            rep,
+        ],
+        2,
+        "/nonexistent.exr",
+        &report,
+    );
+    fails(
+        &[
+            "fit",
+            "--scene",
+            &scene,
+            "--observed",
+            o,
+            "--model",
+            "directional",
+            "--init",
+            "-1,2",
+            "--report",
+            rep,
+        ],
+        2,
+        "sigma_a",
+        &report,
+    );
+    fails(
+        &[
+            "fit",
+            "--scene",
+            &scene,
+            "--observed",
+            o,
+            "--model",
+            "directional",
+            "--init",
+            "nan,2",
+            "--report",
+            rep,
+        ],
+        2,
+        "finite",
+        &report,
+    );
+    fails(
+        &[
+            "fit",
+            "--scene",
+            &scene,
+            "--observed",
+            o,
+            "--model",
+            "better",
+            "--report",
+            rep,
+        ],
+        2,
+        "unknown model",
+        &report,
+    );
+    // Not an EXR at all.
+    let junk = dir.path().join("junk.exr");
+    std::fs::write(&junk, b"junk").unwrap();
+    fails(
+        &[
+            "fit",
+            "--scene",
+            &scene,
+            "--observed",
+            junk.to_str().unwrap(),
+            "--model",
+            "directional",
+            "--report",
+            rep,
+        ],
+        2,
+        "OpenEXR",
+        &report,
+    );
+    // An observation no model explains: fifty times too bright.
+    let exr = sssfit::image::read_exr(&obs).unwrap();
+    let scaled: Vec<(String, Vec<f64>)> = exr
+        .channels
+        .iter()
+        .map(|(n, v)| (n.clone(), v.iter().map(|x| 50.0 * *x as f64).collect()))
+        .collect();
+    let bright = dir.path().join("bright.exr");
+    let channels: Vec<(&str, &[f64])> = scaled
+        .iter()
+        .map(|(n, v)| (n.as_str(), v.as_slice()))
+        .collect();
+    sssfit::image::write_exr(&bright, 16, 16, &channels).unwrap();
+    fails(
+        &[
+            "fit",
+            "--scene",
+            &scene,
+            "--observed",
+            bright.to_str().unwrap(),
+            "--model",
+            "directional",
+            "--samples",
+            "64",
+            "--report",
+            rep,
+        ],
+        1,
+        "diverged",
+        &report,
+    );
+    // The predict command refuses bad coefficients before any work.
+    let out = sssfit(&[
+        "predict",
+        "--scene",
+        &scene,
+        "--model",
+        "directional",
+        "--sigma-a",
+        "nan",
+        "--sigma-s",
+        "1",
+        "--out",
+        dir.path().join("x.exr").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("sigma_a"));
+    assert!(!dir.path().join("x.exr").exists());
+}
