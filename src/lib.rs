@@ -48,6 +48,7 @@ pub mod progress;
 pub mod rng;
 pub mod scalar;
 pub mod scene;
+pub mod sensitivity;
 
 /// The examples of the README, compiled and run as doctests.
 #[cfg(doctest)]

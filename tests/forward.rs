@@ -361,3 +361,39 @@ fn exr_round_trip_of_a_prediction() {
     }
     assert!(DirectionalDipole.name() == "directional");
 }
+
+#[test]
+fn the_default_integrator_reaches_its_stated_accuracy() {
+    // docs/benchmarks.md: the default (quadrature, 256 points per pixel) reaches a relative L2 error of
+    // 1e-3 for the image and both gradient images at radii 1, 10 and 100 mm (paper material), against a
+    // converged quadrature.
+    let m = Material::new(0.01, 0.3, 0.0, 1.33).unwrap();
+    for radius in [1.0, 10.0, 100.0] {
+        let mut scene = Scene::paper_default(radius).unwrap();
+        scene.camera.width = 48;
+        scene.camera.height = 48;
+        let default = ForwardModel::new(&scene, IntegratorConfig::default(), &m).unwrap();
+        let reference = forward(&scene, IntegratorKind::Quadrature, 4096, &m);
+        for model in ModelKind::ALL {
+            let ((i, g), (ri, rg)) = match model {
+                ModelKind::Directional => (
+                    default.image_and_jacobian(&DirectionalDipole, &m),
+                    reference.image_and_jacobian(&DirectionalDipole, &m),
+                ),
+                ModelKind::Dipole => (
+                    default.image_and_jacobian(&ClassicDipole, &m),
+                    reference.image_and_jacobian(&ClassicDipole, &m),
+                ),
+            };
+            let errors = [
+                i.relative_l2(&ri),
+                g[0].relative_l2(&rg[0]),
+                g[1].relative_l2(&rg[1]),
+            ];
+            assert!(
+                errors.iter().all(|e| *e < 1e-3),
+                "R {radius} {model}: {errors:?}"
+            );
+        }
+    }
+}

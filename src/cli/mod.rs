@@ -8,6 +8,7 @@ mod bssrdf;
 mod export;
 mod fit;
 mod predict;
+mod sensitivity;
 
 use crate::material::Material;
 use crate::scene::Scene;
@@ -19,6 +20,7 @@ pub use bssrdf::{BssrdfArgs, QueryError, parse_queries};
 pub use export::ExportArgs;
 pub use fit::{FitArgs, summary};
 pub use predict::{PredictArgs, default_samples};
+pub use sensitivity::SensitivityArgs;
 
 /// sssfit: measure the scattering coefficients of a translucent sphere by inverse rendering.
 #[derive(Debug, Parser)]
@@ -43,6 +45,8 @@ pub enum Command {
     Fit(FitArgs),
     /// Export the forward model's sample set and values (for the cross-checks).
     ExportSamples(ExportArgs),
+    /// Cramer-Rao bounds of sigma_a and sigma_s against the sphere's curvature, for both models.
+    Sensitivity(SensitivityArgs),
 }
 
 /// A failure of a command, with the exit code it maps to.
@@ -107,6 +111,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Predict(args) => predict::run(&args, cli.quiet),
         Command::Fit(args) => fit::run(&args, cli.quiet),
         Command::ExportSamples(args) => export::run(&args, cli.quiet),
+        Command::Sensitivity(args) => sensitivity::run(&args, cli.quiet),
     }
 }
 

@@ -1,6 +1,88 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::image::{ExrImage, channel};
+use sssfit::material::Material;
+use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::scene::Scene;
+
+/// The paper's scene with a smaller image.
+pub fn small_scene(radius: f64, size: usize) -> Scene {
+    let mut scene = Scene::paper_default(radius).unwrap();
+    scene.camera.width = size;
+    scene.camera.height = size;
+    scene
+}
+
+/// The integrator of the fit tests: the quadrature with 128 points per pixel.
+pub fn integrator() -> IntegratorConfig {
+    IntegratorConfig::of(IntegratorKind::Quadrature, 128)
+}
+
+/// The image predicted by the forward model, as an observation (R = G = B, optional stderr).
+pub fn predicted(
+    scene: &Scene,
+    model: ModelKind,
+    sigma: [f64; 2],
+    stderr: Option<f64>,
+) -> ExrImage {
+    let m = Material::new(sigma[0], sigma[1], scene.g, scene.eta).unwrap();
+    let fm = ForwardModel::new(scene, integrator(), &m).unwrap();
+    let image = match model {
+        ModelKind::Directional => fm.image(&DirectionalDipole, &m),
+        ModelKind::Dipole => fm.image(&ClassicDipole, &m),
+    };
+    let v: Vec<f32> = image.values.iter().map(|&x| x as f32).collect();
+    let mut channels = vec![
+        (channel::B.to_string(), v.clone()),
+        (channel::G.to_string(), v.clone()),
+        (channel::R.to_string(), v),
+    ];
+    if let Some(s) = stderr {
+        channels.push((
+            channel::STDERR.to_string(),
+            vec![s as f32; image.values.len()],
+        ));
+    }
+    ExrImage {
+        width: scene.camera.width,
+        height: scene.camera.height,
+        channels,
+    }
+}
+
+/// Seeded Gaussian noise of standard deviation `sigma` on every sphere pixel, with the stderr channel.
+pub fn noisy(exr: &ExrImage, scene: &Scene, sigma: f64, seed: u64) -> ExrImage {
+    use rand::RngExt;
+    let mut rng = sssfit::rng::stream(seed, 0);
+    let mask = scene.sphere_mask();
+    let clean = exr.channel(channel::R).unwrap();
+    let values: Vec<f32> = clean
+        .iter()
+        .zip(&mask)
+        .map(|(&v, &m)| {
+            if !m {
+                return v;
+            }
+            // Box-Muller.
+            let (u1, u2): (f64, f64) = (rng.random(), rng.random());
+            let z = (-2.0 * (1.0 - u1).ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+            (v as f64 + sigma * z) as f32
+        })
+        .collect();
+    ExrImage {
+        width: exr.width,
+        height: exr.height,
+        channels: vec![
+            (channel::B.into(), values.clone()),
+            (channel::G.into(), values.clone()),
+            (channel::R.into(), values),
+            (channel::STDERR.into(), vec![sigma as f32; clean.len()]),
+        ],
+    }
+}
+
 /// Assert that `actual` rounds to the printed reference `printed` (a decimal or scientific literal):
 /// `|actual - printed| <= half a unit in the last printed digit` (with a hair of slack for the
 /// reference's own rounding).

@@ -1,0 +1,232 @@
+//! `sssfit sensitivity`: Cramer-Rao bounds of the coefficients against the sphere's curvature.
+
+use super::CliError;
+use crate::forward::IntegratorConfig;
+use crate::models::ModelKind;
+use crate::plot::{LinePlot, Series, write_line_plot};
+use crate::progress::Progress;
+use crate::sensitivity::{Sensitivity, analyse};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `sssfit sensitivity`.
+#[derive(Debug, clap::Args)]
+pub struct SensitivityArgs {
+    /// The radii (mm), comma-separated, each the paper's default scene.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "1,2,5,10,20,50,100",
+        allow_hyphen_values = true
+    )]
+    pub radii: Vec<f64>,
+    /// `sigma_a` at which the image's Jacobian is taken (mm^-1).
+    #[arg(long, default_value_t = 0.01, allow_negative_numbers = true)]
+    pub sigma_a: f64,
+    /// `sigma_s` at which the image's Jacobian is taken (mm^-1).
+    #[arg(long, default_value_t = 0.3, allow_negative_numbers = true)]
+    pub sigma_s: f64,
+    /// The pixel noise: standard deviation as a fraction of the image's largest pixel value.
+    #[arg(long, default_value_t = 0.01, allow_negative_numbers = true)]
+    pub noise: f64,
+    /// The output folder: sensitivity.md, .csv, .json and the plots.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
+    // 1. Every input before any work.
+    if args.radii.is_empty() {
+        return Err(CliError::Input("--radii: give at least one radius".into()));
+    }
+    if let Some(r) = args.radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
+        return Err(CliError::Input(format!(
+            "--radii: {r} is not a positive radius (mm)"
+        )));
+    }
+    if !(args.noise.is_finite() && args.noise > 0.0) {
+        return Err(CliError::Input(format!(
+            "--noise: {} must be a positive fraction of the image maximum",
+            args.noise
+        )));
+    }
+    let first = crate::scene::Scene::paper_default(args.radii[0])
+        .map_err(|e| CliError::Input(e.to_string()))?;
+    super::scene_material(&first, args.sigma_a, args.sigma_s)?;
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| CliError::Failure(format!("cannot create {}: {e}", args.out.display())))?;
+    // 2. The analyses.
+    let progress = Progress::new((args.radii.len() * 2) as u64, "sensitivity", quiet);
+    let mut rows = Vec::new();
+    for &radius in &args.radii {
+        let scene = crate::scene::Scene::paper_default(radius)
+            .map_err(|e| CliError::Input(e.to_string()))?;
+        let material = super::scene_material(&scene, args.sigma_a, args.sigma_s)?;
+        for model in ModelKind::ALL {
+            rows.push(
+                analyse(
+                    &scene,
+                    model,
+                    &material,
+                    args.noise,
+                    IntegratorConfig::default(),
+                )
+                .map_err(|e| CliError::Input(e.to_string()))?,
+            );
+            progress.inc(1);
+        }
+    }
+    progress.finish();
+    // 3. The outputs.
+    write_outputs(&args.out, &rows, args.noise).map_err(CliError::Failure)?;
+    print!("{}", table(&rows, args.noise));
+    Ok(())
+}
+
+/// The Markdown table of a sweep.
+pub fn table(rows: &[Sensitivity], noise: f64) -> String {
+    let mut s = format!(
+        "Cramer-Rao bounds for pixel noise {noise} x the image maximum, at sigma_a = {}, sigma_s = {} mm^-1\n\n",
+        rows.first().map_or(0.0, |r| r.sigma_a),
+        rows.first().map_or(0.0, |r| r.sigma_s)
+    );
+    s += "| R (mm) | 1/R (mm^-1) | model | pixels | std sigma_a (mm^-1) | relative | std sigma_s (mm^-1) | relative | correlation | condition (log space) |\n";
+    s += "|---|---|---|---|---|---|---|---|---|---|\n";
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {:.4} | {} | {} | {:.3e} | {:.2e} | {:.3e} | {:.2e} | {:+.4} | {:.3e} |",
+            r.radius,
+            r.curvature,
+            r.model,
+            r.pixels,
+            r.crb_sigma_a,
+            r.relative_crb[0],
+            r.crb_sigma_s,
+            r.relative_crb[1],
+            r.correlation,
+            r.condition_number
+        );
+    }
+    s
+}
+
+fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), String> {
+    let write = |name: &str, text: &str| {
+        crate::io::write_bytes_atomic(&dir.join(name), text.as_bytes()).map_err(|e| e.to_string())
+    };
+    write("sensitivity.md", &table(rows, noise))?;
+    let mut csv = String::from(
+        "radius_mm,curvature_per_mm,model,pixels,sigma_a,sigma_s,noise,crb_sigma_a,crb_sigma_s,relative_crb_sigma_a,relative_crb_sigma_s,correlation,condition_number\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            r.radius,
+            r.curvature,
+            r.model,
+            r.pixels,
+            r.sigma_a,
+            r.sigma_s,
+            r.noise,
+            r.crb_sigma_a,
+            r.crb_sigma_s,
+            r.relative_crb[0],
+            r.relative_crb[1],
+            r.correlation,
+            r.condition_number
+        );
+    }
+    write("sensitivity.csv", &csv)?;
+    let mut json = serde_json::to_string_pretty(rows).map_err(|e| e.to_string())?;
+    json.push('\n');
+    write("sensitivity.json", &json)?;
+    // Plots against the curvature.
+    let series = |f: &dyn Fn(&Sensitivity) -> f64, model: ModelKind, label: &str, color: usize| {
+        Series::new(
+            label,
+            rows.iter()
+                .filter(|r| r.model == model)
+                .map(|r| (r.curvature, f(r)))
+                .collect(),
+            color,
+        )
+    };
+    let mut crb = LinePlot::new(
+        "Cramer-Rao bound on the relative error against curvature",
+        "curvature 1/R (mm^-1)",
+        "relative standard deviation",
+    );
+    crb.log_x = true;
+    crb.log_y = true;
+    crb.series.push(series(
+        &|r| r.relative_crb[0],
+        ModelKind::Directional,
+        "sigma_a, directional dipole",
+        0,
+    ));
+    crb.series.push(series(
+        &|r| r.relative_crb[1],
+        ModelKind::Directional,
+        "sigma_s, directional dipole",
+        1,
+    ));
+    let mut dashed = series(
+        &|r| r.relative_crb[0],
+        ModelKind::Dipole,
+        "sigma_a, classic dipole",
+        0,
+    );
+    dashed.dashed = true;
+    crb.series.push(dashed);
+    let mut dashed = series(
+        &|r| r.relative_crb[1],
+        ModelKind::Dipole,
+        "sigma_s, classic dipole",
+        1,
+    );
+    dashed.dashed = true;
+    crb.series.push(dashed);
+    write_line_plot(&dir.join("crb_vs_curvature.png"), &crb).map_err(|e| e.to_string())?;
+    let mut corr = LinePlot::new(
+        "Correlation of the estimates against curvature",
+        "curvature 1/R (mm^-1)",
+        "correlation of sigma_a and sigma_s",
+    );
+    corr.log_x = true;
+    corr.series.push(series(
+        &|r| r.correlation,
+        ModelKind::Directional,
+        "directional dipole",
+        0,
+    ));
+    corr.series.push(series(
+        &|r| r.correlation,
+        ModelKind::Dipole,
+        "classic dipole",
+        1,
+    ));
+    write_line_plot(&dir.join("correlation_vs_curvature.png"), &corr).map_err(|e| e.to_string())?;
+    let mut cond = LinePlot::new(
+        "Condition number of the Fisher information (log space)",
+        "curvature 1/R (mm^-1)",
+        "condition number",
+    );
+    cond.log_x = true;
+    cond.log_y = true;
+    cond.series.push(series(
+        &|r| r.condition_number,
+        ModelKind::Directional,
+        "directional dipole",
+        0,
+    ));
+    cond.series.push(series(
+        &|r| r.condition_number,
+        ModelKind::Dipole,
+        "classic dipole",
+        1,
+    ));
+    write_line_plot(&dir.join("condition_vs_curvature.png"), &cond).map_err(|e| e.to_string())?;
+    Ok(())
+}
