@@ -7,6 +7,10 @@
 //! | `g` | [`Material::g`] | - | mean cosine of the phase function, `|g| < 1` (0: isotropic) |
 //! | `eta` | [`Material::eta`] | - | relative index of refraction `n_inside / n_outside`, `> 0` |
 //!
+//! Beyond these, both coefficients are at most 1e30 mm^-1, and the reduced albedo
+//! `sigma_s (1 - g) / (sigma_a + sigma_s (1 - g))` is at least 1e-12: as it tends to 0 the diffusion
+//! models' extrapolation distance diverges (there is nothing to diffuse).
+//!
 //! `sigma_a` and `sigma_s` are of the generic [`Scalar`] type, so that derivatives can flow through
 //! them; `g` and `eta` are constants of the scene (known and fixed during a fit) and stay f64.
 //! [`Material::coefficients`] computes every derived quantity once per material, not once per
@@ -15,6 +19,12 @@
 use crate::fresnel;
 use crate::scalar::Scalar;
 use std::f64::consts::PI;
+
+/// The largest coefficient accepted (mm^-1).
+pub const MAX_COEFFICIENT: f64 = 1e30;
+
+/// The smallest reduced albedo `alpha' = sigma_s' / sigma_t'` accepted.
+pub const MIN_REDUCED_ALBEDO: f64 = 1e-12;
 
 /// A material coefficient that is out of its domain.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -60,6 +70,29 @@ impl<T: Scalar> Material<T> {
         check("sigma_s", sigma_s.value(), |v| v > 0.0, "> 0")?;
         check("g", g, |v| v.abs() < 1.0, "in (-1, 1)")?;
         check("eta", eta, |v| v > 0.0, "> 0")?;
+        // Beyond 1e30 mm^-1 (a mean free path far below any material's) products such as
+        // 3 sigma_a sigma_t' overflow and the models would give inf * 0 = NaN.
+        check(
+            "sigma_a",
+            sigma_a.value(),
+            |v| v <= MAX_COEFFICIENT,
+            "<= 1e30 mm^-1",
+        )?;
+        check(
+            "sigma_s",
+            sigma_s.value(),
+            |v| v <= MAX_COEFFICIENT,
+            "<= 1e30 mm^-1",
+        )?;
+        // The diffusion models need scattering: the extrapolation distance d_e = 2.131 D / sqrt(alpha')
+        // diverges as the reduced albedo alpha' -> 0.
+        let s_p = sigma_s.value() * (1.0 - g);
+        check(
+            "sigma_s",
+            sigma_s.value(),
+            |_| s_p / (sigma_a.value() + s_p) >= MIN_REDUCED_ALBEDO,
+            "large enough for a reduced albedo sigma_s (1 - g) / (sigma_a + sigma_s (1 - g)) of at least 1e-12 (the diffusion models need scattering)",
+        )?;
         Ok(Self {
             sigma_a,
             sigma_s,
@@ -260,5 +293,11 @@ mod tests {
         assert!(Material::new(0.1, 1.0, 0.0, 0.0).is_err());
         assert!(Material::new(0.1, 1.0, 0.0, f64::INFINITY).is_err());
         assert!(Material::new(0.0, 1.0, 0.9, 1.0).is_ok());
+        // sigma_s -> 0 is refused with a clear error; sigma_a = 0 works.
+        let e = Material::new(1.0, 1e-13, 0.0, 1.33).unwrap_err();
+        assert!(e.to_string().contains("reduced albedo"), "{e}");
+        assert!(Material::new(1.0, 2e-12, 0.0, 1.33).is_ok());
+        assert!(Material::new(1e31, 1.0, 0.0, 1.33).is_err());
+        assert!(Material::new(1.0, 1e31, 0.0, 1.33).is_err());
     }
 }

@@ -1,6 +1,8 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod stress;
+
 use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
 use sssfit::image::{ExrImage, channel};
 use sssfit::material::Material;
