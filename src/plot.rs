@@ -312,6 +312,121 @@ pub fn write_image_panels(
     write_png_rgb(path, w as usize, h as usize, &buffer)
 }
 
+/// How the cells of an image grid are coloured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum GridScale {
+    /// Grey levels, each column scaled to its first row's maximum (images of different brightness side
+    /// by side, as the paper's Fig. 4), with the sRGB curve.
+    GreyPerColumn,
+    /// The viridis map on one shared scale `[0, max]`, with a colour bar.
+    Shared(f64),
+}
+
+/// A grid of images: `rows` of `(label, images)`, one image per column, with column labels on top.
+pub fn write_image_grid(
+    path: &Path,
+    title: &str,
+    columns: &[String],
+    rows: &[(String, Vec<&Image>)],
+    scale: GridScale,
+    bar_label: &str,
+) -> Result<(), ImageError> {
+    register_fonts();
+    let cell = 200u32;
+    let (left, top, gap) = (130u32, 70u32, 12u32);
+    let bar = if matches!(scale, GridScale::Shared(_)) {
+        110
+    } else {
+        10
+    };
+    let w = left + columns.len() as u32 * (cell + gap) + bar;
+    let h = top + rows.len() as u32 * (cell + gap) + 10;
+    let mut buffer = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_error(path, e))?;
+        let text = |s: &str, x: i32, y: i32, size: u32| {
+            Text::new(s.to_string(), (x, y), ("sans-serif", size).into_font())
+        };
+        root.draw(&text(title, 12, 8, 20))
+            .map_err(|e| draw_error(path, e))?;
+        for (c, label) in columns.iter().enumerate() {
+            root.draw(&text(
+                label,
+                (left + c as u32 * (cell + gap)) as i32,
+                42,
+                16,
+            ))
+            .map_err(|e| draw_error(path, e))?;
+        }
+        for (r, (label, images)) in rows.iter().enumerate() {
+            let y0 = (top + r as u32 * (cell + gap)) as i32;
+            root.draw(&text(label, 8, y0 + cell as i32 / 2 - 8, 15))
+                .map_err(|e| draw_error(path, e))?;
+            for (c, image) in images.iter().enumerate() {
+                let x0 = (left + c as u32 * (cell + gap)) as i32;
+                let column_max = rows[0]
+                    .1
+                    .get(c)
+                    .map_or(1.0, |i| i.max())
+                    .max(f64::MIN_POSITIVE);
+                for py in 0..cell {
+                    for px in 0..cell {
+                        let column = (px as usize * image.width) / cell as usize;
+                        let row = (py as usize * image.height) / cell as usize;
+                        let k = row * image.width + column;
+                        let color = if !image.mask[k] {
+                            match scale {
+                                GridScale::GreyPerColumn => BLACK,
+                                GridScale::Shared(_) => WHITE,
+                            }
+                        } else {
+                            match scale {
+                                GridScale::GreyPerColumn => {
+                                    let x = (image.values[k] / column_max).clamp(0.0, 1.0);
+                                    let srgb = if x <= 0.0031308 {
+                                        12.92 * x
+                                    } else {
+                                        1.055 * x.powf(1.0 / 2.4) - 0.055
+                                    };
+                                    let g = (srgb * 255.0).round() as u8;
+                                    RGBColor(g, g, g)
+                                }
+                                GridScale::Shared(max) => viridis(image.values[k] / max),
+                            }
+                        };
+                        root.draw_pixel((x0 + px as i32, y0 + py as i32), &color)
+                            .map_err(|e| draw_error(path, e))?;
+                    }
+                }
+            }
+        }
+        if let GridScale::Shared(max) = scale {
+            let bx = (w - bar + 16) as i32;
+            let span = (rows.len() as u32 * (cell + gap) - gap) as i32;
+            for py in 0..span {
+                let t = 1.0 - py as f64 / (span as f64 - 1.0);
+                for px in 0..18 {
+                    root.draw_pixel((bx + px, top as i32 + py), &viridis(t))
+                        .map_err(|e| draw_error(path, e))?;
+                }
+            }
+            for (t, y) in [
+                (1.0, top as i32),
+                (0.5, top as i32 + span / 2),
+                (0.0, top as i32 + span - 14),
+            ] {
+                root.draw(&text(&format_tick(t * max), bx + 22, y, 13))
+                    .map_err(|e| draw_error(path, e))?;
+            }
+            root.draw(&text(bar_label, bx - 10, 42, 13))
+                .map_err(|e| draw_error(path, e))?;
+        }
+        root.present().map_err(|e| draw_error(path, e))?;
+    }
+    write_png_rgb(path, w as usize, h as usize, &buffer)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -347,6 +462,23 @@ mod tests {
             "panels",
             &[("one".into(), &image), ("two".into(), &image)],
             15.0,
+            "value",
+        )
+        .unwrap();
+        assert!(std::fs::metadata(&path).unwrap().len() > 100);
+        let path = dir.path().join("g.png");
+        let rows = vec![
+            ("a".to_string(), vec![&image, &image]),
+            ("b".to_string(), vec![&image, &image]),
+        ];
+        let columns = vec!["one".to_string(), "two".to_string()];
+        write_image_grid(&path, "grid", &columns, &rows, GridScale::GreyPerColumn, "").unwrap();
+        write_image_grid(
+            &path,
+            "grid",
+            &columns,
+            &rows,
+            GridScale::Shared(15.0),
             "value",
         )
         .unwrap();

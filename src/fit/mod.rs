@@ -113,8 +113,8 @@ impl std::str::FromStr for Method {
 pub const DEFAULT_INIT: [f64; 2] = [0.01, 0.5];
 
 /// The lower and upper limits of both coefficients during a fit (mm^-1). Reaching the lower limit of
-/// `sigma_a` is reported as a boundary solution (the data prefer no absorption); leaving the range
-/// otherwise is a divergence.
+/// either is reported as a boundary solution (the data prefer no absorption, or no scattering: the
+/// paper's own fits report 0.0000 for some radii); reaching the upper limit is a divergence.
 pub const SIGMA_RANGE: (f64, f64) = (1e-9, 1e6);
 
 /// The settings of a fit.
@@ -490,11 +490,20 @@ fn fit_from(
             settled = true;
             break;
         }
-        if p[1] >= hi - 1e-12 || p[0] >= hi - 1e-12 || p[1] <= lo + 1e-12 {
+        if p[1] >= hi - 1e-12 || p[0] >= hi - 1e-12 {
             break;
         }
     }
-    if !settled && still_moving && p[1] < hi - 1e-12 && p[0] < hi - 1e-12 {
+    if p.iter().any(|x| !x.is_finite()) || p[0] >= hi - 1e-12 || p[1] >= hi - 1e-12 {
+        return Err(diverged(format!(
+            "the estimate (sigma_a, sigma_s) = ({:.3e}, {:.3e}) mm^-1 left the range [{:e}, {:e}]",
+            p[0].exp(),
+            p[1].exp(),
+            SIGMA_RANGE.0,
+            SIGMA_RANGE.1
+        )));
+    }
+    if !settled && still_moving {
         return Err(diverged(format!(
             "after {phases} re-centrings the estimate (sigma_a, sigma_s) = ({:.3e}, {:.3e}) mm^-1 was still moving (by {last_move:.1e} in ln sigma in the last one)",
             p[0].exp(),
@@ -515,14 +524,15 @@ fn fit_from(
             }
         }
     }
-    let at_boundary = p[0] <= lo + 1e-12;
+    let at_lower = [p[0] <= lo + 1e-12, p[1] <= lo + 1e-12];
+    let at_boundary = at_lower[0] || at_lower[1];
     let (se_log, correlation) = match jtj.try_inverse() {
         Some(cov) if !at_boundary => {
             let cov = cov * s2;
             let (va, vs) = (cov[(0, 0)].max(0.0), cov[(1, 1)].max(0.0));
             ([va.sqrt(), vs.sqrt()], cov[(0, 1)] / (va * vs).sqrt())
         }
-        // Singular (or at the boundary, where sigma_a has no curvature): no finite standard error.
+        // Singular (or at a boundary, where the cost has no curvature): no finite standard error.
         _ => ([f64::INFINITY, f64::INFINITY], f64::NAN),
     };
     let sigma = [p[0].exp(), p[1].exp()];
@@ -537,7 +547,11 @@ fn fit_from(
         / n as f64
         / obs_max;
     let termination = if at_boundary {
-        "sigma_a at its lower limit".to_string()
+        match at_lower {
+            [true, true] => "sigma_a and sigma_s at their lower limit".to_string(),
+            [true, false] => "sigma_a at its lower limit".to_string(),
+            _ => "sigma_s at its lower limit".to_string(),
+        }
     } else {
         last.termination.clone()
     };
