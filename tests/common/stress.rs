@@ -88,7 +88,8 @@ pub struct Findings {
     pub fd_worst: f64,
     /// Where it happened.
     pub fd_worst_at: String,
-    /// Queries skipped for the comparison: the clamp active or nearly so.
+    /// Queries skipped for the comparison: the clamp active or nearly so (within a relative change of
+    /// 1e-4 of the coefficients), or the sources cancelling to 1e-3.
     pub fd_skipped_clamp: usize,
 }
 
@@ -123,11 +124,44 @@ pub fn queries(grid: &Grid, radius: f64) -> Vec<(String, Query)> {
     out
 }
 
-/// Central difference with one Richardson step, relative step shrinking with the optical distance.
-fn finite_difference(f: impl Fn(f64) -> f64, x: f64, tau: f64) -> f64 {
-    let h = 1e-3 * x / (1.0 + tau);
-    let d = |h: f64| (f(x + h) - f(x - h)) / (2.0 * h);
-    (4.0 * d(h / 2.0) - d(h)) / 3.0
+/// Ridders' extrapolation of central differences (Numerical Recipes' `dfridr`): a tableau of
+/// Richardson extrapolations over steps shrinking by 1.4 from `h0`, returning the entry with the smallest
+/// error estimate. Robust where a single step is not (strong cancellation, steep exponentials).
+fn ridders(f: impl Fn(f64) -> f64, x: f64, h0: f64) -> f64 {
+    const SHRINK: f64 = 1.4;
+    const N: usize = 10;
+    let mut a = [[0.0f64; N]; N];
+    let mut h = h0;
+    a[0][0] = (f(x + h) - f(x - h)) / (2.0 * h);
+    let (mut best, mut err) = (a[0][0], f64::INFINITY);
+    for i in 1..N {
+        h /= SHRINK;
+        a[0][i] = (f(x + h) - f(x - h)) / (2.0 * h);
+        let mut fac = SHRINK * SHRINK;
+        for j in 1..=i {
+            a[j][i] = (a[j - 1][i] * fac - a[j - 1][i - 1]) / (fac - 1.0);
+            fac *= SHRINK * SHRINK;
+            let e = (a[j][i] - a[j - 1][i])
+                .abs()
+                .max((a[j][i] - a[j - 1][i - 1]).abs());
+            if e <= err {
+                err = e;
+                best = a[j][i];
+            }
+        }
+        if (a[i][i] - a[i - 1][i - 1]).abs() >= 2.0 * err {
+            break;
+        }
+    }
+    best
+}
+
+/// The finite-difference derivative of `f` at `x`: Ridders from a relative step that shrinks with the
+/// optical distance `tau` and with `ratio = S / sum_i |sigma_i dS/dsigma_i|` (at most 1), the relative
+/// change of the coefficients that changes `S` by its own size: near a zero of `S` (the clamp) or where
+/// the two sources nearly cancel it is small, and a larger step would cross the zero.
+fn finite_difference(f: impl Fn(f64) -> f64, x: f64, tau: f64, ratio: f64) -> f64 {
+    ridders(f, x, (0.05 * ratio).min(0.05) * x / (1.0 + tau))
 }
 
 /// Evaluate one model over the grid.
@@ -171,10 +205,13 @@ pub fn bssrdf_findings(grid: &Grid, model: ModelKind) -> Findings {
                         if sa == 0.0 || s.value < 1e-250 {
                             continue;
                         }
+                        let ratio = (s.value
+                            / (sa * s.gradient[0].abs() + ss * s.gradient[1].abs()))
+                        .min(1.0);
                         if model == ModelKind::Directional {
                             let c = m.coefficients();
                             match DirectionalDipole::terms(&c, q) {
-                                Some(t) if sd.value >= 1e-3 * t.real.abs() => {}
+                                Some(t) if sd.value >= 1e-3 * t.real.abs() && ratio >= 1e-4 => {}
                                 _ => {
                                     f.fd_skipped_clamp += 1;
                                     continue;
@@ -194,11 +231,16 @@ pub fn bssrdf_findings(grid: &Grid, model: ModelKind) -> Findings {
                                 q,
                             )
                         };
-                        let fa = finite_difference(|x| value(x, ss), sa, tau);
-                        let fs = finite_difference(|x| value(sa, x), ss, tau);
+                        let fd =
+                            |g: &dyn Fn(f64) -> f64, x: f64| [finite_difference(g, x, tau, ratio)];
+                        let fa = fd(&|x| value(x, ss), sa);
+                        let fs = fd(&|x| value(sa, x), ss);
                         // Relative to the scale sigma dS/dsigma ~ S.
-                        for (exact, fd, x) in [(s.gradient[0], fa, sa), (s.gradient[1], fs, ss)] {
-                            let err = (x * (exact - fd)).abs() / (s.value + (x * fd).abs());
+                        for (exact, fds, x) in [(s.gradient[0], fa, sa), (s.gradient[1], fs, ss)] {
+                            let err = fds
+                                .iter()
+                                .map(|fd| (x * (exact - fd)).abs() / (s.value + (x * fd).abs()))
+                                .fold(f64::INFINITY, f64::min);
                             f.fd_checked += 1;
                             if err > f.fd_worst {
                                 f.fd_worst = err;
