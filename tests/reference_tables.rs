@@ -7,7 +7,7 @@ use common::{assert_close, assert_printed};
 use glam::DVec3;
 use sssfit::fresnel;
 use sssfit::material::{Coefficients, Material};
-use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole, Query};
+use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole, Query, plane_integral};
 use sssfit::numerics::gauss_legendre_on;
 use std::f64::consts::PI;
 
@@ -590,16 +590,6 @@ fn classic_dipole_profile() {
     }
 }
 
-/// Radial quadrature on `[0, infinity)`: Gauss-Legendre in `u = ln r` from `1e-7 mm` to far beyond the
-/// decay length, so that the peak near 0 (scale D) and the tail (scale 1/sigma_tr) are both resolved.
-fn radial_rule(c: &Coefficients) -> Vec<(f64, f64)> {
-    let r_max = 80.0 / c.sigma_tr + 100.0 / c.sigma_t_p;
-    gauss_legendre_on(400, 1e-7f64.ln(), r_max.ln())
-        .into_iter()
-        .map(|(u, w)| (u.exp(), w * u.exp())) // dr = r du
-        .collect()
-}
-
 #[test]
 fn classic_dipole_totals_closed_form_and_numerical() {
     let table = [
@@ -616,10 +606,7 @@ fn classic_dipole_totals_closed_form_and_numerical() {
             closed,
             &format!("closed form ({sigma_a}, {sigma_s})"),
         );
-        let numerical: f64 = radial_rule(&c)
-            .iter()
-            .map(|&(r, w)| w * 2.0 * PI * r * ClassicDipole::r_d(&c, r))
-            .sum();
+        let numerical = PI * plane_integral(&ClassicDipole, &c, 0.0);
         assert_close(
             numerical,
             total,
@@ -630,32 +617,9 @@ fn classic_dipole_totals_closed_form_and_numerical() {
     }
 }
 
-/// `pi * 4 C_phi(1/eta) * integral over the plane of S_d dA` at incidence `theta_i`.
+/// `pi * 4 C_phi(1/eta) * integral over the plane of S_d dA` at incidence `theta_i` (degrees).
 fn directional_plane_albedo(c: &Coefficients, theta_i: f64) -> f64 {
-    let wi = unit_at(theta_i);
-    let n_phi = 128;
-    let integral: f64 = radial_rule(c)
-        .iter()
-        .map(|&(r, w)| {
-            let ring: f64 = (0..n_phi)
-                .map(|k| {
-                    let phi = 2.0 * PI * (k as f64 + 0.5) / n_phi as f64;
-                    let q = Query {
-                        wi,
-                        ..Query::plane_normal_incidence(DVec3::new(
-                            r * phi.cos(),
-                            r * phi.sin(),
-                            0.0,
-                        ))
-                    };
-                    DirectionalDipole.sd(c, &q)
-                })
-                .sum::<f64>()
-                * (2.0 * PI / n_phi as f64);
-            w * r * ring
-        })
-        .sum();
-    PI * 4.0 * c.c_phi_ext * integral
+    PI * 4.0 * c.c_phi_ext * plane_integral(&DirectionalDipole, c, theta_i.to_radians())
 }
 
 #[test]

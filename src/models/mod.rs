@@ -77,6 +77,49 @@ pub trait BssrdfModel: Send + Sync {
     }
 }
 
+/// The integral of `S_d` over the plane `z = 0` (normals `+z`, `x_i` at the origin) for light incident at
+/// `theta_i` radians from the normal on the `+x` side: `integral S_d dA` (sr^-1).
+///
+/// Multiplied by `pi` it is the total diffuse reflectance of the classic dipole (`integral R_d dA`);
+/// multiplied by `pi 4 C_phi(1/eta)` (the outgoing hemisphere's integral of `T21 cos`) it is the
+/// directional dipole's plane albedo, the fraction of the flux that enters and leaves again. Computed by
+/// Gauss-Legendre in `ln r` from 1e-7 mm to far beyond the decay length (400 nodes) and the midpoint rule
+/// in azimuth (128 nodes), which resolves the core (scale `1 / sigma_t'`) and the tail (`1 / sigma_tr`)
+/// to about 1e-6 relative.
+pub fn plane_integral<M: BssrdfModel>(model: &M, c: &Coefficients, theta_i: f64) -> f64 {
+    let wi = DVec3::new(theta_i.sin(), 0.0, theta_i.cos());
+    // Without absorption the profile falls off only algebraically; 1e6 mean free paths then.
+    let tail = if c.sigma_tr > 0.0 {
+        80.0 / c.sigma_tr
+    } else {
+        1e6 / c.sigma_t_p
+    };
+    let r_max = tail + 100.0 / c.sigma_t_p;
+    let n_phi = 128;
+    crate::numerics::gauss_legendre_on(400, 1e-7f64.ln(), r_max.ln())
+        .into_iter()
+        .map(|(u, w)| {
+            let r = u.exp();
+            let ring: f64 = (0..n_phi)
+                .map(|k| {
+                    let phi = std::f64::consts::TAU * (k as f64 + 0.5) / n_phi as f64;
+                    let q = Query {
+                        wi,
+                        ..Query::plane_normal_incidence(DVec3::new(
+                            r * phi.cos(),
+                            r * phi.sin(),
+                            0.0,
+                        ))
+                    };
+                    model.sd(c, &q)
+                })
+                .sum();
+            // dA = r dr dphi, dr = r du.
+            w * r * r * ring * (std::f64::consts::TAU / n_phi as f64)
+        })
+        .sum()
+}
+
 /// The models that ship with sssfit, chosen by name on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
