@@ -16,6 +16,7 @@
 //! | [`scene`] | the scene TOML: sphere, light, camera, pixel mapping, mirror symmetry |
 //! | [`image`] | images with their sphere mask; OpenEXR and PNG files |
 //! | [`forward`] | the forward model: the predicted image and its Jacobian, three integrators |
+//! | [`render`] | the ground-truth renderer: a volumetric path tracer of the sphere with the refracted beam |
 //! | [`cli`] | the `sssfit` command line |
 //! | [`io`], [`rng`], [`progress`], [`numerics`] | atomic writes, seeded streams, progress bars, quadrature rules |
 //!
@@ -45,6 +46,8 @@ pub mod models;
 pub mod numerics;
 pub mod plot;
 pub mod progress;
+pub mod render;
+pub mod reproduce;
 pub mod rng;
 pub mod scalar;
 pub mod scene;

@@ -8,6 +8,8 @@ mod bssrdf;
 mod export;
 mod fit;
 mod predict;
+mod render;
+mod reproduce;
 mod sensitivity;
 
 use crate::material::Material;
@@ -20,6 +22,8 @@ pub use bssrdf::{BssrdfArgs, QueryError, parse_queries};
 pub use export::ExportArgs;
 pub use fit::{FitArgs, summary};
 pub use predict::{PredictArgs, default_samples};
+pub use render::RenderArgs;
+pub use reproduce::ReproduceArgs;
 pub use sensitivity::SensitivityArgs;
 
 /// sssfit: measure the scattering coefficients of a translucent sphere by inverse rendering.
@@ -47,6 +51,10 @@ pub enum Command {
     ExportSamples(ExportArgs),
     /// Cramer-Rao bounds of sigma_a and sigma_s against the sphere's curvature, for both models.
     Sensitivity(SensitivityArgs),
+    /// Reproduce the paper's experiment: render, fit both models, write its tables and figures.
+    Reproduce(ReproduceArgs),
+    /// Render the ground-truth image of a scene by volumetric path tracing, with standard errors.
+    Render(RenderArgs),
 }
 
 /// A failure of a command, with the exit code it maps to.
@@ -112,6 +120,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Fit(args) => fit::run(&args, cli.quiet),
         Command::ExportSamples(args) => export::run(&args, cli.quiet),
         Command::Sensitivity(args) => sensitivity::run(&args, cli.quiet),
+        Command::Reproduce(args) => reproduce::run(&args, cli.quiet),
+        Command::Render(args) => render::run(&args, cli.quiet),
     }
 }
 

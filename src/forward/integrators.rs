@@ -451,10 +451,18 @@ mod tests {
                     (back - theta).abs() <= 1e-12 * theta.max(1e-3),
                     "{radius} {theta} {back}"
                 );
+                // A second-order forward difference: theta(v) is clamped at 0 below the start of the
+                // range, which a central difference at small theta would cross.
                 let h = 1e-6;
-                let numeric =
-                    (map.theta(map.v(theta) + h) - map.theta(map.v(theta) - h)) / (2.0 * h);
-                assert!((numeric - map.jacobian(theta)).abs() < 1e-6 * map.jacobian(theta));
+                let v = map.v(theta);
+                let numeric = (-3.0 * map.theta(v) + 4.0 * map.theta(v + h)
+                    - map.theta(v + 2.0 * h))
+                    / (2.0 * h);
+                let exact = map.jacobian(theta);
+                assert!(
+                    (numeric - exact).abs() < 1e-6 * exact,
+                    "{radius} {theta}: {numeric} vs {exact}"
+                );
             }
         }
     }

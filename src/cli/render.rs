@@ -1,0 +1,226 @@
+//! `sssfit render`: the ground-truth image of a scene by volumetric path tracing, with per-pixel
+//! standard errors.
+
+use super::{CliError, SceneArgs, scene_material};
+use crate::image::{Image, channel, preview_path, write_exr, write_png_preview};
+use crate::render::{RenderSettings, Rendered, Renderer};
+use crate::scene::Light;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// Arguments of `sssfit render`.
+#[derive(Debug, clap::Args)]
+pub struct RenderArgs {
+    /// The scene.
+    #[command(flatten)]
+    pub scene: SceneArgs,
+    /// Absorption coefficient (mm^-1).
+    #[arg(long, allow_negative_numbers = true)]
+    pub sigma_a: f64,
+    /// Scattering coefficient (mm^-1).
+    #[arg(long, allow_negative_numbers = true)]
+    pub sigma_s: f64,
+    /// Samples per pixel in total (a multiple of --batches).
+    #[arg(long, default_value_t = 256)]
+    pub spp: u64,
+    /// Independent batches; the standard errors come from the spread of their means (at least 2).
+    #[arg(long, default_value_t = 16)]
+    pub batches: u64,
+    /// Seed of the random streams (the image depends on it, not on the number of threads).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Stop at the end of the first batch that ends after this many seconds (at least 2 batches), and
+    /// write what has been rendered.
+    #[arg(long, allow_negative_numbers = true)]
+    pub time_limit: Option<f64>,
+    /// Average each pixel over its square instead of taking the radiance along its centre ray.
+    #[arg(long)]
+    pub jitter: bool,
+    /// Score only light scattered at most this many times (1: single scattering).
+    #[arg(long)]
+    pub max_order: Option<u32>,
+    /// Also write the unscattered light (glint and straight-through; constant light only) to this
+    /// OpenEXR file.
+    #[arg(long)]
+    pub unscattered: Option<PathBuf>,
+    /// Worker threads (default: one per core). The image does not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// The output OpenEXR file (channels R, G, B and stderr); a PNG preview is written beside it.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Check that `path` can be an output image: an `.exr` file in an existing folder.
+fn check_output(path: &Path, option: &str) -> Result<(), CliError> {
+    let bad = |problem: String| CliError::Input(format!("{option} {}: {problem}", path.display()));
+    if path.extension().and_then(|e| e.to_str()) != Some("exr") {
+        return Err(bad(
+            "must end in .exr (the PNG preview is written beside it)".into(),
+        ));
+    }
+    let folder = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !folder.is_dir() {
+        return Err(bad(format!(
+            "the folder {} does not exist",
+            folder.display()
+        )));
+    }
+    if path.is_dir() {
+        return Err(bad("is a folder".into()));
+    }
+    Ok(())
+}
+
+/// Every input, validated: the renderer and its settings.
+fn prepare(args: &RenderArgs) -> Result<(Renderer, RenderSettings), CliError> {
+    let scene = args.scene.load()?;
+    let material = scene_material(&scene, args.sigma_a, args.sigma_s)?;
+    let time_limit = match args.time_limit {
+        None => None,
+        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
+        Some(t) => {
+            return Err(CliError::Input(format!(
+                "--time-limit {t}: must be a positive number of seconds"
+            )));
+        }
+    };
+    if args.threads == Some(0) {
+        return Err(CliError::Input(
+            "--threads 0: at least one thread is needed".into(),
+        ));
+    }
+    check_output(&args.out, "--out")?;
+    if let Some(u) = &args.unscattered {
+        check_output(u, "--unscattered")?;
+        if u == &args.out {
+            return Err(CliError::Input(
+                "--unscattered must be another file than --out".into(),
+            ));
+        }
+        if matches!(scene.light, Light::Directional { .. }) && args.jitter {
+            return Err(CliError::Input(
+                "--unscattered with a directional light and --jitter: the glint and the beams leaving the sphere are points of the image, whose pixel-area average is not implemented (along centre rays they are 0)".into(),
+            ));
+        }
+    }
+    let settings = RenderSettings {
+        spp: args.spp,
+        batches: args.batches,
+        seed: args.seed,
+        jitter: args.jitter,
+        time_limit,
+        max_order: args.max_order,
+        unscattered: args.unscattered.is_some(),
+    };
+    settings
+        .validate()
+        .map_err(|e| CliError::Input(format!("--{e}")))?;
+    let renderer = Renderer::new(&scene, &material).map_err(|e| CliError::Input(e.to_string()))?;
+    Ok((renderer, settings))
+}
+
+pub(super) fn run(args: &RenderArgs, quiet: bool) -> Result<(), CliError> {
+    // 1. Validate every input before any work.
+    let (renderer, settings) = prepare(args)?;
+    let scene = renderer.scene();
+    let sphere_pixels = scene.sphere_mask().iter().filter(|m| **m).count();
+    println!(
+        "render: {} x {} pixels ({sphere_pixels} on the sphere), R = {} mm, sigma_a = {}, sigma_s = {} mm^-1, eta = {}, g = {}",
+        scene.camera.width,
+        scene.camera.height,
+        scene.sphere.radius,
+        args.sigma_a,
+        args.sigma_s,
+        scene.eta,
+        scene.g
+    );
+    match renderer.truncation() {
+        Some(t) => println!(
+            "beam: K = {} internal reflections kept; dropped fraction of the beam's interaction power D_K = {:.2e}",
+            t.k, t.dropped
+        ),
+        None => println!("light: constant environment (no beam)"),
+    }
+    // 2. The render, in the requested number of threads.
+    let rendered = match args.threads {
+        None => renderer.render(&settings, quiet),
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .map_err(|e| CliError::Failure(format!("cannot start {n} threads: {e}")))?
+            .install(|| renderer.render(&settings, quiet)),
+    }
+    .map_err(|e| CliError::Input(e.to_string()))?;
+    report(&rendered, &settings);
+    // 3. The files.
+    write(&args.out, &rendered.radiance, &rendered.stderr)?;
+    println!(
+        "wrote {} (R, G, B, stderr) and {}",
+        args.out.display(),
+        preview_path(&args.out).display()
+    );
+    if let (Some(path), Some((image, se))) = (&args.unscattered, &rendered.unscattered) {
+        write(path, image, se)?;
+        println!("wrote {} (unscattered light)", path.display());
+    }
+    Ok(())
+}
+
+/// Print the statistics of a render: samples, speed, standard errors and the firefly detector.
+fn report(r: &Rendered, settings: &RenderSettings) {
+    let secs = r.elapsed.as_secs_f64();
+    println!(
+        "done: {} of {} batches, {} samples per pixel, {:.1} s ({:.3e} paths/s, {:.1} scattering vertices per path)",
+        r.batches,
+        settings.batches,
+        r.spp,
+        secs,
+        r.paths as f64 / secs.max(1e-9),
+        r.vertices as f64 / (r.paths as f64).max(1.0)
+    );
+    let img = &r.radiance;
+    let mut relative: Vec<f64> = (0..img.values.len())
+        .filter(|&p| img.mask[p] && img.values[p] > 0.0)
+        .map(|p| r.stderr[p] / img.values[p])
+        .collect();
+    relative.sort_by(f64::total_cmp);
+    if !relative.is_empty() {
+        let pct = |q: f64| 100.0 * relative[((relative.len() - 1) as f64 * q) as usize];
+        println!(
+            "relative standard error over the sphere pixels: median {:.2}%, 90th percentile {:.2}%, max {:.2}%",
+            pct(0.5),
+            pct(0.9),
+            pct(1.0)
+        );
+    }
+    let worst = (0..img.values.len())
+        .filter(|&p| img.mask[p])
+        .max_by(|&a, &b| r.max_share[a].total_cmp(&r.max_share[b]));
+    if let Some(p) = worst {
+        println!(
+            "largest single sample: {:.3} of its pixel's sum, at row {} column {}",
+            r.max_share[p],
+            p / img.width,
+            p % img.width
+        );
+    }
+}
+
+/// Write an image with its standard error as OpenEXR (R = G = B, stderr) and its PNG preview.
+fn write(path: &Path, image: &Image, stderr: &[f64]) -> Result<(), CliError> {
+    let v = &image.values;
+    let channels: Vec<(&str, &[f64])> = vec![
+        (channel::R, v),
+        (channel::G, v),
+        (channel::B, v),
+        (channel::STDERR, stderr),
+    ];
+    write_exr(path, image.width, image.height, &channels)
+        .map_err(|e| CliError::Failure(e.to_string()))?;
+    write_png_preview(&preview_path(path), image).map_err(|e| CliError::Failure(e.to_string()))?;
+    Ok(())
+}

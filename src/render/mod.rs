@@ -1,0 +1,444 @@
+//! The ground-truth renderer: an unbiased volumetric path tracer of the homogeneous sphere with a smooth
+//! dielectric boundary, for observations that the fits can be judged against (`docs/renderer.md`).
+//!
+//! | part | what it does |
+//! |---|---|
+//! | [`beam`] | the refracted beam of a directional light and its internal reflections: the beam rays through any interior point, their irradiance, and the truncation `K` |
+//! | [`phase`] | the Henyey-Greenstein phase function and its sampling |
+//! | [`tracer`] | one camera path: refraction, free flights, the beam connection, Fresnel at the boundary, Russian roulette |
+//! | [`Renderer`] | the image: per-pixel samples in independent batches, standard errors from the batch means, seeded streams per (pixel, batch) |
+//!
+//! An image holds, per pixel, the radiance along the pixel's centre ray (or its average over the pixel
+//! square, with jitter) from light that scattered at least once inside the sphere, and its standard error
+//! from the spread of independent batch means. The result depends only on the seed, never on the number of
+//! threads: every (pixel, batch) has its own random stream, and sums run in a fixed order.
+
+pub mod beam;
+pub mod importance;
+pub mod phase;
+pub mod shares;
+pub mod tracer;
+
+use crate::fresnel;
+use crate::image::Image;
+use crate::material::Material;
+use crate::progress::Progress;
+use crate::rng::stream2;
+use crate::scene::{Light, Projection, Scene};
+use beam::{Beam, Truncation};
+use importance::Importance;
+use phase::Phase;
+use rand::RngExt;
+use rayon::prelude::*;
+use shares::ChordShares;
+use std::time::{Duration, Instant};
+use tracer::{Medium, PathSample, Source, Tracer};
+
+/// The optical radius `sigma_t R` from which the weight window uses the importance proxy.
+pub const THICK: f64 = 5.0;
+
+/// The largest `K` for which the local chord probabilities are tabulated (their setup costs grow like
+/// `K^2`); beyond it chords are evaluated in turn by Russian roulette.
+pub const SHARES_MAX_CHORDS: usize = 40;
+
+/// A render that cannot be made as asked.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RenderError {
+    /// The boundary has `eta < 1`, which the beam geometry does not cover.
+    #[error(
+        "material.eta = {0} is below 1: the renderer needs eta >= 1 (a sphere optically denser than its surroundings, or index-matched)"
+    )]
+    EtaBelowOne(f64),
+    /// A setting is out of its domain.
+    #[error("{name} = {value}: {problem}")]
+    Setting {
+        /// The setting, as its command-line name.
+        name: &'static str,
+        /// Its value, as given.
+        value: String,
+        /// What is wrong with it.
+        problem: &'static str,
+    },
+}
+
+/// How many samples, in how many batches, with which seed and sampling of the pixel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderSettings {
+    /// Samples per pixel in total (a multiple of `batches`).
+    pub spp: u64,
+    /// Independent batches; the standard error comes from the spread of their means (at least 2).
+    pub batches: u64,
+    /// The seed of every random stream.
+    pub seed: u64,
+    /// Average over the pixel square instead of the centre ray.
+    pub jitter: bool,
+    /// Stop at the end of the first batch that ends after this much time (at least 2 batches are made).
+    pub time_limit: Option<Duration>,
+    /// Score only light scattered at most this many times (`None`: all orders).
+    pub max_order: Option<u32>,
+    /// Also compute the unscattered part (glint and straight-through light) as a separate image.
+    pub unscattered: bool,
+}
+
+impl Default for RenderSettings {
+    fn default() -> Self {
+        Self {
+            spp: 256,
+            batches: 16,
+            seed: 1,
+            jitter: false,
+            time_limit: None,
+            max_order: None,
+            unscattered: false,
+        }
+    }
+}
+
+impl RenderSettings {
+    /// Check every setting.
+    pub fn validate(&self) -> Result<(), RenderError> {
+        let setting = |name, value: String, problem| {
+            Err(RenderError::Setting {
+                name,
+                value,
+                problem,
+            })
+        };
+        if self.batches < 2 {
+            return setting(
+                "batches",
+                self.batches.to_string(),
+                "at least 2 batches are needed for a standard error (16 or more recommended)",
+            );
+        }
+        if self.spp == 0 {
+            return setting("spp", "0".into(), "at least one sample per pixel is needed");
+        }
+        if !self.spp.is_multiple_of(self.batches) {
+            return setting(
+                "spp",
+                self.spp.to_string(),
+                "must be a multiple of the number of batches",
+            );
+        }
+        if self.max_order == Some(0) {
+            return setting(
+                "max-order",
+                "0".into(),
+                "must be at least 1 (the image holds light scattered at least once)",
+            );
+        }
+        Ok(())
+    }
+}
+
+/// A rendered image with its standard errors and statistics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rendered {
+    /// The radiance per pixel (the mask is that of the centre rays that hit the sphere).
+    pub radiance: Image,
+    /// The standard error of every pixel, from the spread of the batch means.
+    pub stderr: Vec<f64>,
+    /// The unscattered part and its standard error, if it was asked for.
+    pub unscattered: Option<(Image, Vec<f64>)>,
+    /// Per pixel, the largest single sample as a share of the sum of all its samples (a firefly detector;
+    /// 0 where the sum is 0).
+    pub max_share: Vec<f64>,
+    /// The batches completed.
+    pub batches: u64,
+    /// The samples per pixel completed.
+    pub spp: u64,
+    /// The camera paths traced (pixels with samples times samples).
+    pub paths: u64,
+    /// The scattering vertices of all paths.
+    pub vertices: u64,
+    /// The time spent rendering.
+    pub elapsed: Duration,
+}
+
+/// The renderer of one scene and material.
+#[derive(Debug, Clone)]
+pub struct Renderer {
+    scene: Scene,
+    tracer: Tracer,
+    sigma_t: f64,
+}
+
+/// Per pixel and batch: the sum of the samples, the largest sample and the unscattered sum.
+#[derive(Debug, Clone, Copy, Default)]
+struct PixelBatch {
+    sum: f64,
+    max: f64,
+    unscattered: f64,
+    vertices: u64,
+}
+
+/// Running mean and sum of squared deviations of batch means (Welford).
+#[derive(Debug, Clone, Copy, Default)]
+struct Welford {
+    mean: f64,
+    m2: f64,
+}
+
+impl Welford {
+    fn push(&mut self, n: f64, x: f64) {
+        let delta = x - self.mean;
+        self.mean += delta / n;
+        self.m2 += delta * (x - self.mean);
+    }
+
+    /// The standard error of the mean of `n` values.
+    fn stderr(&self, n: f64) -> f64 {
+        // m2 is a sum of squares; the clamp only guards rounding.
+        (self.m2.max(0.0) / (n * (n - 1.0))).sqrt()
+    }
+}
+
+impl Renderer {
+    /// The renderer of `scene` with the coefficients of `material` (its `eta` and `g` are the scene's).
+    pub fn new(scene: &Scene, material: &Material) -> Result<Self, RenderError> {
+        let eta = scene.eta;
+        if eta < 1.0 {
+            return Err(RenderError::EtaBelowOne(eta));
+        }
+        let sigma_t = material.sigma_a + material.sigma_s;
+        let sigma_t_reduced = material.sigma_a + material.sigma_s * (1.0 - scene.g);
+        let medium = Medium {
+            center: scene.sphere.center,
+            radius: scene.sphere.radius,
+            eta,
+            sigma_t,
+            albedo: material.sigma_s / sigma_t,
+            phase: Phase::new(scene.g),
+            sigma_tr: (3.0 * material.sigma_a * sigma_t_reduced).sqrt(),
+            transport_mean_free_path: 1.0 / sigma_t_reduced,
+        };
+        // The weight window's importance proxy pays off where the beam is absorbed in a thin layer
+        // under the lit surface and the image spans orders of magnitude; in thinner spheres the fluence
+        // varies little and plain Russian roulette is as good.
+        let importance = match (scene.light, sigma_t * scene.sphere.radius >= THICK) {
+            (Light::Directional { direction, .. }, true) => Some(Importance::new(
+                scene.sphere.center,
+                scene.sphere.radius,
+                direction,
+                medium.sigma_tr,
+                medium.transport_mean_free_path,
+                eta,
+            )),
+            _ => None,
+        };
+        let (source, shares) = match scene.light {
+            Light::Directional {
+                direction,
+                irradiance,
+            } => {
+                let (c, r) = (scene.sphere.center, scene.sphere.radius);
+                let beam = Beam::new(c, r, direction, irradiance, eta, sigma_t);
+                // Local chord probabilities where several chords are kept and not attenuated away.
+                let k = beam.truncation().k;
+                let shares = ((1..=SHARES_MAX_CHORDS).contains(&k) && sigma_t * r < THICK)
+                    .then(|| ChordShares::new(&beam, c, r, direction));
+                (Source::Beam(Box::new(beam)), shares)
+            }
+            Light::Constant { radiance } => (Source::Environment(radiance), None),
+        };
+        Ok(Self {
+            scene: *scene,
+            tracer: Tracer {
+                medium,
+                source,
+                max_order: u32::MAX,
+                importance,
+                shares,
+                force_below: tracer::FORCE_BELOW,
+                connect_threshold: tracer::CONNECT_THRESHOLD,
+            },
+            sigma_t,
+        })
+    }
+
+    /// The scene.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// The path tracer.
+    pub fn tracer(&self) -> &Tracer {
+        &self.tracer
+    }
+
+    /// The path tracer, to change its variance-reduction settings (for tests and studies: every setting
+    /// gives the same expected image).
+    pub fn tracer_mut(&mut self) -> &mut Tracer {
+        &mut self.tracer
+    }
+
+    /// The truncation of the beam (`None` for a constant environment).
+    pub fn truncation(&self) -> Option<Truncation> {
+        match &self.tracer.source {
+            Source::Beam(beam) => Some(beam.truncation()),
+            Source::Environment(_) => None,
+        }
+    }
+
+    /// One sample of pixel `(row, column)`: the scattered radiance along a ray through the pixel's centre
+    /// (or a uniform point of the pixel square with `jitter`), and the unscattered radiance (glint plus
+    /// straight-through light) along the same ray.
+    pub fn sample_pixel(
+        &self,
+        row: usize,
+        column: usize,
+        jitter: bool,
+        rng: &mut crate::rng::Rng,
+    ) -> (PathSample, f64) {
+        let (dx, dy) = if jitter {
+            (rng.random::<f64>(), rng.random::<f64>())
+        } else {
+            (0.5, 0.5)
+        };
+        match self.scene.view(row, column, dx, dy) {
+            None => (PathSample::default(), 0.0),
+            Some(v) => (
+                self.tracer.radiance(v.xo, v.no, v.wo, rng),
+                self.unscattered(v.no.dot(v.wo)),
+            ),
+        }
+    }
+
+    /// The unscattered radiance along a camera ray that meets the sphere at the cosine `cos_o` with the
+    /// normal: for a constant environment of radiance `L`, the glint `F L` plus the straight-through light
+    /// `(1 - F)^2 exp(-sigma_t l) / (1 - F exp(-sigma_t l)) L` (`l = 2 R cos(theta_t)`; all its internal
+    /// reflections summed; `eta^2` cancels between entry and exit). For a directional light the glint and
+    /// the beam leaving the sphere are delta functions, 0 along every ray but a set of measure zero.
+    pub fn unscattered(&self, cos_o: f64) -> f64 {
+        let Source::Environment(radiance) = self.tracer.source else {
+            return 0.0;
+        };
+        let eta = self.scene.eta;
+        let f = fresnel::reflectance_external(eta, cos_o);
+        // 1 - sin^2/eta^2 >= 1 - 1/eta^2 >= 0 for eta >= 1; the clamp only guards rounding.
+        let cos_t = (1.0 - (1.0 - cos_o * cos_o) / (eta * eta)).max(0.0).sqrt();
+        let a = (-self.sigma_t * 2.0 * self.scene.sphere.radius * cos_t).exp();
+        (f + (1.0 - f) * (1.0 - f) * a / (1.0 - f * a)) * radiance
+    }
+
+    /// Whether pixel `(row, column)` can receive samples that hit the sphere.
+    fn pixel_needs_samples(&self, row: usize, column: usize, jitter: bool) -> bool {
+        if !jitter {
+            return self.scene.pixel_view(row, column).is_some();
+        }
+        match self.scene.camera.projection {
+            Projection::Orthographic { extent } => {
+                // The pixel square (in the image plane through the centre) meets the sphere's disk: its
+                // point nearest to the centre (0 clamped into the square's ranges) is inside the disk.
+                let camera = &self.scene.camera;
+                let (x0, y0) = camera.image_plane(row, column, 0.0, 1.0);
+                let (x1, y1) = camera.image_plane(row, column, 1.0, 0.0);
+                let r = self.scene.sphere.radius / extent;
+                let nx = 0.0f64.clamp(x0, x1);
+                let ny = 0.0f64.clamp(y0, y1);
+                nx * nx + ny * ny < r * r
+            }
+            // Rays diverge: trace every pixel (a miss costs one intersection).
+            Projection::Pinhole { .. } => true,
+        }
+    }
+
+    /// Render the image with `settings`, with a progress bar on stderr unless `quiet`.
+    pub fn render(&self, settings: &RenderSettings, quiet: bool) -> Result<Rendered, RenderError> {
+        settings.validate()?;
+        let start = Instant::now();
+        let camera = &self.scene.camera;
+        let (width, height) = (camera.width, camera.height);
+        let mask = self.scene.sphere_mask();
+        let work: Vec<usize> = (0..width * height)
+            .filter(|&p| self.pixel_needs_samples(p / width, p % width, settings.jitter))
+            .collect();
+        let progress = Progress::new(work.len() as u64 * settings.batches, "render", quiet);
+        let per_batch = settings.spp / settings.batches;
+        let mut renderer = self.clone();
+        renderer.tracer.max_order = settings.max_order.unwrap_or(u32::MAX);
+
+        let n = width * height;
+        let mut scattered = vec![Welford::default(); n];
+        let mut unscattered = vec![Welford::default(); n];
+        let mut sums = vec![0.0; n];
+        let mut maxima = vec![0.0f64; n];
+        let mut vertices = 0u64;
+        let mut batches = 0u64;
+        for batch in 0..settings.batches {
+            // 1. One batch: every pixel, on its own stream (pixel, batch); collected in pixel order.
+            let results: Vec<PixelBatch> = work
+                .par_iter()
+                .with_min_len(4)
+                .map(|&p| {
+                    let mut rng = stream2(settings.seed, p as u64, batch);
+                    let mut acc = PixelBatch::default();
+                    for _ in 0..per_batch {
+                        let (sample, direct) =
+                            renderer.sample_pixel(p / width, p % width, settings.jitter, &mut rng);
+                        acc.sum += sample.value;
+                        acc.max = acc.max.max(sample.value);
+                        acc.unscattered += direct;
+                        acc.vertices += u64::from(sample.vertices);
+                    }
+                    progress.inc(1);
+                    acc
+                })
+                .collect();
+            // 2. Fold the batch means into the running statistics, in pixel order.
+            batches += 1;
+            let count = batches as f64;
+            for (&p, r) in work.iter().zip(&results) {
+                scattered[p].push(count, r.sum / per_batch as f64);
+                unscattered[p].push(count, r.unscattered / per_batch as f64);
+                sums[p] += r.sum;
+                maxima[p] = maxima[p].max(r.max);
+                vertices += r.vertices;
+            }
+            // 3. Stop at the end of the batch that reaches the time limit (never before 2 batches).
+            if let Some(limit) = settings.time_limit
+                && batches >= 2
+                && batches < settings.batches
+                && start.elapsed() >= limit
+            {
+                progress.println(&format!(
+                    "time limit reached: stopping after {batches} of {} batches",
+                    settings.batches
+                ));
+                break;
+            }
+        }
+        progress.finish();
+        let count = batches as f64;
+        let image = |stats: &[Welford]| {
+            let mut img = Image::zeros(width, height, mask.clone());
+            for &p in &work {
+                img.values[p] = stats[p].mean;
+            }
+            let se = stats.iter().map(|s| s.stderr(count)).collect::<Vec<f64>>();
+            (img, se)
+        };
+        let (radiance, stderr) = image(&scattered);
+        let max_share = (0..n)
+            .map(|p| {
+                if sums[p] > 0.0 {
+                    maxima[p] / sums[p]
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        Ok(Rendered {
+            radiance,
+            stderr,
+            unscattered: settings.unscattered.then(|| image(&unscattered)),
+            max_share,
+            batches,
+            spp: batches * per_batch,
+            paths: work.len() as u64 * batches * per_batch,
+            vertices,
+            elapsed: start.elapsed(),
+        })
+    }
+}

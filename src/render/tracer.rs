@@ -1,0 +1,411 @@
+//! The camera-side volumetric path tracer of the homogeneous sphere, with next-event estimation to the
+//! refracted beam (directional light) or an exit score (constant environment).
+//!
+//! One camera path, in the steps of the design note (section 5):
+//!
+//! 1. Enter at `x_o`: refract into the sphere with weight `beta = (1 - F(x_o)) / eta^2`. The reflected
+//!    branch carries only the glint, which is not part of the image.
+//! 2. Sample a free flight `t ~ sigma_t exp(-sigma_t t)` and compare it with the distance `t_b` to the
+//!    boundary.
+//! 3. `t < t_b`: a scattering vertex `y`. Multiply `beta` by the albedo `sigma_s / sigma_t` and add
+//!    `beta sum_k sum_rays p(d_k . -d) E_k(y)` (the beam connection; directional light), then sample the
+//!    next direction from the phase function.
+//! 4. `t >= t_b`: an internal boundary hit. With a constant environment add
+//!    `beta (1 - F_i) eta^2 L_env` (after at least one scattering); then `beta *= F_i` and reflect (the
+//!    transmitted branch has been scored). Under total internal reflection (`F_i = 1`) whole chords of the
+//!    same orbit are skipped analytically.
+//! 5. A weight window on `beta eta^2 I(y) / I(x_o)` (the path's weight as radiance in air, times the
+//!    ratio of an importance proxy `I` at the vertex and at the entry point): Russian roulette below
+//!    [`ROULETTE_WEIGHT`], splitting above [`SPLIT_WEIGHT`]. In a thick sphere this ends paths that wander
+//!    deep, away from the lit layer, and multiplies those that come from a dark entry point toward it.
+//!
+//! Two further Russian roulettes keep the cost of the beam connection bounded without bias: a chord `k`
+//! whose attenuation `exp(-sigma_t s)` is provably below [`CONNECT_THRESHOLD`] at `y` is evaluated with
+//! probability `bound / CONNECT_THRESHOLD` (and weight its inverse), and a chord that carries little of
+//! the local light is evaluated with the probability of [`ChordShares`] (or, without that table, chords
+//! beyond [`DETERMINISTIC_CHORDS`] are evaluated in turn with probability [`CHORD_CONTINUATION`] each).
+//! Where a segment is optically thin the collision is forced ([`FORCE_BELOW`]).
+
+use super::beam::Beam;
+use super::importance::Importance;
+use super::phase::Phase;
+use super::shares::ChordShares;
+use crate::fresnel;
+use crate::rng::Rng;
+use glam::DVec3;
+use rand::RngExt;
+use std::f64::consts::PI;
+
+/// Beam connections whose attenuation bound `exp(-sigma_t s_min)` is at least this are always made;
+/// weaker ones by Russian roulette with probability `bound / CONNECT_THRESHOLD`. A connection made with
+/// probability `q < 1` contributes at most `CONNECT_THRESHOLD` times its geometric factor, so the deep
+/// vertices (the bulk of a thick sphere's vertices) skip the root finding at little cost in variance. But
+/// the weight `1/q` also multiplies the rare huge values near fold caustics and the axis. Measured on the
+/// default scene (`examples/render_tune.rs`): this roulette makes a render 6.6 times faster at R = 100 mm
+/// and 1.5 times at R = 10 mm; a threshold of 0.5 was 1.2 times faster still at R = 10 mm but made the
+/// fireflies 2-4 times worse. 0.05 keeps the connections at the first chord's fold (about
+/// `s_min = 0.8 R`) deterministic for `sigma_t R` up to about 3.7.
+pub const CONNECT_THRESHOLD: f64 = 0.05;
+
+/// Chords `k <= 6` are always evaluated; further ones by Russian roulette (design note, section 7: the
+/// root finding costs grow like `K^2`, and thin spheres need many chords).
+pub const DETERMINISTIC_CHORDS: usize = 6;
+
+/// The probability of evaluating chord `k + 1` after chord `k` beyond [`DETERMINISTIC_CHORDS`].
+pub const CHORD_CONTINUATION: f64 = 0.5;
+
+/// Russian roulette keeps a path with probability `min(1, beta eta^2 / ROULETTE_WEIGHT)`: paths whose
+/// weight as radiance in air is below this are thinned, and the survivors carry it.
+pub const ROULETTE_WEIGHT: f64 = 0.5;
+
+/// A path whose weight window `beta eta^2 I(y) / I(x_o)` exceeds this at a scattering vertex is split
+/// into `floor(window)` copies of a fraction of the weight each (at most [`MAX_SPLIT`]), so that paths that
+/// move from a dark entry point toward the lit region are followed more often.
+pub const SPLIT_WEIGHT: f64 = 2.0;
+
+/// The most copies one split makes.
+pub const MAX_SPLIT: usize = 8;
+
+/// The most copies all splits of one camera sample make together (it bounds the cost of a sample).
+pub const MAX_COPIES: usize = 256;
+
+/// Free flights on segments whose scattering probability `1 - exp(-sigma_t t_b)` is below this are
+/// forced to collide (with a copy of the path taking the boundary branch): in a thin sphere most camera
+/// rays would otherwise cross without scattering and score nothing.
+pub const FORCE_BELOW: f64 = 0.5;
+
+/// The light the paths connect to.
+#[derive(Debug, Clone)]
+pub enum Source {
+    /// A directional light, through its refracted beam.
+    Beam(Box<Beam>),
+    /// A uniform environment of this radiance.
+    Environment(f64),
+}
+
+/// The homogeneous medium and its boundary.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Medium {
+    /// Centre of the sphere.
+    pub center: DVec3,
+    /// Radius `R`.
+    pub radius: f64,
+    /// Relative index of refraction, `eta >= 1`.
+    pub eta: f64,
+    /// Extinction coefficient `sigma_t = sigma_a + sigma_s`.
+    pub sigma_t: f64,
+    /// Single-scattering albedo `sigma_s / sigma_t`.
+    pub albedo: f64,
+    /// The phase function.
+    pub phase: Phase,
+    /// The diffusion's effective transport coefficient `sigma_tr = sqrt(3 sigma_a sigma_t')`, for the
+    /// importance proxy of the weight window.
+    pub sigma_tr: f64,
+    /// The transport mean free path `1/sigma_t'`.
+    pub transport_mean_free_path: f64,
+}
+
+/// The state of a camera path between two events.
+#[derive(Debug, Clone, Copy)]
+struct PathState {
+    /// The current point.
+    p: DVec3,
+    /// The direction of travel.
+    d: DVec3,
+    /// The path's weight (throughput over density).
+    beta: f64,
+    /// The scattering vertices so far.
+    vertices: u32,
+    /// A free flight already sampled (after a skip of total internal reflections).
+    pending_flight: Option<f64>,
+}
+
+/// The result of one camera path.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PathSample {
+    /// The radiance estimate (in air, toward the camera).
+    pub value: f64,
+    /// The number of scattering vertices of the path.
+    pub vertices: u32,
+}
+
+/// The tracer: the medium, the light, and the highest scattering order that is scored.
+#[derive(Debug, Clone)]
+pub struct Tracer {
+    /// The medium.
+    pub medium: Medium,
+    /// The light.
+    pub source: Source,
+    /// Only light scattered at most this many times is scored (`u32::MAX`: all orders).
+    pub max_order: u32,
+    /// The importance proxy of the weight window (`None`: 1 everywhere, plain Russian roulette).
+    pub importance: Option<Importance>,
+    /// The local evaluation probabilities of the chords (`None`: chords beyond
+    /// [`DETERMINISTIC_CHORDS`] by [`CHORD_CONTINUATION`]).
+    pub shares: Option<ChordShares>,
+    /// Collisions are forced on segments whose scattering probability is below this ([`FORCE_BELOW`];
+    /// 0 turns forcing off).
+    pub force_below: f64,
+    /// Beam connections with an attenuation bound below this are made by Russian roulette
+    /// ([`CONNECT_THRESHOLD`]; 0 makes every connection).
+    pub connect_threshold: f64,
+}
+
+impl Tracer {
+    /// An estimate of the radiance leaving the surface point `xo` (outward normal `no`) toward the unit
+    /// direction `wo` (with `no . wo > 0`), from light that scattered at least once inside the sphere.
+    pub fn radiance(&self, xo: DVec3, no: DVec3, wo: DVec3, rng: &mut Rng) -> PathSample {
+        let mut out = PathSample::default();
+        let eta = self.medium.eta;
+        let cos_o = no.dot(wo);
+        if cos_o <= 0.0 {
+            return out;
+        }
+        // 1. Refract into the sphere: L_air = T L_inside / eta^2.
+        let start = PathState {
+            p: xo,
+            d: refract_in(-wo, no, cos_o, eta),
+            beta: fresnel::transmittance_external(eta, cos_o) / (eta * eta),
+            vertices: 0,
+            pending_flight: None,
+        };
+        // The weight window is relative to the importance of the point of entry.
+        let reference = self.importance(xo);
+        let mut copies = Vec::new();
+        let mut budget = MAX_COPIES;
+        let mut next = Some(start);
+        while let Some(state) = next.take().or_else(|| copies.pop()) {
+            self.walk(state, reference, &mut copies, &mut budget, &mut out, rng);
+        }
+        out
+    }
+
+    /// The importance proxy `I(y)` of the weight window ([`Importance`]), or 1 without one.
+    #[inline]
+    pub fn importance(&self, y: DVec3) -> f64 {
+        match &self.importance {
+            Some(table) => table.at(y),
+            None => 1.0,
+        }
+    }
+
+    /// Follow one path (or copy of a path) to its end, scoring into `out`; copies made by splitting go on
+    /// `copies` while `budget` lasts.
+    fn walk(
+        &self,
+        mut s: PathState,
+        reference: f64,
+        copies: &mut Vec<PathState>,
+        budget: &mut usize,
+        out: &mut PathSample,
+        rng: &mut Rng,
+    ) {
+        let Medium {
+            center,
+            radius,
+            eta,
+            sigma_t,
+            albedo,
+            phase,
+            ..
+        } = self.medium;
+        let eta2 = eta * eta;
+        loop {
+            // 2. Free flight and distance to the boundary. Where the segment is optically thin the
+            //    collision is forced: the path scatters on it with weight times P = 1 - exp(-sigma_t t_b),
+            //    and a copy of weight times 1 - P goes on to the boundary.
+            let t_b = exit_distance(s.p - center, s.d, radius);
+            let t = match s.pending_flight.take() {
+                Some(t) => t,
+                None => {
+                    let optical = sigma_t * t_b;
+                    // 1 - exp(-optical) < force_below <= 1/2 needs optical < ln 2: skip the exponential.
+                    let scatter = if optical < std::f64::consts::LN_2 {
+                        -(-optical).exp_m1()
+                    } else {
+                        1.0
+                    };
+                    if scatter < self.force_below && *budget > 0 {
+                        *budget -= 1;
+                        copies.push(PathState {
+                            beta: s.beta * (1.0 - scatter),
+                            pending_flight: Some(f64::INFINITY),
+                            ..s
+                        });
+                        s.beta *= scatter;
+                        -(-rng.random::<f64>() * scatter).ln_1p() / sigma_t
+                    } else {
+                        -(-rng.random::<f64>()).ln_1p() / sigma_t
+                    }
+                }
+            };
+            if t < t_b {
+                // 3. A scattering vertex.
+                s.vertices += 1;
+                out.vertices += 1;
+                if s.vertices > self.max_order {
+                    return;
+                }
+                s.p += t * s.d;
+                s.beta *= albedo;
+                if let Source::Beam(beam) = &self.source {
+                    out.value += s.beta * self.connect(beam, s.p, -s.d, rng);
+                }
+                // 5. The weight window: split a path whose weight times importance has grown, thin one
+                //    whose weight times importance has fallen.
+                let window = s.beta * eta2 * self.importance(s.p) / reference;
+                if window > SPLIT_WEIGHT && *budget > 0 {
+                    let split = (window.floor() as usize).min(MAX_SPLIT).min(*budget + 1);
+                    *budget -= split - 1;
+                    s.beta /= split as f64;
+                    for _ in 1..split {
+                        let mut copy = s;
+                        copy.d = phase.sample(s.d, rng.random(), rng.random());
+                        copies.push(copy);
+                    }
+                } else if !roulette(&mut s.beta, window, rng) {
+                    return;
+                }
+                s.d = phase.sample(s.d, rng.random(), rng.random());
+            } else {
+                // 4. An internal boundary hit; back onto the surface against drift.
+                let hit = s.p + t_b * s.d - center;
+                let n = hit / hit.length();
+                s.p = center + radius * n;
+                // d points outward here up to rounding; a cosine below 0 by rounding is grazing.
+                let cos_i = s.d.dot(n).max(0.0);
+                let f_i = fresnel::reflectance_internal(eta, cos_i);
+                if let Source::Environment(radiance) = self.source
+                    && s.vertices >= 1
+                {
+                    // L_inside = T eta^2 L_env.
+                    out.value += s.beta * (1.0 - f_i) * eta2 * radiance;
+                }
+                s.beta *= f_i;
+                if s.beta == 0.0 {
+                    return;
+                }
+                s.d -= 2.0 * cos_i * n;
+                if f_i == 1.0 {
+                    // Total internal reflection: every chord of this orbit ends in another one at the
+                    // same angle, so whole chords are skipped in one rotation (a grazing orbit would
+                    // otherwise take ~1/cos chords per turn).
+                    let flight = -(1.0 - rng.random::<f64>()).ln() / sigma_t;
+                    let chord = 2.0 * radius * cos_i;
+                    if flight >= chord && cos_i < 1.0 {
+                        let chords = (flight / chord).floor();
+                        let axis = n.cross(s.d).normalize();
+                        let angle = (chords * (PI - 2.0 * cos_i.acos())).rem_euclid(2.0 * PI);
+                        let (sin_a, cos_a) = angle.sin_cos();
+                        let rotate = |v: DVec3| v * cos_a + axis.cross(v) * sin_a;
+                        s.p = center + radius * rotate(n).normalize();
+                        s.d = rotate(s.d).normalize();
+                        s.pending_flight = Some(flight - chords * chord);
+                    } else {
+                        s.pending_flight = Some(flight);
+                    }
+                }
+                // 5. Russian roulette on the weight as radiance in air times the relative importance.
+                let window = s.beta * eta2 * self.importance(s.p) / reference;
+                if !roulette(&mut s.beta, window, rng) {
+                    return;
+                }
+            }
+        }
+    }
+
+    /// The beam connection at the vertex `y`: `sum_k sum_rays p(d_k . w_out) E_k(y)`, with the two
+    /// Russian roulettes of the module documentation.
+    fn connect(&self, beam: &Beam, y: DVec3, w_out: DVec3, rng: &mut Rng) -> f64 {
+        let Some(m) = beam.meridional(y) else {
+            return 0.0;
+        };
+        let phase = self.medium.phase;
+        let sigma_t = beam.sigma_t();
+        let shares = self.shares.as_ref().map(|s| s.at(y));
+        // The attenuation bounds exp(-sigma_t s_min) of chord 0 and of chords k >= 1 (k shortest chords
+        // plus the distance to the surface; Beam::shortest_path).
+        let lit = (-sigma_t * beam.shortest_path(&m, 0)).exp();
+        let surface =
+            (-sigma_t * beam.shortest_path(&m, 1) + sigma_t * beam.shortest_chord()).exp();
+        let reflected = (-sigma_t * beam.shortest_chord()).exp();
+        let mut total = 0.0;
+        let mut chord_weight = 1.0;
+        for k in 0..=beam.truncation().k {
+            let mut weight = 1.0;
+            if let Some(q) = shares {
+                // Where chord k carries little of the local light, evaluate it by Russian roulette.
+                let q = f64::from(q[k]);
+                if q < 1.0 {
+                    if rng.random::<f64>() >= q {
+                        continue;
+                    }
+                    weight /= q;
+                }
+            } else if k > DETERMINISTIC_CHORDS {
+                if rng.random::<f64>() >= CHORD_CONTINUATION {
+                    break;
+                }
+                chord_weight /= CHORD_CONTINUATION;
+            }
+            weight *= chord_weight;
+            let bound = if k == 0 {
+                lit
+            } else {
+                surface * reflected.powi(k as i32)
+            };
+            if bound < self.connect_threshold {
+                let q = bound / self.connect_threshold;
+                if rng.random::<f64>() >= q {
+                    continue;
+                }
+                weight /= q;
+            }
+            beam.for_each_ray(&m, k, |ray| {
+                total += weight * phase.eval(ray.direction.dot(w_out)) * ray.irradiance;
+            });
+        }
+        total
+    }
+}
+
+/// Russian roulette on a path of weight `beta` and weight window `window` (its weight as radiance in air
+/// times the relative importance): below [`ROULETTE_WEIGHT`] it survives with probability
+/// `window / ROULETTE_WEIGHT` and its weight is divided by that. Returns whether the path goes on.
+#[inline]
+fn roulette(beta: &mut f64, window: f64, rng: &mut Rng) -> bool {
+    let survive = window / ROULETTE_WEIGHT;
+    if survive < 1.0 {
+        if rng.random::<f64>() >= survive {
+            return false;
+        }
+        *beta /= survive;
+    }
+    true
+}
+
+/// The direction refracted into a medium of relative index `eta` from the incident unit direction `i`
+/// (pointing into the surface), at a surface of outward normal `n` with `cos_o = -i . n > 0`.
+#[inline]
+pub fn refract_in(i: DVec3, n: DVec3, cos_o: f64, eta: f64) -> DVec3 {
+    let sin2_t = (1.0 - cos_o * cos_o) / (eta * eta);
+    // eta >= 1: no total internal reflection from outside; rounding can push 1 - sin^2 a hair below 0.
+    let cos_t = (1.0 - sin2_t).max(0.0).sqrt();
+    i / eta + (cos_o / eta - cos_t) * n
+}
+
+/// The distance along the unit direction `d` from the point `oc` (relative to the centre, inside the
+/// sphere or on it) to the sphere of radius `radius`.
+#[inline]
+pub fn exit_distance(oc: DVec3, d: DVec3, radius: f64) -> f64 {
+    let b = oc.dot(d);
+    // |oc| <= R inside; a point a rounding error outside counts as on the surface.
+    let c = (oc.length_squared() - radius * radius).min(0.0);
+    let root = (b * b - c).sqrt();
+    if b <= 0.0 {
+        root - b
+    } else {
+        // Heading outward: -c / (b + root) avoids the cancellation of root - b.
+        -c / (b + root)
+    }
+}

@@ -1,0 +1,565 @@
+//! The paper's experiment, reproduced on sssfit's own ground truth: spheres of radius 1, 5, 10 and
+//! 100 mm rendered by the path tracer, fitted with both models, and reported as the paper's tables and
+//! figures.
+//!
+//! The paper states the ground truth as `sigma_a = 0.01, sigma_s = 0.3` mm^-1 in its text and as
+//! `sigma_a = 0.001` in its tables; both are run. Observations are rendered once and cached under the
+//! output folder, keyed by a hash of the scene, the coefficients, the sample count and seed, and the
+//! renderer's source code.
+
+use crate::fit::{ChannelFit, FitError, FitOptions, Method, Observation, fit};
+use crate::forward::IntegratorConfig;
+use crate::image::{Image, channel, write_exr};
+use crate::material::Material;
+use crate::models::ModelKind;
+use crate::plot::{GridScale, LinePlot, Series, write_image_grid, write_line_plot};
+use crate::progress::Progress;
+use crate::render::{RenderSettings, Renderer};
+use crate::scene::Scene;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The paper's estimates (Table 2, directional dipole; Table 3, classic dipole) for the ground truth
+/// `sigma_a = 0.001`, `sigma_s = 0.3` mm^-1: `(radius, sigma_a, sigma_s)`.
+pub const PAPER_TABLE2: [(f64, f64, f64); 4] = [
+    (1.0, 0.2895, 0.0),
+    (5.0, 0.0, 0.4171),
+    (10.0, 0.0025, 0.3383),
+    (100.0, 0.0064, 0.1023),
+];
+/// See [`PAPER_TABLE2`].
+pub const PAPER_TABLE3: [(f64, f64, f64); 4] = [
+    (1.0, 0.0, 0.2938),
+    (5.0, 0.0088, 0.1066),
+    (10.0, 0.0336, 0.0777),
+    (100.0, 0.0199, 0.0038),
+];
+
+/// A reproduction that cannot be run.
+#[derive(Debug, thiserror::Error)]
+pub enum ReproduceError {
+    /// A scene or material of the experiment is invalid (cannot happen with the built-in settings).
+    #[error("invalid setting: {0}")]
+    Setting(String),
+    /// The renderer refused a setting.
+    #[error(transparent)]
+    Render(#[from] crate::render::RenderError),
+    /// A fit failed.
+    #[error(transparent)]
+    Fit(#[from] FitError),
+    /// An output could not be written.
+    #[error("{0}")]
+    Output(String),
+}
+
+/// The settings of a reproduction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReproduceSettings {
+    /// The radii (mm).
+    pub radii: Vec<f64>,
+    /// The ground truths `(sigma_a, sigma_s)` (mm^-1).
+    pub truths: Vec<[f64; 2]>,
+    /// Image width and height (pixels).
+    pub size: usize,
+    /// Renderer samples per pixel, per radius (the same order as `radii`).
+    pub spp: Vec<u64>,
+    /// Renderer batches.
+    pub batches: u64,
+    /// Renderer seed.
+    pub seed: u64,
+    /// The forward model's integrator for the fits.
+    pub integrator: IntegratorConfig,
+}
+
+impl ReproduceSettings {
+    /// Publication quality: 128 x 128 pixels, as the paper's default scene.
+    pub fn full() -> Self {
+        Self {
+            radii: vec![1.0, 5.0, 10.0, 100.0],
+            truths: vec![[0.001, 0.3], [0.01, 0.3]],
+            size: 128,
+            spp: vec![1024, 1024, 1024, 1024],
+            batches: 16,
+            seed: 1,
+            integrator: IntegratorConfig::default(),
+        }
+    }
+
+    /// A quick run: 32 x 32 pixels and few samples, for CI and a first look.
+    pub fn quick() -> Self {
+        Self {
+            size: 32,
+            spp: vec![64, 64, 64, 64],
+            batches: 16,
+            ..Self::full()
+        }
+    }
+
+    fn scene(&self, radius: f64) -> Result<Scene, ReproduceError> {
+        let mut scene =
+            Scene::paper_default(radius).map_err(|e| ReproduceError::Setting(e.to_string()))?;
+        scene.camera.width = self.size;
+        scene.camera.height = self.size;
+        Ok(scene)
+    }
+}
+
+/// One case: a ground truth at one radius, its observation and the fits of both models.
+#[derive(Debug, Clone)]
+pub struct Case {
+    /// The ground truth `(sigma_a, sigma_s)`.
+    pub truth: [f64; 2],
+    /// The radius (mm).
+    pub radius: f64,
+    /// The rendered observation.
+    pub observed: Image,
+    /// Its standard errors.
+    pub stderr: Vec<f64>,
+    /// Whether the observation came from the cache.
+    pub cached: bool,
+    /// The render time (s; 0 when cached).
+    pub render_seconds: f64,
+    /// The fits, directional dipole then classic dipole.
+    pub fits: [ChannelFit; 2],
+    /// The predictions at the estimates, in the same order.
+    pub predictions: [Image; 2],
+}
+
+/// FNV-1a over a string: a stable cache key.
+fn fnv(text: &str) -> u64 {
+    text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+    })
+}
+
+/// Render (or load from the cache) the observation of `scene` at `truth`.
+fn observation(
+    cache: &Path,
+    scene: &Scene,
+    truth: [f64; 2],
+    render: &RenderSettings,
+    quiet: bool,
+) -> Result<(PathBuf, bool, f64), ReproduceError> {
+    let key = format!(
+        "{}\nsigma_a={:?} sigma_s={:?} spp={} batches={} seed={} jitter={}\nrenderer={} version={}",
+        scene.to_toml(),
+        truth[0],
+        truth[1],
+        render.spp,
+        render.batches,
+        render.seed,
+        render.jitter,
+        env!("SSSFIT_RENDER_HASH"),
+        env!("CARGO_PKG_VERSION")
+    );
+    let path = cache.join(format!("render-{:016x}.exr", fnv(&key)));
+    if path.exists() {
+        return Ok((path, true, 0.0));
+    }
+    let material = Material::new(truth[0], truth[1], scene.g, scene.eta)
+        .map_err(|e| ReproduceError::Setting(e.to_string()))?;
+    let start = Instant::now();
+    let rendered = Renderer::new(scene, &material)?.render(render, quiet)?;
+    let v = &rendered.radiance.values;
+    write_exr(
+        &path,
+        scene.camera.width,
+        scene.camera.height,
+        &[
+            (channel::R, v),
+            (channel::G, v),
+            (channel::B, v),
+            (channel::STDERR, &rendered.stderr),
+        ],
+    )
+    .map_err(|e| ReproduceError::Output(e.to_string()))?;
+    crate::io::write_bytes_atomic(&path.with_extension("key.txt"), key.as_bytes())
+        .map_err(|e| ReproduceError::Output(e.to_string()))?;
+    Ok((path, false, start.elapsed().as_secs_f64()))
+}
+
+/// Run every case (render or load, then fit both models with lm, weighted by the standard errors).
+pub fn run_cases(
+    out: &Path,
+    settings: &ReproduceSettings,
+    quiet: bool,
+) -> Result<Vec<Case>, ReproduceError> {
+    let cache = out.join("cache");
+    std::fs::create_dir_all(&cache)
+        .map_err(|e| ReproduceError::Output(format!("cannot create {}: {e}", cache.display())))?;
+    let mut cases = Vec::new();
+    let total = (settings.truths.len() * settings.radii.len()) as u64;
+    let progress = Progress::new(total, "cases", quiet);
+    for &truth in &settings.truths {
+        for (k, &radius) in settings.radii.iter().enumerate() {
+            let scene = settings.scene(radius)?;
+            let render = RenderSettings {
+                spp: settings.spp[k.min(settings.spp.len() - 1)],
+                batches: settings.batches,
+                seed: settings.seed,
+                ..RenderSettings::default()
+            };
+            let (path, cached, render_seconds) = observation(&cache, &scene, truth, &render, true)?;
+            let obs = Observation::read(&path, &scene, false)?;
+            let options = FitOptions {
+                method: Method::Lm,
+                integrator: settings.integrator,
+                ..FitOptions::default()
+            };
+            let mut fits = Vec::new();
+            let mut predictions = Vec::new();
+            for model in ModelKind::ALL {
+                let (report, problems) = fit(&scene, model, &obs, &options)?;
+                let c = report.channels[0].clone();
+                predictions.push(problems[0].prediction([c.sigma_a, c.sigma_s]));
+                fits.push(c);
+            }
+            let observed = Image {
+                width: scene.camera.width,
+                height: scene.camera.height,
+                values: obs.channels[0].values.clone(),
+                mask: scene.sphere_mask(),
+            };
+            progress.println(&format!(
+                "R = {radius} mm, truth ({}, {}): {} in {:.1} s; directional ({:.4e}, {:.4e}), dipole ({:.4e}, {:.4e})",
+                truth[0],
+                truth[1],
+                if cached { "cached" } else { "rendered" },
+                render_seconds,
+                fits[0].sigma_a,
+                fits[0].sigma_s,
+                fits[1].sigma_a,
+                fits[1].sigma_s
+            ));
+            progress.inc(1);
+            let [f0, f1]: [ChannelFit; 2] = fits.try_into().expect("two models");
+            let [p0, p1]: [Image; 2] = predictions.try_into().expect("two models");
+            cases.push(Case {
+                truth,
+                radius,
+                observed,
+                stderr: obs.stderr.unwrap_or_default(),
+                cached,
+                render_seconds,
+                fits: [f0, f1],
+                predictions: [p0, p1],
+            });
+        }
+    }
+    progress.finish();
+    Ok(cases)
+}
+
+fn paper_value(model: usize, truth: [f64; 2], radius: f64) -> Option<(f64, f64)> {
+    if truth != [0.001, 0.3] {
+        return None;
+    }
+    let table = if model == 0 {
+        &PAPER_TABLE2
+    } else {
+        &PAPER_TABLE3
+    };
+    table.iter().find(|r| r.0 == radius).map(|r| (r.1, r.2))
+}
+
+/// The Markdown table of one model's fits (the paper's Table 2 for the directional dipole, Table 3 for
+/// the classic dipole), both ground truths.
+pub fn table(cases: &[Case], model: usize) -> String {
+    let name = ModelKind::ALL[model];
+    let mut s = format!(
+        "Estimates with the {name} model (lm, weighted by the renderer's standard errors).\n\n"
+    );
+    s += "| truth sigma_a | truth sigma_s | R (mm) | sigma_a | rel. error | sigma_s | rel. error | paper sigma_a | paper sigma_s | E' | iterations | fit time (s) | termination |\n";
+    s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+    for c in cases {
+        let f = &c.fits[model];
+        let paper = paper_value(model, c.truth, c.radius)
+            .map_or(("-".into(), "-".into()), |(a, b)| {
+                (format!("{a:.4}"), format!("{b:.4}"))
+            });
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.4e} +- {:.1e} | {:+.2e} | {:.4e} +- {:.1e} | {:+.2e} | {} | {} | {:.2e} | {} | {:.1} | {}{} |",
+            c.truth[0],
+            c.truth[1],
+            c.radius,
+            f.sigma_a,
+            f.stderr_sigma_a,
+            f.sigma_a / c.truth[0] - 1.0,
+            f.sigma_s,
+            f.stderr_sigma_s,
+            f.sigma_s / c.truth[1] - 1.0,
+            paper.0,
+            paper.1,
+            f.e_prime,
+            f.iterations,
+            f.wall_seconds,
+            f.termination,
+            if f.converged { "" } else { " (not converged)" }
+        );
+    }
+    s
+}
+
+fn csv(cases: &[Case], model: usize) -> String {
+    let mut s = String::from(
+        "truth_sigma_a,truth_sigma_s,radius_mm,sigma_a,stderr_sigma_a,sigma_s,stderr_sigma_s,correlation,relative_error_sigma_a,relative_error_sigma_s,paper_sigma_a,paper_sigma_s,e_prime,cost,iterations,residual_evaluations,jacobian_evaluations,wall_seconds,converged\n",
+    );
+    for c in cases {
+        let f = &c.fits[model];
+        let paper = paper_value(model, c.truth, c.radius)
+            .map_or((String::new(), String::new()), |(a, b)| {
+                (a.to_string(), b.to_string())
+            });
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            c.truth[0],
+            c.truth[1],
+            c.radius,
+            f.sigma_a,
+            f.stderr_sigma_a,
+            f.sigma_s,
+            f.stderr_sigma_s,
+            f.correlation,
+            f.sigma_a / c.truth[0] - 1.0,
+            f.sigma_s / c.truth[1] - 1.0,
+            paper.0,
+            paper.1,
+            f.e_prime,
+            f.cost,
+            f.iterations,
+            f.residual_evaluations,
+            f.jacobian_evaluations,
+            f.wall_seconds,
+            f.converged
+        );
+    }
+    s
+}
+
+/// The polar angle (degrees, from the light axis toward the camera) of the points seen by the pixels of
+/// the row nearest the plane of light and camera, with their columns.
+fn profile_row(scene: &Scene) -> Vec<(usize, f64)> {
+    let (w_l, _) = scene
+        .directional_light()
+        .expect("the paper's scene has a directional light");
+    let e = (scene.camera.back - scene.camera.back.dot(w_l) * w_l).normalize();
+    let row = scene.camera.height / 2 - 1;
+    (0..scene.camera.width)
+        .filter_map(|j| {
+            scene
+                .pixel_view(row, j)
+                .map(|v| (row * scene.camera.width + j, v))
+        })
+        .map(|(k, v)| {
+            let x = v.xo - scene.sphere.center;
+            (k, x.dot(e).atan2(x.dot(w_l)).to_degrees())
+        })
+        .collect()
+}
+
+fn tag(truth: [f64; 2]) -> String {
+    if truth == [0.001, 0.3] {
+        String::new()
+    } else {
+        format!("_sigma_a_{}", truth[0])
+    }
+}
+
+/// Write the tables, figures and summary of the cases into `out`.
+pub fn write_results(
+    out: &Path,
+    settings: &ReproduceSettings,
+    cases: &[Case],
+    wall: Duration,
+    quick: bool,
+) -> Result<Vec<String>, ReproduceError> {
+    let e = |e: crate::image::ImageError| ReproduceError::Output(e.to_string());
+    let write = |name: &str, text: &str| {
+        crate::io::write_bytes_atomic(&out.join(name), text.as_bytes())
+            .map_err(|e| ReproduceError::Output(e.to_string()))
+    };
+    let mut files = Vec::new();
+    for (model, stem) in [(0, "table2"), (1, "table3")] {
+        write(&format!("{stem}.md"), &table(cases, model))?;
+        write(&format!("{stem}.csv"), &csv(cases, model))?;
+        let rows: Vec<_> = cases
+            .iter()
+            .map(
+                |c| serde_json::json!({"truth": c.truth, "radius": c.radius, "fit": c.fits[model]}),
+            )
+            .collect();
+        write(
+            &format!("{stem}.json"),
+            &(serde_json::to_string_pretty(&rows).expect("plain JSON") + "\n"),
+        )?;
+        files.extend([
+            format!("{stem}.md"),
+            format!("{stem}.csv"),
+            format!("{stem}.json"),
+        ]);
+    }
+    // Fig. 3: profiles along the row in the plane of light and camera.
+    for &radius in &settings.radii {
+        let scene = settings.scene(radius)?;
+        let row = profile_row(&scene);
+        let mut plot = LinePlot::new(
+            format!("Pixel values along the great circle of light and camera, R = {radius} mm"),
+            "polar angle from the light (degrees)",
+            "radiance",
+        );
+        for (t, truth) in settings.truths.iter().enumerate() {
+            let Some(c) = cases
+                .iter()
+                .find(|c| c.radius == radius && c.truth == *truth)
+            else {
+                continue;
+            };
+            let color = 2 * t;
+            let mut obs = Series::new(
+                format!("observed, sigma_a = {}", truth[0]),
+                row.iter()
+                    .map(|&(k, a)| (a, c.observed.values[k]))
+                    .collect(),
+                color,
+            );
+            obs.markers = true;
+            plot.series.push(obs);
+            let mut dir = Series::new(
+                format!("directional fit, sigma_a = {}", truth[0]),
+                row.iter()
+                    .map(|&(k, a)| (a, c.predictions[0].values[k]))
+                    .collect(),
+                color + 1,
+            );
+            dir.markers = false;
+            plot.series.push(dir);
+            let mut dip = Series::new(
+                format!("dipole fit, sigma_a = {}", truth[0]),
+                row.iter()
+                    .map(|&(k, a)| (a, c.predictions[1].values[k]))
+                    .collect(),
+                color + 1,
+            );
+            dip.markers = false;
+            dip.dashed = true;
+            plot.series.push(dip);
+        }
+        let name = format!("fig3_profiles_R{radius}.png");
+        write_line_plot(&out.join(&name), &plot).map_err(e)?;
+        files.push(name);
+    }
+    // Figs. 4 and 5, per ground truth.
+    for truth in &settings.truths {
+        let row: Vec<&Case> = settings
+            .radii
+            .iter()
+            .filter_map(|r| cases.iter().find(|c| c.radius == *r && c.truth == *truth))
+            .collect();
+        let columns: Vec<String> = row.iter().map(|c| format!("R = {} mm", c.radius)).collect();
+        let rows = vec![
+            (
+                "observed".to_string(),
+                row.iter().map(|c| &c.observed).collect(),
+            ),
+            (
+                "directional".to_string(),
+                row.iter().map(|c| &c.predictions[0]).collect(),
+            ),
+            (
+                "dipole".to_string(),
+                row.iter().map(|c| &c.predictions[1]).collect(),
+            ),
+        ];
+        let name = format!("fig4_images{}.png", tag(*truth));
+        write_image_grid(
+            &out.join(&name),
+            &format!(
+                "Observed and regenerated images, truth ({}, {}) mm^-1",
+                truth[0], truth[1]
+            ),
+            &columns,
+            &rows,
+            GridScale::GreyPerColumn,
+            "",
+        )
+        .map_err(e)?;
+        files.push(name);
+        let error_maps: Vec<[Image; 2]> = row
+            .iter()
+            .map(|c| {
+                let max = c.observed.max();
+                [0, 1].map(|m| Image {
+                    values: c
+                        .observed
+                        .values
+                        .iter()
+                        .zip(&c.predictions[m].values)
+                        .map(|(o, p)| (o - p).abs() / max)
+                        .collect(),
+                    ..c.observed.clone()
+                })
+            })
+            .collect();
+        let shared = error_maps
+            .iter()
+            .flatten()
+            .map(Image::max)
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE);
+        let rows = vec![
+            (
+                "directional".to_string(),
+                error_maps.iter().map(|m| &m[0]).collect(),
+            ),
+            (
+                "dipole".to_string(),
+                error_maps.iter().map(|m| &m[1]).collect(),
+            ),
+        ];
+        let name = format!("fig5_error_maps{}.png", tag(*truth));
+        write_image_grid(
+            &out.join(&name),
+            &format!(
+                "|observed - regenerated| / max(observed), truth ({}, {}) mm^-1",
+                truth[0], truth[1]
+            ),
+            &columns,
+            &rows,
+            GridScale::Shared(shared),
+            "relative error",
+        )
+        .map_err(e)?;
+        files.push(name);
+    }
+    // The summary.
+    let mut s = String::from("# Reproduction of the paper's experiment\n\n");
+    let _ = writeln!(
+        s,
+        "Mode: {} ({} x {} pixels, renderer {:?} samples per pixel in {} batches, seed {}; fits: lm, {} {} points per pixel). Wall time {:.1} s.\n",
+        if quick { "quick" } else { "full" },
+        settings.size,
+        settings.size,
+        settings.spp,
+        settings.batches,
+        settings.seed,
+        settings.integrator.kind,
+        settings.integrator.samples,
+        wall.as_secs_f64()
+    );
+    s += "Ground truths: sigma_s = 0.3 mm^-1 with sigma_a = 0.001 (the paper's tables) and 0.01 (its text); eta = 1.33, g = 0; the paper's default scene (light +z, orthographic camera at 45 degrees, extent 2.2 R).\n\n";
+    s += "## Directional dipole (the paper's Table 2)\n\n";
+    s += &table(cases, 0);
+    s += "\n## Classic dipole (the paper's Table 3)\n\n";
+    s += &table(cases, 1);
+    s += "\n## Files\n\n";
+    for f in &files {
+        let _ = writeln!(s, "- [{f}]({f})");
+    }
+    s += "\nRendered observations are cached in `cache/` (keyed by scene, coefficients, samples, seed and renderer code); delete it to render again.\n";
+    write("summary.md", &s)?;
+    files.push("summary.md".into());
+    Ok(files)
+}

@@ -1,0 +1,327 @@
+//! `sssfit render` on the command line: outputs, the time limit, determinism across thread counts, and
+//! the validation of every input (exit code 2, a message naming the problem, nothing written).
+
+use sssfit::image::read_exr;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn sssfit(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sssfit"))
+        .args(args)
+        .output()
+        .expect("the sssfit binary runs")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+fn write_scene(dir: &Path, name: &str, toml: &str) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, toml).unwrap();
+    path.display().to_string()
+}
+
+const SMALL: &str = "[sphere]\nradius = 2.0\n[camera]\nwidth = 10\nheight = 8\n";
+
+#[test]
+fn a_render_writes_the_image_its_standard_errors_and_a_preview() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write_scene(dir.path(), "s.toml", SMALL);
+    let out = dir.path().join("obs.exr");
+    let o = sssfit(&[
+        "render",
+        "--scene",
+        &scene,
+        "--sigma-a",
+        "0.05",
+        "--sigma-s",
+        "1",
+        "--spp",
+        "32",
+        "--batches",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let stdout = text(&o.stdout);
+    assert!(
+        stdout.contains("K = 3") && stdout.contains("D_K = "),
+        "{stdout}"
+    );
+    assert!(stdout.contains("4 of 4 batches"), "{stdout}");
+    let exr = read_exr(&out).unwrap();
+    assert_eq!((exr.width, exr.height), (10, 8));
+    let names: Vec<&str> = exr.channels.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["B", "G", "R", "stderr"]);
+    let (r, se) = (exr.channel("R").unwrap(), exr.channel("stderr").unwrap());
+    assert_eq!(r, exr.channel("G").unwrap());
+    assert_eq!(r, exr.channel("B").unwrap());
+    assert!(r.iter().any(|v| *v > 0.0) && r.iter().all(|v| v.is_finite() && *v >= 0.0));
+    assert!(
+        se.iter()
+            .zip(r)
+            .all(|(s, v)| *s >= 0.0 && (*v > 0.0 || *s == 0.0))
+    );
+    assert!(dir.path().join("obs.png").is_file());
+}
+
+#[test]
+fn the_paper_scene_by_radius_the_time_limit_and_the_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).display().to_string();
+    // --radius: the paper's 128 x 128 scene; a time limit far below one batch stops after two batches.
+    let o = sssfit(&[
+        "render",
+        "--radius",
+        "5",
+        "--sigma-a",
+        "0.01",
+        "--sigma-s",
+        "0.3",
+        "--spp",
+        "64",
+        "--batches",
+        "64",
+        "--time-limit",
+        "0.001",
+        "--out",
+        &path("limited.exr"),
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(
+        text(&o.stdout).contains("done: 2 of 64 batches, 2 samples per pixel"),
+        "{}",
+        text(&o.stdout)
+    );
+    let exr = read_exr(Path::new(&path("limited.exr"))).unwrap();
+    assert_eq!((exr.width, exr.height), (128, 128));
+    assert!(exr.channel("stderr").unwrap().iter().any(|s| *s > 0.0));
+    // The same render in one and in two threads: the same bytes.
+    let scene = write_scene(dir.path(), "s.toml", SMALL);
+    for threads in ["1", "2"] {
+        let o = sssfit(&[
+            "render",
+            "--scene",
+            &scene,
+            "--sigma-a",
+            "0.05",
+            "--sigma-s",
+            "1",
+            "--spp",
+            "16",
+            "--batches",
+            "4",
+            "--jitter",
+            "--seed",
+            "3",
+            "--threads",
+            threads,
+            "--out",
+            &path(&format!("t{threads}.exr")),
+            "-q",
+        ]);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+    }
+    let bytes = |name: &str| std::fs::read(dir.path().join(name)).unwrap();
+    assert_eq!(bytes("t1.exr"), bytes("t2.exr"));
+}
+
+#[test]
+fn a_constant_environment_and_an_index_matched_sphere_with_the_unscattered_part() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = "[sphere]\nradius = 1.0\n[light]\nkind = \"constant\"\nradiance = 2.0\n[camera]\nwidth = 9\nheight = 9\n[material]\neta = 1.0\n";
+    let scene = write_scene(dir.path(), "s.toml", toml);
+    let (out, direct) = (dir.path().join("obs.exr"), dir.path().join("direct.exr"));
+    let o = sssfit(&[
+        "render",
+        "--scene",
+        &scene,
+        "--sigma-a",
+        "0.2",
+        "--sigma-s",
+        "0.5",
+        "--spp",
+        "32",
+        "--out",
+        out.to_str().unwrap(),
+        "--unscattered",
+        direct.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(text(&o.stdout).contains("constant environment"));
+    // The centre pixel sees the straight-through light exp(-sigma_t 2R) L_env (no glint at eta = 1).
+    let d = read_exr(&direct).unwrap();
+    let centre = d.channel("R").unwrap()[4 * 9 + 4];
+    let expected = 2.0 * (-0.7f64 * 2.0).exp();
+    assert!(
+        (f64::from(centre) - expected).abs() < 1e-6 * expected,
+        "{centre} vs {expected}"
+    );
+    assert!(d.channel("stderr").unwrap().iter().all(|s| *s == 0.0));
+    let scattered = read_exr(&out).unwrap();
+    assert!(scattered.channel("R").unwrap()[4 * 9 + 4] > 0.0);
+    assert!(dir.path().join("direct.png").is_file());
+}
+
+#[test]
+fn invalid_inputs_exit_with_code_2_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write_scene(dir.path(), "s.toml", SMALL);
+    let low_eta = write_scene(
+        dir.path(),
+        "eta.toml",
+        "[sphere]\nradius = 1.0\n[material]\neta = 0.8\n",
+    );
+    let out = dir.path().join("out").join("obs.exr");
+    std::fs::create_dir(dir.path().join("out")).unwrap();
+    let out = out.to_str().unwrap();
+    let base = |extra: &[&'static str]| {
+        let mut v: Vec<String> = [
+            "render",
+            "--scene",
+            &scene,
+            "--sigma-a",
+            "0.1",
+            "--sigma-s",
+            "1",
+            "-q",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (
+            vec![
+                "render",
+                "--scene",
+                &scene,
+                "--sigma-a",
+                "-1",
+                "--sigma-s",
+                "1",
+                "--out",
+                out,
+            ]
+            .into_iter()
+            .map(String::from)
+            .collect(),
+            "sigma_a",
+        ),
+        (
+            vec![
+                "render",
+                "--scene",
+                &scene,
+                "--sigma-a",
+                "0.1",
+                "--sigma-s",
+                "NaN",
+                "--out",
+                out,
+            ]
+            .into_iter()
+            .map(String::from)
+            .collect(),
+            "sigma_s",
+        ),
+        (
+            vec![
+                "render",
+                "--scene",
+                &low_eta,
+                "--sigma-a",
+                "0.1",
+                "--sigma-s",
+                "1",
+                "--out",
+                out,
+            ]
+            .into_iter()
+            .map(String::from)
+            .collect(),
+            "eta",
+        ),
+        (
+            vec![
+                "render",
+                "--scene",
+                "/nonexistent/s.toml",
+                "--sigma-a",
+                "0.1",
+                "--sigma-s",
+                "1",
+                "--out",
+                out,
+            ]
+            .into_iter()
+            .map(String::from)
+            .collect(),
+            "cannot read the scene",
+        ),
+        (base(&["--spp", "0"]), "spp"),
+        (
+            base(&["--spp", "10", "--batches", "4"]),
+            "multiple of the number of batches",
+        ),
+        (base(&["--batches", "1"]), "batches"),
+        (base(&["--time-limit", "-3"]), "--time-limit"),
+        (base(&["--time-limit", "0"]), "--time-limit"),
+        (base(&["--threads", "0"]), "--threads"),
+        (base(&["--max-order", "0"]), "max-order"),
+        (
+            base(&["--jitter", "--unscattered", "/tmp/never-written-u.exr"]),
+            "--unscattered",
+        ),
+    ];
+    for (mut args, needle) in cases {
+        if !args.iter().any(|a| a == "--out") {
+            args.extend(["--out".to_string(), out.to_string()]);
+        }
+        let o = sssfit(&args.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o.stderr));
+        let err = text(&o.stderr);
+        assert!(
+            err.contains(needle),
+            "{args:?}: expected {needle:?} in {err}"
+        );
+        assert_eq!(
+            std::fs::read_dir(dir.path().join("out")).unwrap().count(),
+            0,
+            "{args:?} wrote something"
+        );
+    }
+    // Bad output paths.
+    let missing = dir.path().join("missing").join("obs.exr");
+    for (path, needle) in [
+        (missing.to_str().unwrap(), "does not exist"),
+        ("obs.png", ".exr"),
+    ] {
+        let mut args = base(&[]);
+        args.extend(["--out".to_string(), path.to_string()]);
+        let o = sssfit(&args.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+        assert_eq!(o.status.code(), Some(2));
+        assert!(text(&o.stderr).contains(needle), "{}", text(&o.stderr));
+    }
+    let mut args = base(&[]);
+    args.extend(
+        ["--out", out, "--unscattered", out]
+            .iter()
+            .map(|s| s.to_string()),
+    );
+    let o = sssfit(&args.iter().map(|s| s.as_str()).collect::<Vec<_>>());
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        text(&o.stderr).contains("another file"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(!Path::new("obs.png").exists());
+}

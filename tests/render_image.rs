@@ -1,0 +1,243 @@
+//! Whole images: index-matched single scattering against numerical quadrature, the mirror symmetry of the
+//! default scene, unbiasedness of the variance reductions, and determinism whatever the thread count.
+//!
+//! Every image comparison uses the statistic of the validation plan over the pixels whose centre ray hits
+//! the sphere: `z = (a - b) / sqrt(se_a^2 + se_b^2)`, pass if max |z| < 5, rms z in [0.8, 1.25] and the
+//! sums agree within 4 combined standard errors; standard errors come from 16 independent batches.
+
+mod render_support;
+
+use render_support::{ZStats, to_sphere};
+use sssfit::material::Material;
+use sssfit::numerics::gauss_legendre_on;
+use sssfit::render::{RenderSettings, Rendered, Renderer};
+use sssfit::scene::{Mirror, Scene};
+use std::f64::consts::PI;
+
+fn renderer(toml: &str, sigma_a: f64, sigma_s: f64) -> Renderer {
+    let scene = Scene::from_toml(toml).unwrap();
+    let material = Material::new(sigma_a, sigma_s, scene.g, scene.eta).unwrap();
+    Renderer::new(&scene, &material).unwrap()
+}
+
+fn settings(spp: u64, seed: u64) -> RenderSettings {
+    RenderSettings {
+        spp,
+        batches: 16,
+        seed,
+        ..RenderSettings::default()
+    }
+}
+
+/// Henyey-Greenstein, written out.
+fn hg(g: f64, cos: f64) -> f64 {
+    (1.0 - g * g) / (4.0 * PI * (1.0 + g * g - 2.0 * g * cos).powf(1.5))
+}
+
+/// Single scattering along the centre ray of every pixel of an index-matched sphere:
+/// `L = int_0^T sigma_s p(-l . w_o) E0 exp(-sigma_t s(y)) exp(-sigma_t t) dt`, `y = x_o - t w_o`, where
+/// `s(y)` is the distance from `y` to the surface toward the light.
+fn single_scattering(scene: &Scene, sigma_a: f64, sigma_s: f64) -> Vec<f64> {
+    let (w_l, e0) = scene.directional_light().unwrap();
+    let (c, radius) = (scene.sphere.center, scene.sphere.radius);
+    let sigma_t = sigma_a + sigma_s;
+    let (w, h) = (scene.camera.width, scene.camera.height);
+    (0..w * h)
+        .map(|p| {
+            let Some(v) = scene.pixel_view(p / w, p % w) else {
+                return 0.0;
+            };
+            let length = to_sphere(v.xo, -v.wo, c, radius);
+            let phase = hg(scene.g, -w_l.dot(v.wo));
+            let mut sum = 0.0;
+            for i in 0..32 {
+                let (lo, hi) = (length * i as f64 / 32.0, length * (i + 1) as f64 / 32.0);
+                for (t, wt) in gauss_legendre_on(8, lo, hi) {
+                    let y = v.xo - t * v.wo;
+                    let s = to_sphere(y, w_l, c, radius);
+                    sum += wt * (-sigma_t * (s + t)).exp();
+                }
+            }
+            sigma_s * phase * e0 * sum
+        })
+        .collect()
+}
+
+fn compare_single_scattering(toml: &str, sigma_a: f64, sigma_s: f64, what: &str) {
+    let r = renderer(toml, sigma_a, sigma_s);
+    let single = RenderSettings {
+        max_order: Some(1),
+        ..settings(1024, 1)
+    };
+    let out = r.render(&single, true).unwrap();
+    let reference = single_scattering(r.scene(), sigma_a, sigma_s);
+    let zeros = vec![0.0; reference.len()];
+    let mask = &out.radiance.mask;
+    let stats = ZStats::new(&out.radiance.values, &out.stderr, &reference, &zeros, |p| {
+        mask[p]
+    });
+    println!("{what}: {stats:?}");
+    stats.assert_agree(what);
+    // Background pixels are exactly 0.
+    assert!(
+        out.radiance
+            .values
+            .iter()
+            .zip(mask)
+            .all(|(v, m)| *m || *v == 0.0)
+    );
+}
+
+#[test]
+fn index_matched_single_scattering_matches_quadrature_orthographic() {
+    let toml = "[sphere]\nradius = 2.0\n[camera]\nwidth = 24\nheight = 20\n[material]\neta = 1.0\ng = 0.5\n";
+    compare_single_scattering(toml, 0.1, 0.6, "orthographic, g = 0.5");
+}
+
+#[test]
+fn index_matched_single_scattering_matches_quadrature_pinhole() {
+    let toml = "[sphere]\nradius = 1.5\ncenter = [0.5, -0.3, 0.2]\n[light]\ndirection = [0.2, 0.3, 1.0]\nirradiance = 2.0\n\
+                [camera]\nkind = \"pinhole\"\ndistance = 8.0\nfov_deg = 25.0\ndirection = [0.9, 0.2, 0.5]\nwidth = 20\nheight = 24\n\
+                [material]\neta = 1.0\n";
+    compare_single_scattering(toml, 0.3, 1.0, "pinhole, tilted light, off-centre sphere");
+}
+
+/// Pixels of the first half of an image beside their mirror pixels, with standard errors.
+#[derive(Default)]
+struct Pairs {
+    a: Vec<f64>,
+    se_a: Vec<f64>,
+    b: Vec<f64>,
+    se_b: Vec<f64>,
+    both_on_sphere: Vec<bool>,
+}
+
+fn mirror_pairs(out: &Rendered, mirror: Mirror) -> Pairs {
+    let img = &out.radiance;
+    let (w, h) = (img.width, img.height);
+    let mut pairs = Pairs::default();
+    for row in 0..h {
+        for col in 0..w {
+            let (r2, c2) = mirror.partner(row, col, w, h);
+            if (r2, c2) == (row, col) || !mirror.is_primary(row, col, w, h) {
+                continue;
+            }
+            let (p, q) = (row * w + col, r2 * w + c2);
+            pairs.a.push(img.values[p]);
+            pairs.se_a.push(out.stderr[p]);
+            pairs.b.push(img.values[q]);
+            pairs.se_b.push(out.stderr[q]);
+            pairs.both_on_sphere.push(img.mask[p] && img.mask[q]);
+        }
+    }
+    pairs
+}
+
+#[test]
+fn the_default_scene_is_mirror_symmetric() {
+    // The plane of light and camera maps onto the middle row: rows i and H - 1 - i see mirror points.
+    for (radius, sigma_a, sigma_s) in [(1.0, 0.05, 1.0), (20.0, 0.01, 0.3)] {
+        let toml = format!("[sphere]\nradius = {radius}\n[camera]\nwidth = 24\nheight = 24\n");
+        let r = renderer(&toml, sigma_a, sigma_s);
+        let mirror = r
+            .scene()
+            .mirror()
+            .expect("the default scene has a mirror symmetry");
+        assert_eq!(mirror, Mirror::Rows);
+        let out = r.render(&settings(256, 2), true).unwrap();
+        let p = mirror_pairs(&out, mirror);
+        let stats = ZStats::new(&p.a, &p.se_a, &p.b, &p.se_b, |i| p.both_on_sphere[i]);
+        println!("R {radius}: {stats:?}");
+        stats.assert_agree(&format!("mirror symmetry, R {radius}"));
+    }
+}
+
+#[test]
+fn the_variance_reductions_do_not_change_the_image() {
+    // Forced collisions, local chord probabilities (thin) and the weight window (thick) against plain
+    // path tracing with Russian roulette only: the same expected image.
+    for (radius, sigma_a, sigma_s, spp) in [(1.0, 0.01, 0.3, 1024), (30.0, 0.01, 0.3, 256)] {
+        let toml = format!("[sphere]\nradius = {radius}\n[camera]\nwidth = 16\nheight = 16\n");
+        let fast = renderer(&toml, sigma_a, sigma_s);
+        assert!(fast.tracer().shares.is_some() || fast.tracer().importance.is_some());
+        let mut plain = fast.clone();
+        let t = plain.tracer_mut();
+        (t.importance, t.shares, t.force_below) = (None, None, 0.0);
+        let a = fast.render(&settings(spp, 3), true).unwrap();
+        let b = plain.render(&settings(spp, 4), true).unwrap();
+        let mask = &a.radiance.mask;
+        let stats = ZStats::new(
+            &a.radiance.values,
+            &a.stderr,
+            &b.radiance.values,
+            &b.stderr,
+            |p| mask[p],
+        );
+        println!("R {radius}: {stats:?}");
+        stats.assert_agree(&format!("variance reductions, R {radius}"));
+    }
+}
+
+#[test]
+fn the_image_does_not_depend_on_the_thread_count() {
+    let toml = "[sphere]\nradius = 3.0\n[camera]\nwidth = 12\nheight = 10\n";
+    let r = renderer(toml, 0.05, 1.0);
+    let s = RenderSettings {
+        spp: 32,
+        batches: 4,
+        seed: 9,
+        jitter: true,
+        ..RenderSettings::default()
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| r.render(&s, true).unwrap())
+    };
+    let (one, two, three) = (run(1), run(2), run(3));
+    for other in [&two, &three] {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&one.radiance.values), bits(&other.radiance.values));
+        assert_eq!(bits(&one.stderr), bits(&other.stderr));
+        assert_eq!(one.vertices, other.vertices);
+    }
+    // Another seed gives another image.
+    let other_seed = r.render(&RenderSettings { seed: 10, ..s }, true).unwrap();
+    assert_ne!(one.radiance.values, other_seed.radiance.values);
+}
+
+#[test]
+fn the_white_furnace_holds_for_any_eta_radius_and_scattering() {
+    // sigma_a = 0 under a uniform environment: scattered + glint + straight-through = L_env on every ray
+    // that hits the sphere (the analytic unscattered part is exact, so only the scattered image has an
+    // error bar).
+    for (eta, radius, sigma_s) in [(1.33, 1.0, 0.5), (1.5, 2.0, 3.0), (1.0, 1.0, 2.0)] {
+        let toml = format!(
+            "[sphere]\nradius = {radius}\n[light]\nkind = \"constant\"\nradiance = 2.0\n\
+             [camera]\nwidth = 16\nheight = 16\n[material]\neta = {eta}\n"
+        );
+        let r = renderer(&toml, 0.0, sigma_s);
+        let s = RenderSettings {
+            unscattered: true,
+            ..settings(1024, 11)
+        };
+        let out = r.render(&s, true).unwrap();
+        let (direct, direct_se) = out.unscattered.as_ref().unwrap();
+        assert!(direct_se.iter().all(|s| *s == 0.0));
+        let total: Vec<f64> = out
+            .radiance
+            .values
+            .iter()
+            .zip(&direct.values)
+            .map(|(a, b)| a + b)
+            .collect();
+        let furnace = vec![2.0; total.len()];
+        let zeros = vec![0.0; total.len()];
+        let mask = &out.radiance.mask;
+        let stats = ZStats::new(&total, &out.stderr, &furnace, &zeros, |p| mask[p]);
+        println!("eta {eta} R {radius} sigma_s {sigma_s}: {stats:?}");
+        stats.assert_agree(&format!("white furnace, eta {eta}"));
+    }
+}
