@@ -70,6 +70,9 @@ pub struct ReproduceSettings {
     pub seed: u64,
     /// The forward model's integrator for the fits.
     pub integrator: IntegratorConfig,
+    /// Weight the fits by the renderer's standard errors; `false` (the default) fits the paper's plain
+    /// squared error, Eq. 6.
+    pub weighted: bool,
 }
 
 impl ReproduceSettings {
@@ -79,18 +82,21 @@ impl ReproduceSettings {
             radii: vec![1.0, 5.0, 10.0, 100.0],
             truths: vec![[0.001, 0.3], [0.01, 0.3]],
             size: 128,
-            spp: vec![1024, 1024, 1024, 1024],
+            // About 1.4% median per-pixel standard error at every radius (docs/benchmarks.md, reference
+            // renderer), in about 20 minutes for the eight renders on 2 cores.
+            spp: vec![4096, 4096, 4096, 4096],
             batches: 16,
             seed: 1,
             integrator: IntegratorConfig::default(),
+            weighted: false,
         }
     }
 
-    /// A quick run: 32 x 32 pixels and few samples, for CI and a first look.
+    /// A quick run: 32 x 32 pixels and few samples (under a minute), for CI and a first look.
     pub fn quick() -> Self {
         Self {
             size: 32,
-            spp: vec![64, 64, 64, 64],
+            spp: vec![128, 128, 128, 128],
             batches: 16,
             ..Self::full()
         }
@@ -124,6 +130,8 @@ pub struct Case {
     pub fits: [ChannelFit; 2],
     /// The predictions at the estimates, in the same order.
     pub predictions: [Image; 2],
+    /// Whether the fits were weighted by the standard errors.
+    pub weighted: bool,
 }
 
 /// FNV-1a over a string: a stable cache key.
@@ -179,7 +187,7 @@ fn observation(
     Ok((path, false, start.elapsed().as_secs_f64()))
 }
 
-/// Run every case (render or load, then fit both models with lm, weighted by the standard errors).
+/// Run every case (render or load, then fit both models with lm).
 pub fn run_cases(
     out: &Path,
     settings: &ReproduceSettings,
@@ -205,6 +213,7 @@ pub fn run_cases(
             let options = FitOptions {
                 method: Method::Lm,
                 integrator: settings.integrator,
+                weighted: settings.weighted,
                 ..FitOptions::default()
             };
             let mut fits = Vec::new();
@@ -244,6 +253,7 @@ pub fn run_cases(
                 render_seconds,
                 fits: [f0, f1],
                 predictions: [p0, p1],
+                weighted: settings.weighted,
             });
         }
     }
@@ -267,8 +277,13 @@ fn paper_value(model: usize, truth: [f64; 2], radius: f64) -> Option<(f64, f64)>
 /// the classic dipole), both ground truths.
 pub fn table(cases: &[Case], model: usize) -> String {
     let name = ModelKind::ALL[model];
+    let weighting = if cases.iter().any(|c| c.weighted) {
+        "weighted by the renderer's standard errors"
+    } else {
+        "the paper's unweighted squared error, Eq. 6"
+    };
     let mut s = format!(
-        "Estimates with the {name} model (lm, weighted by the renderer's standard errors).\n\n"
+        "Estimates with the {name} model (lm, {weighting}; standard errors from s^2 (J^T J)^-1).\n\n"
     );
     s += "| truth sigma_a | truth sigma_s | R (mm) | sigma_a | rel. error | sigma_s | rel. error | paper sigma_a | paper sigma_s | E' | iterations | fit time (s) | termination |\n";
     s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
@@ -538,13 +553,18 @@ pub fn write_results(
     let mut s = String::from("# Reproduction of the paper's experiment\n\n");
     let _ = writeln!(
         s,
-        "Mode: {} ({} x {} pixels, renderer {:?} samples per pixel in {} batches, seed {}; fits: lm, {} {} points per pixel). Wall time {:.1} s.\n",
+        "Mode: {} ({} x {} pixels, renderer {:?} samples per pixel in {} batches, seed {}; fits: lm, {}, {} {} points per pixel). Wall time {:.1} s.\n",
         if quick { "quick" } else { "full" },
         settings.size,
         settings.size,
         settings.spp,
         settings.batches,
         settings.seed,
+        if settings.weighted {
+            "weighted by 1/stderr^2"
+        } else {
+            "unweighted (Eq. 6)"
+        },
         settings.integrator.kind,
         settings.integrator.samples,
         wall.as_secs_f64()

@@ -44,6 +44,9 @@ pub struct FitArgs {
     /// Leave out sphere pixels whose observation is not finite (otherwise they are an error).
     #[arg(long)]
     pub ignore_nonfinite: bool,
+    /// Fit the plain squared error (the paper's Eq. 6) even if the observation has standard errors.
+    #[arg(long)]
+    pub unweighted: bool,
     /// Where to write the JSON report.
     #[arg(long)]
     pub report: PathBuf,
@@ -111,6 +114,7 @@ pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
         },
         max_iterations: args.max_iterations,
         ignore_nonfinite: args.ignore_nonfinite,
+        weighted: !args.unweighted,
         ..FitOptions::default()
     };
     // 2. The fit.

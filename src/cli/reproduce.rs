@@ -17,6 +17,9 @@ pub struct ReproduceArgs {
     /// Renderer samples per pixel for every radius (default: the mode's own).
     #[arg(long)]
     pub spp: Option<u64>,
+    /// Weight the fits by the renderer's standard errors instead of the paper's plain squared error.
+    #[arg(long)]
+    pub weighted: bool,
 }
 
 pub(super) fn run(args: &ReproduceArgs, quiet: bool) -> Result<(), CliError> {
@@ -25,6 +28,7 @@ pub(super) fn run(args: &ReproduceArgs, quiet: bool) -> Result<(), CliError> {
     } else {
         ReproduceSettings::full()
     };
+    settings.weighted = args.weighted;
     if let Some(spp) = args.spp {
         if spp == 0 || !spp.is_multiple_of(settings.batches) {
             return Err(CliError::Input(format!(

@@ -134,6 +134,9 @@ pub struct FitOptions {
     pub max_phases: usize,
     /// Leave out sphere pixels with a non-finite observation instead of refusing the observation.
     pub ignore_nonfinite: bool,
+    /// Weight the residuals by `1 / stderr^2` when the observation has standard errors (the default);
+    /// `false` fits the plain squared error of the paper's Eq. 6.
+    pub weighted: bool,
 }
 
 impl Default for FitOptions {
@@ -146,6 +149,7 @@ impl Default for FitOptions {
             max_iterations: 200,
             max_phases: 20,
             ignore_nonfinite: false,
+            weighted: true,
         }
     }
 }
@@ -429,7 +433,11 @@ fn fit_from(
         model,
         observation.pixels.clone(),
         &channel.values,
-        observation.sqrt_weights(),
+        if options.weighted {
+            observation.sqrt_weights()
+        } else {
+            vec![1.0; observation.pixels.len()]
+        },
     );
     let diverged = |reason: String| FitError::Diverged {
         channel: channel.name.clone(),
@@ -628,7 +636,7 @@ pub fn fit(
             method: options.method,
             integrator: options.integrator.kind.name().to_string(),
             samples: options.integrator.samples,
-            weighted: observation.stderr.is_some(),
+            weighted: options.weighted && observation.stderr.is_some(),
             channels,
             wall_seconds: start.elapsed().as_secs_f64(),
         },
