@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # Cross-check the Rust BSSRDF models against independent JAX and Dr.Jit reimplementations.
 #
-#   crosscheck/run.sh            tables + JAX/Dr.Jit + (if available) Rust comparison
+#   crosscheck/run.sh            every comparison (about 3 min once the venv exists)
 #
 # Steps: (1) setup.sh if the venv is missing; (2) check_tables (the reference values of
 # shared/docs/bssrdf-model.md, for both Python models); (3) generate the query file; (4) compare JAX and
 # Dr.Jit on it; (5) if `target/release/sssfit bssrdf` exists: run it for --model directional and
-# --model dipole and compare its output with both Python models.
+# --model dipole and compare its output with both Python models; (6) f64 precision against mpmath;
+# (7) forward-model images and Jacobians against JAX and Dr.Jit; (8) the renderer against Mitsuba 3.
 #
 # Environment:
 #   CROSSCHECK_OUT=DIR     scratch/output folder (default crosscheck/out, git-ignored)
@@ -90,6 +91,53 @@ for MODEL in directional dipole; do
             --write-ref "$OUT/jax_$MODEL.json" || FAILED+=("compare $MODEL")
     fi
 done
+
+# ---- f64 precision where cancellation is worst, against mpmath at 50 digits (issue 8) -----------------
+# sssfit_xc/precision.py: both models on queries chosen where the directional dipole's two ray-source
+# terms nearly cancel and where the 3C2 fit sums large terms; fails if a relative error exceeds 1e-9
+# where S_d >= 1e-3 of its real-source term. A few seconds.
+if [ "$HAVE_RUST" = 1 ]; then
+    step "f64 precision vs mpmath"
+    "$PY" -m sssfit_xc.precision --sssfit "$BIN" --out "$OUT/precision" || FAILED+=("precision")
+fi
+
+# ---- Forward-model images against JAX and Dr.Jit (issue 7) ----------------------------------------
+# `sssfit export-samples` for the default 128 x 128 scene at R = 1 and 10 mm, both models (the paper's
+# material); the same image integral over the same samples in JAX (jacfwd, jacrev) and Dr.Jit (forward,
+# reverse, hand-written duals); per pixel |a - b| <= 1e-10 max(|a|,|b|) + 1e-11 F_p
+# (sssfit_xc/compare_images.py). About 40 s; the exports take about 300 MB in $OUT/images.
+#   CROSSCHECK_IMAGES=0         skip it
+if [ "${CROSSCHECK_IMAGES:-1}" != 0 ]; then
+    if [ -x "$BIN" ] && "$BIN" export-samples --help >/dev/null 2>&1; then
+        step "forward-model images vs JAX and Dr.Jit"
+        "$PY" -m sssfit_xc.compare_images --bin "$BIN" --out "$OUT/images" || FAILED+=("compare_images")
+    else
+        echo
+        echo "SKIP: images vs JAX and Dr.Jit: '$BIN export-samples --help' failed (binary missing or no 'export-samples' subcommand)."
+    fi
+fi
+# ---- end of the forward-model image section -------------------------------------------------------
+
+# ---- Reference renderer against Mitsuba 3 (issue 4) -----------------------------------------------
+# `sssfit render` vs Mitsuba 3's volpath: index-matched spheres under the directional light, and eta = 1.33
+# under a constant environment (scattered vs full - unscattered, Mitsuba's unscattered vs the analytic
+# one); statistic: per-pixel z, max |z| < 5, rms z in [0.8, 1.25], sums within 4 standard errors
+# (sssfit_xc/mitsuba_compare.py). About 35 s on 2 cores.
+#   CROSSCHECK_MITSUBA=0        skip it
+#   CROSSCHECK_MITSUBA_FULL=1   full precision (16x the samples, about 10 min)
+if [ "${CROSSCHECK_MITSUBA:-1}" != 0 ]; then
+    if [ -x "$BIN" ] && "$BIN" render --help >/dev/null 2>&1; then
+        step "sssfit render vs Mitsuba 3"
+        MITSUBA_ARGS=()
+        if [ "${CROSSCHECK_MITSUBA_FULL:-0}" = 1 ]; then MITSUBA_ARGS=(--full); fi
+        "$PY" -m sssfit_xc.mitsuba_compare --bin "$BIN" --out "$OUT/mitsuba" "${MITSUBA_ARGS[@]}" \
+            || FAILED+=("mitsuba_compare")
+    else
+        echo
+        echo "SKIP: renderer vs Mitsuba 3: '$BIN render --help' failed (binary missing or no 'render' subcommand)."
+    fi
+fi
+# ---- end of the reference renderer section --------------------------------------------------------
 
 echo
 echo "crosscheck: $((SECONDS - T0)) s; outputs in $OUT"

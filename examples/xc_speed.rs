@@ -1,0 +1,278 @@
+//! The Rust side of the cross-check speed comparison (crosscheck/bench.sh): the same work as the JAX and
+//! Dr.Jit runs, timed warm, median of several runs.
+//!
+//! ```text
+//! cargo run --release --example xc_speed -- --export DIR [--runs N] [--queries N] [--write-bssrdf FILE]
+//!     [--only image|jacobian]
+//! ```
+//!
+//! `DIR` is a folder written by `sssfit export-samples` (the default quadrature, with the mirror). The
+//! example builds the same `ForwardModel` again (the sample set is deterministic), checks that its sample
+//! count and its image with the Jacobian equal the export's `rust.npy` bit for bit, then times
+//! `ForwardModel::image` (f64) and `ForwardModel::image_and_jacobian` (one 2-gradient dual pass) on the
+//! rayon pool (all cores unless RAYON_NUM_THREADS is set), and the bare BSSRDF `S = T12 S_d T21` over
+//! the first `--queries` samples of the export as queries (x_i, n_i of the sample; x_o, n_o, w_o of its
+//! pixel; w_i the light), in f64 and over `Grad2`, on the pool and on one thread. It prints one JSON
+//! object on stdout; `--write-bssrdf` writes the values as `.npy` (Q x 4: the f64 S, then the Grad2 S
+//! and its two derivatives) for the Python side to check that it computes the same numbers. `--only`
+//! runs just one evaluation `--runs` times, without the checks (for a profiler).
+
+use rayon::prelude::*;
+use sssfit::derivatives::seed_sigma;
+use sssfit::export::npy_f64;
+use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::material::Material;
+use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole, Query};
+use sssfit::scalar::{Grad2, grad2_parts};
+use sssfit::scene::Scene;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// A 2-D little-endian f64 `.npy` file (format 1.0 or 2.0, C order), as (rows, columns, data).
+fn read_npy(path: &Path) -> (usize, usize, Vec<f64>) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(
+        &bytes[..6],
+        b"\x93NUMPY",
+        "{}: not a .npy file",
+        path.display()
+    );
+    let (len, start) = if bytes[6] == 1 {
+        (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10)
+    } else {
+        (
+            u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize,
+            12,
+        )
+    };
+    let header = std::str::from_utf8(&bytes[start..start + len]).unwrap();
+    assert!(
+        header.contains("'<f8'") && header.contains("'fortran_order': False"),
+        "{}: expected little-endian f64 in C order: {header}",
+        path.display()
+    );
+    let shape = header.split("'shape': (").nth(1).unwrap();
+    let dims: Vec<usize> = shape[..shape.find(')').unwrap()]
+        .split(',')
+        .filter(|s| !s.trim().is_empty())
+        .map(|s| s.trim().parse().unwrap())
+        .collect();
+    assert_eq!(dims.len(), 2, "{}: expected a 2-D array", path.display());
+    let data: Vec<f64> = bytes[start + len..]
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    assert_eq!(
+        data.len(),
+        dims[0] * dims[1],
+        "{}: truncated",
+        path.display()
+    );
+    (dims[0], dims[1], data)
+}
+
+/// Median wall time (seconds) of `runs` calls after one warm-up call, and all the times.
+fn time<R>(runs: usize, mut f: impl FnMut() -> R) -> (f64, Vec<f64>) {
+    std::hint::black_box(f());
+    let mut times: Vec<f64> = (0..runs)
+        .map(|_| {
+            let t = Instant::now();
+            std::hint::black_box(f());
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    let all = times.clone();
+    times.sort_by(f64::total_cmp);
+    (times[times.len() / 2], all)
+}
+
+struct Args {
+    export: PathBuf,
+    runs: usize,
+    queries: usize,
+    write_bssrdf: Option<PathBuf>,
+    only: Option<String>,
+}
+
+fn parse_args() -> Args {
+    let mut args = Args {
+        export: PathBuf::new(),
+        runs: 7,
+        queries: 1_000_000,
+        write_bssrdf: None,
+        only: None,
+    };
+    let mut it = std::env::args().skip(1);
+    while let Some(a) = it.next() {
+        let mut value = || it.next().unwrap_or_else(|| panic!("{a} needs a value"));
+        match a.as_str() {
+            "--export" => args.export = value().into(),
+            "--runs" => args.runs = value().parse().expect("--runs N"),
+            "--queries" => args.queries = value().parse().expect("--queries N"),
+            "--write-bssrdf" => args.write_bssrdf = Some(value().into()),
+            "--only" => args.only = Some(value()),
+            other => panic!("unknown argument {other}"),
+        }
+    }
+    assert!(
+        !args.export.as_os_str().is_empty(),
+        "usage: xc_speed --export DIR [--runs N] [--queries N] [--write-bssrdf FILE] [--only image|jacobian]"
+    );
+    args
+}
+
+fn main() {
+    let args = parse_args();
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(args.export.join("meta.json")).unwrap())
+            .unwrap();
+    let num = |k: &str| meta[k].as_f64().unwrap_or_else(|| panic!("meta.json: {k}"));
+    match meta["model"].as_str().unwrap() {
+        "directional" => run(&DirectionalDipole, &args, &meta, &num),
+        "dipole" => run(&ClassicDipole, &args, &meta, &num),
+        other => panic!("unknown model {other}"),
+    }
+}
+
+fn run<M: BssrdfModel>(
+    model: &M,
+    args: &Args,
+    meta: &serde_json::Value,
+    num: &dyn Fn(&str) -> f64,
+) {
+    let scene = Scene::paper_default(num("sphere_radius")).unwrap();
+    let material = Material::new(num("sigma_a"), num("sigma_s"), num("g"), num("eta")).unwrap();
+    let kind: IntegratorKind = meta["integrator"].as_str().unwrap().parse().unwrap();
+    let config = IntegratorConfig::of(kind, num("samples_per_pixel") as usize);
+    let forward = ForwardModel::new(&scene, config, &material).unwrap();
+    if let Some(only) = &args.only {
+        // For profilers: only the one evaluation, `runs` times, no checks.
+        let t = Instant::now();
+        for _ in 0..args.runs {
+            match only.as_str() {
+                "image" => drop(std::hint::black_box(forward.image(model, &material))),
+                "jacobian" => drop(std::hint::black_box(
+                    forward.image_and_jacobian(model, &material),
+                )),
+                other => panic!("--only {other}: expected image or jacobian"),
+            }
+        }
+        println!(
+            "{only}: {:.4} s per run",
+            t.elapsed().as_secs_f64() / args.runs as f64
+        );
+        return;
+    }
+
+    // 1. The same work as the export, bit for bit.
+    let (n_px, _, pixels) = read_npy(&args.export.join("pixels.npy"));
+    let (n_s, _, samples) = read_npy(&args.export.join("samples.npy"));
+    let (_, _, exported) = read_npy(&args.export.join("rust.npy"));
+    assert_eq!(forward.computed_pixels(), n_px, "computed pixels differ");
+    assert_eq!(forward.sample_count(), n_s, "sample counts differ");
+    let (image, jacobian) = forward.image_and_jacobian(model, &material);
+    let f64_image = forward.image(model, &material);
+    let (mut max_diff, mut f64_vs_dual) = (0.0f64, 0.0f64);
+    for p in 0..n_px {
+        let index = pixels[12 * p] as usize;
+        let ours = [
+            image.values[index],
+            jacobian[0].values[index],
+            jacobian[1].values[index],
+        ];
+        for (j, v) in ours.iter().enumerate() {
+            max_diff = max_diff.max((v - exported[3 * p + j]).abs());
+        }
+        let rel = (f64_image.values[index] - ours[0]).abs() / ours[0].abs().max(f64::MIN_POSITIVE);
+        f64_vs_dual = f64_vs_dual.max(rel);
+    }
+    assert_eq!(
+        max_diff, 0.0,
+        "the rebuilt forward model differs from rust.npy"
+    );
+
+    // 2. The image integral.
+    let threads = rayon::current_num_threads();
+    let (t_image, image_runs) = time(args.runs, || forward.image(model, &material));
+    let (t_jac, jac_runs) = time(args.runs, || forward.image_and_jacobian(model, &material));
+
+    // 3. The bare BSSRDF over the first `queries` samples as queries.
+    let w_l = scene.directional_light().unwrap().0;
+    let n_q = args.queries.min(n_s);
+    let queries: Vec<Query> = {
+        let first: Vec<usize> = (0..n_px).map(|p| pixels[12 * p + 11] as usize).collect();
+        let mut out = Vec::with_capacity(n_q);
+        let mut p = 0;
+        for k in 0..n_q {
+            while p + 1 < n_px && first[p + 1] <= k {
+                p += 1;
+            }
+            let v3 = |a: &[f64], i: usize| glam::DVec3::new(a[i], a[i + 1], a[i + 2]);
+            out.push(Query {
+                xi: v3(&samples, 7 * k),
+                ni: v3(&samples, 7 * k + 3),
+                wi: w_l,
+                xo: v3(&pixels, 12 * p + 1),
+                no: v3(&pixels, 12 * p + 4),
+                wo: v3(&pixels, 12 * p + 7),
+            });
+        }
+        out
+    };
+    let c = material.coefficients();
+    let cd = seed_sigma(&material).coefficients();
+    const CHUNK: usize = 4096;
+    let mut out_f64 = vec![0.0f64; n_q];
+    let mut out_dual = vec![Grad2::from_re(0.0); n_q];
+    let (t_q64, _) = time(args.runs, || {
+        out_f64
+            .par_chunks_mut(CHUNK)
+            .zip(queries.par_chunks(CHUNK))
+            .for_each(|(o, q)| o.iter_mut().zip(q).for_each(|(o, q)| *o = model.s(&c, q)));
+    });
+    let (t_qd, _) = time(args.runs, || {
+        out_dual
+            .par_chunks_mut(CHUNK)
+            .zip(queries.par_chunks(CHUNK))
+            .for_each(|(o, q)| o.iter_mut().zip(q).for_each(|(o, q)| *o = model.s(&cd, q)));
+    });
+    let (t_q64_1, _) = time(args.runs, || {
+        out_f64
+            .iter_mut()
+            .zip(&queries)
+            .for_each(|(o, q)| *o = model.s(&c, q));
+    });
+    let (t_qd_1, _) = time(args.runs, || {
+        out_dual
+            .iter_mut()
+            .zip(&queries)
+            .for_each(|(o, q)| *o = model.s(&cd, q));
+    });
+    if let Some(path) = &args.write_bssrdf {
+        let mut data = Vec::with_capacity(4 * n_q);
+        for (v, d) in out_f64.iter().zip(&out_dual) {
+            let [da, ds] = grad2_parts(d);
+            data.extend_from_slice(&[*v, d.re, da, ds]);
+        }
+        std::fs::write(path, npy_f64(n_q, 4, &data)).unwrap();
+    }
+    let result = serde_json::json!({
+        "model": model.name(),
+        "radius": num("sphere_radius"),
+        "threads": threads,
+        "computed_pixels": n_px,
+        "samples": n_s,
+        "identical_to_export": max_diff == 0.0,
+        "f64_image_vs_dual_value_max_rel": f64_vs_dual,
+        "image_s": t_image,
+        "image_runs": image_runs,
+        "image_and_jacobian_s": t_jac,
+        "image_and_jacobian_runs": jac_runs,
+        "bssrdf_queries": n_q,
+        "bssrdf_f64_s": t_q64,
+        "bssrdf_grad2_s": t_qd,
+        "bssrdf_f64_1thread_s": t_q64_1,
+        "bssrdf_grad2_1thread_s": t_qd_1,
+    });
+    println!("{result}");
+}
