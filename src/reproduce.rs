@@ -83,7 +83,8 @@ impl ReproduceSettings {
             truths: vec![[0.001, 0.3], [0.01, 0.3]],
             size: 128,
             // About 1.4% median per-pixel standard error at every radius (docs/benchmarks.md, reference
-            // renderer), in about 20 minutes for the eight renders on 2 cores.
+            // renderer), in about 35 minutes for the eight renders on 2 cores (docs/results.md).
+
             spp: vec![4096, 4096, 4096, 4096],
             batches: 16,
             seed: 1,
