@@ -7,9 +7,10 @@
 //! | `g` | [`Material::g`] | - | mean cosine of the phase function, `|g| < 1` (0: isotropic) |
 //! | `eta` | [`Material::eta`] | - | relative index of refraction `n_inside / n_outside`, `> 0` |
 //!
-//! Beyond these, both coefficients are at most 1e30 mm^-1, and the reduced albedo
-//! `sigma_s (1 - g) / (sigma_a + sigma_s (1 - g))` is at least 1e-12: as it tends to 0 the diffusion
-//! models' extrapolation distance diverges (there is nothing to diffuse).
+//! Beyond these, both coefficients are at most 1e30 mm^-1, the reduced extinction
+//! `sigma_t' = sigma_a + sigma_s (1 - g)` is at least 1e-30 mm^-1, and the reduced albedo
+//! `sigma_s (1 - g) / sigma_t'` is at least 1e-12: as it tends to 0 the diffusion models' extrapolation
+//! distance diverges (there is nothing to diffuse).
 //!
 //! `sigma_a` and `sigma_s` are of the generic [`Scalar`] type, so that derivatives can flow through
 //! them; `g` and `eta` are constants of the scene (known and fixed during a fit) and stay f64.
@@ -25,6 +26,9 @@ pub const MAX_COEFFICIENT: f64 = 1e30;
 
 /// The smallest reduced albedo `alpha' = sigma_s' / sigma_t'` accepted.
 pub const MIN_REDUCED_ALBEDO: f64 = 1e-12;
+
+/// The smallest reduced extinction `sigma_t' = sigma_a + sigma_s (1 - g)` accepted (mm^-1).
+pub const MIN_REDUCED_EXTINCTION: f64 = 1e-30;
 
 /// A material coefficient that is out of its domain.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -84,9 +88,17 @@ impl<T: Scalar> Material<T> {
             |v| v <= MAX_COEFFICIENT,
             "<= 1e30 mm^-1",
         )?;
+        // Below 1e-30 mm^-1 (a mean free path of 1e30 mm) the dipole depths z_r = 1 / sigma_t' square
+        // to infinity and the classic dipole gives inf / inf = NaN.
+        let s_p = sigma_s.value() * (1.0 - g);
+        check(
+            "sigma_s",
+            sigma_s.value(),
+            |_| sigma_a.value() + s_p >= MIN_REDUCED_EXTINCTION,
+            "large enough for a reduced extinction sigma_a + sigma_s (1 - g) of at least 1e-30 mm^-1",
+        )?;
         // The diffusion models need scattering: the extrapolation distance d_e = 2.131 D / sqrt(alpha')
         // diverges as the reduced albedo alpha' -> 0.
-        let s_p = sigma_s.value() * (1.0 - g);
         check(
             "sigma_s",
             sigma_s.value(),
@@ -299,5 +311,8 @@ mod tests {
         assert!(Material::new(1.0, 2e-12, 0.0, 1.33).is_ok());
         assert!(Material::new(1e31, 1.0, 0.0, 1.33).is_err());
         assert!(Material::new(1.0, 1e31, 0.0, 1.33).is_err());
+        let e = Material::new(0.0, 1e-31, 0.0, 1.33).unwrap_err();
+        assert!(e.to_string().contains("reduced extinction"), "{e}");
+        assert!(Material::new(0.0, 1e-30, 0.0, 1.33).is_ok());
     }
 }

@@ -84,7 +84,6 @@ impl ReproduceSettings {
             size: 128,
             // About 1.4% median per-pixel standard error at every radius (docs/benchmarks.md, reference
             // renderer), in about 35 minutes for the eight renders on 2 cores (docs/results.md).
-
             spp: vec![4096, 4096, 4096, 4096],
             batches: 16,
             seed: 1,
