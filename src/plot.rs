@@ -185,9 +185,14 @@ pub fn write_line_plot(path: &Path, plot: &LinePlot) -> Result<(), ImageError> {
                             .draw_series(LineSeries::new(points.clone(), style))
                             .map_err(|e| draw_error(path, e))?
                     };
+                    // The legend's sample line is dashed like the series: two segments with a gap.
+                    let (end, start) = if s.dashed { (7, 13) } else { (10, 10) };
                     anno.label(&s.label).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                        EmptyElement::at((x, y))
+                            + PathElement::new(vec![(0, 0), (end, 0)], color.stroke_width(2))
+                            + PathElement::new(vec![(start, 0), (20, 0)], color.stroke_width(2))
                     });
+
                     if s.markers {
                         chart
                             .draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))
