@@ -7,7 +7,7 @@
 
 use sssfit::fit::{FitOptions, Method, Observation, fit};
 use sssfit::forward::{ForwardModel, IntegratorConfig};
-use sssfit::image::{ExrImage, channel};
+use sssfit::image::ExrImage;
 use sssfit::material::Material;
 use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
 use sssfit::scene::Scene;
@@ -29,15 +29,7 @@ fn main() {
                 ModelKind::Dipole => fm.image(&ClassicDipole, &m),
             };
             let v: Vec<f32> = image.values.iter().map(|&x| x as f32).collect();
-            let exr = ExrImage {
-                width: 128,
-                height: 128,
-                channels: vec![
-                    (channel::R.into(), v.clone()),
-                    (channel::G.into(), v.clone()),
-                    (channel::B.into(), v),
-                ],
-            };
+            let exr = ExrImage::grey(128, 128, v, None);
             let obs = Observation::from_exr(&exr, "prediction", &scene, false).unwrap();
             let mut rows = Vec::new();
             for method in [Method::Lm, Method::Lbfgs, Method::NelderMead] {

@@ -9,7 +9,7 @@
 
 use sssfit::fit::{FitOptions, Observation, fit};
 use sssfit::forward::{ForwardModel, IntegratorConfig};
-use sssfit::image::{ExrImage, channel};
+use sssfit::image::ExrImage;
 use sssfit::material::Material;
 use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind, plane_integral};
 use sssfit::render::{RenderSettings, Renderer};
@@ -70,16 +70,7 @@ fn main() {
             let dip = sum(&fm.image(&ClassicDipole, &m).values);
             let v: Vec<f32> = rendered.radiance.values.iter().map(|&x| x as f32).collect();
             let se: Vec<f32> = rendered.stderr.iter().map(|&x| x as f32).collect();
-            let exr = ExrImage {
-                width: 24,
-                height: 24,
-                channels: vec![
-                    (channel::R.into(), v.clone()),
-                    (channel::G.into(), v.clone()),
-                    (channel::B.into(), v),
-                    (channel::STDERR.into(), se),
-                ],
-            };
+            let exr = ExrImage::grey(24, 24, v, Some(se));
             let obs = Observation::from_exr(&exr, "render", &scene, false).unwrap();
             let errors = |model| match fit(
                 &scene,

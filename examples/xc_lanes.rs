@@ -700,6 +700,13 @@ enum Isa {
 }
 
 impl Isa {
+    /// The instruction sets this CPU has, in order.
+    fn all_available() -> impl Iterator<Item = Isa> {
+        [Isa::Baseline, Isa::Avx2, Isa::Avx512]
+            .into_iter()
+            .filter(|isa| isa.available())
+    }
+
     fn available(self) -> bool {
         match self {
             Isa::Baseline => true,
@@ -908,10 +915,7 @@ fn main() {
         t_lib_f64,
         0.0,
     );
-    for isa in [Isa::Baseline, Isa::Avx2, Isa::Avx512] {
-        if !isa.available() {
-            continue;
-        }
+    for isa in Isa::all_available() {
         let name = format!("{isa:?}");
         let (t, r) = time(runs, || b.evaluate::<L, false>(&c64, isa));
         row(
@@ -934,10 +938,7 @@ fn main() {
     }
     let geo = b.geometry(c64.inv_eta);
     let geo_mb = (geo.len() * std::mem::size_of::<GeoChunk>()) as f64 / 1e6;
-    for isa in [Isa::Baseline, Isa::Avx2, Isa::Avx512] {
-        if !isa.available() {
-            continue;
-        }
+    for isa in Isa::all_available() {
         let name = format!("{isa:?}");
         let (t, r) = time(runs, || b.evaluate_cached::<L, true>(&c64, &geo, isa));
         row(
@@ -957,10 +958,7 @@ fn main() {
         t_lib_dual,
         0.0,
     );
-    for isa in [Isa::Baseline, Isa::Avx2, Isa::Avx512] {
-        if !isa.available() {
-            continue;
-        }
+    for isa in Isa::all_available() {
         let name = format!("{isa:?}");
         let (t, r) = time(runs, || b.evaluate::<D, false>(&cd, isa));
         row(
@@ -981,10 +979,7 @@ fn main() {
             worst(&r, &lib, 3),
         );
     }
-    for isa in [Isa::Baseline, Isa::Avx2, Isa::Avx512] {
-        if !isa.available() {
-            continue;
-        }
+    for isa in Isa::all_available() {
         let name = format!("{isa:?}");
         let (t, r) = time(runs, || b.evaluate_cached::<D, true>(&cd, &geo, isa));
         row(

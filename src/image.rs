@@ -137,6 +137,24 @@ pub struct ExrImage {
 }
 
 impl ExrImage {
+    /// A grey image: the same samples in R, G and B, and optionally a `stderr` channel (channels
+    /// sorted by name, as [`read_exr`] gives them).
+    pub fn grey(width: usize, height: usize, values: Vec<f32>, stderr: Option<Vec<f32>>) -> Self {
+        let mut channels = vec![
+            (channel::B.into(), values.clone()),
+            (channel::G.into(), values.clone()),
+            (channel::R.into(), values),
+        ];
+        if let Some(se) = stderr {
+            channels.push((channel::STDERR.into(), se));
+        }
+        Self {
+            width,
+            height,
+            channels,
+        }
+    }
+
     /// The samples of a channel, if the file has it.
     pub fn channel(&self, name: &str) -> Option<&[f32]> {
         self.channels

@@ -36,22 +36,8 @@ pub fn predicted(
         ModelKind::Dipole => fm.image(&ClassicDipole, &m),
     };
     let v: Vec<f32> = image.values.iter().map(|&x| x as f32).collect();
-    let mut channels = vec![
-        (channel::B.to_string(), v.clone()),
-        (channel::G.to_string(), v.clone()),
-        (channel::R.to_string(), v),
-    ];
-    if let Some(s) = stderr {
-        channels.push((
-            channel::STDERR.to_string(),
-            vec![s as f32; image.values.len()],
-        ));
-    }
-    ExrImage {
-        width: scene.camera.width,
-        height: scene.camera.height,
-        channels,
-    }
+    let stderr = stderr.map(|s| vec![s as f32; image.values.len()]);
+    ExrImage::grey(scene.camera.width, scene.camera.height, v, stderr)
 }
 
 /// Seeded Gaussian noise of standard deviation `sigma` on every sphere pixel, with the stderr channel.
@@ -73,16 +59,8 @@ pub fn noisy(exr: &ExrImage, scene: &Scene, sigma: f64, seed: u64) -> ExrImage {
             (v as f64 + sigma * z) as f32
         })
         .collect();
-    ExrImage {
-        width: exr.width,
-        height: exr.height,
-        channels: vec![
-            (channel::B.into(), values.clone()),
-            (channel::G.into(), values.clone()),
-            (channel::R.into(), values),
-            (channel::STDERR.into(), vec![sigma as f32; clean.len()]),
-        ],
-    }
+    let stderr = vec![sigma as f32; clean.len()];
+    ExrImage::grey(exr.width, exr.height, values, Some(stderr))
 }
 
 /// Assert that `actual` rounds to the printed reference `printed` (a decimal or scientific literal):
