@@ -22,6 +22,11 @@ pub mod channel {
     pub const D_SIGMA_S: &str = "dL/dsigma_s";
     /// Standard error of a Monte Carlo radiance estimate.
     pub const STDERR: &str = "stderr";
+    /// Standard error of a Monte Carlo estimate of `dL/dsigma_a` (the layer `dL/dsigma_a`, channel
+    /// `stderr`, in OpenEXR's naming).
+    pub const STDERR_D_SIGMA_A: &str = "dL/dsigma_a.stderr";
+    /// Standard error of a Monte Carlo estimate of `dL/dsigma_s`.
+    pub const STDERR_D_SIGMA_S: &str = "dL/dsigma_s.stderr";
 }
 
 /// A file of images that cannot be read or written.

@@ -43,6 +43,11 @@ pub struct RenderArgs {
     /// OpenEXR file.
     #[arg(long)]
     pub unscattered: Option<PathBuf>,
+    /// Also estimate the derivatives of the image with respect to sigma_a and sigma_s from the same paths
+    /// (channels `dL/dsigma_a`, `dL/dsigma_s` and their standard errors `dL/dsigma_a.stderr`,
+    /// `dL/dsigma_s.stderr`).
+    #[arg(long)]
+    pub gradients: bool,
     /// Worker threads (default: one per core). The image does not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -115,6 +120,7 @@ fn prepare(args: &RenderArgs) -> Result<(Renderer, RenderSettings), CliError> {
         time_limit,
         max_order: args.max_order,
         unscattered: args.unscattered.is_some(),
+        gradients: args.gradients,
     };
     settings
         .validate()
@@ -157,14 +163,32 @@ pub(super) fn run(args: &RenderArgs, quiet: bool) -> Result<(), CliError> {
     .map_err(|e| CliError::Input(e.to_string()))?;
     report(&rendered, &settings);
     // 3. The files.
-    write(&args.out, &rendered.radiance, &rendered.stderr)?;
+    let derivatives = rendered.gradients.as_ref().map(|[a, s]| {
+        [
+            (channel::D_SIGMA_A, &a.0.values[..]),
+            (channel::STDERR_D_SIGMA_A, &a.1[..]),
+            (channel::D_SIGMA_S, &s.0.values[..]),
+            (channel::STDERR_D_SIGMA_S, &s.1[..]),
+        ]
+    });
+    write(
+        &args.out,
+        &rendered.radiance,
+        &rendered.stderr,
+        derivatives.as_ref().map_or(&[][..], |d| &d[..]),
+    )?;
     println!(
-        "wrote {} (R, G, B, stderr) and {}",
+        "wrote {} (R, G, B, stderr{}) and {}",
         args.out.display(),
+        if derivatives.is_some() {
+            ", dL/dsigma_a, dL/dsigma_s and their standard errors"
+        } else {
+            ""
+        },
         preview_path(&args.out).display()
     );
     if let (Some(path), Some((image, se))) = (&args.unscattered, &rendered.unscattered) {
-        write(path, image, se)?;
+        write(path, image, se, &[])?;
         println!("wrote {} (unscattered light)", path.display());
     }
     Ok(())
@@ -210,15 +234,22 @@ fn report(r: &Rendered, settings: &RenderSettings) {
     }
 }
 
-/// Write an image with its standard error as OpenEXR (R = G = B, stderr) and its PNG preview.
-fn write(path: &Path, image: &Image, stderr: &[f64]) -> Result<(), CliError> {
+/// Write an image with its standard error as OpenEXR (R = G = B, stderr, and any `extra` channels) and
+/// its PNG preview.
+fn write(
+    path: &Path,
+    image: &Image,
+    stderr: &[f64],
+    extra: &[(&str, &[f64])],
+) -> Result<(), CliError> {
     let v = &image.values;
-    let channels: Vec<(&str, &[f64])> = vec![
+    let mut channels: Vec<(&str, &[f64])> = vec![
         (channel::R, v),
         (channel::G, v),
         (channel::B, v),
         (channel::STDERR, stderr),
     ];
+    channels.extend_from_slice(extra);
     write_exr(path, image.width, image.height, &channels)
         .map_err(|e| CliError::Failure(e.to_string()))?;
     write_png_preview(&preview_path(path), image).map_err(|e| CliError::Failure(e.to_string()))?;

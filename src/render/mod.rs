@@ -32,6 +32,7 @@ use rand::RngExt;
 use rayon::prelude::*;
 use shares::ChordShares;
 use std::time::{Duration, Instant};
+pub use tracer::Score;
 use tracer::{Medium, PathSample, Source, Tracer};
 
 /// The optical radius `sigma_t R` from which the weight window uses the importance proxy.
@@ -78,6 +79,9 @@ pub struct RenderSettings {
     pub max_order: Option<u32>,
     /// Also compute the unscattered part (glint and straight-through light) as a separate image.
     pub unscattered: bool,
+    /// Also estimate the derivatives of the image with respect to `sigma_a` and `sigma_s`, from the same
+    /// paths (docs/renderer.md, "Derivatives").
+    pub gradients: bool,
 }
 
 impl Default for RenderSettings {
@@ -90,6 +94,7 @@ impl Default for RenderSettings {
             time_limit: None,
             max_order: None,
             unscattered: false,
+            gradients: false,
         }
     }
 }
@@ -141,6 +146,9 @@ pub struct Rendered {
     pub stderr: Vec<f64>,
     /// The unscattered part and its standard error, if it was asked for.
     pub unscattered: Option<(Image, Vec<f64>)>,
+    /// The derivative images `dL/dsigma_a` and `dL/dsigma_s` with their standard errors, if they were
+    /// asked for.
+    pub gradients: Option<[(Image, Vec<f64>); 2]>,
     /// Per pixel, the largest single sample as a share of the sum of all its samples (a firefly detector;
     /// 0 where the sum is 0).
     pub max_share: Vec<f64>,
@@ -162,15 +170,48 @@ pub struct Renderer {
     scene: Scene,
     tracer: Tracer,
     sigma_t: f64,
+    sigma_s: f64,
 }
 
-/// Per pixel and batch: the sum of the samples, the largest sample and the unscattered sum.
+/// Per pixel and batch: the sum of the samples, the largest sample, the unscattered sum and the sums of
+/// the derivatives.
 #[derive(Debug, Clone, Copy, Default)]
 struct PixelBatch {
     sum: f64,
     max: f64,
     unscattered: f64,
     vertices: u64,
+    d_sigma: [f64; 2],
+}
+
+/// A sample's value and its derivatives with respect to the coefficients: the sums of `c`, `n c` and
+/// `l c` over its contributions, from which `dL/dsigma_a = -sum l c` and
+/// `dL/dsigma_s = sum n c / sigma_s - sum l c` (docs/renderer.md, "Derivatives").
+#[derive(Debug, Clone, Copy, Default)]
+pub struct GradientSample {
+    /// `sum c`: the radiance estimate.
+    pub value: f64,
+    /// `sum n c`.
+    pub n_value: f64,
+    /// `sum l c` (mm).
+    pub l_value: f64,
+}
+
+impl GradientSample {
+    /// `(dL/dsigma_a, dL/dsigma_s)` of the sample, at the scattering coefficient `sigma_s` it was traced
+    /// with.
+    pub fn derivatives(&self, sigma_s: f64) -> [f64; 2] {
+        [-self.l_value, self.n_value / sigma_s - self.l_value]
+    }
+}
+
+impl tracer::Score for GradientSample {
+    #[inline]
+    fn add(&mut self, c: f64, n: u32, l: f64) {
+        self.value += c;
+        self.n_value += f64::from(n) * c;
+        self.l_value += l * c;
+    }
 }
 
 /// Running mean and sum of squared deviations of batch means (Welford).
@@ -254,6 +295,7 @@ impl Renderer {
                 connect_threshold: tracer::CONNECT_THRESHOLD,
             },
             sigma_t,
+            sigma_s: material.sigma_s,
         })
     }
 
@@ -291,18 +333,45 @@ impl Renderer {
         jitter: bool,
         rng: &mut crate::rng::Rng,
     ) -> (PathSample, f64) {
+        let mut sample = PathSample::default();
+        let (vertices, unscattered) = self.trace_pixel(row, column, jitter, rng, &mut sample);
+        sample.vertices = vertices;
+        (sample, unscattered)
+    }
+
+    /// The camera path of [`Renderer::sample_pixel`], with every contribution handed to `score` with its
+    /// number of scattering events and its length in the medium ([`tracer::Score`]). Returns the number
+    /// of scattering vertices and the unscattered radiance along the ray.
+    pub fn trace_pixel<S: tracer::Score>(
+        &self,
+        row: usize,
+        column: usize,
+        jitter: bool,
+        rng: &mut crate::rng::Rng,
+        score: &mut S,
+    ) -> (u32, f64) {
         let (dx, dy) = if jitter {
             (rng.random::<f64>(), rng.random::<f64>())
         } else {
             (0.5, 0.5)
         };
         match self.scene.view(row, column, dx, dy) {
-            None => (PathSample::default(), 0.0),
+            None => (0, 0.0),
             Some(v) => (
-                self.tracer.radiance(v.xo, v.no, v.wo, rng),
+                self.tracer.trace(v.xo, v.no, v.wo, rng, score),
                 self.unscattered(v.no.dot(v.wo)),
             ),
         }
+    }
+
+    /// The scattering coefficient the paths are traced with.
+    pub fn sigma_s(&self) -> f64 {
+        self.sigma_s
+    }
+
+    /// The extinction coefficient the paths are traced with.
+    pub fn sigma_t(&self) -> f64 {
+        self.sigma_t
     }
 
     /// The unscattered radiance along a camera ray that meets the sphere at the cosine `cos_o` with the
@@ -362,6 +431,7 @@ impl Renderer {
         let n = width * height;
         let mut scattered = vec![Welford::default(); n];
         let mut unscattered = vec![Welford::default(); n];
+        let mut derivatives = [vec![Welford::default(); n], vec![Welford::default(); n]];
         let mut sums = vec![0.0; n];
         let mut maxima = vec![0.0f64; n];
         let mut vertices = 0u64;
@@ -375,12 +445,35 @@ impl Renderer {
                     let mut rng = stream2(settings.seed, p as u64, batch);
                     let mut acc = PixelBatch::default();
                     for _ in 0..per_batch {
-                        let (sample, direct) =
-                            renderer.sample_pixel(p / width, p % width, settings.jitter, &mut rng);
+                        let mut sample = GradientSample::default();
+                        let (vertices, direct) = if settings.gradients {
+                            renderer.trace_pixel(
+                                p / width,
+                                p % width,
+                                settings.jitter,
+                                &mut rng,
+                                &mut sample,
+                            )
+                        } else {
+                            // Values only: the sink that keeps no n or l.
+                            let mut value = PathSample::default();
+                            let out = renderer.trace_pixel(
+                                p / width,
+                                p % width,
+                                settings.jitter,
+                                &mut rng,
+                                &mut value,
+                            );
+                            sample.value = value.value;
+                            out
+                        };
+                        let d = sample.derivatives(renderer.sigma_s);
                         acc.sum += sample.value;
                         acc.max = acc.max.max(sample.value);
                         acc.unscattered += direct;
-                        acc.vertices += u64::from(sample.vertices);
+                        acc.vertices += u64::from(vertices);
+                        acc.d_sigma[0] += d[0];
+                        acc.d_sigma[1] += d[1];
                     }
                     progress.inc(1);
                     acc
@@ -392,6 +485,9 @@ impl Renderer {
             for (&p, r) in work.iter().zip(&results) {
                 scattered[p].push(count, r.sum / per_batch as f64);
                 unscattered[p].push(count, r.unscattered / per_batch as f64);
+                for (d, sum) in derivatives.iter_mut().zip(r.d_sigma) {
+                    d[p].push(count, sum / per_batch as f64);
+                }
                 sums[p] += r.sum;
                 maxima[p] = maxima[p].max(r.max);
                 vertices += r.vertices;
@@ -433,6 +529,9 @@ impl Renderer {
             radiance,
             stderr,
             unscattered: settings.unscattered.then(|| image(&unscattered)),
+            gradients: settings
+                .gradients
+                .then(|| [image(&derivatives[0]), image(&derivatives[1])]),
             max_share,
             batches,
             spp: batches * per_batch,

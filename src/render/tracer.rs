@@ -116,6 +116,8 @@ struct PathState {
     beta: f64,
     /// The scattering vertices so far.
     vertices: u32,
+    /// The length travelled inside the medium so far (mm).
+    length: f64,
     /// A free flight already sampled (after a skip of total internal reflections).
     pending_flight: Option<f64>,
 }
@@ -127,6 +129,25 @@ pub struct PathSample {
     pub value: f64,
     /// The number of scattering vertices of the path.
     pub vertices: u32,
+}
+
+/// Where the scored contributions of camera paths go.
+///
+/// Every contribution is `c = C sigma_s^n exp(-sigma_t l)` for a path with `n` scattering events and a
+/// total length `l` inside the medium (the camera-side segments up to the scoring vertex, plus the beam
+/// ray from its entry point to that vertex), with `C` independent of the coefficients: so a sink can
+/// keep the value only ([`PathSample`]), its derivatives (`dc/dsigma_a = -l c`,
+/// `dc/dsigma_s = (n / sigma_s - l) c`), or the triple itself for reweighting to other coefficients.
+pub trait Score {
+    /// Add the contribution `c` of a path with `n` scattering events and length `l` (mm) in the medium.
+    fn add(&mut self, c: f64, n: u32, l: f64);
+}
+
+impl Score for PathSample {
+    #[inline]
+    fn add(&mut self, c: f64, _n: u32, _l: f64) {
+        self.value += c;
+    }
 }
 
 /// The tracer: the medium, the light, and the highest scattering order that is scored.
@@ -156,10 +177,26 @@ impl Tracer {
     /// direction `wo` (with `no . wo > 0`), from light that scattered at least once inside the sphere.
     pub fn radiance(&self, xo: DVec3, no: DVec3, wo: DVec3, rng: &mut Rng) -> PathSample {
         let mut out = PathSample::default();
+        let vertices = self.trace(xo, no, wo, rng, &mut out);
+        out.vertices = vertices;
+        out
+    }
+
+    /// The camera path of [`Tracer::radiance`], with every contribution handed to `score` with its
+    /// number of scattering events and its length in the medium; returns the number of scattering
+    /// vertices of the path (and of its copies).
+    pub fn trace<S: Score>(
+        &self,
+        xo: DVec3,
+        no: DVec3,
+        wo: DVec3,
+        rng: &mut Rng,
+        score: &mut S,
+    ) -> u32 {
         let eta = self.medium.eta;
         let cos_o = no.dot(wo);
         if cos_o <= 0.0 {
-            return out;
+            return 0;
         }
         // 1. Refract into the sphere: L_air = T L_inside / eta^2.
         let start = PathState {
@@ -167,17 +204,19 @@ impl Tracer {
             d: refract_in(-wo, no, cos_o, eta),
             beta: fresnel::transmittance_external(eta, cos_o) / (eta * eta),
             vertices: 0,
+            length: 0.0,
             pending_flight: None,
         };
         // The weight window is relative to the importance of the point of entry.
         let reference = self.importance(xo);
         let mut copies = Vec::new();
         let mut budget = MAX_COPIES;
+        let mut vertices = 0;
         let mut next = Some(start);
         while let Some(state) = next.take().or_else(|| copies.pop()) {
-            self.walk(state, reference, &mut copies, &mut budget, &mut out, rng);
+            vertices += self.walk(state, reference, &mut copies, &mut budget, score, rng);
         }
-        out
+        vertices
     }
 
     /// The importance proxy `I(y)` of the weight window ([`Importance`]), or 1 without one.
@@ -189,17 +228,17 @@ impl Tracer {
         }
     }
 
-    /// Follow one path (or copy of a path) to its end, scoring into `out`; copies made by splitting go on
-    /// `copies` while `budget` lasts.
-    fn walk(
+    /// Follow one path (or copy of a path) to its end, scoring into `score`; copies made by splitting go
+    /// on `copies` while `budget` lasts. Returns the scattering vertices of this path.
+    fn walk<S: Score>(
         &self,
         mut s: PathState,
         reference: f64,
         copies: &mut Vec<PathState>,
         budget: &mut usize,
-        out: &mut PathSample,
+        score: &mut S,
         rng: &mut Rng,
-    ) {
+    ) -> u32 {
         let Medium {
             center,
             radius,
@@ -210,6 +249,7 @@ impl Tracer {
             ..
         } = self.medium;
         let eta2 = eta * eta;
+        let mut vertices = 0;
         loop {
             // 2. Free flight and distance to the boundary. Where the segment is optically thin the
             //    collision is forced: the path scatters on it with weight times P = 1 - exp(-sigma_t t_b),
@@ -242,14 +282,18 @@ impl Tracer {
             if t < t_b {
                 // 3. A scattering vertex.
                 s.vertices += 1;
-                out.vertices += 1;
+                vertices += 1;
                 if s.vertices > self.max_order {
-                    return;
+                    return vertices;
                 }
                 s.p += t * s.d;
+                s.length += t;
                 s.beta *= albedo;
                 if let Source::Beam(beam) = &self.source {
-                    out.value += s.beta * self.connect(beam, s.p, -s.d, rng);
+                    let (beta, n, length) = (s.beta, s.vertices, s.length);
+                    self.connect(beam, s.p, -s.d, rng, |c, path_length| {
+                        score.add(beta * c, n, length + path_length);
+                    });
                 }
                 // 5. The weight window: split a path whose weight times importance has grown, thin one
                 //    whose weight times importance has fallen.
@@ -264,7 +308,7 @@ impl Tracer {
                         copies.push(copy);
                     }
                 } else if !roulette(&mut s.beta, window, rng) {
-                    return;
+                    return vertices;
                 }
                 s.d = phase.sample(s.d, rng.random(), rng.random());
             } else {
@@ -272,6 +316,7 @@ impl Tracer {
                 let hit = s.p + t_b * s.d - center;
                 let n = hit / hit.length();
                 s.p = center + radius * n;
+                s.length += t_b;
                 // d points outward here up to rounding; a cosine below 0 by rounding is grazing.
                 let cos_i = s.d.dot(n).max(0.0);
                 let f_i = fresnel::reflectance_internal(eta, cos_i);
@@ -279,11 +324,11 @@ impl Tracer {
                     && s.vertices >= 1
                 {
                     // L_inside = T eta^2 L_env.
-                    out.value += s.beta * (1.0 - f_i) * eta2 * radiance;
+                    score.add(s.beta * (1.0 - f_i) * eta2 * radiance, s.vertices, s.length);
                 }
                 s.beta *= f_i;
                 if s.beta == 0.0 {
-                    return;
+                    return vertices;
                 }
                 s.d -= 2.0 * cos_i * n;
                 if f_i == 1.0 {
@@ -300,6 +345,7 @@ impl Tracer {
                         let rotate = |v: DVec3| v * cos_a + axis.cross(v) * sin_a;
                         s.p = center + radius * rotate(n).normalize();
                         s.d = rotate(s.d).normalize();
+                        s.length += chords * chord;
                         s.pending_flight = Some(flight - chords * chord);
                     } else {
                         s.pending_flight = Some(flight);
@@ -308,17 +354,25 @@ impl Tracer {
                 // 5. Russian roulette on the weight as radiance in air times the relative importance.
                 let window = s.beta * eta2 * self.importance(s.p) / reference;
                 if !roulette(&mut s.beta, window, rng) {
-                    return;
+                    return vertices;
                 }
             }
         }
     }
 
     /// The beam connection at the vertex `y`: `sum_k sum_rays p(d_k . w_out) E_k(y)`, with the two
-    /// Russian roulettes of the module documentation.
-    fn connect(&self, beam: &Beam, y: DVec3, w_out: DVec3, rng: &mut Rng) -> f64 {
+    /// Russian roulettes of the module documentation. Each ray's term goes to `add` with the ray's path
+    /// length from its entry point to `y`.
+    fn connect(
+        &self,
+        beam: &Beam,
+        y: DVec3,
+        w_out: DVec3,
+        rng: &mut Rng,
+        mut add: impl FnMut(f64, f64),
+    ) {
         let Some(m) = beam.meridional(y) else {
-            return 0.0;
+            return;
         };
         let phase = self.medium.phase;
         let sigma_t = beam.sigma_t();
@@ -329,7 +383,6 @@ impl Tracer {
         let surface =
             (-sigma_t * beam.shortest_path(&m, 1) + sigma_t * beam.shortest_chord()).exp();
         let reflected = (-sigma_t * beam.shortest_chord()).exp();
-        let mut total = 0.0;
         let mut chord_weight = 1.0;
         for k in 0..=beam.truncation().k {
             let mut weight = 1.0;
@@ -362,10 +415,12 @@ impl Tracer {
                 weight /= q;
             }
             beam.for_each_ray(&m, k, |ray| {
-                total += weight * phase.eval(ray.direction.dot(w_out)) * ray.irradiance;
+                add(
+                    weight * phase.eval(ray.direction.dot(w_out)) * ray.irradiance,
+                    ray.path_length,
+                );
             });
         }
-        total
     }
 }
 
