@@ -15,8 +15,9 @@
 //! | [`derivatives`] | exact derivatives of a model with respect to (sigma_a, sigma_s) or their logs |
 //! | [`scene`] | the scene TOML: sphere, light, camera, pixel mapping, mirror symmetry |
 //! | [`image`] | images with their sphere mask; OpenEXR and PNG files |
-//! | [`forward`] | the forward model: the predicted image and its Jacobian, three integrators |
-//! | [`render`] | the ground-truth renderer: a volumetric path tracer of the sphere with the refracted beam |
+//! | [`forward`] | the forward-model interface ([`forward::ImageModel`]); the BSSRDF image integral and its Jacobian, three integrators |
+//! | [`render`] | the ground-truth renderer: a volumetric path tracer of the sphere with the refracted beam, and the derivatives of its estimate |
+//! | [`path_model`] | the renderer as a forward model: paths recorded at a reference material, reweighted to any other |
 //! | [`cli`] | the `sssfit` command line |
 //! | [`io`], [`rng`], [`progress`], [`numerics`] | atomic writes, seeded streams, progress bars, quadrature rules |
 //!
@@ -44,6 +45,7 @@ pub mod io;
 pub mod material;
 pub mod models;
 pub mod numerics;
+pub mod path_model;
 pub mod plot;
 pub mod progress;
 pub mod render;

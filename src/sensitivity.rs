@@ -9,9 +9,9 @@
 //! `theta = (sigma_a, sigma_s)` and, scale-free, for `(ln sigma_a, ln sigma_s)`, whose standard deviations
 //! are relative errors and whose condition number is dimensionless.
 
-use crate::forward::{ForwardError, ForwardModel, IntegratorConfig};
+use crate::forward::{BssrdfImage, ForwardError, ImageModel, IntegratorConfig};
 use crate::material::{Material, MaterialError};
-use crate::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use crate::models::ModelKind;
 use crate::scene::{Scene, SceneError};
 use nalgebra::Matrix2;
 
@@ -77,18 +77,29 @@ pub fn analyse(
     if !(noise_fraction.is_finite() && noise_fraction > 0.0) {
         return Err(SensitivityError::Noise(noise_fraction));
     }
-    let forward = ForwardModel::new(scene, integrator, material)?;
-    let (image, jacobian) = match model {
-        ModelKind::Directional => forward.image_and_jacobian(&DirectionalDipole, material),
-        ModelKind::Dipole => forward.image_and_jacobian(&ClassicDipole, material),
-    };
-    let image_max = image.max();
+    let image = BssrdfImage::new(scene, model, integrator, material)?;
+    Ok(analyse_model(&image, model, material, noise_fraction))
+}
+
+/// The sensitivity of the image predicted by any forward model (its exact Jacobian at `material`) for a
+/// pixel noise of `noise_fraction` times the image maximum; `model` labels the result.
+pub fn analyse_model<F: ImageModel>(
+    forward: &F,
+    model: ModelKind,
+    material: &Material,
+    noise_fraction: f64,
+) -> Sensitivity {
+    let (values, jacobian) = forward.value_and_jacobian(material);
+    let mask = forward.scene().sphere_mask();
+    let image_max = (0..values.len())
+        .filter(|&k| mask[k])
+        .fold(0.0f64, |m, k| m.max(values[k]));
     let noise = noise_fraction * image_max;
     // 1. J^T J over the sphere pixels, for (sigma_a, sigma_s).
     let mut jtj = Matrix2::zeros();
     let mut pixels = 0;
-    for k in (0..image.values.len()).filter(|&k| image.mask[k]) {
-        let j = [jacobian[0].values[k], jacobian[1].values[k]];
+    for k in (0..values.len()).filter(|&k| mask[k]) {
+        let j = jacobian[k];
         for a in 0..2 {
             for b in 0..2 {
                 jtj[(a, b)] += j[a] * j[b];
@@ -110,10 +121,10 @@ pub fn analyse(
     let fisher_log = d * fisher * d;
     let eigen = fisher_log.symmetric_eigenvalues();
     let (lo, hi) = (eigen.min(), eigen.max());
-    Ok(Sensitivity {
+    Sensitivity {
         model,
-        radius: scene.sphere.radius,
-        curvature: 1.0 / scene.sphere.radius,
+        radius: forward.scene().sphere.radius,
+        curvature: 1.0 / forward.scene().sphere.radius,
         sigma_a: material.sigma_a,
         sigma_s: material.sigma_s,
         noise,
@@ -130,7 +141,7 @@ pub fn analyse(
         relative_crb: [crb[0] / material.sigma_a, crb[1] / material.sigma_s],
         correlation,
         condition_number: if lo > 0.0 { hi / lo } else { f64::INFINITY },
-    })
+    }
 }
 
 /// [`analyse`] for every radius and model, on the paper's default scene of each radius.

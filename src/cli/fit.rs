@@ -1,11 +1,13 @@
 //! `sssfit fit`: estimate `(sigma_a, sigma_s)` from an observed image.
 
 use super::{CliError, SceneArgs};
-use crate::fit::{FitError, FitOptions, FitReport, Method, Observation, fit};
+use crate::fit::{
+    FitError, FitModel, FitOptions, FitReport, Method, Observation, PathFitOptions, PathStart, fit,
+};
 use crate::forward::{IntegratorConfig, IntegratorKind};
 use crate::image::{channel, preview_path, write_exr, write_png_preview};
-use crate::models::ModelKind;
 use std::path::PathBuf;
+use std::time::Duration;
 
 /// Arguments of `sssfit fit`.
 #[derive(Debug, clap::Args)]
@@ -16,9 +18,10 @@ pub struct FitArgs {
     /// The observed image (OpenEXR: R, G, B, and optionally `stderr`, which weights the pixels).
     #[arg(long)]
     pub observed: PathBuf,
-    /// The model: `directional` (Frisvad et al. 2014) or `dipole` (Jensen et al. 2001).
+    /// The model: `directional` (Frisvad et al. 2014), `dipole` (Jensen et al. 2001), or `path` (the
+    /// path tracer's own paths, reweighted: no model error; docs/fitting.md).
     #[arg(long)]
-    pub model: ModelKind,
+    pub model: FitModel,
     /// The solver: `lm` (default), `lbfgs`, or `nelder-mead` (the paper's method).
     #[arg(long, default_value = "lm")]
     pub method: Method,
@@ -35,9 +38,26 @@ pub struct FitArgs {
     /// Points of incidence per pixel (default: the integrator's default).
     #[arg(long)]
     pub samples: Option<usize>,
-    /// Seed of the random streams of `mc` and `qmc`.
+    /// Seed of the random streams of `mc`, `qmc` and of the path model's records.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// `--model path`: samples per pixel of the final record (a multiple of --batches).
+    #[arg(long, default_value_t = 1024)]
+    pub spp: u64,
+    /// `--model path`: independent batches of every record (the model's own standard errors).
+    #[arg(long, default_value_t = 16)]
+    pub batches: u64,
+    /// `--model path`: stop recording after this many seconds and report the estimate so far (not
+    /// converged).
+    #[arg(long, allow_negative_numbers = true)]
+    pub time_limit: Option<f64>,
+    /// `--model path`: the most memory one record may take, in GB.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    pub max_memory: f64,
+    /// `--model path`: where to start: `directional` (the directional-dipole fit of the image, the
+    /// default) or `init` (--init).
+    #[arg(long, default_value = "directional")]
+    pub start: String,
     /// Iteration limit of each solve.
     #[arg(long, default_value_t = 200)]
     pub max_iterations: usize,
@@ -74,6 +94,50 @@ fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     Ok([a, b])
 }
 
+/// The path model's settings from the command line, checked.
+fn path_options(args: &FitArgs, quiet: bool) -> Result<PathFitOptions, CliError> {
+    let time_limit = match args.time_limit {
+        None => None,
+        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
+        Some(t) => {
+            return Err(CliError::Input(format!(
+                "--time-limit {t}: must be a positive number of seconds"
+            )));
+        }
+    };
+    if !(args.max_memory.is_finite() && args.max_memory > 0.0) {
+        return Err(CliError::Input(format!(
+            "--max-memory {}: must be a positive number of GB",
+            args.max_memory
+        )));
+    }
+    if args.batches < 2 || args.spp == 0 || !args.spp.is_multiple_of(args.batches) {
+        return Err(CliError::Input(format!(
+            "--spp {} with --batches {}: the samples per pixel must be a positive multiple of the batches, and there must be at least 2 batches",
+            args.spp, args.batches
+        )));
+    }
+    let start = match args.start.as_str() {
+        "directional" => PathStart::Directional,
+        "init" => PathStart::Init,
+        other => {
+            return Err(CliError::Input(format!(
+                "--start {other}: expected `directional` or `init`"
+            )));
+        }
+    };
+    Ok(PathFitOptions {
+        spp: args.spp,
+        batches: args.batches,
+        seed: args.seed,
+        time_limit,
+        max_bytes: (args.max_memory * 1e9) as usize,
+        start,
+        show_progress: !quiet,
+        ..PathFitOptions::default()
+    })
+}
+
 /// The extra starts of `--multistart`.
 const CORNERS: [[f64; 2]; 4] = [[0.001, 0.1], [0.001, 3.0], [0.1, 0.1], [0.1, 3.0]];
 
@@ -96,6 +160,7 @@ pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
         );
     }
     let kind = args.integrator;
+    let path = path_options(args, quiet)?;
     let options = FitOptions {
         method: args.method,
         init: args.init.unwrap_or(crate::fit::DEFAULT_INIT),
@@ -115,6 +180,7 @@ pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
         max_iterations: args.max_iterations,
         ignore_nonfinite: args.ignore_nonfinite,
         weighted: !args.unweighted,
+        path,
         ..FitOptions::default()
     };
     // 2. The fit.
@@ -185,6 +251,31 @@ pub fn summary(report: &FitReport) -> String {
             c.termination,
             if c.converged { "" } else { " (NOT CONVERGED)" }
         );
+        if let Some(p) = &c.path {
+            s += &format!(
+                "          path model: start ({:.4e}, {:.4e}) from the {}; records of {} spp, {:.3e} paths in {:.1} s ({} contributions, {:.1} MB in the last)
+          standard errors from the model's own noise +- ({:.2e}, {:.2e}), from the observation's +- ({:.2e}, {:.2e}); relative ESS {:.3} at the estimate, {:.2} standard errors from the last record's reference
+",
+                p.start[0],
+                p.start[1],
+                p.start_from,
+                p.records
+                    .iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                p.paths as f64,
+                p.record_seconds,
+                p.contributions,
+                p.record_bytes as f64 / 1e6,
+                p.model_stderr[0],
+                p.model_stderr[1],
+                p.observation_stderr[0],
+                p.observation_stderr[1],
+                p.relative_ess,
+                p.last_step_in_stderr,
+            );
+        }
     }
     s
 }

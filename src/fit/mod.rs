@@ -25,18 +25,21 @@
 
 mod lm;
 mod observation;
+mod path;
+mod problem;
 mod solvers;
+mod statistics;
 
 pub use lm::{LmOutcome, LmSettings, LmTermination, levenberg_marquardt};
 pub use observation::{Observation, ObservedChannel};
+pub use path::{PathFitDetails, PathFitOptions, PathStart, SETTLED_ESS};
+pub use problem::{AnyModel, FitProblem};
 
-use crate::forward::{ForwardError, ForwardModel, IntegratorConfig};
-use crate::image::Image;
+use crate::forward::{BssrdfImage, ForwardError, ImageModel, IntegratorConfig};
 use crate::material::{Material, MaterialError};
-use crate::models::{ClassicDipole, DirectionalDipole, ModelKind};
-use crate::scalar::{Grad2, Scalar, grad2_parts};
+use crate::models::ModelKind;
 use crate::scene::Scene;
-use nalgebra::{DMatrix, DVector, Matrix2};
+use nalgebra::{DMatrix, DVector};
 use std::time::Instant;
 
 /// A fit that cannot be set up or that failed.
@@ -54,6 +57,10 @@ pub enum FitError {
     /// A setting is out of range.
     #[error("invalid fit setting: {0}")]
     Setting(String),
+    /// The path model cannot be recorded (the renderer refuses the scene, or the record does not fit in
+    /// memory).
+    #[error("path model: {0}")]
+    Path(String),
     /// The fit left the physical range or produced non-finite values.
     #[error("the fit of channel {channel} diverged: {reason}")]
     Diverged {
@@ -107,6 +114,69 @@ impl std::str::FromStr for Method {
     }
 }
 
+/// The forward model of a fit, chosen by name on the command line: an analytic BSSRDF through the image
+/// integral, or the path tracer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FitModel {
+    /// The directional dipole (Frisvad et al. 2014).
+    Directional,
+    /// The classic dipole (Jensen et al. 2001).
+    Dipole,
+    /// The path tracer's own paths, reweighted ([`crate::path_model`]): no model error.
+    Path,
+}
+
+impl FitModel {
+    /// Every forward model.
+    pub const ALL: [FitModel; 3] = [FitModel::Directional, FitModel::Dipole, FitModel::Path];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            FitModel::Directional => ModelKind::Directional.name(),
+            FitModel::Dipole => ModelKind::Dipole.name(),
+            FitModel::Path => "path",
+        }
+    }
+
+    /// The BSSRDF model, if it is one.
+    pub fn bssrdf(self) -> Option<ModelKind> {
+        match self {
+            FitModel::Directional => Some(ModelKind::Directional),
+            FitModel::Dipole => Some(ModelKind::Dipole),
+            FitModel::Path => None,
+        }
+    }
+}
+
+impl From<ModelKind> for FitModel {
+    fn from(kind: ModelKind) -> Self {
+        match kind {
+            ModelKind::Directional => FitModel::Directional,
+            ModelKind::Dipole => FitModel::Dipole,
+        }
+    }
+}
+
+impl std::fmt::Display for FitModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for FitModel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "path" => Ok(FitModel::Path),
+            other => other.parse::<ModelKind>().map(FitModel::from).map_err(|_| {
+                format!("unknown model `{other}`: expected `directional`, `dipole` or `path`")
+            }),
+        }
+    }
+}
+
 /// The default initial guess `(sigma_a, sigma_s)` (mm^-1): in the middle, in log space, of the range of
 /// the paper's materials (sigma_a 1e-3 to 0.1, sigma_s 0.1 to 3), from which lm converges over that
 /// range (tests/fit.rs).
@@ -137,6 +207,8 @@ pub struct FitOptions {
     /// Weight the residuals by `1 / stderr^2` when the observation has standard errors (the default);
     /// `false` fits the plain squared error of the paper's Eq. 6.
     pub weighted: bool,
+    /// The settings of the path model (`FitModel::Path` only).
+    pub path: PathFitOptions,
 }
 
 impl Default for FitOptions {
@@ -150,141 +222,7 @@ impl Default for FitOptions {
             max_phases: 20,
             ignore_nonfinite: false,
             weighted: true,
-        }
-    }
-}
-
-/// The least-squares problem of one channel: residuals `sqrt(w_k) (L_pred,k(p) - L_obs,k)` over the
-/// fitted pixels, as functions of `p = (ln sigma_a, ln sigma_s)` (or of any material a caller builds).
-#[derive(Clone)]
-pub struct FitProblem {
-    forward: ForwardModel,
-    model: ModelKind,
-    eta: f64,
-    g: f64,
-    /// Row-major indices of the fitted pixels.
-    pixels: Vec<usize>,
-    /// The observed values of the fitted pixels.
-    observed: Vec<f64>,
-    /// `sqrt(w_k)` of the fitted pixels.
-    sqrt_weights: Vec<f64>,
-}
-
-impl std::fmt::Debug for FitProblem {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FitProblem")
-            .field("model", &self.model)
-            .field("forward", &self.forward)
-            .field("residuals", &self.pixels.len())
-            .finish_non_exhaustive()
-    }
-}
-
-impl FitProblem {
-    /// The problem of fitting `model` to the observed `values` (row-major, every pixel) at `pixels`, with
-    /// `sqrt_weights` per fitted pixel, using `forward` (whose scene gives `eta` and `g`).
-    pub fn new(
-        forward: ForwardModel,
-        model: ModelKind,
-        pixels: Vec<usize>,
-        values: &[f64],
-        sqrt_weights: Vec<f64>,
-    ) -> Self {
-        let observed = pixels.iter().map(|&k| values[k]).collect();
-        let (eta, g) = (forward.scene().eta, forward.scene().g);
-        Self {
-            forward,
-            model,
-            eta,
-            g,
-            pixels,
-            observed,
-            sqrt_weights,
-        }
-    }
-
-    /// The forward model.
-    pub fn forward(&self) -> &ForwardModel {
-        &self.forward
-    }
-
-    /// Replace the forward model (for example one re-centred on a new reference material).
-    pub fn set_forward(&mut self, forward: ForwardModel) {
-        self.forward = forward;
-    }
-
-    /// The number of residuals.
-    pub fn len(&self) -> usize {
-        self.pixels.len()
-    }
-
-    /// Whether there are no residuals.
-    pub fn is_empty(&self) -> bool {
-        self.pixels.is_empty()
-    }
-
-    /// The observed values of the fitted pixels.
-    pub fn observed(&self) -> &[f64] {
-        &self.observed
-    }
-
-    /// The fitted pixels (row-major indices).
-    pub fn pixels(&self) -> &[usize] {
-        &self.pixels
-    }
-
-    /// The residuals for any material over any scalar: the generic core, through which a caller's own
-    /// parameterisation (and its derivatives) flows.
-    pub fn residuals_of<T: Scalar>(&self, material: &Material<T>) -> Vec<T> {
-        let c = material.coefficients();
-        let image = match self.model {
-            ModelKind::Directional => self.forward.evaluate(&DirectionalDipole, &c),
-            ModelKind::Dipole => self.forward.evaluate(&ClassicDipole, &c),
-        };
-        self.pixels
-            .iter()
-            .zip(&self.observed)
-            .zip(&self.sqrt_weights)
-            .map(|((&k, &obs), &w)| (image[k] - obs) * w)
-            .collect()
-    }
-
-    fn material<T: Scalar>(&self, sigma_a: T, sigma_s: T) -> Material<T> {
-        Material {
-            sigma_a,
-            sigma_s,
-            g: self.g,
-            eta: self.eta,
-        }
-    }
-
-    /// The residuals at `p = (ln sigma_a, ln sigma_s)` (f64 only).
-    pub fn residuals(&self, p: [f64; 2]) -> Vec<f64> {
-        self.residuals_of(&self.material(p[0].exp(), p[1].exp()))
-    }
-
-    /// The residuals at `p = (ln sigma_a, ln sigma_s)` and their Jacobian with respect to `p` (one row
-    /// of two derivatives per residual), from one dual-number evaluation.
-    pub fn residuals_and_jacobian(&self, p: [f64; 2]) -> (Vec<f64>, Vec<[f64; 2]>) {
-        let m = crate::derivatives::seed_log_sigma(&self.material(p[0].exp(), p[1].exp()));
-        let r: Vec<Grad2> = self.residuals_of(&m);
-        (
-            r.iter().map(|x| x.re).collect(),
-            r.iter().map(grad2_parts).collect(),
-        )
-    }
-
-    /// `sum r^2` at `p`.
-    pub fn cost(&self, p: [f64; 2]) -> f64 {
-        self.residuals(p).iter().map(|r| r * r).sum()
-    }
-
-    /// The predicted image at `(sigma_a, sigma_s)`.
-    pub fn prediction(&self, sigma: [f64; 2]) -> Image {
-        let m = self.material(sigma[0], sigma[1]);
-        match self.model {
-            ModelKind::Directional => self.forward.image(&DirectionalDipole, &m),
-            ModelKind::Dipole => self.forward.image(&ClassicDipole, &m),
+            path: PathFitOptions::default(),
         }
     }
 }
@@ -330,13 +268,17 @@ pub struct ChannelFit {
     pub converged: bool,
     /// The initial guess that gave this result.
     pub init: [f64; 2],
+    /// What a fit with the path model adds: its start, records, paths and the shares of the standard
+    /// errors.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub path: Option<PathFitDetails>,
 }
 
 /// The fit report: its top level has `model`, `method` and `channels`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct FitReport {
     /// The model.
-    pub model: ModelKind,
+    pub model: FitModel,
     /// The solver.
     pub method: Method,
     /// The integrator of the forward model and its samples per pixel.
@@ -352,26 +294,52 @@ pub struct FitReport {
 }
 
 /// One solve of one phase.
-struct Solve {
-    p: [f64; 2],
-    iterations: usize,
-    residual_evaluations: usize,
-    jacobian_evaluations: usize,
-    termination: String,
-    converged: bool,
+pub(crate) struct Solve {
+    pub(crate) p: [f64; 2],
+    pub(crate) iterations: usize,
+    pub(crate) residual_evaluations: usize,
+    pub(crate) jacobian_evaluations: usize,
+    pub(crate) termination: String,
+    pub(crate) converged: bool,
 }
 
-fn ln_bounds() -> (f64, f64) {
+/// The limits of `ln sigma`.
+pub(crate) fn ln_bounds() -> (f64, f64) {
     (SIGMA_RANGE.0.ln(), SIGMA_RANGE.1.ln())
 }
 
 /// A box in parameter space: `(lower, upper)` for `(ln sigma_a, ln sigma_s)`.
 pub(crate) type Bounds = ([f64; 2], [f64; 2]);
 
+/// The box in which a solve around the model's reference may move: the model's trust box, within the
+/// physical range.
+pub(crate) fn trust_bounds<M: ImageModel>(model: &M) -> Bounds {
+    let (lo, hi) = ln_bounds();
+    let reference = model.reference();
+    let centre = [reference.sigma_a.ln(), reference.sigma_s.ln()];
+    let half = model.trust_box();
+    (
+        [(centre[0] - half[0]).max(lo), (centre[1] - half[1]).max(lo)],
+        [(centre[0] + half[0]).min(hi), (centre[1] + half[1]).min(hi)],
+    )
+}
+
+/// Whether `p` lies on a face of `bounds` that is not a face of the physical range (a solve that ends
+/// there wants to go further than the model is trusted).
+pub(crate) fn on_trust_face(p: [f64; 2], bounds: &Bounds) -> bool {
+    let (lo, hi) = ln_bounds();
+    (0..2).any(|i| {
+        (p[i] <= bounds.0[i] + 1e-12 && bounds.0[i] > lo)
+            || (p[i] >= bounds.1[i] - 1e-12 && bounds.1[i] < hi)
+    })
+}
+
 /// Run one solver from `p0` on a fixed problem, within `bounds`; `scale` normalises the cost for the
 /// argmin solvers, and `first` marks the first phase (Nelder-Mead starts with a larger simplex there).
-fn solve(
-    problem: &FitProblem,
+/// Levenberg-Marquardt also rejects trial points where the model is not trusted
+/// ([`ImageModel::trusts`]).
+pub(crate) fn solve<M: ImageModel>(
+    problem: &FitProblem<M>,
     method: Method,
     p0: [f64; 2],
     scale: f64,
@@ -386,7 +354,11 @@ fn solve(
                 ..LmSettings::default()
             };
             let out = levenberg_marquardt(&p0, &bounds.0, &bounds.1, &settings, |p| {
-                let (r, j) = problem.residuals_and_jacobian([p[0], p[1]]);
+                let p = [p[0], p[1]];
+                if !problem.model().trusts(&problem.material_at(p)) {
+                    return None;
+                }
+                let (r, j) = problem.residuals_and_jacobian(p);
                 if r.iter().chain(j.iter().flatten()).any(|x| !x.is_finite()) {
                     return None;
                 }
@@ -411,66 +383,94 @@ fn solve(
     }
 }
 
-/// The half-width of the trust box of one phase, in `ln sigma`: within a factor `e^1.5 = 4.5` of the
-/// reference material, the forward model's sample set stays accurate (docs/fitting.md).
-const PHASE_BOX: f64 = 1.5;
+/// The counts of a sequence of solves.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Counts {
+    pub(crate) iterations: usize,
+    pub(crate) residual_evaluations: usize,
+    pub(crate) jacobian_evaluations: usize,
+    pub(crate) phases: usize,
+}
 
-/// Fit one channel from one start, with the re-centring phases.
-fn fit_from(
+impl Counts {
+    fn add(&mut self, s: &Solve) {
+        self.phases += 1;
+        self.iterations += s.iterations;
+        self.residual_evaluations += s.residual_evaluations;
+        self.jacobian_evaluations += s.jacobian_evaluations;
+    }
+}
+
+/// How the re-centring phases of a fit ended.
+struct Phases {
+    p: [f64; 2],
+    counts: Counts,
+    last: Solve,
+    settled: bool,
+    last_move: f64,
+}
+
+/// The problem of one channel with the BSSRDF `model`, its image integral built around `init`.
+fn bssrdf_problem(
     scene: &Scene,
     model: ModelKind,
     observation: &Observation,
     channel: &ObservedChannel,
     options: &FitOptions,
     init: [f64; 2],
-) -> Result<(ChannelFit, FitProblem), FitError> {
-    let start = Instant::now();
-    let material = |s: [f64; 2]| Material::new(s[0], s[1], scene.g, scene.eta);
-    let reference = material(init).map_err(FitError::Init)?;
-    let forward = ForwardModel::new(scene, options.integrator, &reference)?;
-    let mut problem = FitProblem::new(
-        forward,
-        model,
+) -> Result<FitProblem, FitError> {
+    let reference = Material::new(init[0], init[1], scene.g, scene.eta).map_err(FitError::Init)?;
+    let image = BssrdfImage::new(scene, model, options.integrator, &reference)?;
+    Ok(FitProblem::with_model(
+        AnyModel::Bssrdf(image),
         observation.pixels.clone(),
         &channel.values,
-        if options.weighted {
-            observation.sqrt_weights()
-        } else {
-            vec![1.0; observation.pixels.len()]
-        },
-    );
-    let diverged = |reason: String| FitError::Diverged {
-        channel: channel.name.clone(),
-        reason,
-    };
-    let mut p = [init[0].ln(), init[1].ln()];
-    let mut reference = p;
+        observation_weights(observation, options),
+    ))
+}
+
+/// `sqrt(w_k)` of the fitted pixels: from the standard errors if the fit is weighted, else 1.
+pub(crate) fn observation_weights(observation: &Observation, options: &FitOptions) -> Vec<f64> {
+    if options.weighted {
+        observation.sqrt_weights()
+    } else {
+        vec![1.0; observation.pixels.len()]
+    }
+}
+
+/// The re-centring phases of a BSSRDF fit from `p` (log space): solve within the trust box of the
+/// current sample set; when the solve ends on a face of the box, or (after the first phase) the
+/// re-centred sample set still moves the estimate, rebuild the sample set at the estimate and go on.
+fn bssrdf_phases(
+    problem: &mut FitProblem,
+    options: &FitOptions,
+    mut p: [f64; 2],
+    diverged: &impl Fn(String) -> FitError,
+) -> Result<Phases, FitError> {
     let scale = problem.cost(p).max(f64::MIN_POSITIVE);
-    let (lo, hi) = ln_bounds();
+    let hi = ln_bounds().1;
     // The evaluation of the cost scale counts.
-    let (mut iterations, mut residual_evaluations, mut jacobian_evaluations, mut phases) =
-        (0, 1, 0, 0);
+    let mut counts = Counts {
+        residual_evaluations: 1,
+        ..Counts::default()
+    };
     let mut last: Option<Solve> = None;
     let (mut still_moving, mut settled, mut last_move) = (false, false, 0.0);
     for phase in 0..options.max_phases.max(1) {
         if phase > 0 {
-            reference = p;
-            let m = material([p[0].exp(), p[1].exp()]).map_err(|e| diverged(e.to_string()))?;
-            problem.set_forward(ForwardModel::new(scene, options.integrator, &m)?);
+            let m = problem.material_at(p);
+            Material::new(m.sigma_a, m.sigma_s, m.g, m.eta).map_err(|e| diverged(e.to_string()))?;
+            match problem.model_mut() {
+                AnyModel::Bssrdf(image) => image.recentre(&m)?,
+                AnyModel::Path(_) => unreachable!("the phases of a BSSRDF fit"),
+            }
         }
         // 1. Solve within the trust box around the reference (and the physical range).
-        let bounds = (
-            [
-                (reference[0] - PHASE_BOX).max(lo),
-                (reference[1] - PHASE_BOX).max(lo),
-            ],
-            [
-                (reference[0] + PHASE_BOX).min(hi),
-                (reference[1] + PHASE_BOX).min(hi),
-            ],
-        );
+        let reference = problem.model().reference();
+        let reference = [reference.sigma_a.ln(), reference.sigma_s.ln()];
+        let bounds = trust_bounds(problem.model());
         let s = solve(
-            &problem,
+            problem,
             options.method,
             p,
             scale,
@@ -479,17 +479,11 @@ fn fit_from(
             options.max_iterations,
         )
         .map_err(diverged)?;
-        phases += 1;
-        iterations += s.iterations;
-        residual_evaluations += s.residual_evaluations;
-        jacobian_evaluations += s.jacobian_evaluations;
+        counts.add(&s);
         p = s.p;
         // 2. Done when the estimate is inside the box and (after the first phase) the re-centred sample
         //    set no longer moves it; otherwise re-centre on the estimate.
-        let on_face = (0..2).any(|i| {
-            (p[i] <= bounds.0[i] + 1e-12 && bounds.0[i] > lo)
-                || (p[i] >= bounds.1[i] - 1e-12 && bounds.1[i] < hi)
-        });
+        let on_face = on_trust_face(p, &bounds);
         let moved = (p[0] - reference[0]).abs().max((p[1] - reference[1]).abs());
         last = Some(s);
         still_moving = on_face || moved > 1e-6;
@@ -502,6 +496,30 @@ fn fit_from(
             break;
         }
     }
+    check_range(p, diverged)?;
+    if !settled && still_moving {
+        return Err(diverged(format!(
+            "after {} re-centrings the estimate (sigma_a, sigma_s) = ({:.3e}, {:.3e}) mm^-1 was still moving (by {last_move:.1e} in ln sigma in the last one)",
+            counts.phases,
+            p[0].exp(),
+            p[1].exp()
+        )));
+    }
+    Ok(Phases {
+        p,
+        counts,
+        last: last.expect("at least one phase"),
+        settled,
+        last_move,
+    })
+}
+
+/// An estimate that is not finite or reached the upper limit is a divergence.
+pub(crate) fn check_range(
+    p: [f64; 2],
+    diverged: &impl Fn(String) -> FitError,
+) -> Result<(), FitError> {
+    let hi = ln_bounds().1;
     if p.iter().any(|x| !x.is_finite()) || p[0] >= hi - 1e-12 || p[1] >= hi - 1e-12 {
         return Err(diverged(format!(
             "the estimate (sigma_a, sigma_s) = ({:.3e}, {:.3e}) mm^-1 left the range [{:e}, {:e}]",
@@ -511,96 +529,92 @@ fn fit_from(
             SIGMA_RANGE.1
         )));
     }
-    if !settled && still_moving {
-        return Err(diverged(format!(
-            "after {phases} re-centrings the estimate (sigma_a, sigma_s) = ({:.3e}, {:.3e}) mm^-1 was still moving (by {last_move:.1e} in ln sigma in the last one)",
-            p[0].exp(),
-            p[1].exp()
-        )));
-    }
-    let last = last.expect("at least one phase");
-    // Statistics at the optimum: s^2 (J^T J)^-1 in log space, then the delta method.
-    let (r, j) = problem.residuals_and_jacobian(p);
-    let n = r.len();
-    let cost: f64 = r.iter().map(|x| x * x).sum();
-    let s2 = cost / (n as f64 - 2.0).max(1.0);
-    let mut jtj = Matrix2::zeros();
-    for row in &j {
-        for a in 0..2 {
-            for b in 0..2 {
-                jtj[(a, b)] += row[a] * row[b];
-            }
-        }
-    }
-    let at_lower = [p[0] <= lo + 1e-12, p[1] <= lo + 1e-12];
-    let at_boundary = at_lower[0] || at_lower[1];
-    let (se_log, correlation) = match jtj.try_inverse() {
-        Some(cov) if !at_boundary => {
-            let cov = cov * s2;
-            let (va, vs) = (cov[(0, 0)].max(0.0), cov[(1, 1)].max(0.0));
-            ([va.sqrt(), vs.sqrt()], cov[(0, 1)] / (va * vs).sqrt())
-        }
-        // Singular (or at a boundary, where the cost has no curvature): no finite standard error.
-        _ => ([f64::INFINITY, f64::INFINITY], f64::NAN),
-    };
-    let sigma = [p[0].exp(), p[1].exp()];
-    let prediction = problem.prediction(sigma);
-    let obs_max = problem.observed().iter().fold(0.0f64, |m, v| m.max(*v));
-    let e_prime = problem
-        .pixels()
-        .iter()
-        .zip(problem.observed())
-        .map(|(&k, &o)| (o - prediction.values[k]).abs())
-        .sum::<f64>()
-        / n as f64
-        / obs_max;
-    let termination = if at_boundary {
-        match at_lower {
-            [true, true] => "sigma_a and sigma_s at their lower limit".to_string(),
-            [true, false] => "sigma_a at its lower limit".to_string(),
-            _ => "sigma_s at its lower limit".to_string(),
-        }
-    } else {
-        last.termination.clone()
-    };
-    Ok((
-        ChannelFit {
-            name: channel.name.clone(),
-            sigma_a: sigma[0],
-            sigma_s: sigma[1],
-            stderr_sigma_a: sigma[0] * se_log[0],
-            stderr_sigma_s: sigma[1] * se_log[1],
-            correlation,
-            cost,
-            residual_variance: s2,
-            e_prime,
-            pixels: n,
-            iterations,
-            residual_evaluations,
-            jacobian_evaluations,
-            phases,
-            wall_seconds: start.elapsed().as_secs_f64(),
-            termination: if settled || at_boundary {
-                termination
-            } else {
-                format!("{termination}; re-centring not settled (last move {last_move:.1e})")
-            },
-            converged: (last.converged || at_boundary)
-                && (settled || at_boundary || last_move < 1e-6),
-            init,
-        },
-        problem,
-    ))
+    Ok(())
 }
 
-/// Fit every channel of an observation; returns the report and, per channel, the problem at the
-/// optimum (for predictions and further analysis).
-pub fn fit(
+/// The report of one channel from the statistics at its optimum, before its termination, convergence
+/// and time are filled in.
+pub(crate) fn channel_fit(
+    name: &str,
+    p: [f64; 2],
+    stats: &statistics::Statistics,
+    counts: &Counts,
+    init: [f64; 2],
+) -> ChannelFit {
+    let sigma = [p[0].exp(), p[1].exp()];
+    ChannelFit {
+        name: name.to_string(),
+        sigma_a: sigma[0],
+        sigma_s: sigma[1],
+        stderr_sigma_a: sigma[0] * stats.se_log[0],
+        stderr_sigma_s: sigma[1] * stats.se_log[1],
+        correlation: stats.correlation,
+        cost: stats.cost,
+        residual_variance: stats.residual_variance,
+        e_prime: stats.e_prime,
+        pixels: stats.pixels,
+        iterations: counts.iterations,
+        residual_evaluations: counts.residual_evaluations,
+        jacobian_evaluations: counts.jacobian_evaluations,
+        phases: counts.phases,
+        wall_seconds: 0.0,
+        termination: String::new(),
+        converged: false,
+        init,
+        path: None,
+    }
+}
+
+/// Fit one channel with a BSSRDF model from one start: the re-centring phases, then the statistics at
+/// the optimum.
+fn fit_from(
     scene: &Scene,
     model: ModelKind,
     observation: &Observation,
+    channel: &ObservedChannel,
+    options: &FitOptions,
+    init: [f64; 2],
+) -> Result<(ChannelFit, FitProblem), FitError> {
+    let start = Instant::now();
+    let mut problem = bssrdf_problem(scene, model, observation, channel, options, init)?;
+    let diverged = |reason: String| FitError::Diverged {
+        channel: channel.name.clone(),
+        reason,
+    };
+    let phases = bssrdf_phases(
+        &mut problem,
+        options,
+        [init[0].ln(), init[1].ln()],
+        &diverged,
+    )?;
+    let stats = statistics::at_optimum(&problem, phases.p, ln_bounds().0);
+    let mut fit = channel_fit(&channel.name, phases.p, &stats, &phases.counts, init);
+    let boundary = statistics::boundary_termination(stats.at_lower);
+    let termination = boundary.map_or_else(|| phases.last.termination.clone(), str::to_string);
+    fit.termination = if phases.settled || boundary.is_some() {
+        termination
+    } else {
+        format!(
+            "{termination}; re-centring not settled (last move {:.1e})",
+            phases.last_move
+        )
+    };
+    fit.converged = (phases.last.converged || boundary.is_some())
+        && (phases.settled || boundary.is_some() || phases.last_move < 1e-6);
+    fit.wall_seconds = start.elapsed().as_secs_f64();
+    Ok((fit, problem))
+}
+
+/// Fit every channel of an observation with the forward model `model` (a [`ModelKind`] or
+/// [`FitModel::Path`]); returns the report and, per channel, the problem at the optimum (for
+/// predictions and further analysis).
+pub fn fit(
+    scene: &Scene,
+    model: impl Into<FitModel>,
+    observation: &Observation,
     options: &FitOptions,
 ) -> Result<(FitReport, Vec<FitProblem>), FitError> {
+    let model = model.into();
     let start = Instant::now();
     for s in std::iter::once(&options.init).chain(&options.extra_starts) {
         Material::new(s[0], s[1], scene.g, scene.eta).map_err(FitError::Init)?;
@@ -611,7 +625,11 @@ pub fn fit(
         let mut best: Option<(ChannelFit, FitProblem)> = None;
         let mut first_error = None;
         for &init in std::iter::once(&options.init).chain(&options.extra_starts) {
-            match fit_from(scene, model, observation, channel, options, init) {
+            let attempt = match model.bssrdf() {
+                Some(kind) => fit_from(scene, kind, observation, channel, options, init),
+                None => path::fit_path_from(scene, observation, channel, options, init),
+            };
+            match attempt {
                 Ok(f) => {
                     if best.as_ref().is_none_or(|b| f.0.cost < b.0.cost) {
                         best = Some(f);
@@ -634,8 +652,14 @@ pub fn fit(
         FitReport {
             model,
             method: options.method,
-            integrator: options.integrator.kind.name().to_string(),
-            samples: options.integrator.samples,
+            integrator: match model {
+                FitModel::Path => "path".to_string(),
+                _ => options.integrator.kind.name().to_string(),
+            },
+            samples: match model {
+                FitModel::Path => options.path.spp as usize,
+                _ => options.integrator.samples,
+            },
             weighted: options.weighted && observation.stderr.is_some(),
             channels,
             wall_seconds: start.elapsed().as_secs_f64(),

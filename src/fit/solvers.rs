@@ -6,6 +6,7 @@
 //! dual pass, which also gives the cost, kept for the next request at the same point) as both.
 
 use super::{Bounds, FitProblem, Solve};
+use crate::forward::ImageModel;
 use argmin::core::{
     CostFunction, Error, Executor, Gradient, State, TerminationReason, TerminationStatus,
 };
@@ -22,8 +23,8 @@ type Evaluated = ([f64; 2], f64, [f64; 2]);
 struct Counters(Cell<usize>, Cell<usize>);
 
 /// The fit problem as an argmin problem, with counters and a one-point cache.
-struct Objective<'a> {
-    problem: &'a FitProblem,
+struct Objective<'a, M: ImageModel> {
+    problem: &'a FitProblem<M>,
     /// The box: the model is evaluated at the projection of the parameters onto it, plus a quadratic
     /// penalty on the distance to it, which keeps the cost continuous for the line search.
     bounds: Bounds,
@@ -37,9 +38,9 @@ struct Objective<'a> {
     cost_with_gradient: bool,
 }
 
-impl<'a> Objective<'a> {
+impl<'a, M: ImageModel> Objective<'a, M> {
     fn new(
-        problem: &'a FitProblem,
+        problem: &'a FitProblem<M>,
         scale: f64,
         bounds: Bounds,
         cost_with_gradient: bool,
@@ -96,7 +97,7 @@ impl<'a> Objective<'a> {
 /// The weight of the penalty outside the box, per unit of normalised cost and squared excess.
 const PENALTY: f64 = 1e3;
 
-impl CostFunction for Objective<'_> {
+impl<M: ImageModel> CostFunction for Objective<'_, M> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, p: &Self::Param) -> Result<f64, Error> {
@@ -116,7 +117,7 @@ impl CostFunction for Objective<'_> {
     }
 }
 
-impl Gradient for Objective<'_> {
+impl<M: ImageModel> Gradient for Objective<'_, M> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, p: &Self::Param) -> Result<Vec<f64>, Error> {
@@ -149,8 +150,8 @@ fn termination(status: &TerminationStatus) -> (String, bool) {
 }
 
 /// L-BFGS (memory 7) with a More-Thuente line search and the exact gradient.
-pub(super) fn lbfgs(
-    problem: &FitProblem,
+pub(super) fn lbfgs<M: ImageModel>(
+    problem: &FitProblem<M>,
     p0: [f64; 2],
     scale: f64,
     bounds: Bounds,
@@ -207,8 +208,8 @@ pub(super) fn lbfgs(
 
 /// Nelder-Mead on cost values alone, from the simplex `p0`, `p0 + size e_a`, `p0 + size e_s` (log
 /// space); it stops when the spread of the simplex's normalised costs is below 1e-15.
-pub(super) fn nelder_mead(
-    problem: &FitProblem,
+pub(super) fn nelder_mead<M: ImageModel>(
+    problem: &FitProblem<M>,
     p0: [f64; 2],
     scale: f64,
     size: f64,

@@ -16,8 +16,10 @@
 //! the lit cap is sampled, the coefficients are derived once per evaluation, and where the scene has a
 //! mirror plane only half of the pixels are computed.
 
+mod image_model;
 mod integrators;
 
+pub use image_model::{BSSRDF_TRUST, BssrdfImage, ImageModel};
 pub use integrators::{
     GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
 };
@@ -156,6 +158,8 @@ pub struct ForwardModel {
     progress: Progress,
     /// `sigma_t' R` of the reference material.
     optical_radius: f64,
+    /// The reference material the sample set was built for.
+    reference: Material,
 }
 
 impl std::fmt::Debug for ForwardModel {
@@ -243,6 +247,7 @@ impl ForwardModel {
             cache: None,
             progress,
             optical_radius,
+            reference: *reference,
         };
         let bytes = model.pixels.len() * config.samples * std::mem::size_of::<Sample>();
         if bytes <= config.cache_bytes {
@@ -276,6 +281,11 @@ impl ForwardModel {
     /// The integrator settings.
     pub fn config(&self) -> &IntegratorConfig {
         &self.config
+    }
+
+    /// The reference material the sample set was built for.
+    pub fn reference(&self) -> &Material {
+        &self.reference
     }
 
     /// The mask of sphere pixels.

@@ -1,0 +1,505 @@
+//! Fits with the path tracer as the forward model (`sssfit fit --model path`, docs/fitting.md).
+//!
+//! 1. **Start** from the directional-dipole fit of the same image (fast, biased, but near), or from the
+//!    initial guess where the dipole does not apply (a constant environment) or ends on a boundary.
+//! 2. **Record** the renderer's paths at the current estimate ([`PathModel`]), first with few samples.
+//! 3. **Solve** with the reweighted model inside its trusted region (Levenberg-Marquardt rejects every
+//!    trial point where the effective sample size has collapsed).
+//! 4. **Re-record** at the estimate unless the model is still as good there as at its reference (the
+//!    relative effective sample size at the estimate is at least [`SETTLED_ESS`]); once it is, the next
+//!    record has 4 times the samples, up to the asked-for count. The fit is done when a record with the
+//!    full count is settled.
+//!
+//! The standard errors include the forward model's own Monte Carlo noise: to first order the estimate
+//! moves by `(J^T J)^-1 J^T (delta r)` for a perturbation `delta r` of the weighted residuals, whose
+//! covariance is the observation's (its `stderr` channel, or the residuals' spread less the model's
+//! share) plus the record's (the spread of its batches, with the mirror copies of a pixel perfectly
+//! correlated).
+
+use super::statistics::{Statistics, at_optimum, boundary_termination, normal_matrix, spread};
+use super::{
+    AnyModel, ChannelFit, Counts, FitError, FitOptions, FitProblem, Observation, ObservedChannel,
+    channel_fit, check_range, ln_bounds, observation_weights, on_trust_face, solve, trust_bounds,
+};
+use crate::forward::ImageModel;
+use crate::material::Material;
+use crate::models::ModelKind;
+use crate::path_model::record::RecordSettings;
+use crate::path_model::{PathModel, PathModelError};
+use crate::progress::Progress;
+use crate::scene::Scene;
+use nalgebra::Matrix2;
+use std::time::{Duration, Instant};
+
+/// A record is settled (the fit may stop, or go on to more samples) when the relative effective sample
+/// size at the estimate is at least this: the reweighted model is then about as accurate there as a new
+/// record would be.
+pub const SETTLED_ESS: f64 = 0.9;
+
+/// The first record has this fraction of the samples (rounded to a multiple of the batches).
+pub const FIRST_RECORD_FRACTION: u64 = 16;
+
+/// How a path fit starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PathStart {
+    /// From the directional-dipole fit of the same image (the initial guess where it does not apply).
+    Directional,
+    /// From the initial guess.
+    Init,
+}
+
+/// The settings of a fit with the path model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathFitOptions {
+    /// Samples per pixel of the final record.
+    pub spp: u64,
+    /// Batches of every record (the model's standard errors come from their spread).
+    pub batches: u64,
+    /// The seed of the records' random streams (mixed, so that a record never repeats the streams of a
+    /// `sssfit render` with the same seed).
+    pub seed: u64,
+    /// Stop re-recording after this much time (the fit then reports that it did not converge).
+    pub time_limit: Option<Duration>,
+    /// The most memory one record may take (bytes).
+    pub max_bytes: usize,
+    /// Where the fit starts.
+    pub start: PathStart,
+    /// The most records one fit makes.
+    pub max_records: usize,
+    /// Show the records' progress on stderr.
+    pub show_progress: bool,
+}
+
+impl Default for PathFitOptions {
+    fn default() -> Self {
+        Self {
+            spp: 1024,
+            batches: 16,
+            seed: 1,
+            time_limit: None,
+            max_bytes: 2 << 30,
+            start: PathStart::Directional,
+            max_records: 12,
+            show_progress: false,
+        }
+    }
+}
+
+impl PathFitOptions {
+    fn validate(&self) -> Result<(), FitError> {
+        if self.batches < 2 || self.spp < self.batches || !self.spp.is_multiple_of(self.batches) {
+            return Err(FitError::Setting(format!(
+                "--spp {} with {} batches: the samples per pixel must be a multiple of the batches, and there must be at least 2 batches",
+                self.spp, self.batches
+            )));
+        }
+        if self.max_records == 0 {
+            return Err(FitError::Setting(
+                "at least one record is needed".to_string(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The record settings at `spp` samples per pixel.
+    fn record(&self, spp: u64) -> RecordSettings {
+        RecordSettings {
+            spp,
+            batches: self.batches,
+            // A fixed tag keeps the records' streams apart from a render's with the same seed.
+            seed: crate::rng::mix64(self.seed ^ 0x7061_7468_5f72_6563),
+            max_bytes: self.max_bytes,
+        }
+    }
+
+    /// The samples of the first record: a sixteenth of the final count, in whole batches.
+    fn first_spp(&self) -> u64 {
+        let per_batch = (self.spp / FIRST_RECORD_FRACTION / self.batches).max(1);
+        (per_batch * self.batches).min(self.spp)
+    }
+}
+
+/// What a path fit adds to the report of a channel.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct PathFitDetails {
+    /// Where the fit started, `(sigma_a, sigma_s)` (mm^-1).
+    pub start: [f64; 2],
+    /// What the start was: `directional-dipole fit` or `initial guess`.
+    pub start_from: String,
+    /// Samples per pixel of every record made, in order.
+    pub records: Vec<u64>,
+    /// Camera paths traced by all records.
+    pub paths: u64,
+    /// Wall time of the records (s).
+    pub record_seconds: f64,
+    /// Wall time of the start (the dipole fit; s).
+    pub start_seconds: f64,
+    /// Contributions in the last record, and the memory it takes (bytes).
+    pub contributions: u64,
+    /// Memory of the last record (bytes).
+    pub record_bytes: usize,
+    /// The share of the standard errors due to the forward model's own noise: standard errors of
+    /// `sigma_a`, `sigma_s` from the last record's batches alone (mm^-1).
+    pub model_stderr: [f64; 2],
+    /// The share due to the observation's noise alone (mm^-1).
+    pub observation_stderr: [f64; 2],
+    /// The relative effective sample size at the estimate (1 at the last record's reference).
+    pub relative_ess: f64,
+    /// The last record's reference and the estimate, their distance in standard errors (the larger of
+    /// the two coefficients).
+    pub last_step_in_stderr: f64,
+    /// Whether the time limit stopped the fit.
+    pub time_limited: bool,
+}
+
+fn path_error(e: PathModelError) -> FitError {
+    FitError::Path(e.to_string())
+}
+
+/// Where the path fit of one channel starts: the directional-dipole fit of the image, unless it does
+/// not apply, fails, or ends on a boundary (then the initial guess).
+fn start_point(
+    scene: &Scene,
+    observation: &Observation,
+    channel: &ObservedChannel,
+    options: &FitOptions,
+    init: [f64; 2],
+) -> ([f64; 2], &'static str) {
+    if options.path.start == PathStart::Init || scene.directional_light().is_none() {
+        return (init, "initial guess");
+    }
+    let dipole = FitOptions {
+        method: super::Method::Lm,
+        ..options.clone()
+    };
+    match super::fit_from(
+        scene,
+        ModelKind::Directional,
+        observation,
+        channel,
+        &dipole,
+        init,
+    ) {
+        Ok((f, _)) if f.converged && !at_lower_limit(&f) => {
+            ([f.sigma_a, f.sigma_s], "directional-dipole fit")
+        }
+        Ok(_) => (
+            init,
+            "initial guess (the directional-dipole fit ended on a boundary)",
+        ),
+        Err(_) => (init, "initial guess (the directional-dipole fit failed)"),
+    }
+}
+
+/// Whether a fit ended with a coefficient at its lower limit.
+fn at_lower_limit(f: &ChannelFit) -> bool {
+    let limit = super::SIGMA_RANGE.0 * (1.0 + 1e-6);
+    f.sigma_a <= limit || f.sigma_s <= limit
+}
+
+/// The records and solves of one path fit.
+struct Records {
+    p: [f64; 2],
+    counts: Counts,
+    spp: Vec<u64>,
+    paths: u64,
+    seconds: f64,
+    termination: String,
+    converged: bool,
+    time_limited: bool,
+}
+
+/// Fit one channel with the path model from one start.
+pub(super) fn fit_path_from(
+    scene: &Scene,
+    observation: &Observation,
+    channel: &ObservedChannel,
+    options: &FitOptions,
+    init: [f64; 2],
+) -> Result<(ChannelFit, FitProblem), FitError> {
+    let start = Instant::now();
+    options.path.validate()?;
+    let diverged = |reason: String| FitError::Diverged {
+        channel: channel.name.clone(),
+        reason,
+    };
+    // 1. The start.
+    let (p0, start_from) = start_point(scene, observation, channel, options, init);
+    let start_seconds = start.elapsed().as_secs_f64();
+    // 2. The first record, and the problem over it.
+    let progress = if options.path.show_progress {
+        Progress::new(0, "record", false)
+    } else {
+        Progress::hidden()
+    };
+    let first = options.path.first_spp();
+    let material = |p: [f64; 2]| Material::new(p[0], p[1], scene.g, scene.eta);
+    let reference = material(p0).map_err(FitError::Init)?;
+    let model = PathModel::record(scene, &reference, options.path.record(first), &progress)
+        .map_err(path_error)?;
+    let mut problem = FitProblem::with_model(
+        AnyModel::Path(model),
+        observation.pixels.clone(),
+        &channel.values,
+        observation_weights(observation, options),
+    );
+    // 3. Solves and records until a full record is settled.
+    let ln_p0 = [p0[0].ln(), p0[1].ln()];
+    let records = solve_and_record(&mut problem, options, ln_p0, first, &progress, &diverged)?;
+    check_range(records.p, &diverged)?;
+    // 4. The statistics at the optimum, with the model's own noise.
+    let p = records.p;
+    let lo = ln_bounds().0;
+    let stats = at_optimum(&problem, p, lo);
+    let AnyModel::Path(model) = problem.model() else {
+        unreachable!("a path fit's problem has a path model")
+    };
+    let noise = noise_covariance(&problem, model, observation, p, &stats);
+    let mut fit = channel_fit(&channel.name, p, &noise.stats, &records.counts, init);
+    let boundary = boundary_termination(stats.at_lower);
+    fit.termination = boundary.map_or_else(|| records.termination.clone(), str::to_string);
+    fit.converged = (records.converged && !records.time_limited) || boundary.is_some();
+    let sigma = [p[0].exp(), p[1].exp()];
+    let reference = model.reference();
+    let steps = [
+        (p[0] - reference.sigma_a.ln()).abs() / noise.stats.se_log[0],
+        (p[1] - reference.sigma_s.ln()).abs() / noise.stats.se_log[1],
+    ];
+    fit.path = Some(PathFitDetails {
+        start: p0,
+        start_from: start_from.to_string(),
+        records: records.spp.clone(),
+        paths: records.paths,
+        record_seconds: records.seconds,
+        start_seconds,
+        contributions: model.statistics().contributions,
+        record_bytes: model.statistics().bytes,
+        model_stderr: [sigma[0] * noise.model[0], sigma[1] * noise.model[1]],
+        observation_stderr: [
+            sigma[0] * noise.observation[0],
+            sigma[1] * noise.observation[1],
+        ],
+        relative_ess: model.relative_ess(&problem.material_at(p)),
+        last_step_in_stderr: steps[0].max(steps[1]),
+        time_limited: records.time_limited,
+    });
+    fit.wall_seconds = start.elapsed().as_secs_f64();
+    Ok((fit, problem))
+}
+
+/// Steps 2-4 of the module documentation from `p` (log space) and a first record of `spp` samples:
+/// solve on the current record, re-record where the estimate has moved out of what the record
+/// represents well, and grow the samples once it has not.
+fn solve_and_record(
+    problem: &mut FitProblem,
+    options: &FitOptions,
+    mut p: [f64; 2],
+    mut spp: u64,
+    progress: &Progress,
+    diverged: &impl Fn(String) -> FitError,
+) -> Result<Records, FitError> {
+    let start = Instant::now();
+    let scale = problem.cost(p).max(f64::MIN_POSITIVE);
+    let mut counts = Counts {
+        residual_evaluations: 1,
+        ..Counts::default()
+    };
+    let mut out = Records {
+        p,
+        counts: Counts::default(),
+        spp: vec![spp],
+        paths: 0,
+        seconds: 0.0,
+        termination: String::new(),
+        converged: false,
+        time_limited: false,
+    };
+    let mut record_seconds = path_model(problem).statistics().seconds;
+    let mut paths = path_model(problem).statistics().paths;
+    loop {
+        // 1. Solve on the current record, within its trusted region.
+        let bounds = trust_bounds(problem.model());
+        let s = solve(
+            problem,
+            options.method,
+            p,
+            scale,
+            out.spp.len() == 1,
+            bounds,
+            options.max_iterations,
+        )
+        .map_err(diverged)?;
+        counts.add(&s);
+        p = s.p;
+        check_range(p, diverged)?;
+        // 2. Settled where the record is as good at the estimate as at its reference.
+        let model = path_model(problem);
+        let ess = model.relative_ess(&problem.material_at(p));
+        let settled = ess >= SETTLED_ESS && !on_trust_face(p, &bounds);
+        let reference = model.reference();
+        progress.println(&format!(
+            "record {} ({spp} spp) at ({:.4e}, {:.4e}): estimate ({:.4e}, {:.4e}) after {} iterations, relative ESS {ess:.3}{}",
+            out.spp.len(),
+            reference.sigma_a,
+            reference.sigma_s,
+            p[0].exp(),
+            p[1].exp(),
+            s.iterations,
+            if settled { ", settled" } else { "" }
+        ));
+        let describe = |what: &str| {
+            format!(
+                "{}; {what} after {} records ({} spp), relative ESS {ess:.3} at the estimate",
+                s.termination,
+                out.spp.len(),
+                out.spp
+                    .iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
+        if settled && spp == options.path.spp {
+            out.termination = describe("settled");
+            out.converged = s.converged;
+            break;
+        }
+        if options
+            .path
+            .time_limit
+            .is_some_and(|t| start.elapsed() >= t)
+        {
+            out.termination = describe("time limit reached");
+            out.time_limited = true;
+            break;
+        }
+        if out.spp.len() >= options.path.max_records {
+            out.termination = describe("record limit reached, not settled");
+            break;
+        }
+        // 3. Re-record at the estimate: with more samples once settled.
+        if settled {
+            spp = (spp * 4).min(options.path.spp);
+        }
+        let next = options.path.record(spp);
+        let needed = model.statistics().bytes as f64 / model.settings().spp as f64 * spp as f64;
+        if needed > next.max_bytes as f64 {
+            return Err(FitError::Path(
+                crate::path_model::record::RecordError::Memory {
+                    spp,
+                    needed: needed / 1e9,
+                    limit: next.max_bytes as f64 / 1e9,
+                    per_sample: model.statistics().contributions as f64
+                        / model.statistics().paths.max(1) as f64,
+                    pixels: model.computed_pixels().len(),
+                }
+                .to_string(),
+            ));
+        }
+        let m = problem.material_at(p);
+        let AnyModel::Path(model) = problem.model_mut() else {
+            unreachable!("a path fit's problem has a path model")
+        };
+        model.rerecord(&m, next, progress).map_err(path_error)?;
+        record_seconds += model.statistics().seconds;
+        paths += model.statistics().paths;
+        out.spp.push(spp);
+    }
+    out.p = p;
+    out.counts = counts;
+    out.paths = paths;
+    out.seconds = record_seconds;
+    Ok(out)
+}
+
+fn path_model(problem: &FitProblem) -> &PathModel {
+    match problem.model() {
+        AnyModel::Path(m) => m,
+        AnyModel::Bssrdf(_) => unreachable!("a path fit's problem has a path model"),
+    }
+}
+
+/// The covariance of a path fit's estimate in log space, and its two shares.
+struct Noise {
+    /// The statistics with the total standard errors and correlation.
+    stats: Statistics,
+    /// Standard errors of `ln sigma` from the model's noise alone.
+    model: [f64; 2],
+    /// From the observation's noise alone.
+    observation: [f64; 2],
+}
+
+/// The sandwich `A (M_obs + M_model) A` with `A = (J^T J)^-1` (module documentation).
+fn noise_covariance(
+    problem: &FitProblem,
+    model: &PathModel,
+    observation: &Observation,
+    p: [f64; 2],
+    stats: &Statistics,
+) -> Noise {
+    let (_, j) = problem.residuals_and_jacobian(p);
+    let (_, _, variance) = model.predict(&problem.material_at(p));
+    let w: Vec<f64> = problem.sqrt_weights().iter().map(|s| s * s).collect();
+    // 1. The model's share: the mirror copies of a computed pixel share its noise.
+    let sources = model.sources();
+    let mut g = vec![[0.0f64; 2]; model.computed_pixels().len()];
+    let mut model_cost = 0.0;
+    for ((&pixel, row), &sw) in problem.pixels().iter().zip(&j).zip(problem.sqrt_weights()) {
+        if let Some(k) = sources[pixel] {
+            g[k][0] += sw * row[0];
+            g[k][1] += sw * row[1];
+            model_cost += sw * sw * variance[pixel];
+        }
+    }
+    let mut meat_model = Matrix2::zeros();
+    let computed = model.computed_pixels();
+    for (gk, &pixel) in g.iter().zip(computed) {
+        for a in 0..2 {
+            for b in 0..2 {
+                meat_model[(a, b)] += variance[pixel] * gk[a] * gk[b];
+            }
+        }
+    }
+    // 2. The observation's share: its standard errors, or the residuals' spread less the model's share.
+    let meat_observation = match &observation.stderr {
+        Some(se) => {
+            let mut m = Matrix2::zeros();
+            for ((&pixel, row), &wk) in problem.pixels().iter().zip(&j).zip(&w) {
+                let v = wk * se[pixel] * se[pixel];
+                for a in 0..2 {
+                    for b in 0..2 {
+                        m[(a, b)] += v * row[a] * row[b];
+                    }
+                }
+            }
+            m
+        }
+        None => {
+            let n = (problem.len() as f64 - 2.0).max(1.0);
+            // The residual variance less the model's expected share; a variance is at least 0.
+            let s2 = ((stats.cost - model_cost) / n).max(0.0);
+            normal_matrix(&j) * s2
+        }
+    };
+    let mut out = stats.clone();
+    let Some(a) = stats
+        .jtj
+        .try_inverse()
+        .filter(|_| !stats.at_lower.contains(&true))
+    else {
+        return Noise {
+            stats: out,
+            model: [f64::INFINITY; 2],
+            observation: [f64::INFINITY; 2],
+        };
+    };
+    let (se, correlation) = spread(&(a * (meat_observation + meat_model) * a));
+    out.se_log = se;
+    out.correlation = correlation;
+    Noise {
+        stats: out,
+        model: spread(&(a * meat_model * a)).0,
+        observation: spread(&(a * meat_observation * a)).0,
+    }
+}

@@ -1,0 +1,297 @@
+//! The path tracer as a forward model: the renderer's camera paths, recorded once at a reference
+//! material, reweighted to any nearby `(sigma_a, sigma_s)` (docs/path-model.md).
+//!
+//! The image the renderer would estimate at another material is, path by path, the recorded
+//! contribution times `(sigma_s / sigma_s0)^n exp(-(sigma_t - sigma_t0) l)` ([`record`]): a smooth,
+//! deterministic function of the coefficients with an exact Jacobian, like the quadrature's common random
+//! numbers, and unbiased for the true image (the renderer has no model error). Its accuracy falls as the
+//! material moves away from the reference, because the weights spread: the effective sample size of
+//! each pixel's contributions, relative to the reference's, measures it, and decides how far the model
+//! is trusted ([`PathModel::trusts`]).
+//!
+//! | parameter | meaning | default |
+//! |---|---|---|
+//! | `spp` | samples per pixel of the record | 1024 |
+//! | `batches` | independent batches, for the model's own standard errors | 16 |
+//! | `seed` | the random streams (those of `sssfit render` with the same seed) | 1 |
+//! | `max_bytes` | the most memory the record may take | 2 GiB |
+//! | [`TRUST_ESS`] | the relative effective sample size below which a material is not trusted | 0.5 |
+//! | [`TRUST_QUANTILE`] | the share of pixels allowed below it | 0.1 |
+
+pub mod record;
+pub mod reweight;
+
+use crate::forward::ImageModel;
+use crate::material::Material;
+use crate::progress::Progress;
+use crate::render::{RenderError, Renderer};
+use crate::scalar::Scalar;
+use crate::scene::{Mirror, Scene};
+use rayon::prelude::*;
+use record::{PixelRecord, RecordError, RecordSettings, RecordStatistics, record_pixels};
+use reweight::{Reweighted, Shift, reweight, reweight_scalar};
+use std::sync::Mutex;
+
+/// A material is trusted where at most a share [`TRUST_QUANTILE`] of the pixels have an effective
+/// sample size below `TRUST_ESS` times their reference's.
+pub const TRUST_ESS: f64 = 0.5;
+
+/// The share of the pixels allowed below [`TRUST_ESS`].
+pub const TRUST_QUANTILE: f64 = 0.1;
+
+/// The largest step from the reference in `ln sigma` a solve may take: a box around the finer check of
+/// the effective sample size.
+pub const TRUST_BOX: f64 = 1.5;
+
+/// A path model that cannot be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PathModelError {
+    /// The renderer cannot render the scene.
+    #[error(transparent)]
+    Render(#[from] RenderError),
+    /// The record cannot be made.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+}
+
+/// The image of the renderer's paths recorded at a reference material, reweighted.
+#[derive(Debug)]
+pub struct PathModel {
+    scene: Scene,
+    reference: Material,
+    settings: RecordSettings,
+    /// The computed pixels (one half of the sphere pixels where the scene has a mirror plane).
+    pixels: Vec<usize>,
+    /// For every image pixel, the computed pixel whose value it takes.
+    source: Vec<Option<usize>>,
+    records: Vec<PixelRecord>,
+    /// The effective sample size of every computed pixel at the reference.
+    reference_ess: Vec<f64>,
+    statistics: RecordStatistics,
+    /// The last trust decision: `(sigma_a, sigma_s)` and its relative effective sample size quantile.
+    memo: Mutex<Option<([f64; 2], f64)>>,
+}
+
+impl Clone for PathModel {
+    fn clone(&self) -> Self {
+        Self {
+            scene: self.scene,
+            reference: self.reference,
+            settings: self.settings,
+            pixels: self.pixels.clone(),
+            source: self.source.clone(),
+            records: self.records.clone(),
+            reference_ess: self.reference_ess.clone(),
+            statistics: self.statistics,
+            memo: Mutex::new(*self.memo.lock().expect("the memo is never poisoned")),
+        }
+    }
+}
+
+impl PathModel {
+    /// Record the paths of `scene` at `reference` with `settings`, reporting to `progress`. Where the
+    /// scene has a mirror plane only one half of the sphere pixels is traced.
+    pub fn record(
+        scene: &Scene,
+        reference: &Material,
+        settings: RecordSettings,
+        progress: &Progress,
+    ) -> Result<Self, PathModelError> {
+        let renderer = Renderer::new(scene, reference)?;
+        let (pixels, source) = computed_pixels(scene);
+        let (records, statistics) = record_pixels(&renderer, &pixels, &settings, progress)?;
+        let mut model = Self {
+            scene: *scene,
+            reference: *reference,
+            settings,
+            pixels,
+            source,
+            records,
+            reference_ess: Vec::new(),
+            statistics,
+            memo: Mutex::new(None),
+        };
+        model.reference_ess = model.reweighted(reference).iter().map(|r| r.ess).collect();
+        Ok(model)
+    }
+
+    /// Record again, at a new reference material, with new settings (the same scene).
+    pub fn rerecord(
+        &mut self,
+        reference: &Material,
+        settings: RecordSettings,
+        progress: &Progress,
+    ) -> Result<(), PathModelError> {
+        *self = Self::record(&self.scene, reference, settings, progress)?;
+        Ok(())
+    }
+
+    /// The settings of the record.
+    pub fn settings(&self) -> &RecordSettings {
+        &self.settings
+    }
+
+    /// What the record cost, and its size.
+    pub fn statistics(&self) -> &RecordStatistics {
+        &self.statistics
+    }
+
+    /// The computed pixels (row-major image indices).
+    pub fn computed_pixels(&self) -> &[usize] {
+        &self.pixels
+    }
+
+    /// For every image pixel, the index of the computed pixel whose value it takes (`None` for the
+    /// background). Pixels that share one are perfectly correlated in the model's noise.
+    pub fn sources(&self) -> &[Option<usize>] {
+        &self.source
+    }
+
+    fn shift(&self, material: &Material) -> Shift {
+        let r = &self.reference;
+        Shift {
+            ln_ratio: (material.sigma_s / r.sigma_s).ln(),
+            delta_sigma_t: (material.sigma_a + material.sigma_s) - (r.sigma_a + r.sigma_s),
+        }
+    }
+
+    /// Every computed pixel reweighted to `material`.
+    pub fn reweighted(&self, material: &Material) -> Vec<Reweighted> {
+        let shift = self.shift(material);
+        let (spp, batches) = (self.settings.spp, self.settings.batches as usize);
+        self.records
+            .par_iter()
+            .with_min_len(8)
+            .map(|r| reweight(r, &shift, material.sigma_s, spp, batches))
+            .collect()
+    }
+
+    /// The image pixels' values from the computed pixels' (mirror copies filled, background 0).
+    fn expand<T: Copy>(&self, computed: &[T], zero: T) -> Vec<T> {
+        self.source
+            .iter()
+            .map(|s| s.map_or(zero, |k| computed[k]))
+            .collect()
+    }
+
+    /// The value, the Jacobian and the variance of the model's own estimate of every image pixel at
+    /// `material`.
+    pub fn predict(&self, material: &Material) -> (Vec<f64>, Vec<[f64; 2]>, Vec<f64>) {
+        let r = self.reweighted(material);
+        self.remember(material, &r);
+        let values: Vec<f64> = r.iter().map(|p| p.value).collect();
+        let jacobian: Vec<[f64; 2]> = r.iter().map(|p| p.jacobian).collect();
+        let variance: Vec<f64> = r.iter().map(|p| p.variance).collect();
+        (
+            self.expand(&values, 0.0),
+            self.expand(&jacobian, [0.0; 2]),
+            self.expand(&variance, 0.0),
+        )
+    }
+
+    /// The effective sample size of the pixels at `material` relative to the reference's: the
+    /// [`TRUST_QUANTILE`] quantile over the computed pixels that have contributions.
+    pub fn relative_ess(&self, material: &Material) -> f64 {
+        if let Some((at, q)) = *self.memo.lock().expect("the memo is never poisoned")
+            && at == [material.sigma_a, material.sigma_s]
+        {
+            return q;
+        }
+        let r = self.reweighted(material);
+        self.remember(material, &r)
+    }
+
+    /// Remember the trust quantile of one evaluation (the fits ask for it at every trial point, right
+    /// after evaluating there).
+    fn remember(&self, material: &Material, r: &[Reweighted]) -> f64 {
+        let mut ratios: Vec<f64> = r
+            .iter()
+            .zip(&self.reference_ess)
+            .filter(|(_, e0)| **e0 > 0.0)
+            .map(|(p, &e0)| p.ess / e0)
+            .collect();
+        let q = if ratios.is_empty() {
+            0.0
+        } else {
+            ratios.sort_by(f64::total_cmp);
+            ratios[((ratios.len() - 1) as f64 * TRUST_QUANTILE).floor() as usize]
+        };
+        *self.memo.lock().expect("the memo is never poisoned") =
+            Some(([material.sigma_a, material.sigma_s], q));
+        q
+    }
+}
+
+/// The pixels to trace: the sphere pixels, one of each mirror pair; and for every image pixel the
+/// computed pixel it copies.
+fn computed_pixels(scene: &Scene) -> (Vec<usize>, Vec<Option<usize>>) {
+    let (width, height) = (scene.camera.width, scene.camera.height);
+    let mask = scene.sphere_mask();
+    let mirror = scene.mirror();
+    let mut pixels = Vec::new();
+    let mut slot = vec![None; width * height];
+    for index in (0..width * height).filter(|&k| mask[k]) {
+        let (row, column) = (index / width, index % width);
+        if mirror.is_none_or(|m: Mirror| m.is_primary(row, column, width, height)) {
+            slot[index] = Some(pixels.len());
+            pixels.push(index);
+        }
+    }
+    let source = (0..width * height)
+        .map(|index| {
+            let (row, column) = (index / width, index % width);
+            match mirror {
+                _ if !mask[index] => None,
+                Some(m) if !m.is_primary(row, column, width, height) => {
+                    let (r, c) = m.partner(row, column, width, height);
+                    slot[r * width + c]
+                }
+                _ => slot[index],
+            }
+        })
+        .collect();
+    (pixels, source)
+}
+
+impl ImageModel for PathModel {
+    fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    fn name(&self) -> &'static str {
+        "path"
+    }
+
+    fn evaluate<T: Scalar>(&self, material: &Material<T>) -> Vec<T> {
+        let r = &self.reference;
+        let ln_ratio = (material.sigma_s / r.sigma_s).ln();
+        let delta = material.sigma_a + material.sigma_s - (r.sigma_a + r.sigma_s);
+        let computed: Vec<T> = self
+            .records
+            .par_iter()
+            .with_min_len(8)
+            .map(|rec| reweight_scalar(rec, ln_ratio, delta, self.settings.spp))
+            .collect();
+        self.expand(&computed, T::from(0.0))
+    }
+
+    fn value_and_jacobian(&self, material: &Material) -> (Vec<f64>, Vec<[f64; 2]>) {
+        let (values, jacobian, _) = self.predict(material);
+        (values, jacobian)
+    }
+
+    fn reference(&self) -> &Material {
+        &self.reference
+    }
+
+    fn trust_box(&self) -> [f64; 2] {
+        [TRUST_BOX; 2]
+    }
+
+    fn trusts(&self, material: &Material) -> bool {
+        let r = &self.reference;
+        (material.sigma_a.ln() - r.sigma_a.ln()).abs() <= TRUST_BOX
+            && (material.sigma_s.ln() - r.sigma_s.ln()).abs() <= TRUST_BOX
+            && self.relative_ess(material) >= TRUST_ESS
+    }
+}
