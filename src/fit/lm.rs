@@ -75,6 +75,30 @@ pub struct LmOutcome {
     pub termination: LmTermination,
 }
 
+/// One point of a Gauss-Newton model of a cost: its value, its half gradient `g` (for `sum r^2`,
+/// `J^T r`) and the approximation `A` of its half Hessian (for `sum r^2`, `J^T J`), so that the cost near
+/// the point is `cost + 2 g . delta + delta^T A delta`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LmPoint {
+    /// The cost.
+    pub cost: f64,
+    /// Half its gradient.
+    pub gradient: DVector<f64>,
+    /// The positive semi-definite approximation of half its Hessian.
+    pub normal: DMatrix<f64>,
+}
+
+impl LmPoint {
+    /// The point of `sum r^2` with residuals `r` and Jacobian `j`.
+    pub fn from_residuals(r: &DVector<f64>, j: &DMatrix<f64>) -> Self {
+        Self {
+            cost: r.norm_squared(),
+            gradient: j.transpose() * r,
+            normal: j.transpose() * j,
+        }
+    }
+}
+
 /// Minimise `sum r(p)^2` from `p0` within the box `[lower, upper]` (trial points are projected onto
 /// it). `evaluate(p)` returns the residuals and their Jacobian (rows: residuals, columns: parameters),
 /// or `None` where the model cannot be evaluated (the step is then rejected and the damping increased).
@@ -85,17 +109,33 @@ pub fn levenberg_marquardt(
     settings: &LmSettings,
     mut evaluate: impl FnMut(&[f64]) -> Option<(DVector<f64>, DMatrix<f64>)>,
 ) -> Option<LmOutcome> {
+    levenberg_marquardt_model(p0, lower, upper, settings, |p| {
+        evaluate(p).map(|(r, j)| LmPoint::from_residuals(&r, &j))
+    })
+}
+
+/// Levenberg-Marquardt on any cost given with its Gauss-Newton model ([`LmPoint`]) at every point: for
+/// `sum r^2` it is [`levenberg_marquardt`]; a cost that is not a sum of squares (the squared error less
+/// a Monte Carlo model's own variance, say) gives its gradient and a positive semi-definite normal matrix.
+pub fn levenberg_marquardt_model(
+    p0: &[f64],
+    lower: &[f64],
+    upper: &[f64],
+    settings: &LmSettings,
+    mut evaluate: impl FnMut(&[f64]) -> Option<LmPoint>,
+) -> Option<LmOutcome> {
     let n = p0.len();
     let project =
         |v: DVector<f64>| DVector::from_iterator(n, (0..n).map(|i| v[i].clamp(lower[i], upper[i])));
     let mut p = project(DVector::from_column_slice(p0));
-    let (mut r, mut j) = evaluate(p.as_slice())?;
+    let first = evaluate(p.as_slice())?;
     let mut evaluations = 1;
-    let mut cost = r.norm_squared();
-    // Initial damping relative to the curvature (Nielsen's tau = 1e-3).
-    let mut a = j.transpose() * &j;
-    let mut g = j.transpose() * &r;
-    let mut lambda = 1e-3 * (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
+    let mut cost = first.cost;
+    let mut a = first.normal;
+    let mut g = first.gradient;
+    // Initial damping (Nielsen's tau = 1e-3). With Marquardt's scaling the damping is relative to the
+    // curvature already, so it is dimensionless.
+    let mut lambda = 1e-3;
     let mut nu = 2.0;
     let mut iterations = 0;
     let done = |termination, p: &DVector<f64>, cost, iterations, evaluations| {
@@ -124,7 +164,7 @@ pub fn levenberg_marquardt(
             .collect();
         let free_gradient =
             DVector::from_iterator(n, (0..n).map(|i| if active[i] { 0.0 } else { g[i] }));
-        if free_gradient.amax() <= settings.g_tol * cost {
+        if free_gradient.amax() <= settings.g_tol * cost.abs() {
             return done(
                 LmTermination::SmallGradient,
                 &p,
@@ -142,9 +182,9 @@ pub fn levenberg_marquardt(
                 evaluations,
             );
         }
-        // Damping beyond 1e16 of the curvature: steps below rounding, no decrease possible.
+        // Damping beyond 1e16 times the curvature: steps below rounding, no decrease possible.
         let scale = (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
-        if lambda > 1e16 * scale.max(f64::MIN_POSITIVE) {
+        if lambda > 1e16 {
             return done(LmTermination::NoProgress, &p, cost, iterations, evaluations);
         }
         iterations += 1;
@@ -175,23 +215,19 @@ pub fn levenberg_marquardt(
         // 2. The gain ratio.
         let evaluated = evaluate(trial.as_slice());
         evaluations += 1;
-        let accepted = evaluated.and_then(|(r_new, j_new)| {
-            let cost_new = r_new.norm_squared();
-            // Predicted decrease of sum r^2 by the linear model: -(2 g.delta + delta^T A delta).
+        let accepted = evaluated.and_then(|point| {
+            // Predicted decrease of the cost by its Gauss-Newton model: -(2 g.delta + delta^T A delta).
             let predicted = -(2.0 * g.dot(&delta) + delta.dot(&(&a * &delta)));
-            let rho = (cost - cost_new) / predicted;
-            (cost_new.is_finite() && predicted > 0.0 && rho > 0.0)
-                .then_some((r_new, j_new, cost_new, rho))
+            let rho = (cost - point.cost) / predicted;
+            (point.cost.is_finite() && predicted > 0.0 && rho > 0.0).then_some((point, rho))
         });
         match accepted {
-            Some((r_new, j_new, cost_new, rho)) => {
-                let decrease = (cost - cost_new) / cost;
+            Some((point, rho)) => {
+                let decrease = (cost - point.cost) / cost.abs();
                 p = trial;
-                r = r_new;
-                j = j_new;
-                cost = cost_new;
-                a = j.transpose() * &j;
-                g = j.transpose() * &r;
+                cost = point.cost;
+                a = point.normal;
+                g = point.gradient;
                 lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
                 nu = 2.0;
                 if decrease < settings.f_tol {

@@ -30,10 +30,12 @@ mod problem;
 mod solvers;
 mod statistics;
 
-pub use lm::{LmOutcome, LmSettings, LmTermination, levenberg_marquardt};
+pub use lm::{
+    LmOutcome, LmPoint, LmSettings, LmTermination, levenberg_marquardt, levenberg_marquardt_model,
+};
 pub use observation::{Observation, ObservedChannel};
 pub use path::{PathFitDetails, PathFitOptions, PathStart, SETTLED_ESS};
-pub use problem::{AnyModel, FitProblem};
+pub use problem::{AnyModel, FitProblem, Objective};
 
 use crate::forward::{BssrdfImage, ForwardError, ImageModel, IntegratorConfig};
 use crate::material::{Material, MaterialError};
@@ -351,19 +353,20 @@ pub(crate) fn solve<M: ImageModel>(
         Method::Lm => {
             let settings = LmSettings {
                 max_iterations,
+                x_tol: problem.model().step_tolerance(),
                 ..LmSettings::default()
             };
-            let out = levenberg_marquardt(&p0, &bounds.0, &bounds.1, &settings, |p| {
+            let out = levenberg_marquardt_model(&p0, &bounds.0, &bounds.1, &settings, |p| {
                 let p = [p[0], p[1]];
-                if !problem.model().trusts(&problem.material_at(p)) {
+                let o = problem.objective(p);
+                if !problem.model().trusts(&problem.material_at(p)) || !o.is_finite() {
                     return None;
                 }
-                let (r, j) = problem.residuals_and_jacobian(p);
-                if r.iter().chain(j.iter().flatten()).any(|x| !x.is_finite()) {
-                    return None;
-                }
-                let jm = DMatrix::from_fn(r.len(), 2, |i, k| j[i][k]);
-                Some((DVector::from_vec(r), jm))
+                Some(LmPoint {
+                    cost: o.cost,
+                    gradient: DVector::from_column_slice(&o.gradient),
+                    normal: DMatrix::from_fn(2, 2, |i, k| o.normal[(i, k)]),
+                })
             })
             .ok_or("the residuals at the starting point are not finite")?;
             Ok(Solve {

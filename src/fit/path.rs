@@ -5,8 +5,10 @@
 //! 2. **Record** the renderer's paths at the current estimate ([`PathModel`]), first with few samples.
 //! 3. **Solve** with the reweighted model inside its trusted region (Levenberg-Marquardt rejects every
 //!    trial point where the effective sample size has collapsed).
-//! 4. **Re-record** at the estimate unless the model is still as good there as at its reference (the
-//!    relative effective sample size at the estimate is at least [`SETTLED_ESS`]); once it is, the next
+//! 4. **Re-record** at the estimate unless the record is settled: the model is still as good there as
+//!    at its reference (the relative effective sample size at the estimate is at least
+//!    [`SETTLED_ESS`]), or the estimate is within [`SETTLED_STEP`] of its own standard errors from the
+//!    reference (a new record with as many samples could not place it better). Once settled, the next
 //!    record has 4 times the samples, up to the asked-for count. The fit is done when a record with the
 //!    full count is settled.
 //!
@@ -36,8 +38,18 @@ use std::time::{Duration, Instant};
 /// record would be.
 pub const SETTLED_ESS: f64 = 0.9;
 
+/// A record is also settled when its estimate is within this many of its standard errors from the
+/// record's reference in both coefficients: the step is then within the record's own noise, which a
+/// new record with the same samples would only draw again.
+pub const SETTLED_STEP: f64 = 2.0;
+
 /// The first record has this fraction of the samples (rounded to a multiple of the batches).
 pub const FIRST_RECORD_FRACTION: u64 = 16;
+
+/// The fewest samples per batch of a record: the model's own variance comes from the spread of the
+/// batch means, and means of one or two heavy-tailed samples (the beam connection's) give an unreliable
+/// spread (measured: with one sample per batch, fits wandered over 12 records without settling).
+pub const MIN_BATCH_SAMPLES: u64 = 4;
 
 /// How a path fit starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -113,9 +125,10 @@ impl PathFitOptions {
         }
     }
 
-    /// The samples of the first record: a sixteenth of the final count, in whole batches.
+    /// The samples of the first record: a sixteenth of the final count, in whole batches of at least
+    /// [`MIN_BATCH_SAMPLES`] samples.
     fn first_spp(&self) -> u64 {
-        let per_batch = (self.spp / FIRST_RECORD_FRACTION / self.batches).max(1);
+        let per_batch = (self.spp / FIRST_RECORD_FRACTION / self.batches).max(MIN_BATCH_SAMPLES);
         (per_batch * self.batches).min(self.spp)
     }
 }
@@ -246,7 +259,15 @@ pub(super) fn fit_path_from(
     );
     // 3. Solves and records until a full record is settled.
     let ln_p0 = [p0[0].ln(), p0[1].ln()];
-    let records = solve_and_record(&mut problem, options, ln_p0, first, &progress, &diverged)?;
+    let records = solve_and_record(
+        &mut problem,
+        observation,
+        options,
+        ln_p0,
+        first,
+        &progress,
+        &diverged,
+    )?;
     check_range(records.p, &diverged)?;
     // 4. The statistics at the optimum, with the model's own noise.
     let p = records.p;
@@ -293,6 +314,7 @@ pub(super) fn fit_path_from(
 /// represents well, and grow the samples once it has not.
 fn solve_and_record(
     problem: &mut FitProblem,
+    observation: &Observation,
     options: &FitOptions,
     mut p: [f64; 2],
     mut spp: u64,
@@ -336,10 +358,11 @@ fn solve_and_record(
         // 2. Settled where the record is as good at the estimate as at its reference.
         let model = path_model(problem);
         let ess = model.relative_ess(&problem.material_at(p));
-        let settled = ess >= SETTLED_ESS && !on_trust_face(p, &bounds);
         let reference = model.reference();
+        let step = step_in_stderr(problem, model, observation, p);
+        let settled = (ess >= SETTLED_ESS || step <= SETTLED_STEP) && !on_trust_face(p, &bounds);
         progress.println(&format!(
-            "record {} ({spp} spp) at ({:.4e}, {:.4e}): estimate ({:.4e}, {:.4e}) after {} iterations, relative ESS {ess:.3}{}",
+            "record {} ({spp} spp) at ({:.4e}, {:.4e}): estimate ({:.4e}, {:.4e}) after {} iterations, relative ESS {ess:.3}, {step:.2} standard errors away{}",
             out.spp.len(),
             reference.sigma_a,
             reference.sigma_s,
@@ -411,6 +434,31 @@ fn solve_and_record(
     out.paths = paths;
     out.seconds = record_seconds;
     Ok(out)
+}
+
+/// The distance of the estimate `p` from the record's reference in its standard errors (the larger of
+/// the two coefficients; infinite where there are none).
+fn step_in_stderr(
+    problem: &FitProblem,
+    model: &PathModel,
+    observation: &Observation,
+    p: [f64; 2],
+) -> f64 {
+    let stats = at_optimum(problem, p, ln_bounds().0);
+    let se = noise_covariance(problem, model, observation, p, &stats)
+        .stats
+        .se_log;
+    let reference = model.reference();
+    let steps = [
+        (p[0] - reference.sigma_a.ln()).abs() / se[0],
+        (p[1] - reference.sigma_s.ln()).abs() / se[1],
+    ];
+    // Where a standard error is undefined (NaN) the step counts as far.
+    if steps.iter().any(|s| s.is_nan()) {
+        f64::INFINITY
+    } else {
+        steps[0].max(steps[1])
+    }
 }
 
 fn path_model(problem: &FitProblem) -> &PathModel {

@@ -1,12 +1,13 @@
 //! The least-squares problem of one channel, over any forward model ([`ImageModel`]).
 
-use crate::forward::{BssrdfImage, ForwardModel, ImageModel};
+use crate::forward::{BssrdfImage, Evaluation, ForwardModel, ImageModel};
 use crate::image::Image;
 use crate::material::Material;
 use crate::models::ModelKind;
 use crate::path_model::PathModel;
 use crate::scalar::Scalar;
 use crate::scene::Scene;
+use nalgebra::Matrix2;
 
 /// The forward models a fit can use, behind one type: the image integral of a BSSRDF model, and the
 /// renderer's reweighted paths.
@@ -45,6 +46,18 @@ impl ImageModel for AnyModel {
         each_model!(self, m => m.value_and_jacobian(material))
     }
 
+    fn evaluation(&self, material: &Material) -> Evaluation {
+        each_model!(self, m => m.evaluation(material))
+    }
+
+    fn values_and_variance(&self, material: &Material) -> (Vec<f64>, Option<Vec<f64>>) {
+        each_model!(self, m => m.values_and_variance(material))
+    }
+
+    fn step_tolerance(&self) -> f64 {
+        each_model!(self, m => m.step_tolerance())
+    }
+
     fn reference(&self) -> &Material {
         each_model!(self, m => m.reference())
     }
@@ -55,6 +68,40 @@ impl ImageModel for AnyModel {
 
     fn trusts(&self, material: &Material) -> bool {
         each_model!(self, m => m.trusts(material))
+    }
+}
+
+/// The objective of a fit at one point, with its Gauss-Newton model.
+///
+/// For a deterministic forward model it is the weighted squared error `sum r^2`, with half gradient
+/// `J^T r` and normal matrix `J^T J`. For a Monte Carlo model (the path model), whose value `L` and
+/// Jacobian in a pixel come from the same samples, the squared error would be biased: its expectation is
+/// `(E L - y)^2 + var L`, and the estimates of `L` and of its derivatives are correlated, which pulls the
+/// minimum by an amount proportional to the variance (measured: 16% in sigma_s with 64 samples per
+/// pixel, 0.5% with 1024). So the cost is `sum w ((L - y)^2 - var L)`, with `var L` and the covariances
+/// `cov(L, dL/dsigma)` from the batches: an unbiased estimate of the expected squared error at every
+/// point, whose minimum is unbiased to second order in the noise. Its normal matrix is likewise that of
+/// the expected model, `J^T J - cov(J)`, which keeps Gauss-Newton's fast convergence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Objective {
+    /// The cost.
+    pub cost: f64,
+    /// Half its gradient with respect to `(ln sigma_a, ln sigma_s)`.
+    pub gradient: [f64; 2],
+    /// `J^T J` of the weighted residuals in log space.
+    pub normal: Matrix2<f64>,
+    /// The weighted residuals `sqrt(w) (L - y)`.
+    pub residuals: Vec<f64>,
+    /// Their Jacobian with respect to `(ln sigma_a, ln sigma_s)`.
+    pub jacobian: Vec<[f64; 2]>,
+}
+
+impl Objective {
+    /// Whether every number of the objective is finite.
+    pub fn is_finite(&self) -> bool {
+        self.cost.is_finite()
+            && self.gradient.iter().all(|g| g.is_finite())
+            && self.normal.iter().all(|x| x.is_finite())
     }
 }
 
@@ -204,9 +251,80 @@ impl<M: ImageModel> FitProblem<M> {
             .unzip()
     }
 
-    /// `sum r^2` at `p`.
+    /// The cost at `p` ([`Objective::cost`]): `sum r^2`, less the model's own variance for a Monte Carlo
+    /// model.
     pub fn cost(&self, p: [f64; 2]) -> f64 {
-        self.residuals(p).iter().map(|r| r * r).sum()
+        let (values, variance) = self.model.values_and_variance(&self.material_at(p));
+        let mut cost = 0.0;
+        for ((&k, &obs), &w) in self
+            .pixels
+            .iter()
+            .zip(&self.observed)
+            .zip(&self.sqrt_weights)
+        {
+            let r = (values[k] - obs) * w;
+            cost += r * r - variance.as_ref().map_or(0.0, |v| w * w * v[k]);
+        }
+        cost
+    }
+
+    /// The objective at `p = (ln sigma_a, ln sigma_s)` with its Gauss-Newton model ([`Objective`]).
+    pub fn objective(&self, p: [f64; 2]) -> Objective {
+        let material = self.material_at(p);
+        let e = self.model.evaluation(&material);
+        let sigma = [material.sigma_a, material.sigma_s];
+        let mut o = Objective {
+            cost: 0.0,
+            gradient: [0.0; 2],
+            normal: Matrix2::zeros(),
+            residuals: Vec::with_capacity(self.pixels.len()),
+            jacobian: Vec::with_capacity(self.pixels.len()),
+        };
+        // E[J^T J] = (E J)^T (E J) + cov(J): the noise's share of the normal matrix.
+        let mut noise_normal = Matrix2::zeros();
+        for ((&k, &obs), &w) in self
+            .pixels
+            .iter()
+            .zip(&self.observed)
+            .zip(&self.sqrt_weights)
+        {
+            let r = (e.values[k] - obs) * w;
+            let j = [
+                e.jacobian[k][0] * sigma[0] * w,
+                e.jacobian[k][1] * sigma[1] * w,
+            ];
+            o.cost += r * r;
+            for a in 0..2 {
+                o.gradient[a] += j[a] * r;
+                for b in 0..2 {
+                    o.normal[(a, b)] += j[a] * j[b];
+                }
+            }
+            if let Some(noise) = &e.noise {
+                // E[(L - y)^2] = (E L - y)^2 + var L: subtract the estimate's own variance, and from
+                // the gradient its covariance with the derivatives' estimates (log space).
+                let n = noise[k];
+                o.cost -= w * w * n.variance;
+                o.gradient[0] -= w * w * n.covariance[0] * sigma[0];
+                o.gradient[1] -= w * w * n.covariance[1] * sigma[1];
+                let [aa, as_, ss] = n.jacobian_covariance;
+                noise_normal += Matrix2::new(
+                    aa * sigma[0] * sigma[0],
+                    as_ * sigma[0] * sigma[1],
+                    as_ * sigma[0] * sigma[1],
+                    ss * sigma[1] * sigma[1],
+                ) * (w * w);
+            }
+            o.residuals.push(r);
+            o.jacobian.push(j);
+        }
+        // The normal matrix of the expected model, where it stays positive definite (with few samples
+        // the noise's share can exceed the signal's; the plain J^T J is then the safer model).
+        let corrected = o.normal - noise_normal;
+        if corrected[(0, 0)] > 0.0 && corrected.determinant() > 0.0 {
+            o.normal = corrected;
+        }
+        o
     }
 
     /// The predicted image at `(sigma_a, sigma_s)`.

@@ -75,17 +75,16 @@ impl<'a, M: ImageModel> Objective<'a, M> {
         {
             return Ok((c, g));
         }
-        let (r, j) = self.problem.residuals_and_jacobian(p);
+        let o = self.problem.objective(p);
         self.residual_evaluations
             .set(self.residual_evaluations.get() + 1);
         self.jacobian_evaluations
             .set(self.jacobian_evaluations.get() + 1);
-        let cost: f64 = r.iter().map(|x| x * x).sum::<f64>() / self.scale;
-        let mut g = [0.0; 2];
-        for (ri, ji) in r.iter().zip(&j) {
-            g[0] += 2.0 * ri * ji[0] / self.scale;
-            g[1] += 2.0 * ri * ji[1] / self.scale;
-        }
+        let cost = o.cost / self.scale;
+        let g = [
+            2.0 * o.gradient[0] / self.scale,
+            2.0 * o.gradient[1] / self.scale,
+        ];
         if !cost.is_finite() || g.iter().any(|x| !x.is_finite()) {
             return Err(Error::msg("the model gave non-finite values"));
         }
@@ -182,18 +181,10 @@ pub(super) fn lbfgs<M: ImageModel>(
     // gradient is at rounding level and no further decrease exists: check the gradient at the best
     // point, and accept that stop as convergence when it is below 1e-8 of the cost scale.
     if !solve.converged {
-        let (r, j) = problem.residuals_and_jacobian(solve.p);
+        let o = problem.objective(solve.p);
         solve.residual_evaluations += 1;
         solve.jacobian_evaluations += 1;
-        let g: f64 = (0..2)
-            .map(|k| {
-                r.iter()
-                    .zip(&j)
-                    .map(|(ri, ji)| 2.0 * ri * ji[k])
-                    .sum::<f64>()
-                    .abs()
-            })
-            .fold(0.0, f64::max);
+        let g = (2.0 * o.gradient[0].abs()).max(2.0 * o.gradient[1].abs());
         if g <= 1e-8 * scale {
             solve.converged = true;
             solve.termination = format!(

@@ -16,6 +16,30 @@ use crate::models::{ClassicDipole, DirectionalDipole, ModelKind};
 use crate::scalar::{Grad2, Scalar, grad2_parts};
 use crate::scene::Scene;
 
+/// The Monte Carlo noise of one pixel of a forward model's estimate: its variance, and its covariance
+/// with the estimates of `dL/dsigma_a` and `dL/dsigma_s` made from the same samples.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PixelNoise {
+    /// The variance of the value's estimate.
+    pub variance: f64,
+    /// The covariances of the value's estimate with the derivatives' estimates.
+    pub covariance: [f64; 2],
+    /// The covariances of the derivatives' estimates: `(a, a)`, `(a, s)`, `(s, s)`.
+    pub jacobian_covariance: [f64; 3],
+}
+
+/// The value of every pixel, its derivatives with respect to `(sigma_a, sigma_s)`, and, for a Monte
+/// Carlo model, every pixel's noise.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// The values (row-major; background 0).
+    pub values: Vec<f64>,
+    /// `(dL/dsigma_a, dL/dsigma_s)` of every pixel.
+    pub jacobian: Vec<[f64; 2]>,
+    /// The noise of every pixel's estimate (`None` for a deterministic model).
+    pub noise: Option<Vec<PixelNoise>>,
+}
+
 /// A forward model of the image of one scene.
 pub trait ImageModel: Send + Sync {
     /// The scene whose image is predicted.
@@ -36,6 +60,30 @@ pub trait ImageModel: Send + Sync {
             values.iter().map(|v| v.re).collect(),
             values.iter().map(grad2_parts).collect(),
         )
+    }
+
+    /// The values, the Jacobian and, for a Monte Carlo model, the noise of every pixel (the default:
+    /// [`ImageModel::value_and_jacobian`], no noise).
+    fn evaluation(&self, material: &Material) -> Evaluation {
+        let (values, jacobian) = self.value_and_jacobian(material);
+        Evaluation {
+            values,
+            jacobian,
+            noise: None,
+        }
+    }
+
+    /// The values and, for a Monte Carlo model, the variance of every pixel's estimate (the default:
+    /// [`ImageModel::evaluate`] in f64, no variance).
+    fn values_and_variance(&self, material: &Material) -> (Vec<f64>, Option<Vec<f64>>) {
+        (self.evaluate(material), None)
+    }
+
+    /// The relative step in `ln sigma` below which a solver may stop: the default 1e-10 is near the
+    /// precision of a deterministic model; a Monte Carlo model, whose own noise is many orders larger,
+    /// stops earlier.
+    fn step_tolerance(&self) -> f64 {
+        1e-10
     }
 
     /// The material the model is built around (its sample set, or its recorded paths).

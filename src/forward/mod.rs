@@ -19,7 +19,7 @@
 mod image_model;
 mod integrators;
 
-pub use image_model::{BSSRDF_TRUST, BssrdfImage, ImageModel};
+pub use image_model::{BSSRDF_TRUST, BssrdfImage, Evaluation, ImageModel, PixelNoise};
 pub use integrators::{
     GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
 };

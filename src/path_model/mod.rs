@@ -21,7 +21,7 @@
 pub mod record;
 pub mod reweight;
 
-use crate::forward::ImageModel;
+use crate::forward::{Evaluation, ImageModel, PixelNoise};
 use crate::material::Material;
 use crate::progress::Progress;
 use crate::render::{RenderError, Renderer};
@@ -280,8 +280,39 @@ impl ImageModel for PathModel {
         (values, jacobian)
     }
 
+    fn evaluation(&self, material: &Material) -> Evaluation {
+        let r = self.reweighted(material);
+        self.remember(material, &r);
+        let values: Vec<f64> = r.iter().map(|p| p.value).collect();
+        let jacobian: Vec<[f64; 2]> = r.iter().map(|p| p.jacobian).collect();
+        let noise: Vec<PixelNoise> = r
+            .iter()
+            .map(|p| PixelNoise {
+                variance: p.variance,
+                covariance: p.covariance,
+                jacobian_covariance: p.jacobian_covariance,
+            })
+            .collect();
+        Evaluation {
+            values: self.expand(&values, 0.0),
+            jacobian: self.expand(&jacobian, [0.0; 2]),
+            noise: Some(self.expand(&noise, PixelNoise::default())),
+        }
+    }
+
+    fn values_and_variance(&self, material: &Material) -> (Vec<f64>, Option<Vec<f64>>) {
+        let (values, _, variance) = self.predict(material);
+        (values, Some(variance))
+    }
+
     fn reference(&self) -> &Material {
         &self.reference
+    }
+
+    /// 1e-7 in `ln sigma`: 1e-4 of the standard error of a fit of a 64 x 64 image with 1024 samples per
+    /// pixel, and far below any record's noise.
+    fn step_tolerance(&self) -> f64 {
+        1e-7
     }
 
     fn trust_box(&self) -> [f64; 2] {

@@ -59,6 +59,11 @@ pub struct Reweighted {
     pub jacobian: [f64; 2],
     /// The variance of `L` as an estimate (the spread of the batch means over the number of batches).
     pub variance: f64,
+    /// The covariances of the estimate of `L` with those of `dL/dsigma_a` and `dL/dsigma_s` (from the
+    /// same batches).
+    pub covariance: [f64; 2],
+    /// The covariances of the estimates of the derivatives: `(a, a)`, `(a, s)`, `(s, s)`.
+    pub jacobian_covariance: [f64; 3],
     /// The effective sample size of the contributions, `(sum c)^2 / sum c^2` (0 without any).
     pub ess: f64,
 }
@@ -104,18 +109,32 @@ pub fn reweight(
         .iter()
         .fold([0.0; 3], |t, b| [t[0] + b[0], t[1] + b[1], t[2] + b[2]]);
     let n = spp as f64;
-    let value = factor * total[0] / n;
-    let per_batch = n / batches as f64;
-    let mean = total[0] / batches as f64;
-    let spread: f64 = sums.iter().map(|b| (b[0] - mean).powi(2)).sum::<f64>();
     let b = batches as f64;
+    // The batch means of L, dL/dsigma_a and dL/dsigma_s in units of factor / per_batch, and their mean.
+    let of = |s: &[f64; 3]| [s[0], -s[2], s[1] / sigma_s - s[2]];
+    let mean = of(&total).map(|x| x / b);
+    let (mut var, mut cov, mut jcov) = (0.0, [0.0; 2], [0.0; 3]);
+    for batch in &sums {
+        let x = of(batch);
+        let d = [x[0] - mean[0], x[1] - mean[1], x[2] - mean[2]];
+        var += d[0] * d[0];
+        cov[0] += d[0] * d[1];
+        cov[1] += d[0] * d[2];
+        jcov[0] += d[1] * d[1];
+        jcov[1] += d[1] * d[2];
+        jcov[2] += d[2] * d[2];
+    }
+    // Of the mean over the batches: the spread over b (b - 1), in units of (factor / per_batch)^2.
+    let unit = (factor * b / n).powi(2) / (b * (b - 1.0));
     Reweighted {
-        value,
+        value: factor * total[0] / n,
         jacobian: [
             -factor * total[2] / n,
             factor * (total[1] / sigma_s - total[2]) / n,
         ],
-        variance: (factor / per_batch).powi(2) * spread / (b * (b - 1.0)),
+        variance: unit * var,
+        covariance: cov.map(|c| unit * c),
+        jacobian_covariance: jcov.map(|c| unit * c),
         ess: if sum_c2 > 0.0 {
             total[0] * total[0] / sum_c2
         } else {
