@@ -1,17 +1,18 @@
 //! The paper's experiment, reproduced on sssfit's own ground truth: spheres of radius 1, 5, 10 and
 //! 100 mm rendered by the path tracer, fitted with both models, and reported as the paper's tables and
-//! figures.
+//! figures; and beside them, a third table: the fits with the path model, which has no model error.
 //!
 //! The paper states the ground truth as `sigma_a = 0.01, sigma_s = 0.3` mm^-1 in its text and as
 //! `sigma_a = 0.001` in its tables; both are run. Observations are rendered once and cached under the
 //! output folder, keyed by a hash of the scene, the coefficients, the sample count and seed, and the
 //! renderer's source code.
 
-use crate::fit::{ChannelFit, FitError, FitOptions, Method, Observation, fit};
+use crate::fit::{
+    ChannelFit, FitError, FitModel, FitOptions, Method, Observation, PathFitOptions, fit,
+};
 use crate::forward::IntegratorConfig;
 use crate::image::{Image, channel, write_exr};
 use crate::material::Material;
-use crate::models::ModelKind;
 use crate::plot::{GridScale, LinePlot, Series, write_image_grid, write_line_plot};
 use crate::progress::Progress;
 use crate::render::{RenderSettings, Renderer};
@@ -73,6 +74,8 @@ pub struct ReproduceSettings {
     /// Weight the fits by the renderer's standard errors; `false` (the default) fits the paper's plain
     /// squared error, Eq. 6.
     pub weighted: bool,
+    /// The path model's settings (its records use their own streams, never the observation's).
+    pub path: PathFitOptions,
 }
 
 impl ReproduceSettings {
@@ -89,15 +92,25 @@ impl ReproduceSettings {
             seed: 1,
             integrator: IntegratorConfig::default(),
             weighted: false,
+            // 128 x 128 pixels at 1024 samples take up to 3 GB at R = 100 mm, sigma_a = 0.001.
+            path: PathFitOptions {
+                spp: 1024,
+                max_bytes: 8 << 30,
+                ..PathFitOptions::default()
+            },
         }
     }
 
-    /// A quick run: 32 x 32 pixels and few samples (under a minute), for CI and a first look.
+    /// A quick run: 32 x 32 pixels and few samples (under two minutes), for CI and a first look.
     pub fn quick() -> Self {
         Self {
             size: 32,
             spp: vec![128, 128, 128, 128],
             batches: 16,
+            path: PathFitOptions {
+                spp: 128,
+                ..PathFitOptions::default()
+            },
             ..Self::full()
         }
     }
@@ -111,7 +124,11 @@ impl ReproduceSettings {
     }
 }
 
-/// One case: a ground truth at one radius, its observation and the fits of both models.
+/// The forward models of a reproduction, in the order of the tables: the directional dipole (the
+/// paper's Table 2), the classic dipole (Table 3) and the path model.
+pub const MODELS: [FitModel; 3] = FitModel::ALL;
+
+/// One case: a ground truth at one radius, its observation and the fits of the three models.
 #[derive(Debug, Clone)]
 pub struct Case {
     /// The ground truth `(sigma_a, sigma_s)`.
@@ -126,10 +143,10 @@ pub struct Case {
     pub cached: bool,
     /// The render time (s; 0 when cached).
     pub render_seconds: f64,
-    /// The fits, directional dipole then classic dipole.
-    pub fits: [ChannelFit; 2],
+    /// The fits, in the order of [`MODELS`].
+    pub fits: [ChannelFit; 3],
     /// The predictions at the estimates, in the same order.
-    pub predictions: [Image; 2],
+    pub predictions: [Image; 3],
     /// Whether the fits were weighted by the standard errors.
     pub weighted: bool,
 }
@@ -187,7 +204,7 @@ fn observation(
     Ok((path, false, start.elapsed().as_secs_f64()))
 }
 
-/// Run every case (render or load, then fit both models with lm).
+/// Run every case (render or load, then fit the three models with lm).
 pub fn run_cases(
     out: &Path,
     settings: &ReproduceSettings,
@@ -214,11 +231,15 @@ pub fn run_cases(
                 method: Method::Lm,
                 integrator: settings.integrator,
                 weighted: settings.weighted,
+                path: PathFitOptions {
+                    seed: settings.seed,
+                    ..settings.path
+                },
                 ..FitOptions::default()
             };
             let mut fits = Vec::new();
             let mut predictions = Vec::new();
-            for model in ModelKind::ALL {
+            for model in MODELS {
                 let (report, problems) = fit(&scene, model, &obs, &options)?;
                 let c = report.channels[0].clone();
                 predictions.push(problems[0].prediction([c.sigma_a, c.sigma_s]));
@@ -231,7 +252,7 @@ pub fn run_cases(
                 mask: scene.sphere_mask(),
             };
             progress.println(&format!(
-                "R = {radius} mm, truth ({}, {}): {} in {:.1} s; directional ({:.4e}, {:.4e}), dipole ({:.4e}, {:.4e})",
+                "R = {radius} mm, truth ({}, {}): {} in {:.1} s; directional ({:.4e}, {:.4e}), dipole ({:.4e}, {:.4e}), path ({:.4e}, {:.4e})",
                 truth[0],
                 truth[1],
                 if cached { "cached" } else { "rendered" },
@@ -239,11 +260,13 @@ pub fn run_cases(
                 fits[0].sigma_a,
                 fits[0].sigma_s,
                 fits[1].sigma_a,
-                fits[1].sigma_s
+                fits[1].sigma_s,
+                fits[2].sigma_a,
+                fits[2].sigma_s
             ));
             progress.inc(1);
-            let [f0, f1]: [ChannelFit; 2] = fits.try_into().expect("two models");
-            let [p0, p1]: [Image; 2] = predictions.try_into().expect("two models");
+            let fits: [ChannelFit; 3] = fits.try_into().expect("three models");
+            let predictions: [Image; 3] = predictions.try_into().expect("three models");
             cases.push(Case {
                 truth,
                 radius,
@@ -251,8 +274,8 @@ pub fn run_cases(
                 stderr: obs.stderr.unwrap_or_default(),
                 cached,
                 render_seconds,
-                fits: [f0, f1],
-                predictions: [p0, p1],
+                fits,
+                predictions,
                 weighted: settings.weighted,
             });
         }
@@ -274,17 +297,20 @@ fn paper_value(model: usize, truth: [f64; 2], radius: f64) -> Option<(f64, f64)>
 }
 
 /// The Markdown table of one model's fits (the paper's Table 2 for the directional dipole, Table 3 for
-/// the classic dipole), both ground truths.
+/// the classic dipole, and the path model's), both ground truths.
 pub fn table(cases: &[Case], model: usize) -> String {
-    let name = ModelKind::ALL[model];
+    let name = MODELS[model];
     let weighting = if cases.iter().any(|c| c.weighted) {
         "weighted by the renderer's standard errors"
     } else {
         "the paper's unweighted squared error, Eq. 6"
     };
-    let mut s = format!(
-        "Estimates with the {name} model (lm, {weighting}; standard errors from s^2 (J^T J)^-1).\n\n"
-    );
+    let errors = if MODELS[model] == FitModel::Path {
+        "standard errors with the path model's own noise, from its records' batches"
+    } else {
+        "standard errors from s^2 (J^T J)^-1"
+    };
+    let mut s = format!("Estimates with the {name} model (lm, {weighting}; {errors}).\n\n");
     s += "| truth sigma_a | truth sigma_s | R (mm) | sigma_a | rel. error | sigma_s | rel. error | paper sigma_a | paper sigma_s | E' | iterations | fit time (s) | termination |\n";
     s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for c in cases {
@@ -397,7 +423,7 @@ pub fn write_results(
             .map_err(|e| ReproduceError::Output(e.to_string()))
     };
     let mut files = Vec::new();
-    for (model, stem) in [(0, "table2"), (1, "table3")] {
+    for (model, stem) in [(0, "table2"), (1, "table3"), (2, "table_path")] {
         write(&format!("{stem}.md"), &table(cases, model))?;
         write(&format!("{stem}.csv"), &csv(cases, model))?;
         let rows: Vec<_> = cases
@@ -461,6 +487,15 @@ pub fn write_results(
             dip.markers = false;
             dip.dashed = true;
             plot.series.push(dip);
+            let mut path = Series::new(
+                format!("path fit, sigma_a = {}", truth[0]),
+                row.iter()
+                    .map(|&(k, a)| (a, c.predictions[2].values[k]))
+                    .collect(),
+                color,
+            );
+            path.markers = false;
+            plot.series.push(path);
         }
         let name = format!("fig3_profiles_R{radius}.png");
         write_line_plot(&out.join(&name), &plot).map_err(e)?;
@@ -487,6 +522,10 @@ pub fn write_results(
                 "dipole".to_string(),
                 row.iter().map(|c| &c.predictions[1]).collect(),
             ),
+            (
+                "path".to_string(),
+                row.iter().map(|c| &c.predictions[2]).collect(),
+            ),
         ];
         let name = format!("fig4_images{}.png", tag(*truth));
         write_image_grid(
@@ -502,11 +541,11 @@ pub fn write_results(
         )
         .map_err(e)?;
         files.push(name);
-        let error_maps: Vec<[Image; 2]> = row
+        let error_maps: Vec<[Image; 3]> = row
             .iter()
             .map(|c| {
                 let max = c.observed.max();
-                [0, 1].map(|m| Image {
+                [0, 1, 2].map(|m| Image {
                     values: c
                         .observed
                         .values
@@ -533,6 +572,10 @@ pub fn write_results(
                 "dipole".to_string(),
                 error_maps.iter().map(|m| &m[1]).collect(),
             ),
+            (
+                "path".to_string(),
+                error_maps.iter().map(|m| &m[2]).collect(),
+            ),
         ];
         let name = format!("fig5_error_maps{}.png", tag(*truth));
         write_image_grid(
@@ -553,7 +596,7 @@ pub fn write_results(
     let mut s = String::from("# Reproduction of the paper's experiment\n\n");
     let _ = writeln!(
         s,
-        "Mode: {} ({} x {} pixels, renderer {:?} samples per pixel in {} batches, seed {}; fits: lm, {}, {} {} points per pixel). Wall time {:.1} s.\n",
+        "Mode: {} ({} x {} pixels, renderer {:?} samples per pixel in {} batches, seed {}; fits: lm, {}, {} {} points per pixel; the path model's last record {} samples per pixel). Wall time {:.1} s.\n",
         if quick { "quick" } else { "full" },
         settings.size,
         settings.size,
@@ -567,6 +610,7 @@ pub fn write_results(
         },
         settings.integrator.kind,
         settings.integrator.samples,
+        settings.path.spp,
         wall.as_secs_f64()
     );
     s += "Ground truths: sigma_s = 0.3 mm^-1 with sigma_a = 0.001 (the paper's tables) and 0.01 (its text); eta = 1.33, g = 0; the paper's default scene (light +z, orthographic camera at 45 degrees, extent 2.2 R).\n\n";
@@ -574,6 +618,8 @@ pub fn write_results(
     s += &table(cases, 0);
     s += "\n## Classic dipole (the paper's Table 3)\n\n";
     s += &table(cases, 1);
+    s += "\n## The path model (no model error)\n\n";
+    s += &table(cases, 2);
     s += "\n## Files\n\n";
     for f in &files {
         let _ = writeln!(s, "- [{f}]({f})");

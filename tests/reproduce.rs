@@ -21,8 +21,8 @@ fn the_quick_reproduction_writes_every_table_and_figure() {
         "{}",
         String::from_utf8_lossy(&first.stderr)
     );
-    // The tables: four radii times two ground truths, both models.
-    for stem in ["table2", "table3"] {
+    // The tables: four radii times two ground truths, the two dipoles and the path model.
+    for stem in ["table2", "table3", "table_path"] {
         let json: Value = serde_json::from_str(
             &std::fs::read_to_string(out.join(format!("{stem}.json"))).unwrap(),
         )
@@ -42,6 +42,12 @@ fn the_quick_reproduction_writes_every_table_and_figure() {
             }
             assert!(
                 fit["sigma_a"].as_f64().unwrap() > 0.0 && fit["sigma_s"].as_f64().unwrap() > 0.0
+            );
+            // Only the path model's fits carry its records.
+            assert_eq!(
+                fit["path"]["records"].is_array(),
+                stem == "table_path",
+                "{stem}: {fit}"
             );
         }
         let csv = std::fs::read_to_string(out.join(format!("{stem}.csv"))).unwrap();

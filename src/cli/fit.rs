@@ -253,12 +253,13 @@ pub fn summary(report: &FitReport) -> String {
         );
         if let Some(p) = &c.path {
             s += &format!(
-                "          path model: start ({:.4e}, {:.4e}) from the {}; records of {} spp, {:.3e} paths in {:.1} s ({} contributions, {:.1} MB in the last)
+                "          path model: start ({:.4e}, {:.4e}) from the {} ({:.1} s); records of {} spp, {:.3e} paths in {:.1} s ({} contributions, {:.1} MB in the last)
           standard errors from the model's own noise +- ({:.2e}, {:.2e}), from the observation's +- ({:.2e}, {:.2e}); relative ESS {:.3} at the estimate, {:.2} standard errors from the last record's reference
 ",
                 p.start[0],
                 p.start[1],
                 p.start_from,
+                p.start_seconds,
                 p.records
                     .iter()
                     .map(u64::to_string)

@@ -24,6 +24,9 @@ pub enum LmTermination {
     MaxIterations,
     /// No step decreased the cost, even with the largest damping.
     NoProgress,
+    /// Several trial points in a row could not be evaluated (outside the region where the model is
+    /// defined or trusted): the minimum lies beyond it.
+    Infeasible,
 }
 
 impl LmTermination {
@@ -31,7 +34,7 @@ impl LmTermination {
     pub fn converged(self) -> bool {
         !matches!(
             self,
-            LmTermination::MaxIterations | LmTermination::NoProgress
+            LmTermination::MaxIterations | LmTermination::NoProgress | LmTermination::Infeasible
         )
     }
 }
@@ -47,6 +50,8 @@ pub struct LmSettings {
     pub g_tol: f64,
     /// Iteration limit (accepted or rejected trials).
     pub max_iterations: usize,
+    /// Stop after this many trial points in a row that could not be evaluated.
+    pub max_infeasible: usize,
 }
 
 impl Default for LmSettings {
@@ -56,6 +61,7 @@ impl Default for LmSettings {
             f_tol: 1e-15,
             g_tol: 1e-14,
             max_iterations: 200,
+            max_infeasible: 10,
         }
     }
 }
@@ -138,6 +144,7 @@ pub fn levenberg_marquardt_model(
     let mut lambda = 1e-3;
     let mut nu = 2.0;
     let mut iterations = 0;
+    let mut infeasible = 0;
     let done = |termination, p: &DVector<f64>, cost, iterations, evaluations| {
         Some(LmOutcome {
             params: p.as_slice().to_vec(),
@@ -215,6 +222,14 @@ pub fn levenberg_marquardt_model(
         // 2. The gain ratio.
         let evaluated = evaluate(trial.as_slice());
         evaluations += 1;
+        infeasible = if evaluated.is_none() {
+            infeasible + 1
+        } else {
+            0
+        };
+        if infeasible >= settings.max_infeasible {
+            return done(LmTermination::Infeasible, &p, cost, iterations, evaluations);
+        }
         let accepted = evaluated.and_then(|point| {
             // Predicted decrease of the cost by its Gauss-Newton model: -(2 g.delta + delta^T A delta).
             let predicted = -(2.0 * g.dot(&delta) + delta.dot(&(&a * &delta)));

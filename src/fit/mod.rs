@@ -303,6 +303,8 @@ pub(crate) struct Solve {
     pub(crate) jacobian_evaluations: usize,
     pub(crate) termination: String,
     pub(crate) converged: bool,
+    /// The solve stopped because its trial points left the region where the model is trusted.
+    pub(crate) left_trust: bool,
 }
 
 /// The limits of `ln sigma`.
@@ -376,6 +378,7 @@ pub(crate) fn solve<M: ImageModel>(
                 jacobian_evaluations: out.evaluations,
                 termination: format!("{:?}", out.termination),
                 converged: out.termination.converged(),
+                left_trust: out.termination == LmTermination::Infeasible,
             })
         }
         Method::Lbfgs => solvers::lbfgs(problem, p0, scale, bounds, max_iterations),

@@ -51,6 +51,10 @@ pub const FIRST_RECORD_FRACTION: u64 = 16;
 /// spread (measured: with one sample per batch, fits wandered over 12 records without settling).
 pub const MIN_BATCH_SAMPLES: u64 = 4;
 
+/// The quadrature points per pixel of the directional-dipole fit that starts a path fit (its bias is
+/// far larger than the coarse quadrature's error).
+pub const START_SAMPLES: usize = 64;
+
 /// How a path fit starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -182,8 +186,13 @@ fn start_point(
     if options.path.start == PathStart::Init || scene.directional_light().is_none() {
         return (init, "initial guess");
     }
+    // Only a first guess is needed: a coarse quadrature.
     let dipole = FitOptions {
         method: super::Method::Lm,
+        integrator: crate::forward::IntegratorConfig {
+            samples: START_SAMPLES,
+            ..options.integrator
+        },
         ..options.clone()
     };
     match super::fit_from(
@@ -360,7 +369,9 @@ fn solve_and_record(
         let ess = model.relative_ess(&problem.material_at(p));
         let reference = model.reference();
         let step = step_in_stderr(problem, model, observation, p);
-        let settled = (ess >= SETTLED_ESS || step <= SETTLED_STEP) && !on_trust_face(p, &bounds);
+        let settled = (ess >= SETTLED_ESS || step <= SETTLED_STEP)
+            && !on_trust_face(p, &bounds)
+            && !s.left_trust;
         progress.println(&format!(
             "record {} ({spp} spp) at ({:.4e}, {:.4e}): estimate ({:.4e}, {:.4e}) after {} iterations, relative ESS {ess:.3}, {step:.2} standard errors away{}",
             out.spp.len(),
@@ -531,11 +542,16 @@ fn noise_covariance(
         }
     };
     let mut out = stats.clone();
-    let Some(a) = stats
-        .jtj
+    // The curvature of the expected cost: J^T J less the Jacobian's own noise. Where that is not
+    // positive definite the data cannot separate the coefficients at this noise: no standard error.
+    let expected = problem.objective(p).expected_normal.unwrap_or(stats.jtj);
+    let definite = expected[(0, 0)] > 0.0 && expected.determinant() > 0.0;
+    let Some(a) = expected
         .try_inverse()
-        .filter(|_| !stats.at_lower.contains(&true))
+        .filter(|_| definite && !stats.at_lower.contains(&true))
     else {
+        out.se_log = [f64::INFINITY; 2];
+        out.correlation = f64::NAN;
         return Noise {
             stats: out,
             model: [f64::INFINITY; 2],

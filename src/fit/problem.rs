@@ -88,8 +88,12 @@ pub struct Objective {
     pub cost: f64,
     /// Half its gradient with respect to `(ln sigma_a, ln sigma_s)`.
     pub gradient: [f64; 2],
-    /// `J^T J` of the weighted residuals in log space.
+    /// The normal matrix in log space: `J^T J`, less the Jacobian's own noise `cov(J)` for a Monte Carlo
+    /// model where that stays positive definite.
     pub normal: Matrix2<f64>,
+    /// For a Monte Carlo model, `J^T J - cov(J)`, the normal matrix of the expected model (it need not be
+    /// positive definite: where it is not, the noise hides the curvature of the cost); `None` otherwise.
+    pub expected_normal: Option<Matrix2<f64>>,
     /// The weighted residuals `sqrt(w) (L - y)`.
     pub residuals: Vec<f64>,
     /// Their Jacobian with respect to `(ln sigma_a, ln sigma_s)`.
@@ -277,6 +281,7 @@ impl<M: ImageModel> FitProblem<M> {
             cost: 0.0,
             gradient: [0.0; 2],
             normal: Matrix2::zeros(),
+            expected_normal: None,
             residuals: Vec::with_capacity(self.pixels.len()),
             jacobian: Vec::with_capacity(self.pixels.len()),
         };
@@ -320,9 +325,12 @@ impl<M: ImageModel> FitProblem<M> {
         }
         // The normal matrix of the expected model, where it stays positive definite (with few samples
         // the noise's share can exceed the signal's; the plain J^T J is then the safer model).
-        let corrected = o.normal - noise_normal;
-        if corrected[(0, 0)] > 0.0 && corrected.determinant() > 0.0 {
-            o.normal = corrected;
+        if e.noise.is_some() {
+            let corrected = o.normal - noise_normal;
+            if corrected[(0, 0)] > 0.0 && corrected.determinant() > 0.0 {
+                o.normal = corrected;
+            }
+            o.expected_normal = Some(corrected);
         }
         o
     }

@@ -255,5 +255,6 @@ fn finish(
         jacobian_evaluations: counters.1.get(),
         termination,
         converged,
+        left_trust: false,
     })
 }

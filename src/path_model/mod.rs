@@ -40,8 +40,10 @@ pub const TRUST_ESS: f64 = 0.5;
 pub const TRUST_QUANTILE: f64 = 0.1;
 
 /// The largest step from the reference in `ln sigma` a solve may take: a box around the finer check of
-/// the effective sample size.
-pub const TRUST_BOX: f64 = 1.5;
+/// the effective sample size, which is what limits the steps in practice. It is wide because a
+/// coefficient far below the other changes the weights little over a large range of its logarithm (a
+/// sigma_a of 1e-5 against a sigma_s of 0.3).
+pub const TRUST_BOX: f64 = 5.0;
 
 /// A path model that cannot be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
