@@ -1,0 +1,36 @@
+"""The package: it imports without PyTorch, and ships its type information."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import sssfit
+
+
+def test_the_package_imports_without_torch() -> None:
+    # With torch hidden, `import sssfit, sssfit.jax` works, sssfit.torch says it has no torch and its
+    # predict raises ImportError.
+    code = """
+import sys
+sys.modules["torch"] = None
+import sssfit, sssfit.jax, sssfit.torch
+assert not sssfit.torch.available
+try:
+    sssfit.torch.predict(0.01, 0.3, None)
+except ImportError as e:
+    print("ok:", e)
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.startswith("ok: sssfit.torch.predict needs PyTorch"), done.stderr
+
+
+def test_type_information_is_installed() -> None:
+    package = Path(sssfit.__file__).parent
+    assert (package / "py.typed").is_file()
+    stubs = (package / "_sssfit.pyi").read_text()
+    for name in ("class Scene", "class Material", "class ForwardModel", "def predict", "def render", "def fit",
+                 "def sensitivity", "def bssrdf", "def read_exr", "def write_exr"):
+        assert name in stubs, name
+    assert sssfit.__version__ == "0.1.0"
