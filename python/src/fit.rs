@@ -7,11 +7,14 @@ use crate::scene::PyScene;
 use numpy::ndarray::{ArrayViewD, Axis};
 use numpy::{AllowTypeChange, PyArrayLikeDyn};
 use pyo3::prelude::*;
-use sssfit::fit::{FitError, FitOptions, Method, Observation, ObservedChannel, fit as core_fit};
+use sssfit::fit::{
+    FitError, FitModel, FitOptions, Method, Observation, ObservedChannel, PathFitOptions,
+    PathStart, fit as core_fit,
+};
 use sssfit::image::{ExrImage, channel};
-use sssfit::models::ModelKind;
 use sssfit::scene::Scene;
 use std::path::PathBuf;
+use std::time::Duration;
 
 /// The extra starts of `multistart`: the command line's `--multistart`, four corners of the paper's
 /// range (sigma_a 1e-3..0.1, sigma_s 0.1..3).
@@ -117,12 +120,64 @@ fn observation_of(
     Ok(observation)
 }
 
-/// Fit `model` to the image `observed` of `scene`: a path to an OpenEXR file (as the command line's
-/// `--observed`), or an array of shape `(height, width)` or `(height, width, 3)` with optional
-/// standard errors `stderr` (which weight the pixels unless `weighted=False`). Returns the report, the
-/// JSON object of `sssfit fit --report`, as a dict.
+/// The path model's settings (`model="path"`), checked as the command line checks them.
+#[allow(clippy::too_many_arguments)]
+fn path_options(
+    spp: i64,
+    batches: i64,
+    seed: u64,
+    time_limit: Option<f64>,
+    max_memory: f64,
+    start: &str,
+    progress: bool,
+) -> PyResult<PathFitOptions> {
+    let time_limit = match time_limit {
+        None => None,
+        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
+        Some(t) => {
+            return Err(errors::input(format!(
+                "time_limit = {t}: must be a positive number of seconds"
+            )));
+        }
+    };
+    if !(max_memory.is_finite() && max_memory > 0.0) {
+        return Err(errors::input(format!(
+            "max_memory = {max_memory}: must be a positive number of GB"
+        )));
+    }
+    if batches < 2 || spp <= 0 || spp % batches != 0 {
+        return Err(errors::input(format!(
+            "spp = {spp} with batches = {batches}: the samples per pixel must be a positive multiple of the batches, and there must be at least 2 batches"
+        )));
+    }
+    let start = match start {
+        "directional" => PathStart::Directional,
+        "init" => PathStart::Init,
+        other => {
+            return Err(errors::input(format!(
+                "start = {other:?}: expected `directional` or `init`"
+            )));
+        }
+    };
+    Ok(PathFitOptions {
+        spp: spp as u64,
+        batches: batches as u64,
+        seed,
+        time_limit,
+        max_bytes: (max_memory * 1e9) as usize,
+        start,
+        show_progress: progress,
+        ..PathFitOptions::default()
+    })
+}
+
+/// Fit `model` (`"directional"`, `"dipole"` or `"path"`) to the image `observed` of `scene`: a path to
+/// an OpenEXR file (as the command line's `--observed`), or an array of shape `(height, width)` or
+/// `(height, width, 3)` with optional standard errors `stderr` (which weight the pixels unless
+/// `weighted=False`). `spp`, `batches`, `time_limit`, `max_memory` (GB) and `start` are the path
+/// model's settings. Returns the report, the JSON object of `sssfit fit --report`, as a dict.
 #[pyfunction]
-#[pyo3(signature = (scene, model, observed, *, stderr = None, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true))]
+#[pyo3(signature = (scene, model, observed, *, stderr = None, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false))]
 #[allow(clippy::too_many_arguments)]
 pub fn fit<'py>(
     py: Python<'py>,
@@ -140,9 +195,15 @@ pub fn fit<'py>(
     max_iterations: i64,
     ignore_nonfinite: bool,
     weighted: bool,
+    spp: i64,
+    batches: i64,
+    time_limit: Option<f64>,
+    max_memory: f64,
+    start: &str,
+    progress: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     // 1. Every input, before any work.
-    let model: ModelKind = parse(model)?;
+    let model: FitModel = parse(model)?;
     let method: Method = parse(method)?;
     let s = scene.scene;
     let is_path =
@@ -173,14 +234,25 @@ pub fn fit<'py>(
     if multistart {
         starts.extend(CORNERS);
     }
+    let integrator = integrator_config(integrator, samples, seed)?;
+    let path = path_options(
+        spp,
+        batches,
+        integrator.seed,
+        time_limit,
+        max_memory,
+        start,
+        progress,
+    )?;
     let options = FitOptions {
         method,
         init: init.map_or(sssfit::fit::DEFAULT_INIT, |(a, b)| [a, b]),
         extra_starts: starts,
-        integrator: integrator_config(integrator, samples, seed)?,
+        integrator,
         max_iterations: errors::count("max_iterations", max_iterations)? as usize,
         ignore_nonfinite,
         weighted,
+        path,
         ..FitOptions::default()
     };
     // 2. The fit, without the GIL.

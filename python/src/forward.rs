@@ -1,10 +1,11 @@
 //! `ForwardModel` and `predict`: the forward model's images and their exact Jacobians.
 //!
-//! A `ForwardModel` is the core's [`ForwardModel`]: a scene, an integrator and the sample set built
-//! around a reference material, fixed from then on, so that the image is a smooth deterministic
-//! function of `(sigma_a, sigma_s)` and the Jacobian is its exact derivative (the dual-number pass).
-//! This is what the JAX and PyTorch functions differentiate. `predict` is the command line's
-//! `sssfit predict`: the sample set built around the material itself.
+//! A `ForwardModel` is one of the core's forward models behind its interface [`ImageModel`]: the image
+//! integral of a BSSRDF model ([`BssrdfImage`]) over a sample set built around a reference material, or
+//! the renderer's paths recorded at the reference and reweighted ([`PathModel`]). Either is fixed once
+//! built, so that the image is a smooth deterministic function of `(sigma_a, sigma_s)` and the Jacobian
+//! is its exact derivative. This is what the JAX and PyTorch functions differentiate. `predict` is the
+//! command line's `sssfit predict`: the sample set built around the material itself.
 
 use crate::errors::{self, parse};
 use crate::scene::{PyScene, image_array};
@@ -12,10 +13,16 @@ use numpy::ndarray::{ArrayD, ArrayViewD, IxDyn};
 use numpy::{AllowTypeChange, IntoPyArray, PyArrayDyn, PyArrayLikeDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind, Prediction};
+use sssfit::fit::FitModel;
+use sssfit::forward::{
+    BssrdfImage, ForwardModel, ImageModel, IntegratorConfig, IntegratorKind, Prediction,
+};
 use sssfit::image::Image;
 use sssfit::material::Material;
 use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::path_model::PathModel;
+use sssfit::path_model::record::RecordSettings;
+use sssfit::progress::Progress;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Evaluate `$body` with `$m` bound to the model of `$kind` (the models' methods are generic, so the
@@ -83,45 +90,72 @@ fn broadcast_shape(a: &[usize], b: &[usize]) -> PyResult<Vec<usize>> {
         .collect()
 }
 
-/// The forward model of one scene, model and integrator, with its sample set built around a reference
-/// material.
+/// A forward model of the core, behind its one interface [`ImageModel`].
+enum Model {
+    /// The image integral of an analytic BSSRDF over a sample set.
+    Bssrdf(BssrdfImage),
+    /// The renderer's paths, recorded and reweighted.
+    Path(PathModel),
+}
+
+impl Model {
+    /// The value of every pixel at `material` (f64 only).
+    fn values(&self, material: &Material) -> Vec<f64> {
+        match self {
+            Model::Bssrdf(m) => m.evaluate(material),
+            Model::Path(m) => m.evaluate(material),
+        }
+    }
+
+    /// The value of every pixel and its exact derivatives `[dL/dsigma_a, dL/dsigma_s]`.
+    fn value_and_jacobian(&self, material: &Material) -> (Vec<f64>, Vec<[f64; 2]>) {
+        match self {
+            Model::Bssrdf(m) => m.value_and_jacobian(material),
+            Model::Path(m) => m.value_and_jacobian(material),
+        }
+    }
+
+    fn image_model(&self) -> &dyn ModelInfo {
+        match self {
+            Model::Bssrdf(m) => m,
+            Model::Path(m) => m,
+        }
+    }
+}
+
+/// The object-safe part of [`ImageModel`] that the getters need.
+trait ModelInfo: Send + Sync {
+    fn trusted(&self, material: &Material) -> bool;
+    fn half_widths(&self) -> [f64; 2];
+}
+
+impl<M: ImageModel> ModelInfo for M {
+    fn trusted(&self, material: &Material) -> bool {
+        self.trusts(material)
+    }
+    fn half_widths(&self) -> [f64; 2] {
+        self.trust_box()
+    }
+}
+
+/// A forward model of one scene: the image integral of a BSSRDF model over a sample set built around a
+/// reference material, or the renderer's paths recorded at the reference and reweighted (`"path"`).
 #[pyclass(name = "ForwardModel", module = "sssfit", frozen, weakref)]
 pub struct PyForwardModel {
-    forward: ForwardModel,
+    model: Model,
+    kind: FitModel,
     scene: PyScene,
-    model: ModelKind,
     reference: Material,
     token: u64,
 }
 
-/// Images `S + (height, width)` and Jacobians `S + (2, height, width)`.
+/// Images `S + (height, width)` and Jacobians `S + (height, width, 2)`.
 type ImagesAndJacobians<'py> = (Bound<'py, PyArrayDyn<f64>>, Bound<'py, PyArrayDyn<f64>>);
 
 /// The tokens of forward models (for the PyTorch operator, which refers to its model by an integer).
 static TOKENS: AtomicU64 = AtomicU64::new(1);
 
 impl PyForwardModel {
-    /// Build the forward model, with the GIL released (the sample sets are generated in parallel).
-    pub fn build(
-        py: Python<'_>,
-        scene: PyScene,
-        model: ModelKind,
-        reference: Material,
-        config: IntegratorConfig,
-    ) -> PyResult<Self> {
-        let s = scene.scene;
-        let forward = py
-            .detach(|| ForwardModel::new(&s, config, &reference))
-            .map_err(errors::input)?;
-        Ok(Self {
-            forward,
-            scene,
-            model,
-            reference,
-            token: TOKENS.fetch_add(1, Ordering::Relaxed),
-        })
-    }
-
     /// The validated materials of broadcast `sigma_a` and `sigma_s`, with their common shape.
     fn materials(
         &self,
@@ -154,9 +188,8 @@ impl PyForwardModel {
         Ok((shape, materials))
     }
 
-    /// `shape + (height, width)` as an array over `values`, without copying them.
-    fn images<'py>(
-        &self,
+    /// `shape + inner` as an array over `values`, without copying them.
+    fn array<'py>(
         py: Python<'py>,
         mut shape: Vec<usize>,
         inner: &[usize],
@@ -167,35 +200,17 @@ impl PyForwardModel {
             .expect("one image per material")
             .into_pyarray(py)
     }
-
-    /// The prediction as a dict of numpy arrays, the Rust buffers handed over as they are.
-    pub fn prediction_dict<'py>(
-        py: Python<'py>,
-        shape: (usize, usize),
-        p: Prediction,
-    ) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
-        let array = |image: Image| image_array(py, shape, image.values);
-        d.set_item("mask", image_array(py, shape, p.value.mask.clone()))?;
-        d.set_item("value", array(p.value))?;
-        match p.jacobian {
-            Some([d_a, d_s]) => d.set_item("jacobian", (array(d_a), array(d_s)))?,
-            None => d.set_item("jacobian", py.None())?,
-        }
-        match p.stderr {
-            Some(se) => d.set_item("stderr", array(se))?,
-            None => d.set_item("stderr", py.None())?,
-        }
-        Ok(d)
-    }
 }
 
 #[pymethods]
 impl PyForwardModel {
-    /// The forward model of `scene` with `model` (`"directional"` or `"dipole"`), its sample set built
-    /// around `reference = (sigma_a, sigma_s)` (mm^-1).
+    /// The forward model of `scene` with `model` (`"directional"`, `"dipole"` or `"path"`), built around
+    /// `reference = (sigma_a, sigma_s)` (mm^-1): the BSSRDF models' sample set of `integrator` with
+    /// `samples` points per pixel, or the path model's record of `spp` samples per pixel in `batches`
+    /// (at most `max_memory` GB); `seed` seeds the random streams of either.
     #[new]
-    #[pyo3(signature = (scene, model, reference, *, integrator = "quadrature", samples = None, seed = 1))]
+    #[pyo3(signature = (scene, model, reference, *, integrator = "quadrature", samples = None, seed = 1, spp = 1024, batches = 16, max_memory = 2.0))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         scene: PyScene,
@@ -204,13 +219,44 @@ impl PyForwardModel {
         integrator: &str,
         samples: Option<i64>,
         seed: i64,
+        spp: i64,
+        batches: i64,
+        max_memory: f64,
     ) -> PyResult<Self> {
-        let model: ModelKind = parse(model)?;
+        // 1. Every input.
+        let kind: FitModel = parse(model)?;
         let reference = scene
             .checked_material(reference.0, reference.1)
             .map_err(|e| errors::input(format!("reference: {e}")))?;
         let config = integrator_config(integrator, samples, seed)?;
-        Self::build(py, scene, model, reference, config)
+        if !(max_memory.is_finite() && max_memory > 0.0) {
+            return Err(errors::input(format!(
+                "max_memory = {max_memory}: must be a positive number of GB"
+            )));
+        }
+        let record = RecordSettings {
+            spp: errors::count("spp", spp)?,
+            batches: errors::count("batches", batches)?,
+            seed: config.seed,
+            max_bytes: (max_memory * 1e9) as usize,
+        };
+        // 2. The sample set, or the record of paths, without the GIL.
+        let s = scene.scene;
+        let model = py.detach(|| match kind.bssrdf() {
+            Some(bssrdf) => BssrdfImage::new(&s, bssrdf, config, &reference)
+                .map(Model::Bssrdf)
+                .map_err(|e| e.to_string()),
+            None => PathModel::record(&s, &reference, record, &Progress::hidden())
+                .map(Model::Path)
+                .map_err(|e| e.to_string()),
+        });
+        Ok(Self {
+            model: model.map_err(errors::input)?,
+            kind,
+            scene,
+            reference,
+            token: TOKENS.fetch_add(1, Ordering::Relaxed),
+        })
     }
 
     /// The predicted images at `(sigma_a, sigma_s)` (mm^-1; arrays broadcast together to a shape `S`):
@@ -222,21 +268,18 @@ impl PyForwardModel {
         sigma_s: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
         let (shape, materials) = self.materials(sigma_a.as_array(), sigma_s.as_array())?;
-        let (forward, model) = (&self.forward, self.model);
-        let values = py.detach(|| {
-            let image = |m: &Material| with_model!(model, b => forward.image(b, m)).values;
-            match materials.as_slice() {
-                [one] => image(one),
-                many => many.iter().flat_map(image).collect(),
-            }
+        let model = &self.model;
+        let values = py.detach(|| match materials.as_slice() {
+            [one] => model.values(one),
+            many => many.iter().flat_map(|m| model.values(m)).collect(),
         });
         let (h, w) = self.scene.shape();
-        Ok(self.images(py, shape, &[h, w], values))
+        Ok(Self::array(py, shape, &[h, w], values))
     }
 
     /// The predicted images and their exact Jacobians at `(sigma_a, sigma_s)` (broadcast to a shape
-    /// `S`), from one dual-number pass: arrays of shapes `S + (height, width)` and
-    /// `S + (2, height, width)` (`dL/dsigma_a`, then `dL/dsigma_s`).
+    /// `S`): arrays of shapes `S + (height, width)` and `S + (height, width, 2)` (`dL/dsigma_a`, then
+    /// `dL/dsigma_s`, per pixel: the layout of `jax.jacfwd`).
     fn image_and_jacobian<'py>(
         &self,
         py: Python<'py>,
@@ -244,43 +287,42 @@ impl PyForwardModel {
         sigma_s: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
     ) -> PyResult<ImagesAndJacobians<'py>> {
         let (shape, materials) = self.materials(sigma_a.as_array(), sigma_s.as_array())?;
-        let (forward, model) = (&self.forward, self.model);
-        let (values, jacobian) = py.detach(|| {
-            let (mut values, mut jacobian) = (Vec::new(), Vec::new());
-            for m in &materials {
-                let (image, [d_a, d_s]) = with_model!(model, b => forward.image_and_jacobian(b, m));
-                if materials.len() == 1 {
-                    values = image.values;
-                } else {
-                    values.extend(image.values);
-                }
-                jacobian.extend(d_a.values);
-                jacobian.extend(d_s.values);
+        let model = &self.model;
+        let (values, jacobian) = py.detach(|| match materials.as_slice() {
+            [one] => {
+                let (v, j) = model.value_and_jacobian(one);
+                (v, j.into_flattened())
             }
-            (values, jacobian)
+            many => {
+                let (mut values, mut jacobian) = (Vec::new(), Vec::new());
+                for m in many {
+                    let (v, j) = model.value_and_jacobian(m);
+                    values.extend(v);
+                    jacobian.extend(j.into_iter().flatten());
+                }
+                (values, jacobian)
+            }
         });
         let (h, w) = self.scene.shape();
         Ok((
-            self.images(py, shape.clone(), &[h, w], values),
-            self.images(py, shape, &[2, h, w], jacobian),
+            Self::array(py, shape.clone(), &[h, w], values),
+            Self::array(py, shape, &[h, w, 2], jacobian),
         ))
     }
 
-    /// The full prediction at one `(sigma_a, sigma_s)`: a dict with the image `value`, the `jacobian`
-    /// (`(dL/dsigma_a, dL/dsigma_s)` if `gradients`, else None), the Monte Carlo `stderr` (None for the
-    /// quadrature) and the sphere `mask`.
-    #[pyo3(signature = (sigma_a, sigma_s, *, gradients = false))]
-    fn predict<'py>(
-        &self,
-        py: Python<'py>,
-        sigma_a: f64,
-        sigma_s: f64,
-        gradients: bool,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    /// Whether the model may be trusted at `(sigma_a, sigma_s)`: within its trust box around the
+    /// reference (and, for the path model, where the reweighted paths' effective sample size stays
+    /// high). Beyond it, build a new forward model around the estimate.
+    fn trusts(&self, sigma_a: f64, sigma_s: f64) -> PyResult<bool> {
         let material = self.scene.material(sigma_a, sigma_s)?;
-        let (forward, model) = (&self.forward, self.model);
-        let p = py.detach(|| with_model!(model, b => forward.predict(b, &material, gradients)));
-        Self::prediction_dict(py, self.scene.shape(), p)
+        Ok(self.model.image_model().trusted(&material))
+    }
+
+    /// The half-widths of the trust box, in `(ln sigma_a, ln sigma_s)` around the reference.
+    #[getter]
+    fn trust_box(&self) -> (f64, f64) {
+        let [a, s] = self.model.image_model().half_widths();
+        (a, s)
     }
 
     /// The scene.
@@ -292,49 +334,19 @@ impl PyForwardModel {
     /// The model's name.
     #[getter]
     fn model(&self) -> &'static str {
-        self.model.name()
+        self.kind.name()
     }
 
-    /// The reference material's `(sigma_a, sigma_s)` (mm^-1), around which the sample set was built.
+    /// The reference material's `(sigma_a, sigma_s)` (mm^-1), around which the model was built.
     #[getter]
     fn reference(&self) -> (f64, f64) {
         (self.reference.sigma_a, self.reference.sigma_s)
-    }
-
-    /// The integrator's name.
-    #[getter]
-    fn integrator(&self) -> &'static str {
-        self.forward.config().kind.name()
-    }
-
-    /// Points of incidence per pixel asked for.
-    #[getter]
-    fn samples(&self) -> usize {
-        self.forward.config().samples
-    }
-
-    /// The seed of the random streams of `mc` and `qmc`.
-    #[getter]
-    fn seed(&self) -> u64 {
-        self.forward.config().seed
     }
 
     /// `(height, width)` of the images.
     #[getter]
     fn shape(&self) -> (usize, usize) {
         self.scene.shape()
-    }
-
-    /// The number of computed pixels (about half the sphere pixels where the scene has a mirror plane).
-    #[getter]
-    fn computed_pixels(&self) -> usize {
-        self.forward.computed_pixels()
-    }
-
-    /// The total number of points of incidence over the computed pixels.
-    #[getter]
-    fn sample_count(&self) -> usize {
-        self.forward.sample_count()
     }
 
     /// A number that identifies this forward model for as long as the process lives.
@@ -345,24 +357,53 @@ impl PyForwardModel {
 
     /// The mask of sphere pixels, `(height, width)` booleans.
     fn mask<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray2<bool>> {
-        image_array(py, self.scene.shape(), self.forward.mask().to_vec())
+        image_array(py, self.scene.shape(), self.scene.scene.sphere_mask())
     }
 
     fn __repr__(&self) -> String {
+        let settings = match &self.model {
+            Model::Bssrdf(m) => format!(
+                "integrator={:?}, samples={}",
+                m.forward().config().kind.name(),
+                m.forward().config().samples
+            ),
+            Model::Path(m) => format!("spp={}, batches={}", m.settings().spp, m.settings().batches),
+        };
         format!(
-            "ForwardModel({}, model={:?}, reference=({:?}, {:?}), integrator={:?}, samples={})",
+            "ForwardModel({}, model={:?}, reference=({:?}, {:?}), {settings})",
             self.scene.__repr__(),
-            self.model.name(),
+            self.kind.name(),
             self.reference.sigma_a,
             self.reference.sigma_s,
-            self.forward.config().kind.name(),
-            self.forward.config().samples
         )
     }
 }
 
-/// The command line's `sssfit predict`: the forward model's image of `scene` at `(sigma_a, sigma_s)`,
-/// its sample set built around that material; a dict as [`PyForwardModel::predict`].
+/// The prediction as a dict of numpy arrays, the Rust buffers handed over as they are.
+fn prediction_dict<'py>(
+    py: Python<'py>,
+    shape: (usize, usize),
+    p: Prediction,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let array = |image: Image| image_array(py, shape, image.values);
+    d.set_item("mask", image_array(py, shape, p.value.mask.clone()))?;
+    d.set_item("value", array(p.value))?;
+    match p.jacobian {
+        Some([d_a, d_s]) => d.set_item("jacobian", (array(d_a), array(d_s)))?,
+        None => d.set_item("jacobian", py.None())?,
+    }
+    match p.stderr {
+        Some(se) => d.set_item("stderr", array(se))?,
+        None => d.set_item("stderr", py.None())?,
+    }
+    Ok(d)
+}
+
+/// The command line's `sssfit predict`: the image of `scene` at `(sigma_a, sigma_s)` by the BSSRDF
+/// `model`, its sample set built around that material: a dict with the image `value`, the `jacobian`
+/// (`(dL/dsigma_a, dL/dsigma_s)` if `gradients`, else None), the Monte Carlo `stderr` (None for the
+/// quadrature) and the sphere `mask`.
 #[pyfunction]
 #[pyo3(signature = (scene, model, sigma_a, sigma_s, *, integrator = "quadrature", samples = None, seed = 1, gradients = false))]
 #[allow(clippy::too_many_arguments)]
@@ -392,5 +433,5 @@ pub fn predict<'py>(
             )
         })
         .map_err(errors::input)?;
-    PyForwardModel::prediction_dict(py, shape, p)
+    prediction_dict(py, shape, p)
 }

@@ -12,9 +12,12 @@ use std::time::Duration;
 /// Render `scene` with the coefficients `(sigma_a, sigma_s)` (mm^-1): a dict with the radiance `value`,
 /// its `stderr`, the sphere `mask`, `max_share` (the largest single sample as a share of its pixel's
 /// sum), optionally `unscattered` and `unscattered_stderr`, and the statistics `batches`, `spp`,
-/// `paths`, `vertices`, `seconds` and `truncation` (`{"k", "dropped"}` of the beam, or None).
+/// `paths`, `vertices`, `seconds` and `truncation` (`{"k", "dropped"}` of the beam, or None). With
+/// `gradients`, also the derivative images estimated from the same paths, `jacobian`
+/// (`(dL/dsigma_a, dL/dsigma_s)`), and their standard errors `jacobian_stderr`; the radiance is the same
+/// with and without them.
 #[pyfunction]
-#[pyo3(signature = (scene, sigma_a, sigma_s, *, spp = 256, batches = 16, seed = 1, time_limit = None, jitter = false, max_order = None, unscattered = false, threads = None, progress = false))]
+#[pyo3(signature = (scene, sigma_a, sigma_s, *, spp = 256, batches = 16, seed = 1, time_limit = None, jitter = false, max_order = None, unscattered = false, gradients = false, threads = None, progress = false))]
 #[allow(clippy::too_many_arguments)]
 pub fn render<'py>(
     py: Python<'py>,
@@ -28,6 +31,7 @@ pub fn render<'py>(
     jitter: bool,
     max_order: Option<i64>,
     unscattered: bool,
+    gradients: bool,
     threads: Option<i64>,
     progress: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -69,6 +73,7 @@ pub fn render<'py>(
             None => None,
         },
         unscattered,
+        gradients,
     };
     // The core names its settings as the command line does (`max-order`); here they are arguments.
     settings
@@ -98,6 +103,19 @@ pub fn render<'py>(
     if let Some((image, se)) = rendered.unscattered {
         d.set_item("unscattered", image_array(py, shape, image.values))?;
         d.set_item("unscattered_stderr", image_array(py, shape, se))?;
+    }
+    if let Some([(d_a, se_a), (d_s, se_s)]) = rendered.gradients {
+        d.set_item(
+            "jacobian",
+            (
+                image_array(py, shape, d_a.values),
+                image_array(py, shape, d_s.values),
+            ),
+        )?;
+        d.set_item(
+            "jacobian_stderr",
+            (image_array(py, shape, se_a), image_array(py, shape, se_s)),
+        )?;
     }
     d.set_item("batches", rendered.batches)?;
     d.set_item("spp", rendered.spp)?;

@@ -24,7 +24,7 @@ raises ``ValueError`` with the command line's message; the GIL is released while
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Sequence, Union
+from typing import Any, Literal, Sequence, Union
 
 import numpy as np
 
@@ -58,7 +58,7 @@ __all__ = [
     "write_exr",
 ]
 
-_NUMBERS = ("sigma_a", "sigma_s", "g", "eta")
+ModelName = Literal["directional", "dipole"]
 _VECTORS = ("xi", "ni", "wi", "xo", "no", "wo")
 
 
@@ -94,7 +94,7 @@ QueryColumns = Mapping[str, Any]
 Queries = Union[Sequence[Mapping[str, Any]], QueryColumns]
 
 
-def bssrdf(model: str, queries: Queries) -> dict[str, np.ndarray]:
+def bssrdf(model: ModelName, queries: Queries) -> dict[str, np.ndarray]:
     """Evaluate a BSSRDF model (``"directional"`` or ``"dipole"``) and its derivatives at queries.
 
     ``queries`` is a sequence of dicts in the format of ``sssfit bssrdf --queries`` (the numbers

@@ -8,46 +8,63 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __version__: str
+__all__ = [
+    "__version__",
+    "Scene",
+    "Material",
+    "ForwardModel",
+    "predict",
+    "default_samples",
+    "bssrdf",
+    "render",
+    "fit",
+    "sensitivity",
+    "read_exr",
+    "write_exr",
+]
 
-ModelName = Literal["directional", "dipole"]
-IntegratorName = Literal["quadrature", "qmc", "mc"]
-MethodName = Literal["lm", "lbfgs", "nelder-mead"]
-PathLike = Union[str, os.PathLike[str]]
-Image = NDArray[np.float64]
+_ModelName = Literal["directional", "dipole"]
+_FitModelName = Literal["directional", "dipole", "path"]
+_IntegratorName = Literal["quadrature", "qmc", "mc"]
+_MethodName = Literal["lm", "lbfgs", "nelder-mead"]
+_PathLike = Union[str, os.PathLike[str]]
+_Image = NDArray[np.float64]
 
-class Prediction(TypedDict):
-    value: Image
-    jacobian: tuple[Image, Image] | None
-    stderr: Image | None
+class _Prediction(TypedDict):
+    value: _Image
+    jacobian: tuple[_Image, _Image] | None
+    stderr: _Image | None
     mask: NDArray[np.bool_]
 
-class Truncation(TypedDict):
+class _Truncation(TypedDict):
     k: int
     dropped: float
 
-class Rendered(TypedDict, total=False):
-    value: Image
-    stderr: Image
+class _Rendered(TypedDict, total=False):
+    value: _Image
+    stderr: _Image
     mask: NDArray[np.bool_]
-    max_share: Image
-    unscattered: Image
-    unscattered_stderr: Image
+    max_share: _Image
+    unscattered: _Image
+    unscattered_stderr: _Image
+    jacobian: tuple[_Image, _Image]
+    jacobian_stderr: tuple[_Image, _Image]
     batches: int
     spp: int
     paths: int
     vertices: int
     seconds: float
-    truncation: Truncation | None
+    truncation: _Truncation | None
 
 @final
 class Scene:
-    def __init__(self, **sections: Mapping[str, Any]) -> None: ...
+    def __new__(cls, **sections: Mapping[str, Any]) -> Scene: ...
     @staticmethod
     def paper_default(radius: float) -> Scene: ...
     @staticmethod
     def from_toml(text: str) -> Scene: ...
     @staticmethod
-    def from_file(path: PathLike) -> Scene: ...
+    def from_file(path: _PathLike) -> Scene: ...
     def to_toml(self) -> str: ...
     def material(self, sigma_a: float, sigma_s: float) -> Material: ...
     def mask(self) -> NDArray[np.bool_]: ...
@@ -72,7 +89,7 @@ class Scene:
 
 @final
 class Material:
-    def __init__(self, sigma_a: float, sigma_s: float, g: float = 0.0, eta: float = 1.33) -> None: ...
+    def __new__(cls, sigma_a: float, sigma_s: float, g: float = 0.0, eta: float = 1.33) -> Material: ...
     @property
     def sigma_a(self) -> float: ...
     @property
@@ -85,56 +102,51 @@ class Material:
 
 @final
 class ForwardModel:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         scene: Scene,
-        model: ModelName,
+        model: _FitModelName,
         reference: tuple[float, float],
         *,
-        integrator: IntegratorName = "quadrature",
+        integrator: _IntegratorName = "quadrature",
         samples: int | None = None,
         seed: int = 1,
-    ) -> None: ...
+        spp: int = 1024,
+        batches: int = 16,
+        max_memory: float = 2.0,
+    ) -> ForwardModel: ...
     def image(self, sigma_a: ArrayLike, sigma_s: ArrayLike) -> NDArray[np.float64]: ...
     def image_and_jacobian(
         self, sigma_a: ArrayLike, sigma_s: ArrayLike
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
-    def predict(self, sigma_a: float, sigma_s: float, *, gradients: bool = False) -> Prediction: ...
+    def trusts(self, sigma_a: float, sigma_s: float) -> bool: ...
     def mask(self) -> NDArray[np.bool_]: ...
+    @property
+    def trust_box(self) -> tuple[float, float]: ...
     @property
     def scene(self) -> Scene: ...
     @property
-    def model(self) -> ModelName: ...
+    def model(self) -> _FitModelName: ...
     @property
     def reference(self) -> tuple[float, float]: ...
     @property
-    def integrator(self) -> IntegratorName: ...
-    @property
-    def samples(self) -> int: ...
-    @property
-    def seed(self) -> int: ...
-    @property
     def shape(self) -> tuple[int, int]: ...
-    @property
-    def computed_pixels(self) -> int: ...
-    @property
-    def sample_count(self) -> int: ...
     @property
     def token(self) -> int: ...
 
-def default_samples(integrator: IntegratorName) -> int: ...
+def default_samples(integrator: _IntegratorName) -> int: ...
 def predict(
     scene: Scene,
-    model: ModelName,
+    model: _ModelName,
     sigma_a: float,
     sigma_s: float,
     *,
-    integrator: IntegratorName = "quadrature",
+    integrator: _IntegratorName = "quadrature",
     samples: int | None = None,
     seed: int = 1,
     gradients: bool = False,
-) -> Prediction: ...
-def bssrdf(model: ModelName, queries: Sequence[Mapping[str, Any]]) -> dict[str, NDArray[np.float64]]: ...
+) -> _Prediction: ...
+def bssrdf(model: _ModelName, queries: Sequence[Mapping[str, Any]]) -> dict[str, NDArray[np.float64]]: ...
 def render(
     scene: Scene,
     sigma_a: float,
@@ -147,36 +159,43 @@ def render(
     jitter: bool = False,
     max_order: int | None = None,
     unscattered: bool = False,
+    gradients: bool = False,
     threads: int | None = None,
     progress: bool = False,
-) -> Rendered: ...
+) -> _Rendered: ...
 def fit(
     scene: Scene,
-    model: ModelName,
-    observed: PathLike | ArrayLike,
+    model: _FitModelName,
+    observed: _PathLike | ArrayLike,
     *,
     stderr: ArrayLike | None = None,
-    method: MethodName = "lm",
+    method: _MethodName = "lm",
     init: tuple[float, float] | None = None,
     multistart: bool = False,
     extra_starts: Sequence[tuple[float, float]] | None = None,
-    integrator: IntegratorName = "quadrature",
+    integrator: _IntegratorName = "quadrature",
     samples: int | None = None,
     seed: int = 1,
     max_iterations: int = 200,
     ignore_nonfinite: bool = False,
     weighted: bool = True,
+    spp: int = 1024,
+    batches: int = 16,
+    time_limit: float | None = None,
+    max_memory: float = 2.0,
+    start: Literal["directional", "init"] = "directional",
+    progress: bool = False,
 ) -> dict[str, Any]: ...
 def sensitivity(
     scene: Scene,
-    model: ModelName,
+    model: _ModelName,
     sigma_a: float,
     sigma_s: float,
     *,
     noise: float = 0.01,
-    integrator: IntegratorName = "quadrature",
+    integrator: _IntegratorName = "quadrature",
     samples: int | None = None,
     seed: int = 1,
 ) -> dict[str, Any]: ...
-def read_exr(path: PathLike) -> dict[str, NDArray[np.float32]]: ...
-def write_exr(path: PathLike, channels: Mapping[str, ArrayLike] | ArrayLike) -> None: ...
+def read_exr(path: _PathLike) -> dict[str, NDArray[np.float32]]: ...
+def write_exr(path: _PathLike, channels: Mapping[str, ArrayLike] | ArrayLike) -> None: ...

@@ -11,9 +11,10 @@ Precision: the core computes in float64 always. With ``jax_enable_x64`` on, inpu
 tangents are float64 and equal the core's values exactly; otherwise (JAX's default) they are float32,
 the core's float64 results rounded once. A fit to better than about 1e-4 relative wants x64.
 
-The forward model's sample set is fixed (built around its reference material), so that the image is a
-smooth function of the coefficients; to follow an estimate, build a new ``ForwardModel`` around it
-(as ``sssfit.fit`` does between its phases, and python/examples/jax_exposure_fit.py).
+The forward model is fixed once built (the BSSRDF models' sample set, or the path model's recorded
+paths, around its reference material), so that the image is a smooth function of the coefficients; to
+follow an estimate, build a new ``ForwardModel`` around it (``forward.trusts(sigma_a, sigma_s)`` says
+when), as ``sssfit.fit`` does between its phases and python/examples/jax_exposure_fit.py does.
 """
 
 from __future__ import annotations
@@ -31,8 +32,8 @@ __all__ = ["predict"]
 
 
 def _dtype() -> Any:
-    """float64 with x64 enabled, else float32."""
-    return jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
+    """JAX's default float: float64 with x64 enabled, else float32."""
+    return jnp.result_type(float)
 
 
 def _host_image(forward: ForwardModel, dtype: Any, sigma_a: np.ndarray, sigma_s: np.ndarray) -> np.ndarray:
@@ -44,7 +45,7 @@ def _host_image(forward: ForwardModel, dtype: Any, sigma_a: np.ndarray, sigma_s:
 def _host_image_and_jacobian(
     forward: ForwardModel, dtype: Any, sigma_a: np.ndarray, sigma_s: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The callback of the JVP: images and Jacobians ``batch + (2, height, width)``, one dual pass."""
+    """The callback of the JVP: images and Jacobians ``batch + (height, width, 2)``, one dual pass."""
     image, jacobian = forward.image_and_jacobian(
         np.asarray(sigma_a, np.float64), np.asarray(sigma_s, np.float64)
     )
@@ -72,7 +73,7 @@ def _predict_jvp(forward: ForwardModel, primals: tuple, tangents: tuple) -> tupl
     h, w = forward.shape
     shapes = (
         jax.ShapeDtypeStruct(sigma_a.shape + (h, w), dtype),
-        jax.ShapeDtypeStruct(sigma_a.shape + (2, h, w), dtype),
+        jax.ShapeDtypeStruct(sigma_a.shape + (h, w, 2), dtype),
     )
     image, jacobian = jax.pure_callback(
         functools.partial(_host_image_and_jacobian, forward, dtype),
@@ -83,9 +84,7 @@ def _predict_jvp(forward: ForwardModel, primals: tuple, tangents: tuple) -> tupl
     )
     # The tangent is linear in (t_a, t_s) with the exact Jacobian as coefficients, so that JAX can
     # transpose it for reverse mode.
-    tangent = (
-        jacobian[..., 0, :, :] * t_a[..., None, None] + jacobian[..., 1, :, :] * t_s[..., None, None]
-    )
+    tangent = jacobian[..., 0] * t_a[..., None, None] + jacobian[..., 1] * t_s[..., None, None]
     return image, tangent
 
 

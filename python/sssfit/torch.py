@@ -68,7 +68,7 @@ if torch is not None:
 
     @_jacobian_op.register_fake
     def _jacobian_fake(sigma_a: torch.Tensor, sigma_s: torch.Tensor, forward: int) -> torch.Tensor:
-        return sigma_a.new_empty(tuple(sigma_a.shape) + (2,) + tuple(_model(forward).shape))
+        return sigma_a.new_empty(tuple(sigma_a.shape) + tuple(_model(forward).shape) + (2,))
 
     def _setup_context(ctx: Any, inputs: tuple, output: torch.Tensor) -> None:
         sigma_a, sigma_s, forward = inputs
@@ -78,8 +78,8 @@ if torch is not None:
     def _backward(ctx: Any, grad: torch.Tensor) -> tuple:
         sigma_a, sigma_s = ctx.saved_tensors
         jacobian = torch.ops.sssfit.jacobian(sigma_a, sigma_s, ctx.forward)
-        grad_a = (grad * jacobian[..., 0, :, :]).sum(dim=(-2, -1))
-        grad_s = (grad * jacobian[..., 1, :, :]).sum(dim=(-2, -1))
+        grad_a = (grad * jacobian[..., 0]).sum(dim=(-2, -1))
+        grad_s = (grad * jacobian[..., 1]).sum(dim=(-2, -1))
         return grad_a, grad_s, None
 
     _predict_op.register_autograd(_backward, setup_context=_setup_context)

@@ -124,12 +124,12 @@ def test_the_forward_model_at_its_reference_is_predict(small_scene: sssfit.Scene
     p = sssfit.predict(small_scene, "directional", 0.01, 0.3, gradients=True)
     image = small_forward.image(0.01, 0.3)
     value, jacobian = small_forward.image_and_jacobian(0.01, 0.3)
-    assert image.shape == (24, 24) and jacobian.shape == (2, 24, 24)
+    assert image.shape == (24, 24) and jacobian.shape == (24, 24, 2)
     # The dual-number pass's real part may differ from the f64 pass in the last bit.
     np.testing.assert_allclose(image, p["value"], rtol=1e-14, atol=0)
     np.testing.assert_array_equal(value, p["value"])
-    np.testing.assert_array_equal(jacobian[0], p["jacobian"][0])
-    np.testing.assert_array_equal(jacobian[1], p["jacobian"][1])
+    np.testing.assert_array_equal(jacobian[..., 0], p["jacobian"][0])
+    np.testing.assert_array_equal(jacobian[..., 1], p["jacobian"][1])
 
 
 def test_the_jacobian_is_the_derivative(small_forward: sssfit.ForwardModel) -> None:
@@ -139,8 +139,8 @@ def test_the_jacobian_is_the_derivative(small_forward: sssfit.ForwardModel) -> N
     for k, (da, ds) in enumerate([(1e-6 * a, 0.0), (0.0, 1e-6 * s)]):
         h = da + ds
         fd = (small_forward.image(a + da, s + ds) - small_forward.image(a - da, s - ds)) / (2 * h)
-        scale = np.abs(jacobian[k]).max()
-        np.testing.assert_allclose(fd, jacobian[k], rtol=1e-6, atol=1e-8 * scale)
+        scale = np.abs(jacobian[..., k]).max()
+        np.testing.assert_allclose(fd, jacobian[..., k], rtol=1e-6, atol=1e-8 * scale)
 
 
 def test_batches_broadcast(small_forward: sssfit.ForwardModel) -> None:
@@ -148,7 +148,7 @@ def test_batches_broadcast(small_forward: sssfit.ForwardModel) -> None:
     s = np.array([0.2, 0.4])  # (2,)
     images = small_forward.image(a, s)
     values, jacobians = small_forward.image_and_jacobian(a, s)
-    assert images.shape == (3, 2, 24, 24) and jacobians.shape == (3, 2, 2, 24, 24)
+    assert images.shape == (3, 2, 24, 24) and jacobians.shape == (3, 2, 24, 24, 2)
     for i in range(3):
         for j in range(2):
             one = small_forward.image(a[i, 0], s[j])
@@ -163,17 +163,46 @@ def test_batches_broadcast(small_forward: sssfit.ForwardModel) -> None:
 
 def test_the_rust_buffers_are_not_copied(small_scene: sssfit.Scene, small_forward: sssfit.ForwardModel) -> None:
     p = sssfit.predict(small_scene, "dipole", 0.01, 0.3, gradients=True)
-    for array in (p["value"], *p["jacobian"], small_forward.image(0.01, 0.3)):
+    batch = small_forward.image_and_jacobian([0.01, 0.02], 0.3)
+    for array in (p["value"], *p["jacobian"], small_forward.image(0.01, 0.3), *small_forward.image_and_jacobian(0.01, 0.3), *batch):
         # numpy does not own the memory: its base is the Rust vector's container, not another array.
         assert not array.flags.owndata
         assert not isinstance(array.base, np.ndarray)
         assert type(array.base).__name__ == "PySliceContainer"
 
 
+def test_the_path_model_is_the_renderers_paths_reweighted(small_scene: sssfit.Scene) -> None:
+    # At its reference the path model is the render of the same paths (its contributions are stored in
+    # float32: equal to about 1e-6) in the upper half of the image, which it traces (the lower half is
+    # the mirror image); its Jacobian is the derivative of the reweighted estimate (central
+    # differences) and, at the reference, the renderer's own derivative estimate from those paths.
+    forward = sssfit.ForwardModel(small_scene, "path", (0.01, 0.3), spp=32, batches=4, seed=5)
+    assert forward.model == "path" and forward.trusts(0.01, 0.3) and not forward.trusts(1.0, 0.3)
+    rendered = sssfit.render(small_scene, 0.01, 0.3, spp=32, batches=4, seed=5, gradients=True)
+    value, jacobian = forward.image_and_jacobian(0.01, 0.3)
+    np.testing.assert_array_equal(value[12:], value[:12][::-1])
+    upper = slice(0, 12)
+    scale = rendered["value"].max()
+    np.testing.assert_allclose(forward.image(0.01, 0.3)[upper], rendered["value"][upper], rtol=1e-5, atol=1e-7 * scale)
+    np.testing.assert_allclose(value[upper], rendered["value"][upper], rtol=1e-5, atol=1e-7 * scale)
+    for k in range(2):
+        d = rendered["jacobian"][k][upper]
+        np.testing.assert_allclose(jacobian[upper, :, k], d, rtol=1e-5, atol=1e-7 * np.abs(d).max())
+    a, s = 0.012, 0.33
+    _, jacobian = forward.image_and_jacobian(a, s)
+    for k, (da, ds) in enumerate([(1e-6 * a, 0.0), (0.0, 1e-6 * s)]):
+        fd = (forward.image(a + da, s + ds) - forward.image(a - da, s - ds)) / (2 * (da + ds))
+        np.testing.assert_allclose(fd, jacobian[..., k], rtol=1e-6, atol=1e-9 * np.abs(jacobian[..., k]).max())
+    with pytest.raises(ValueError, match="batches = 1"):
+        sssfit.ForwardModel(small_scene, "path", (0.01, 0.3), spp=32, batches=1)
+
+
 @pytest.mark.parametrize(
     "call, match",
     [
         (lambda s: sssfit.predict(s, "tabulated", 0.01, 0.3), "unknown model `tabulated`"),
+        (lambda s: sssfit.predict(s, "path", 0.01, 0.3), "unknown model `path`: expected `directional` or `dipole`"),
+        (lambda s: sssfit.ForwardModel(s, "tabulated", (0.01, 0.3)), "expected `directional`, `dipole` or `path`"),
         (lambda s: sssfit.predict(s, "dipole", 0.01, 0.3, integrator="euler"), "unknown integrator `euler`"),
         (lambda s: sssfit.predict(s, "dipole", 0.01, 0.3, samples=3), "needs between 8 and"),
         (lambda s: sssfit.predict(s, "dipole", 0.01, 0.3, samples=-3), "samples = -3"),
@@ -262,11 +291,18 @@ def test_a_bad_query_names_its_index_and_field(sssfit_bin: Path, tmp_path: Path)
 
 def test_render_equals_the_command_line(cli, small_scene_file: Path, small_scene: sssfit.Scene, tmp_path: Path) -> None:
     out = tmp_path / "r.exr"
-    cli("render", "--scene", small_scene_file, "--sigma-a", 0.01, "--sigma-s", 0.3, "--spp", 32, "--batches", 4, "--seed", 7, "--out", out)
+    cli("render", "--scene", small_scene_file, "--sigma-a", 0.01, "--sigma-s", 0.3, "--spp", 32, "--batches", 4, "--seed", 7, "--gradients", "--out", out)
     exr = sssfit.read_exr(out)
-    r = sssfit.render(small_scene, 0.01, 0.3, spp=32, batches=4, seed=7)
+    r = sssfit.render(small_scene, 0.01, 0.3, spp=32, batches=4, seed=7, gradients=True)
     assert_float_equal(r["value"], exr["R"])
     assert_float_equal(r["stderr"], exr["stderr"])
+    for k, name in enumerate(["dL/dsigma_a", "dL/dsigma_s"]):
+        assert_float_equal(r["jacobian"][k], exr[name])
+        assert_float_equal(r["jacobian_stderr"][k], exr[name + ".stderr"])
+    # The radiance does not depend on whether the derivatives are estimated too.
+    plain = sssfit.render(small_scene, 0.01, 0.3, spp=32, batches=4, seed=7)
+    np.testing.assert_array_equal(plain["value"], r["value"])
+    assert "jacobian" not in plain
     assert (r["batches"], r["spp"]) == (4, 32)
     assert r["truncation"]["k"] >= 3 and 0 <= r["truncation"]["dropped"] < 1e-6
     # The same image whatever the thread count.
@@ -304,6 +340,25 @@ def test_fit_equals_the_command_line(cli, small_scene_file: Path, small_scene: s
     assert c["converged"] and c["name"] == "R,G,B"
     # The observation is float32: the estimate is the truth to about float precision.
     assert c["sigma_a"] == pytest.approx(0.02, rel=1e-5) and c["sigma_s"] == pytest.approx(0.5, rel=1e-5)
+
+
+def test_path_fit_equals_the_command_line(cli, small_scene_file: Path, small_scene: sssfit.Scene, tmp_path: Path) -> None:
+    observed = tmp_path / "obs.exr"
+    cli("render", "--scene", small_scene_file, "--sigma-a", 0.01, "--sigma-s", 0.3, "--spp", 64, "--batches", 4, "--out", observed)
+    report = tmp_path / "fit.json"
+    cli("fit", "--scene", small_scene_file, "--model", "path", "--spp", 64, "--batches", 4, "--observed", observed, "--report", report)
+    theirs = json.loads(report.read_text())
+    ours = sssfit.fit(small_scene, "path", observed, spp=64, batches=4)
+    for r in (theirs, ours):
+        r.pop("wall_seconds")
+        for c in r["channels"]:
+            for key in ("wall_seconds", "record_seconds", "start_seconds"):
+                c.pop(key, None)
+                c["path"].pop(key, None)
+    assert ours == theirs
+    assert ours["model"] == "path" and ours["channels"][0]["path"]["records"][-1] == 64
+    with pytest.raises(ValueError, match="spp = 60 with batches = 16: the samples per pixel must be a positive multiple"):
+        sssfit.fit(small_scene, "path", observed, spp=60)
 
 
 def test_fit_of_arrays(small_scene: sssfit.Scene) -> None:

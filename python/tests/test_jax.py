@@ -31,9 +31,9 @@ def test_values_are_the_cores(forward: sssfit.ForwardModel) -> None:
     np.testing.assert_array_equal(np.asarray(image), forward.image(0.012, 0.35))
 
 
-@pytest.mark.parametrize("model", ["directional", "dipole"])
+@pytest.mark.parametrize("model", ["directional", "dipole", "path"])
 def test_check_grads_forward_and_reverse(small_scene: sssfit.Scene, model: str) -> None:
-    forward = sssfit.ForwardModel(small_scene, model, (0.01, 0.3))
+    forward = sssfit.ForwardModel(small_scene, model, (0.01, 0.3), spp=16, batches=2)
     # Steps of 1e-6 relative to the coefficients: the central differences' truncation error is then
     # far below check_grads' tolerance, their rounding error too.
     check_grads(lambda a, s: sjax.predict(a, s, forward), (0.012, 0.35), order=1, modes=("fwd", "rev"), eps=1e-6)
@@ -51,7 +51,7 @@ def test_jacfwd_and_jacrev_are_the_exact_jacobian(forward: sssfit.ForwardModel) 
     f = lambda x: sjax.predict(x[0], x[1], forward)  # noqa: E731
     x = jnp.array([0.012, 0.35])
     _, jacobian = forward.image_and_jacobian(0.012, 0.35)
-    expected = np.moveaxis(jacobian, 0, -1)  # (h, w, 2)
+    expected = jacobian  # (h, w, 2), the layout of jacfwd
     np.testing.assert_array_equal(np.asarray(jax.jacfwd(f)(x)), expected)
     np.testing.assert_array_equal(np.asarray(jax.jacrev(f)(x)), expected)
 
@@ -67,7 +67,7 @@ def test_jit_and_grad(forward: sssfit.ForwardModel) -> None:
     # The gradient of the least-squares loss is J^T r, from the core's Jacobian.
     value, jacobian = forward.image_and_jacobian(0.012, 0.35)
     r = value - observed
-    np.testing.assert_allclose([float(g[0]), float(g[1])], [np.sum(jacobian[0] * r), np.sum(jacobian[1] * r)], rtol=1e-13)
+    np.testing.assert_allclose([float(g[0]), float(g[1])], [np.sum(jacobian[..., 0] * r), np.sum(jacobian[..., 1] * r)], rtol=1e-13)
     assert float(jax.jit(loss)(0.02, 0.5)) == 0.0
 
 
@@ -81,7 +81,7 @@ def test_vmap(forward: sssfit.ForwardModel) -> None:
     loss = lambda x: jnp.sum(sjax.predict(x, 0.3, forward))  # noqa: E731
     grads = jax.jit(jax.vmap(jax.grad(loss)))(a)
     _, jacobians = forward.image_and_jacobian(np.asarray(a), 0.3)
-    np.testing.assert_allclose(np.asarray(grads), jacobians[:, 0].sum(axis=(-2, -1)), rtol=1e-13)
+    np.testing.assert_allclose(np.asarray(grads), jacobians[..., 0].sum(axis=(-2, -1)), rtol=1e-13)
     # Arrays broadcast without vmap too.
     assert sjax.predict(a[:, None], jnp.array([0.2, 0.3]), forward).shape == (3, 2) + forward.shape
 
@@ -105,7 +105,7 @@ g = jax.grad(lambda a: jnp.sum(sjax.predict(a, 0.35, fm)))(0.012)
 assert image.dtype == jnp.float32 and g.dtype == jnp.float32, (image.dtype, g.dtype)
 a, s = np.float32(0.012), np.float32(0.35)  # the float32 inputs
 np.testing.assert_array_equal(np.asarray(image), fm.image(a, s).astype(np.float32))
-exact = fm.image_and_jacobian(a, s)[1][0].sum()
+exact = fm.image_and_jacobian(a, s)[1][..., 0].sum()
 assert abs(float(g) / exact - 1) < 1e-5, (float(g), exact)
 print("ok")
 """

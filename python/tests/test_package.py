@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import sssfit
 
 
@@ -34,3 +36,11 @@ def test_type_information_is_installed() -> None:
                  "def sensitivity", "def bssrdf", "def read_exr", "def write_exr"):
         assert name in stubs, name
     assert sssfit.__version__ == "0.1.0"
+
+
+def test_the_stubs_match_the_native_module() -> None:
+    # mypy's stubtest compares every signature of _sssfit.pyi with the module's own.
+    pytest.importorskip("mypy")
+    done = subprocess.run([sys.executable, "-m", "mypy.stubtest", "sssfit._sssfit"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
+

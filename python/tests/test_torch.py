@@ -42,7 +42,7 @@ def test_backward_is_j_transpose_times_the_gradient(forward: sssfit.ForwardModel
     (storch.predict(a, s, forward) * weights).sum().backward()
     _, jacobian = forward.image_and_jacobian(0.012, 0.35)
     w = weights.numpy()
-    np.testing.assert_allclose([a.grad.item(), s.grad.item()], [(jacobian[0] * w).sum(), (jacobian[1] * w).sum()], rtol=1e-14)
+    np.testing.assert_allclose([a.grad.item(), s.grad.item()], [(jacobian[..., 0] * w).sum(), (jacobian[..., 1] * w).sum()], rtol=1e-14)
 
 
 def test_opcheck(forward: sssfit.ForwardModel) -> None:
