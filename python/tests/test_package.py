@@ -44,3 +44,18 @@ def test_the_stubs_match_the_native_module() -> None:
     done = subprocess.run([sys.executable, "-m", "mypy.stubtest", "sssfit._sssfit"], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout + done.stderr
 
+
+
+def test_the_readme_example_runs() -> None:
+    # The Python example of the repository's README, as a user would paste it.
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    section = readme[readme.index("## Python") :]
+    code = section[section.index("```python\n") + 10 :]
+    code = code[: code.index("```")]
+    assert len(code.strip().splitlines()) == 5
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    sigma_a, derivative = (float(x) for x in done.stdout.split())
+    assert abs(sigma_a / 0.01 - 1) < 1e-6
+    # The image darkens with absorption.
+    assert derivative < 0
