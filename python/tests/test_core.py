@@ -17,6 +17,16 @@ import sssfit
 from conftest import ROOT, SMALL_TOML
 
 
+def differences(a, b, path: str = "") -> list[str]:
+    """The fields where two reports differ, as `path: ours != theirs`."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        keys = sorted(set(a) | set(b))
+        return [d for k in keys for d in differences(a.get(k), b.get(k), f"{path}.{k}")]
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in differences(x, y, f"{path}[{i}]")]
+    return [] if a == b else [f"{path}: {a!r} != {b!r}"]
+
+
 def assert_float_equal(ours: np.ndarray, exr: np.ndarray) -> None:
     """``ours`` (float64) equals a channel of the command line's EXR file (float32) to float
     precision: within two float32 units in the last place, relative to the channel's largest value
@@ -335,7 +345,7 @@ def test_fit_equals_the_command_line(cli, small_scene_file: Path, small_scene: s
         r.pop("wall_seconds")
         for c in r["channels"]:
             c.pop("wall_seconds")
-    assert ours == theirs
+    assert not differences(ours, theirs), differences(ours, theirs)
     c = ours["channels"][0]
     assert c["converged"] and c["name"] == "R,G,B"
     # The observation is float32: the estimate is the truth to about float precision.
@@ -355,7 +365,7 @@ def test_path_fit_equals_the_command_line(cli, small_scene_file: Path, small_sce
             for key in ("wall_seconds", "record_seconds", "start_seconds"):
                 c.pop(key, None)
                 c["path"].pop(key, None)
-    assert ours == theirs
+    assert not differences(ours, theirs), differences(ours, theirs)
     assert ours["model"] == "path" and ours["channels"][0]["path"]["records"][-1] == 64
     with pytest.raises(ValueError, match="spp = 60 with batches = 16: the samples per pixel must be a positive multiple"):
         sssfit.fit(small_scene, "path", observed, spp=60)
