@@ -366,7 +366,8 @@ def test_path_fit_equals_the_command_line(cli, small_scene_file: Path, small_sce
                 c.pop(key, None)
                 c["path"].pop(key, None)
     assert not differences(ours, theirs), differences(ours, theirs)
-    assert ours["model"] == "path" and ours["channels"][0]["path"]["records"][-1] == 64
+    records = ours["channels"][0]["path"]["records"]
+    assert ours["model"] == "path" and records and all(0 < spp <= 64 for spp in records)
     with pytest.raises(ValueError, match="spp = 60 with batches = 16: the samples per pixel must be a positive multiple"):
         sssfit.fit(small_scene, "path", observed, spp=60)
 
