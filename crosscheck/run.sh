@@ -7,7 +7,8 @@
 # shared/docs/bssrdf-model.md, for both Python models); (3) generate the query file; (4) compare JAX and
 # Dr.Jit on it; (5) if `target/release/sssfit bssrdf` exists: run it for --model directional and
 # --model dipole and compare its output with both Python models; (6) f64 precision against mpmath;
-# (7) forward-model images and Jacobians against JAX and Dr.Jit; (8) the renderer against Mitsuba 3.
+# (7) forward-model images and Jacobians against JAX and Dr.Jit; (8) the renderer against Mitsuba 3;
+# (9) path-model fits of Mitsuba 3 observations.
 #
 # Environment:
 #   CROSSCHECK_OUT=DIR     scratch/output folder (default crosscheck/out, git-ignored)
@@ -138,6 +139,22 @@ if [ "${CROSSCHECK_MITSUBA:-1}" != 0 ]; then
     fi
 fi
 # ---- end of the reference renderer section --------------------------------------------------------
+
+# ---- Fits of Mitsuba 3 observations with the path model (issue 12) --------------------------------
+# `sssfit fit --model path` on the fixtures of crosscheck/fixtures (Mitsuba 3 renders at 65536 spp, made
+# by sssfit_xc/mitsuba_fixtures.py): the true coefficients within 3 standard errors and 3%, the dipole
+# fits of the same images beside them (sssfit_xc/fit_fixtures.py). About 40 s on 2 cores.
+#   CROSSCHECK_FIXTURES=0       skip it
+if [ "${CROSSCHECK_FIXTURES:-1}" != 0 ]; then
+    if [ -x "$BIN" ] && "$BIN" fit --help 2>/dev/null | grep -q -- "--spp"; then
+        step "path-model fits of the Mitsuba 3 fixtures"
+        "$PY" -m sssfit_xc.fit_fixtures --bin "$BIN" --out "$OUT/fixtures" || FAILED+=("fit_fixtures")
+    else
+        echo
+        echo "SKIP: fixture fits: '$BIN fit' has no path model."
+    fi
+fi
+# ---- end of the fixture fits ----------------------------------------------------------------------
 
 echo
 echo "crosscheck: $((SECONDS - T0)) s; outputs in $OUT"
