@@ -118,7 +118,7 @@ fn a_prediction_is_fitted_back_and_the_report_is_complete() {
 fn fails(args: &[&str], code: i32, fragment: &str, report: &Path) {
     let out = sssfit(args);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(code), "{stderr}");
+    assert_eq!(out.status.code(), Some(code), "{args:?}: {stderr}");
     assert!(stderr.contains(fragment), "`{fragment}` not in: {stderr}");
     assert!(!report.exists(), "a report was written");
 }
@@ -308,4 +308,168 @@ fn bad_fits_exit_non_zero_without_a_report() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("sigma_a"));
     assert!(!dir.path().join("x.exr").exists());
+}
+
+/// A render of a small sphere as an observation for the path model.
+fn render_observation(dir: &Path, scene: &str, name: &str) -> String {
+    let obs = dir.join(name);
+    let out = sssfit(&[
+        "-q",
+        "render",
+        "--scene",
+        scene,
+        "--sigma-a",
+        "0.02",
+        "--sigma-s",
+        "0.8",
+        "--spp",
+        "256",
+        "--seed",
+        "9",
+        "--out",
+        obs.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    obs.to_str().unwrap().to_string()
+}
+
+#[test]
+fn a_path_fit_reports_its_records_and_the_shares_of_its_standard_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("s.toml");
+    std::fs::write(
+        &scene,
+        "[sphere]\nradius = 3.0\n[camera]\nwidth = 16\nheight = 16\nextent = 6.6\n",
+    )
+    .unwrap();
+    let scene = scene.to_str().unwrap();
+    let obs = render_observation(dir.path(), scene, "obs.exr");
+    let report = dir.path().join("fit.json");
+    let out = sssfit(&[
+        "-q",
+        "fit",
+        "--scene",
+        scene,
+        "--observed",
+        &obs,
+        "--model",
+        "path",
+        "--spp",
+        "128",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("path fit with lm") && stdout.contains("path model: start"),
+        "{stdout}"
+    );
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(json["model"], "path");
+    assert_eq!(json["samples"], 128);
+    let c = &json["channels"][0];
+    let p = &c["path"];
+    assert_eq!(p["start_from"], "directional-dipole fit");
+    let records: Vec<u64> = p["records"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_u64().unwrap())
+        .collect();
+    assert_eq!(*records.last().unwrap(), 128, "{records:?}");
+    assert!(p["paths"].as_u64().unwrap() > 0 && p["record_bytes"].as_u64().unwrap() > 0);
+    // The total variance is the sum of the model's and the observation's shares.
+    for (i, key) in ["stderr_sigma_a", "stderr_sigma_s"].iter().enumerate() {
+        let total = c[key].as_f64().unwrap();
+        let model = p["model_stderr"][i].as_f64().unwrap();
+        let obs = p["observation_stderr"][i].as_f64().unwrap();
+        assert!(
+            (total * total - model * model - obs * obs).abs() <= 1e-9 * total * total,
+            "{key}: {total} vs {model}, {obs}"
+        );
+    }
+}
+
+#[test]
+fn bad_path_fits_exit_with_code_2_and_name_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("s.toml");
+    std::fs::write(
+        &scene,
+        "[sphere]\nradius = 3.0\n[camera]\nwidth = 16\nheight = 16\nextent = 6.6\n",
+    )
+    .unwrap();
+    let scene = scene.to_str().unwrap();
+    let obs = render_observation(dir.path(), scene, "obs.exr");
+    let report = dir.path().join("fit.json");
+    let rep = report.to_str().unwrap();
+    let path_fit = |scene: &str, extra: &[&str], fragment: &str| {
+        let mut args = vec![
+            "fit",
+            "--scene",
+            scene,
+            "--observed",
+            &obs,
+            "--model",
+            "path",
+            "--report",
+            rep,
+        ];
+        args.extend_from_slice(extra);
+        fails(&args, 2, fragment, &report);
+    };
+    // A record that does not fit in memory.
+    path_fit(
+        scene,
+        &["--max-memory", "0.00001", "--spp", "64"],
+        "above the limit",
+    );
+    // Samples that are not a multiple of the batches; non-positive limits; an unknown start.
+    path_fit(scene, &["--spp", "100"], "multiple of the batches");
+    path_fit(scene, &["--time-limit", "-1"], "--time-limit");
+    path_fit(scene, &["--max-memory", "0"], "--max-memory");
+    path_fit(scene, &["--start", "somewhere"], "--start");
+    // eta < 1, which the renderer does not cover.
+    let below = dir.path().join("below.toml");
+    std::fs::write(
+        &below,
+        "[sphere]\nradius = 3.0\n[camera]\nwidth = 16\nheight = 16\nextent = 6.6\n[material]\neta = 0.9\n",
+    )
+    .unwrap();
+    path_fit(below.to_str().unwrap(), &["--spp", "64"], "eta");
+    // An observation with no sphere pixel to fit: every one is zero.
+    let zeros = dir.path().join("zeros.exr");
+    let blank = vec![0.0; 16 * 16];
+    sssfit::image::write_exr(
+        &zeros,
+        16,
+        16,
+        &[("R", &blank[..]), ("G", &blank[..]), ("B", &blank[..])],
+    )
+    .unwrap();
+    fails(
+        &[
+            "fit",
+            "--scene",
+            scene,
+            "--observed",
+            zeros.to_str().unwrap(),
+            "--model",
+            "path",
+            "--report",
+            rep,
+        ],
+        2,
+        "zero in every sphere pixel",
+        &report,
+    );
 }

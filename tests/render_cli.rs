@@ -325,3 +325,66 @@ fn invalid_inputs_exit_with_code_2_and_write_nothing() {
     );
     assert!(!Path::new("obs.png").exists());
 }
+
+#[test]
+fn gradients_add_the_derivative_channels_and_leave_the_image_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write_scene(dir.path(), "s.toml", SMALL);
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "render",
+            "--scene",
+            &scene,
+            "--sigma-a",
+            "0.05",
+            "--sigma-s",
+            "1",
+            "--spp",
+            "32",
+            "--batches",
+            "4",
+            "-q",
+            "--out",
+        ];
+        let path = out.to_str().unwrap().to_string();
+        args.push(&path);
+        args.extend_from_slice(extra);
+        let o = sssfit(&args);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        read_exr(&out).unwrap()
+    };
+    let plain = run("plain.exr", &[]);
+    let with = run("grad.exr", &["--gradients"]);
+    let names: Vec<&str> = with.channels.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "B",
+            "G",
+            "R",
+            "dL/dsigma_a",
+            "dL/dsigma_a.stderr",
+            "dL/dsigma_s",
+            "dL/dsigma_s.stderr",
+            "stderr"
+        ]
+    );
+    // The same paths: the image is bit-identical.
+    assert_eq!(plain.channel("R"), with.channel("R"));
+    assert_eq!(plain.channel("stderr"), with.channel("stderr"));
+    // More absorption darkens every lit pixel; the standard errors are non-negative.
+    let da = with.channel("dL/dsigma_a").unwrap();
+    let r = with.channel("R").unwrap();
+    assert!(
+        da.iter()
+            .zip(r)
+            .all(|(d, v)| *d <= 0.0 && (*v > 0.0 || *d == 0.0))
+    );
+    assert!(
+        with.channel("dL/dsigma_s.stderr")
+            .unwrap()
+            .iter()
+            .all(|s| *s >= 0.0 && s.is_finite())
+    );
+}
