@@ -11,11 +11,17 @@
 //! the wall time (and its ratio to one render of the same samples), the records, the relative errors
 //! against the truth and the reported relative standard errors. "Time to 1%" is the cheapest setting
 //! whose reported standard errors are below 1% in both coefficients and whose fits all land within 1%.
+//! Last, the cost of one evaluation of the reweighted model (the image, its Jacobian and its noise) on a
+//! record of 1024 samples per pixel.
 
 use sssfit::fit::{FitModel, FitOptions, Observation, PathFitOptions, fit};
+use sssfit::forward::ImageModel;
 use sssfit::image::ExrImage;
 use sssfit::material::Material;
 use sssfit::models::ModelKind;
+use sssfit::path_model::PathModel;
+use sssfit::path_model::record::RecordSettings;
+use sssfit::progress::Progress;
 use sssfit::render::{RenderSettings, Renderer};
 use sssfit::scene::Scene;
 use std::time::Instant;
@@ -126,8 +132,41 @@ fn main() {
             time_to_1 = Some((spp, total / seeds as f64));
         }
     }
+    evaluation_cost(&scene, truth);
     match time_to_1 {
         Some((spp, t)) => println!("\ntime to 1% in both coefficients: {t:.1} s ({spp} spp)"),
         None => println!("\nno setting reached 1% in both coefficients"),
     }
+}
+
+/// The time of one evaluation of the reweighted model with its Jacobian and noise (the best of 5), per
+/// recorded contribution.
+fn evaluation_cost(scene: &Scene, truth: [f64; 2]) {
+    let m = |s: [f64; 2]| Material::new(s[0], s[1], scene.g, scene.eta).expect("a valid material");
+    let settings = RecordSettings {
+        spp: 1024,
+        batches: 16,
+        seed: 7,
+        max_bytes: 8 << 30,
+    };
+    let start = Instant::now();
+    let model =
+        PathModel::record(scene, &m(truth), settings, &Progress::hidden()).expect("a record");
+    let record_seconds = start.elapsed().as_secs_f64();
+    let at = m([truth[0] * 1.1, truth[1] * 0.95]);
+    let best = (0..5)
+        .map(|_| {
+            let t = Instant::now();
+            std::hint::black_box(model.evaluation(&at));
+            t.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min);
+    let stats = model.statistics();
+    println!(
+        "\nrecord of 1024 spp: {record_seconds:.1} s, {} contributions ({:.1} MB); one evaluation with Jacobian and noise: {:.1} ms = {:.2} ns per contribution",
+        stats.contributions,
+        stats.bytes as f64 / 1e6,
+        1e3 * best,
+        1e9 * best / stats.contributions as f64
+    );
 }
