@@ -464,8 +464,9 @@ fn step_in_stderr(
         (p[0] - reference.sigma_a.ln()).abs() / se[0],
         (p[1] - reference.sigma_s.ln()).abs() / se[1],
     ];
-    // Where a standard error is undefined (NaN) the step counts as far.
-    if steps.iter().any(|s| s.is_nan()) {
+    // Where a standard error is undefined (NaN) or infinite (the noise hides the curvature), the step
+    // says nothing about the noise, so it counts as far: only the effective sample size can settle.
+    if se.iter().any(|s| !s.is_finite()) || steps.iter().any(|s| s.is_nan()) {
         f64::INFINITY
     } else {
         steps[0].max(steps[1])
