@@ -448,7 +448,10 @@ fn solve_and_record(
 }
 
 /// The distance of the estimate `p` from the record's reference in its standard errors (the larger of
-/// the two coefficients; infinite where there are none).
+/// the two coefficients). Undefined standard errors make it infinite; infinite ones (the record's noise
+/// hides the curvature) make it 0, so that the record counts as settled and the next one has more
+/// samples: re-recording with as few would only let the estimate wander along the valley (measured: an
+/// RGB fit's G channel went to 2.7 times its truth).
 fn step_in_stderr(
     problem: &FitProblem,
     model: &PathModel,
@@ -464,9 +467,8 @@ fn step_in_stderr(
         (p[0] - reference.sigma_a.ln()).abs() / se[0],
         (p[1] - reference.sigma_s.ln()).abs() / se[1],
     ];
-    // Where a standard error is undefined (NaN) or infinite (the noise hides the curvature), the step
-    // says nothing about the noise, so it counts as far: only the effective sample size can settle.
-    if se.iter().any(|s| !s.is_finite()) || steps.iter().any(|s| s.is_nan()) {
+    // Where a standard error is undefined (NaN) the step counts as far.
+    if steps.iter().any(|s| s.is_nan()) {
         f64::INFINITY
     } else {
         steps[0].max(steps[1])
