@@ -208,7 +208,14 @@ pub fn write_exr(
     Ok(())
 }
 
+/// The most samples (pixels times channels) in one layer that [`read_exr`] accepts: 2^28, 1 GiB of
+/// f32, 16384 x 16384 pixels of one channel; far above any image sssfit writes or fits.
+pub const MAX_EXR_SAMPLES: usize = 1 << 28;
+
 /// Read every channel of the first layer of an OpenEXR file, converted to f32.
+///
+/// A file whose header declares more than [`MAX_EXR_SAMPLES`] samples in a layer is refused before
+/// any pixel is decoded.
 pub fn read_exr(path: &Path) -> Result<ExrImage, ImageError> {
     use exr::prelude::*;
     let read_error = |message: String| ImageError::Read {
@@ -216,6 +223,26 @@ pub fn read_exr(path: &Path) -> Result<ExrImage, ImageError> {
         message,
     };
     let bytes = std::fs::read(path).map_err(|e| read_error(e.to_string()))?;
+    // 1. The header alone first: a corrupt size field would otherwise make the decoder allocate the
+    //    declared image whole (tens of GB), which aborts the process instead of failing.
+    let meta = exr::meta::MetaData::read_from_buffered(std::io::Cursor::new(&bytes), false)
+        .map_err(|e| read_error(format!("not a readable OpenEXR file: {e}")))?;
+    for header in meta.headers.iter() {
+        let size = header.layer_size;
+        let samples =
+            (size.width() as u128) * (size.height() as u128) * header.channels.list.len() as u128;
+        if samples > MAX_EXR_SAMPLES as u128 {
+            return Err(read_error(format!(
+                "its header declares {} x {} pixels with {} channels, more than the {} samples \
+                 sssfit reads (a corrupt or foreign file)",
+                size.width(),
+                size.height(),
+                header.channels.list.len(),
+                MAX_EXR_SAMPLES
+            )));
+        }
+    }
+    // 2. The pixels.
     let image = read()
         .no_deep_data()
         .largest_resolution_level()

@@ -96,6 +96,33 @@ fn valid_exr() -> Vec<u8> {
     std::fs::read(path).unwrap()
 }
 
+/// An EXR whose header declares a huge image (a corrupt size field, found by the fuzz test below: the
+/// decoder allocated the declared 31 GB and aborted the process) is refused with a message, before
+/// any pixel is decoded.
+#[test]
+fn an_exr_declaring_a_huge_image_is_refused() {
+    let mut bytes = valid_exr();
+    // The `dataWindow` attribute: its name, type `box2i`, size 16, then x_min, y_min, x_max, y_max.
+    let key = b"dataWindow\0box2i\0";
+    let at = bytes
+        .windows(key.len())
+        .position(|w| w == key)
+        .expect("the writer stores a data window")
+        + key.len()
+        + 4;
+    for corner in [8, 12] {
+        bytes[at + corner..at + corner + 4].copy_from_slice(&99_999i32.to_le_bytes());
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("huge.exr");
+    std::fs::write(&path, &bytes).unwrap();
+    let message = sssfit::image::read_exr(&path).unwrap_err().to_string();
+    assert!(
+        message.contains("huge.exr") && message.contains("100000 x 100000 pixels"),
+        "{message}"
+    );
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(300))]
 
