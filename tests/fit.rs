@@ -4,7 +4,9 @@
 mod common;
 
 use common::{integrator, noisy, predicted, small_scene};
-use sssfit::fit::{FitError, FitOptions, Method, Observation, fit};
+use sssfit::fit::{
+    FitError, FitModel, FitOptions, JointObservation, Method, Observation, fit, fit_joint,
+};
 use sssfit::image::{ExrImage, channel};
 use sssfit::models::ModelKind;
 
@@ -237,4 +239,202 @@ fn rgb_channels_are_fitted_one_by_one() {
             .collect::<Vec<_>>(),
         ["R", "G", "B"]
     );
+}
+
+/// Observations of several scenes for a joint fit: the forward model's predictions at `truth`.
+fn joint_observations(
+    scenes: &[(f64, usize)],
+    model: ModelKind,
+    truth: [f64; 2],
+) -> Vec<JointObservation> {
+    scenes
+        .iter()
+        .map(|&(radius, size)| {
+            let scene = small_scene(radius, size);
+            let exr = predicted(&scene, model, truth, None);
+            let observation = Observation::from_exr(&exr, "prediction", &scene, false).unwrap();
+            JointObservation {
+                name: format!("R{radius}"),
+                scene,
+                observation,
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn joint_self_fits_recover_the_coefficients() {
+    // Spheres of 2 and 30 mm (and images of different sizes), one view lit from the side: predictions
+    // at the truth, fitted from a decade away. f32 observations limit the recovery to about 1e-7.
+    let truth = [0.01, 0.3];
+    for model in ModelKind::ALL {
+        let mut observations = joint_observations(&[(2.0, 16), (30.0, 20)], model, truth);
+        let mut side = small_scene(8.0, 16);
+        side.light = sssfit::scene::Light::Directional {
+            direction: glam::DVec3::new(0.6, 0.0, 0.8),
+            irradiance: 1.0,
+        };
+        let exr = predicted(&side, model, truth, None);
+        observations.push(JointObservation {
+            name: "side".into(),
+            observation: Observation::from_exr(&exr, "side", &side, false).unwrap(),
+            scene: side,
+        });
+        // L-BFGS on the dipole only: on the directional dipole it takes 100 times longer than lm here.
+        for (method, init, tolerance) in [
+            (Method::Lm, [0.1, 3.0], 1e-6),
+            (Method::Lm, [0.001, 0.05], 1e-6),
+            (Method::Lbfgs, [0.1, 3.0], 1e-6),
+            (Method::NelderMead, [0.001, 0.05], 1e-4),
+        ] {
+            if method != Method::Lm && model == ModelKind::Directional {
+                continue;
+            }
+            let options = FitOptions {
+                method,
+                init,
+                integrator: integrator(),
+                ..FitOptions::default()
+            };
+            let (report, problems) = fit_joint(&observations, model, &options).unwrap();
+            let c = &report.channels[0];
+            let err = ((c.sigma_a - truth[0]) / truth[0])
+                .abs()
+                .max(((c.sigma_s - truth[1]) / truth[1]).abs());
+            println!(
+                "{model} {method} {init:?}: {:.2} s, {} phases, {} iterations, {} evaluations",
+                c.wall_seconds, c.phases, c.iterations, c.residual_evaluations
+            );
+            assert!(
+                err < tolerance,
+                "{model} {method} from {init:?}: {err:.2e} ({c:?})"
+            );
+            assert!(c.converged, "{c:?}");
+            // Each observation's share: its own pixels, its E' at rounding level, the costs adding up.
+            assert_eq!(c.observations.len(), 3);
+            assert_eq!(report.observations.len(), 3);
+            let pixels: usize = c.observations.iter().map(|o| o.pixels).sum();
+            assert_eq!(pixels, c.pixels);
+            assert_eq!(pixels, problems[0].len());
+            let cost: f64 = c.observations.iter().map(|o| o.cost).sum();
+            assert!(
+                (cost - c.cost).abs() <= 1e-6 * c.cost.max(1e-30),
+                "{cost} vs {}",
+                c.cost
+            );
+            for o in &c.observations {
+                assert!(o.e_prime < 1e-6, "{o:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn a_joint_fit_of_one_observation_is_the_single_fit() {
+    let truth = [0.02, 0.5];
+    let scene = small_scene(5.0, 16);
+    let clean = predicted(&scene, ModelKind::Directional, truth, None);
+    let noisy_exr = noisy(&clean, &scene, 1e-3, 7);
+    let observation = Observation::from_exr(&noisy_exr, "noisy", &scene, false).unwrap();
+    let options = FitOptions {
+        integrator: integrator(),
+        ..FitOptions::default()
+    };
+    let (single, _) = fit(&scene, ModelKind::Directional, &observation, &options).unwrap();
+    let joint = [JointObservation {
+        name: "one".into(),
+        scene: scene.clone(),
+        observation,
+    }];
+    let (report, _) = fit_joint(&joint, ModelKind::Directional, &options).unwrap();
+    let (a, b) = (&single.channels[0], &report.channels[0]);
+    for (x, y) in [
+        (a.sigma_a, b.sigma_a),
+        (a.sigma_s, b.sigma_s),
+        (a.stderr_sigma_a, b.stderr_sigma_a),
+        (a.stderr_sigma_s, b.stderr_sigma_s),
+        (a.cost, b.cost),
+        (a.e_prime, b.e_prime),
+    ] {
+        assert!((x - y).abs() <= 1e-12 * x.abs(), "{x} vs {y}");
+    }
+    assert!(report.weighted);
+}
+
+#[test]
+fn joint_fits_weight_each_observation_by_its_own_standard_errors() {
+    // Two images with noise of very different size: weighted by their own standard errors, each
+    // image's residual variance is about 1 (an unweighted or commonly weighted fit would give the quiet
+    // image a variance far from 1).
+    let truth = [0.02, 0.5];
+    let mut observations = Vec::new();
+    for (radius, relative, seed) in [(3.0, 0.002, 11), (20.0, 0.05, 12)] {
+        let scene = small_scene(radius, 20);
+        let clean = predicted(&scene, ModelKind::Directional, truth, None);
+        let max = clean
+            .channel(channel::R)
+            .unwrap()
+            .iter()
+            .fold(0.0f32, |a, &b| a.max(b)) as f64;
+        let exr = noisy(&clean, &scene, relative * max, seed);
+        observations.push(JointObservation {
+            name: format!("R{radius}"),
+            observation: Observation::from_exr(&exr, "noisy", &scene, false).unwrap(),
+            scene,
+        });
+    }
+    let options = FitOptions {
+        integrator: integrator(),
+        ..FitOptions::default()
+    };
+    let (report, _) = fit_joint(&observations, ModelKind::Directional, &options).unwrap();
+    let c = &report.channels[0];
+    assert!(c.converged, "{c:?}");
+    for o in &c.observations {
+        assert!((o.residual_variance - 1.0).abs() < 0.3, "{o:?}");
+    }
+    for (k, (estimate, se)) in [(c.sigma_a, c.stderr_sigma_a), (c.sigma_s, c.stderr_sigma_s)]
+        .into_iter()
+        .enumerate()
+    {
+        assert!((estimate - truth[k]).abs() < 4.0 * se, "{c:?}");
+    }
+}
+
+#[test]
+fn bad_joint_fits_name_the_observation() {
+    let truth = [0.02, 0.5];
+    let options = FitOptions {
+        integrator: integrator(),
+        ..FitOptions::default()
+    };
+    // A single non-RGB channel beside an RGB observation.
+    let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], ModelKind::Dipole, truth);
+    let scene = observations[1].scene.clone();
+    let y = predicted(&scene, ModelKind::Dipole, truth, None);
+    let y = ExrImage {
+        channels: vec![("Y".into(), y.channel(channel::R).unwrap().to_vec())],
+        ..y
+    };
+    observations[1].observation = Observation::from_exr(&y, "y", &scene, false).unwrap();
+    observations[1].name = "luminance.exr".into();
+    let e = fit_joint(&observations, ModelKind::Dipole, &options).unwrap_err();
+    assert!(
+        matches!(e, FitError::Observation(_)) && e.to_string().contains("luminance.exr"),
+        "{e}"
+    );
+    // Another material.
+    let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], ModelKind::Dipole, truth);
+    observations[1].scene.eta = 1.5;
+    observations[1].name = "glass".into();
+    let e = fit_joint(&observations, ModelKind::Dipole, &options).unwrap_err();
+    assert!(
+        e.to_string().contains("glass") && e.to_string().contains("eta"),
+        "{e}"
+    );
+    // No observation; the path model.
+    assert!(fit_joint(&[], ModelKind::Dipole, &options).is_err());
+    let observations = joint_observations(&[(2.0, 16)], ModelKind::Dipole, truth);
+    let e = fit_joint(&observations, FitModel::Path, &options).unwrap_err();
+    assert!(matches!(e, FitError::Setting(_)), "{e}");
 }

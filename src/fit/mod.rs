@@ -23,6 +23,7 @@
 //! the optimum of an objective whose sample set is matched to it. Every evaluation of every phase is
 //! counted.
 
+mod joint;
 mod lm;
 mod observation;
 mod path;
@@ -30,12 +31,13 @@ mod problem;
 mod solvers;
 mod statistics;
 
+pub use joint::{JointObservation, JointProblem, ObservationFit, fit_joint};
 pub use lm::{
     LmOutcome, LmPoint, LmSettings, LmTermination, levenberg_marquardt, levenberg_marquardt_model,
 };
 pub use observation::{Observation, ObservedChannel};
 pub use path::{PathFitDetails, PathFitOptions, PathStart, SETTLED_ESS};
-pub use problem::{AnyModel, FitProblem, Objective};
+pub use problem::{AnyModel, FitProblem, LeastSquares, Objective};
 
 use crate::forward::{BssrdfImage, ForwardError, ImageModel, IntegratorConfig};
 use crate::material::{Material, MaterialError};
@@ -274,6 +276,10 @@ pub struct ChannelFit {
     /// errors.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub path: Option<PathFitDetails>,
+    /// A joint fit only: each observation's share of the fit, at the joint estimate (its own `E'` and
+    /// residual summary); empty (and absent from the JSON) for a fit of one image.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub observations: Vec<ObservationFit>,
 }
 
 /// The fit report: its top level has `model`, `method` and `channels`.
@@ -291,8 +297,25 @@ pub struct FitReport {
     pub weighted: bool,
     /// One object per fitted channel.
     pub channels: Vec<ChannelFit>,
+    /// A joint fit only: the observations, in order (name and scene radius); empty (absent from the
+    /// JSON) for a fit of one image.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub observations: Vec<ObservationInfo>,
     /// Total wall time (s).
     pub wall_seconds: f64,
+}
+
+/// One observation of a joint fit, as the report lists it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ObservationInfo {
+    /// The observation's name (its file, or the manifest's `name`).
+    pub name: String,
+    /// The radius of its sphere (mm).
+    pub radius: f64,
+    /// Its fitted pixels.
+    pub pixels: usize,
+    /// Whether its residuals were weighted by `1 / stderr^2`.
+    pub weighted: bool,
 }
 
 /// One solve of one phase.
@@ -313,7 +336,7 @@ pub(crate) fn ln_bounds() -> (f64, f64) {
 }
 
 /// A box in parameter space: `(lower, upper)` for `(ln sigma_a, ln sigma_s)`.
-pub(crate) type Bounds = ([f64; 2], [f64; 2]);
+pub type Bounds = ([f64; 2], [f64; 2]);
 
 /// The box in which a solve around the model's reference may move: the model's trust box, within the
 /// physical range.
@@ -342,8 +365,8 @@ pub(crate) fn on_trust_face(p: [f64; 2], bounds: &Bounds) -> bool {
 /// argmin solvers, and `first` marks the first phase (Nelder-Mead starts with a larger simplex there).
 /// Levenberg-Marquardt also rejects trial points where the model is not trusted
 /// ([`ImageModel::trusts`]).
-pub(crate) fn solve<M: ImageModel>(
-    problem: &FitProblem<M>,
+pub(crate) fn solve<P: LeastSquares>(
+    problem: &P,
     method: Method,
     p0: [f64; 2],
     scale: f64,
@@ -355,13 +378,13 @@ pub(crate) fn solve<M: ImageModel>(
         Method::Lm => {
             let settings = LmSettings {
                 max_iterations,
-                x_tol: problem.model().step_tolerance(),
+                x_tol: problem.step_tolerance(),
                 ..LmSettings::default()
             };
             let out = levenberg_marquardt_model(&p0, &bounds.0, &bounds.1, &settings, |p| {
                 let p = [p[0], p[1]];
-                let o = problem.objective(p);
-                if !problem.model().trusts(&problem.material_at(p)) || !o.is_finite() {
+                let o = problem.objective_at(p);
+                if !problem.trusts_at(p) || !o.is_finite() {
                     return None;
                 }
                 Some(LmPoint {
@@ -444,16 +467,50 @@ pub(crate) fn observation_weights(observation: &Observation, options: &FitOption
     }
 }
 
+/// A problem whose BSSRDF image integrals can be rebuilt around a new reference material: one image
+/// ([`FitProblem`]) or several ([`JointProblem`], every member moved to the same reference).
+pub(crate) trait Recentre: LeastSquares {
+    /// The material at `p = (ln sigma_a, ln sigma_s)`.
+    fn material_of(&self, p: [f64; 2]) -> Material;
+    /// Rebuild the sample sets around `reference`.
+    fn recentre(&mut self, reference: &Material) -> Result<(), FitError>;
+}
+
+impl Recentre for FitProblem {
+    fn material_of(&self, p: [f64; 2]) -> Material {
+        self.material_at(p)
+    }
+
+    fn recentre(&mut self, reference: &Material) -> Result<(), FitError> {
+        match self.model_mut() {
+            AnyModel::Bssrdf(image) => Ok(image.recentre(reference)?),
+            AnyModel::Path(_) => unreachable!("the phases of a BSSRDF fit"),
+        }
+    }
+}
+
+impl Recentre for JointProblem {
+    fn material_of(&self, p: [f64; 2]) -> Material {
+        self.material_at(p)
+    }
+
+    fn recentre(&mut self, reference: &Material) -> Result<(), FitError> {
+        self.members_mut()
+            .iter_mut()
+            .try_for_each(|m| m.recentre(reference))
+    }
+}
+
 /// The re-centring phases of a BSSRDF fit from `p` (log space): solve within the trust box of the
 /// current sample set; when the solve ends on a face of the box, or (after the first phase) the
 /// re-centred sample set still moves the estimate, rebuild the sample set at the estimate and go on.
-fn bssrdf_phases(
-    problem: &mut FitProblem,
+fn bssrdf_phases<P: Recentre>(
+    problem: &mut P,
     options: &FitOptions,
     mut p: [f64; 2],
     diverged: &impl Fn(String) -> FitError,
 ) -> Result<Phases, FitError> {
-    let scale = problem.cost(p).max(f64::MIN_POSITIVE);
+    let scale = problem.cost_at(p).max(f64::MIN_POSITIVE);
     let hi = ln_bounds().1;
     // The evaluation of the cost scale counts.
     let mut counts = Counts {
@@ -464,19 +521,15 @@ fn bssrdf_phases(
     let (mut still_moving, mut settled, mut last_move) = (false, false, 0.0);
     for phase in 0..options.max_phases.max(1) {
         if phase > 0 {
-            let m = problem.material_at(p);
+            let m = problem.material_of(p);
             Material::new(m.sigma_a, m.sigma_s, m.g, m.eta).map_err(|e| diverged(e.to_string()))?;
-            match problem.model_mut() {
-                AnyModel::Bssrdf(image) => image.recentre(&m)?,
-                AnyModel::Path(_) => unreachable!("the phases of a BSSRDF fit"),
-            }
+            problem.recentre(&m)?;
         }
         // 1. Solve within the trust box around the reference (and the physical range).
-        let reference = problem.model().reference();
-        let reference = [reference.sigma_a.ln(), reference.sigma_s.ln()];
-        let bounds = trust_bounds(problem.model());
+        let reference = problem.reference_at();
+        let bounds = problem.trust_bounds();
         let s = solve(
-            problem,
+            &*problem,
             options.method,
             p,
             scale,
@@ -568,6 +621,7 @@ pub(crate) fn channel_fit(
         converged: false,
         init,
         path: None,
+        observations: Vec::new(),
     }
 }
 
@@ -594,7 +648,21 @@ fn fit_from(
         &diverged,
     )?;
     let stats = statistics::at_optimum(&problem, phases.p, ln_bounds().0);
-    let mut fit = channel_fit(&channel.name, phases.p, &stats, &phases.counts, init);
+    let mut fit = phases_fit(&channel.name, &phases, &stats, init);
+    fit.wall_seconds = start.elapsed().as_secs_f64();
+    Ok((fit, problem))
+}
+
+/// The report of a channel from the re-centring phases that ended at its optimum and the statistics
+/// there: why it stopped, and whether that is convergence (the last solve converged and the re-centred
+/// sample set no longer moved the estimate, or a coefficient is at its lower limit).
+fn phases_fit(
+    name: &str,
+    phases: &Phases,
+    stats: &statistics::Statistics,
+    init: [f64; 2],
+) -> ChannelFit {
+    let mut fit = channel_fit(name, phases.p, stats, &phases.counts, init);
     let boundary = statistics::boundary_termination(stats.at_lower);
     let termination = boundary.map_or_else(|| phases.last.termination.clone(), str::to_string);
     fit.termination = if phases.settled || boundary.is_some() {
@@ -607,8 +675,7 @@ fn fit_from(
     };
     fit.converged = (phases.last.converged || boundary.is_some())
         && (phases.settled || boundary.is_some() || phases.last_move < 1e-6);
-    fit.wall_seconds = start.elapsed().as_secs_f64();
-    Ok((fit, problem))
+    fit
 }
 
 /// Fit every channel of an observation with the forward model `model` (a [`ModelKind`] or
@@ -668,6 +735,7 @@ pub fn fit(
             },
             weighted: options.weighted && observation.stderr.is_some(),
             channels,
+            observations: Vec::new(),
             wall_seconds: start.elapsed().as_secs_f64(),
         },
         problems,

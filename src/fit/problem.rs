@@ -346,3 +346,63 @@ impl<M: ImageModel> FitProblem<M> {
         }
     }
 }
+
+/// A least-squares problem in `p = (ln sigma_a, ln sigma_s)` as the solvers see it: the objective with
+/// its Gauss-Newton model, the cost alone, the residuals and their Jacobian, and the region where the
+/// forward model (or models) may be trusted. [`FitProblem`] (one image) and [`JointProblem`] (several
+/// images of one material) implement it, and every solver (`lm`, `lbfgs`, `nelder-mead`) runs on
+/// either.
+pub trait LeastSquares: Sync {
+    /// The number of residuals.
+    fn residual_count(&self) -> usize;
+    /// The objective at `p` with its Gauss-Newton model ([`Objective`]).
+    fn objective_at(&self, p: [f64; 2]) -> Objective;
+    /// The cost at `p` ([`Objective::cost`]).
+    fn cost_at(&self, p: [f64; 2]) -> f64;
+    /// The residuals at `p` and their Jacobian with respect to `p`.
+    fn residuals_and_jacobian_at(&self, p: [f64; 2]) -> (Vec<f64>, Vec<[f64; 2]>);
+    /// Whether the forward model may be trusted at `p`.
+    fn trusts_at(&self, p: [f64; 2]) -> bool;
+    /// The relative step in `ln sigma` below which a solver may stop ([`ImageModel::step_tolerance`]).
+    fn step_tolerance(&self) -> f64;
+    /// The box around the reference in which a solve may move: the model's trust box within the
+    /// physical range.
+    fn trust_bounds(&self) -> super::Bounds;
+    /// The reference material of the forward model, `(ln sigma_a, ln sigma_s)`.
+    fn reference_at(&self) -> [f64; 2];
+}
+
+impl<M: ImageModel> LeastSquares for FitProblem<M> {
+    fn residual_count(&self) -> usize {
+        self.len()
+    }
+
+    fn objective_at(&self, p: [f64; 2]) -> Objective {
+        self.objective(p)
+    }
+
+    fn cost_at(&self, p: [f64; 2]) -> f64 {
+        self.cost(p)
+    }
+
+    fn residuals_and_jacobian_at(&self, p: [f64; 2]) -> (Vec<f64>, Vec<[f64; 2]>) {
+        self.residuals_and_jacobian(p)
+    }
+
+    fn trusts_at(&self, p: [f64; 2]) -> bool {
+        self.model.trusts(&self.material_at(p))
+    }
+
+    fn step_tolerance(&self) -> f64 {
+        self.model.step_tolerance()
+    }
+
+    fn trust_bounds(&self) -> super::Bounds {
+        super::trust_bounds(&self.model)
+    }
+
+    fn reference_at(&self) -> [f64; 2] {
+        let r = self.model.reference();
+        [r.sigma_a.ln(), r.sigma_s.ln()]
+    }
+}

@@ -5,8 +5,7 @@
 //! counted: cost-only evaluations (f64) as residual evaluations, gradient evaluations (one 2-gradient
 //! dual pass, which also gives the cost, kept for the next request at the same point) as both.
 
-use super::{Bounds, FitProblem, Solve};
-use crate::forward::ImageModel;
+use super::{Bounds, LeastSquares, Solve};
 use argmin::core::{
     CostFunction, Error, Executor, Gradient, State, TerminationReason, TerminationStatus,
 };
@@ -23,8 +22,8 @@ type Evaluated = ([f64; 2], f64, [f64; 2]);
 struct Counters(Cell<usize>, Cell<usize>);
 
 /// The fit problem as an argmin problem, with counters and a one-point cache.
-struct Objective<'a, M: ImageModel> {
-    problem: &'a FitProblem<M>,
+struct Objective<'a, P: LeastSquares> {
+    problem: &'a P,
     /// The box: the model is evaluated at the projection of the parameters onto it, plus a quadratic
     /// penalty on the distance to it, which keeps the cost continuous for the line search.
     bounds: Bounds,
@@ -38,9 +37,9 @@ struct Objective<'a, M: ImageModel> {
     cost_with_gradient: bool,
 }
 
-impl<'a, M: ImageModel> Objective<'a, M> {
+impl<'a, P: LeastSquares> Objective<'a, P> {
     fn new(
-        problem: &'a FitProblem<M>,
+        problem: &'a P,
         scale: f64,
         bounds: Bounds,
         cost_with_gradient: bool,
@@ -75,7 +74,7 @@ impl<'a, M: ImageModel> Objective<'a, M> {
         {
             return Ok((c, g));
         }
-        let o = self.problem.objective(p);
+        let o = self.problem.objective_at(p);
         self.residual_evaluations
             .set(self.residual_evaluations.get() + 1);
         self.jacobian_evaluations
@@ -96,7 +95,7 @@ impl<'a, M: ImageModel> Objective<'a, M> {
 /// The weight of the penalty outside the box, per unit of normalised cost and squared excess.
 const PENALTY: f64 = 1e3;
 
-impl<M: ImageModel> CostFunction for Objective<'_, M> {
+impl<P: LeastSquares> CostFunction for Objective<'_, P> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, p: &Self::Param) -> Result<f64, Error> {
@@ -107,7 +106,7 @@ impl<M: ImageModel> CostFunction for Objective<'_, M> {
         }
         self.residual_evaluations
             .set(self.residual_evaluations.get() + 1);
-        let c = self.problem.cost(q) / self.scale;
+        let c = self.problem.cost_at(q) / self.scale;
         if c.is_finite() {
             Ok(c + penalty)
         } else {
@@ -116,7 +115,7 @@ impl<M: ImageModel> CostFunction for Objective<'_, M> {
     }
 }
 
-impl<M: ImageModel> Gradient for Objective<'_, M> {
+impl<P: LeastSquares> Gradient for Objective<'_, P> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, p: &Self::Param) -> Result<Vec<f64>, Error> {
@@ -149,8 +148,8 @@ fn termination(status: &TerminationStatus) -> (String, bool) {
 }
 
 /// L-BFGS (memory 7) with a More-Thuente line search and the exact gradient.
-pub(super) fn lbfgs<M: ImageModel>(
-    problem: &FitProblem<M>,
+pub(super) fn lbfgs<P: LeastSquares>(
+    problem: &P,
     p0: [f64; 2],
     scale: f64,
     bounds: Bounds,
@@ -181,7 +180,7 @@ pub(super) fn lbfgs<M: ImageModel>(
     // gradient is at rounding level and no further decrease exists: check the gradient at the best
     // point, and accept that stop as convergence when it is below 1e-8 of the cost scale.
     if !solve.converged {
-        let o = problem.objective(solve.p);
+        let o = problem.objective_at(solve.p);
         solve.residual_evaluations += 1;
         solve.jacobian_evaluations += 1;
         let g = (2.0 * o.gradient[0].abs()).max(2.0 * o.gradient[1].abs());
@@ -199,8 +198,8 @@ pub(super) fn lbfgs<M: ImageModel>(
 
 /// Nelder-Mead on cost values alone, from the simplex `p0`, `p0 + size e_a`, `p0 + size e_s` (log
 /// space); it stops when the spread of the simplex's normalised costs is below 1e-15.
-pub(super) fn nelder_mead<M: ImageModel>(
-    problem: &FitProblem<M>,
+pub(super) fn nelder_mead<P: LeastSquares>(
+    problem: &P,
     p0: [f64; 2],
     scale: f64,
     size: f64,

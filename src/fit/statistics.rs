@@ -1,7 +1,7 @@
 //! What a fit reports at its optimum: the cost, the residual variance, the standard errors and the
 //! correlation of the estimates (from the Gauss-Newton covariance), and the paper's error `E'`.
 
-use super::problem::FitProblem;
+use super::problem::{FitProblem, LeastSquares};
 use crate::forward::ImageModel;
 use nalgebra::Matrix2;
 
@@ -54,7 +54,29 @@ pub(crate) fn at_optimum<M: ImageModel>(
     p: [f64; 2],
     lower: f64,
 ) -> Statistics {
-    let (r, j) = problem.residuals_and_jacobian(p);
+    let mut stats = covariance_at(problem, p, lower);
+    stats.e_prime = e_prime(problem, p);
+    stats
+}
+
+/// The paper's Eq. 7 for one image at `p`: `(1/N) sum_k |L_obs,k - L_pred,k| / max_k L_obs,k`.
+pub(crate) fn e_prime<M: ImageModel>(problem: &FitProblem<M>, p: [f64; 2]) -> f64 {
+    let prediction = problem.prediction([p[0].exp(), p[1].exp()]);
+    let obs_max = problem.observed().iter().fold(0.0f64, |m, v| m.max(*v));
+    problem
+        .pixels()
+        .iter()
+        .zip(problem.observed())
+        .map(|(&k, &o)| (o - prediction.values[k]).abs())
+        .sum::<f64>()
+        / problem.len() as f64
+        / obs_max
+}
+
+/// The statistics of any least-squares problem at `p` but `E'` (left NaN): the cost, `s^2` and the
+/// covariance `s^2 (J^T J)^-1` of the stacked residuals.
+pub(crate) fn covariance_at<P: LeastSquares>(problem: &P, p: [f64; 2], lower: f64) -> Statistics {
+    let (r, j) = problem.residuals_and_jacobian_at(p);
     let n = r.len();
     let cost: f64 = r.iter().map(|x| x * x).sum();
     let residual_variance = cost / (n as f64 - 2.0).max(1.0);
@@ -64,23 +86,13 @@ pub(crate) fn at_optimum<M: ImageModel>(
         Some(cov) if !(at_lower[0] || at_lower[1]) => spread(&(cov * residual_variance)),
         _ => ([f64::INFINITY; 2], f64::NAN),
     };
-    let prediction = problem.prediction([p[0].exp(), p[1].exp()]);
-    let obs_max = problem.observed().iter().fold(0.0f64, |m, v| m.max(*v));
-    let e_prime = problem
-        .pixels()
-        .iter()
-        .zip(problem.observed())
-        .map(|(&k, &o)| (o - prediction.values[k]).abs())
-        .sum::<f64>()
-        / n as f64
-        / obs_max;
     Statistics {
         cost,
         residual_variance,
         se_log,
         correlation,
         at_lower,
-        e_prime,
+        e_prime: f64::NAN,
         jtj,
         pixels: n,
     }
