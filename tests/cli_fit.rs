@@ -473,3 +473,250 @@ fn bad_path_fits_exit_with_code_2_and_name_the_problem() {
         &report,
     );
 }
+
+/// A scene TOML of radius `radius` and `size` x `size` pixels, named `name` in `dir`.
+fn write_named_scene(dir: &Path, name: &str, radius: f64, size: usize) -> String {
+    let path = dir.join(name);
+    std::fs::write(
+        &path,
+        format!("[sphere]\nradius = {radius}\n[camera]\nwidth = {size}\nheight = {size}\n"),
+    )
+    .unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+/// `sssfit predict` of `scene` at (0.02, 0.6) with the directional dipole into `dir/name`.
+fn predict_into(dir: &Path, scene: &str, name: &str) -> String {
+    let out = dir.join(name);
+    let o = sssfit(&[
+        "-q",
+        "predict",
+        "--scene",
+        scene,
+        "--model",
+        "directional",
+        "--sigma-a",
+        "0.02",
+        "--sigma-s",
+        "0.6",
+        "--samples",
+        "64",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out.to_str().unwrap().to_string()
+}
+
+#[test]
+fn a_joint_fit_of_scene_observation_pairs_and_of_a_manifest() {
+    let dir = tempfile::tempdir().unwrap();
+    let small = write_named_scene(dir.path(), "small.toml", 2.0, 16);
+    let large = write_named_scene(dir.path(), "large.toml", 30.0, 20);
+    let obs_small = predict_into(dir.path(), &small, "small.exr");
+    let obs_large = predict_into(dir.path(), &large, "large.exr");
+    // 1. Repeated --scene S --observed O.
+    let report = dir.path().join("joint.json");
+    let pred = dir.path().join("pred.exr");
+    let out = sssfit(&[
+        "-q",
+        "fit",
+        "--scene",
+        &small,
+        "--observed",
+        &obs_small,
+        "--scene",
+        &large,
+        "--observed",
+        &obs_large,
+        "--model",
+        "directional",
+        "--samples",
+        "64",
+        "--init",
+        "0.1,2",
+        "--report",
+        report.to_str().unwrap(),
+        "--prediction",
+        pred.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("of 2 observations") && stdout.contains("small.exr: E'"),
+        "{stdout}"
+    );
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["observations"].as_array().unwrap().len(), 2);
+    assert_eq!(r["observations"][1]["radius"], 30.0);
+    let c = &r["channels"][0];
+    assert!(
+        (c["sigma_a"].as_f64().unwrap() / 0.02 - 1.0).abs() < 1e-5,
+        "{c}"
+    );
+    assert!(
+        (c["sigma_s"].as_f64().unwrap() / 0.6 - 1.0).abs() < 1e-5,
+        "{c}"
+    );
+    assert_eq!(c["observations"][0]["name"], "small.exr");
+    assert!(
+        c["observations"][1]["e_prime"].as_f64().unwrap() < 1e-5,
+        "{c}"
+    );
+    for k in [1, 2] {
+        assert!(dir.path().join(format!("pred-{k}.exr")).exists());
+        assert!(dir.path().join(format!("pred-{k}.png")).exists());
+    }
+    // 2. The same from a manifest (paths relative to it; a `name` for the first).
+    let manifest = dir.path().join("joint.toml");
+    std::fs::write(
+        &manifest,
+        "[[observation]]\nname = \"two\"\nscene = \"small.toml\"\nobserved = \"small.exr\"\n\n[[observation]]\nscene = \"large.toml\"\nobserved = \"large.exr\"\n",
+    )
+    .unwrap();
+    let report2 = dir.path().join("manifest.json");
+    let out = sssfit(&[
+        "-q",
+        "fit",
+        "--manifest",
+        manifest.to_str().unwrap(),
+        "--model",
+        "directional",
+        "--samples",
+        "64",
+        "--init",
+        "0.1,2",
+        "--report",
+        report2.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r2: Value = serde_json::from_str(&std::fs::read_to_string(&report2).unwrap()).unwrap();
+    assert_eq!(r2["channels"][0]["observations"][0]["name"], "two");
+    assert_eq!(r2["channels"][0]["sigma_a"], c["sigma_a"]);
+    assert_eq!(r2["channels"][0]["sigma_s"], c["sigma_s"]);
+}
+
+#[test]
+fn bad_manifests_name_the_observation_and_exit_with_code_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let small = write_named_scene(d, "small.toml", 2.0, 16);
+    write_named_scene(d, "tiny.toml", 2.0, 12);
+    predict_into(d, &small, "small.exr");
+    // A luminance image with a single channel `Y`.
+    let values = vec![0.1f64; 256];
+    sssfit::image::write_exr(&d.join("y.exr"), 16, 16, &[("Y", &values)]).unwrap();
+    let report = d.join("fit.json");
+    let rep = report.to_str().unwrap();
+    let entry = |name: &str, scene: &str, observed: &str| {
+        format!(
+            "[[observation]]\nname = \"{name}\"\nscene = \"{scene}\"\nobserved = \"{observed}\"\n"
+        )
+    };
+    let good = entry("first", "small.toml", "small.exr");
+    for (k, (text, fragments)) in [
+        (
+            good.clone() + &entry("gone", "small.toml", "missing.exr"),
+            vec!["observation 2 (`gone`)", "missing.exr"],
+        ),
+        (
+            good.clone() + &entry("luma", "small.toml", "y.exr"),
+            vec!["`luma`", "channels Y"],
+        ),
+        (
+            good.clone() + &entry("wrong size", "tiny.toml", "small.exr"),
+            vec!["observation 2 (`wrong size`)", "16 x 16", "12 x 12"],
+        ),
+        (
+            good.clone() + &entry("no scene", "nowhere.toml", "small.exr"),
+            vec!["observation 2 (`no scene`)", "nowhere.toml"],
+        ),
+        (
+            good.clone() + "[[observation]]\nname = \"both\"\nradius = 2.0\nscene = \"small.toml\"\nobserved = \"small.exr\"\n",
+            vec!["observation 2 (`both`)", "exactly one of `scene` and `radius`"],
+        ),
+        (good.clone() + "colour = 1\n", vec!["unknown field"]),
+        (String::new(), vec!["lists no observation"]),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let manifest = d.join(format!("m{k}.toml"));
+        std::fs::write(&manifest, text).unwrap();
+        let args = [
+            "fit",
+            "--manifest",
+            manifest.to_str().unwrap(),
+            "--model",
+            "directional",
+            "--report",
+            rep,
+        ];
+        for fragment in fragments {
+            fails(&args, 2, fragment, &report);
+        }
+    }
+    fails(
+        &[
+            "fit",
+            "--manifest",
+            "/nonexistent/m.toml",
+            "--model",
+            "dipole",
+            "--report",
+            rep,
+        ],
+        2,
+        "/nonexistent/m.toml",
+        &report,
+    );
+    // Pairs that do not pair up, and the path model with several observations.
+    let obs = d.join("small.exr");
+    let o = obs.to_str().unwrap();
+    fails(
+        &[
+            "fit",
+            "--scene",
+            &small,
+            "--scene",
+            &small,
+            "--observed",
+            o,
+            "--model",
+            "directional",
+            "--report",
+            rep,
+        ],
+        2,
+        "2 scenes (--scene or --radius) but 1 --observed",
+        &report,
+    );
+    fails(
+        &[
+            "fit",
+            "--scene",
+            &small,
+            "--observed",
+            o,
+            "--scene",
+            &small,
+            "--observed",
+            o,
+            "--model",
+            "path",
+            "--report",
+            rep,
+        ],
+        2,
+        "path model fits one observation",
+        &report,
+    );
+}

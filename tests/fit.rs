@@ -343,7 +343,7 @@ fn a_joint_fit_of_one_observation_is_the_single_fit() {
     let (single, _) = fit(&scene, ModelKind::Directional, &observation, &options).unwrap();
     let joint = [JointObservation {
         name: "one".into(),
-        scene: scene.clone(),
+        scene,
         observation,
     }];
     let (report, _) = fit_joint(&joint, ModelKind::Directional, &options).unwrap();
@@ -410,7 +410,7 @@ fn bad_joint_fits_name_the_observation() {
     };
     // A single non-RGB channel beside an RGB observation.
     let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], ModelKind::Dipole, truth);
-    let scene = observations[1].scene.clone();
+    let scene = observations[1].scene;
     let y = predicted(&scene, ModelKind::Dipole, truth, None);
     let y = ExrImage {
         channels: vec![("Y".into(), y.channel(channel::R).unwrap().to_vec())],

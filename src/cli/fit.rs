@@ -1,23 +1,41 @@
-//! `sssfit fit`: estimate `(sigma_a, sigma_s)` from an observed image.
+//! `sssfit fit`: estimate `(sigma_a, sigma_s)` from an observed image, or from several images of one
+//! material at once (a joint fit: repeated `--scene S --observed O` pairs, or a manifest).
 
-use super::{CliError, SceneArgs};
+use super::CliError;
 use crate::fit::{
-    FitError, FitModel, FitOptions, FitReport, Method, Observation, PathFitOptions, PathStart, fit,
+    FitError, FitModel, FitOptions, FitProblem, FitReport, JointObservation, Method, Observation,
+    PathFitOptions, PathStart, fit, fit_joint,
 };
 use crate::forward::{IntegratorConfig, IntegratorKind};
-use crate::image::{channel, preview_path, write_exr, write_png_preview};
-use std::path::PathBuf;
+use crate::image::{Image, channel, preview_path, write_exr, write_png_preview};
+use crate::scene::Scene;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 /// Arguments of `sssfit fit`.
 #[derive(Debug, clap::Args)]
 pub struct FitArgs {
-    /// The scene of the observation.
-    #[command(flatten)]
-    pub scene: SceneArgs,
-    /// The observed image (OpenEXR: R, G, B, and optionally `stderr`, which weights the pixels).
-    #[arg(long)]
-    pub observed: PathBuf,
+    /// The scene TOML of an observation (docs/scene-format.md). Repeat `--scene S --observed O` for a
+    /// joint fit of several observations: the n-th `--scene` goes with the n-th `--observed`.
+    #[arg(long = "scene", required_unless_present_any = ["radius", "manifest"])]
+    pub scenes: Vec<PathBuf>,
+    /// Use the paper's default scene with a sphere of this radius (mm) instead of a scene file;
+    /// repeat with `--observed` for a joint fit (the n-th `--radius` goes with the n-th `--observed`).
+    #[arg(
+        long = "radius",
+        conflicts_with = "scenes",
+        allow_negative_numbers = true
+    )]
+    pub radius: Vec<f64>,
+    /// The observed image (OpenEXR: R, G, B, and optionally `stderr`, which weights the pixels); one per
+    /// `--scene` or `--radius`.
+    #[arg(long = "observed", required_unless_present = "manifest")]
+    pub observed: Vec<PathBuf>,
+    /// A TOML manifest of the observations of a joint fit, instead of `--scene`/`--radius` and
+    /// `--observed`: one `[[observation]]` table each, with `observed`, `scene` or `radius`, and an
+    /// optional `name` (paths relative to the manifest; docs/fitting.md).
+    #[arg(long, conflicts_with_all = ["scenes", "radius", "observed"])]
+    pub manifest: Option<PathBuf>,
     /// The model: `directional` (Frisvad et al. 2014), `dipole` (Jensen et al. 2001), or `path` (the
     /// path tracer's own paths, reweighted: no model error; docs/fitting.md).
     #[arg(long)]
@@ -70,9 +88,156 @@ pub struct FitArgs {
     /// Where to write the JSON report.
     #[arg(long)]
     pub report: PathBuf,
-    /// Also write the image predicted at the estimate (OpenEXR, with a PNG preview).
+    /// Also write the image predicted at the estimate (OpenEXR, with a PNG preview); for several
+    /// observations, one per observation, `STEM-1.exr`, `STEM-2.exr`, ... in their order.
     #[arg(long)]
     pub prediction: Option<PathBuf>,
+}
+
+/// A manifest of the observations of a joint fit.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Manifest {
+    /// The observations, in order.
+    #[serde(default)]
+    observation: Vec<ManifestEntry>,
+}
+
+/// One observation of a manifest.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ManifestEntry {
+    /// The name in messages and the report (default: the observed file's name).
+    name: Option<String>,
+    /// The scene TOML (relative to the manifest).
+    scene: Option<PathBuf>,
+    /// The paper's default scene with this radius (mm), instead of `scene`.
+    radius: Option<f64>,
+    /// The observed image (relative to the manifest).
+    observed: PathBuf,
+}
+
+/// Where an observation's scene comes from.
+enum SceneSource {
+    File(PathBuf),
+    Radius(f64),
+}
+
+/// One observation to read: its name, its scene and its image.
+struct Source {
+    name: String,
+    scene: SceneSource,
+    observed: PathBuf,
+}
+
+/// The observations of the command line: `--scene`/`--radius` and `--observed` paired in order, or the
+/// manifest's.
+fn sources(args: &FitArgs) -> Result<Vec<Source>, CliError> {
+    let default_name = |p: &Path| {
+        p.file_name().map_or_else(
+            || p.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        )
+    };
+    let Some(manifest) = &args.manifest else {
+        let scenes: Vec<SceneSource> = if args.radius.is_empty() {
+            args.scenes.iter().cloned().map(SceneSource::File).collect()
+        } else {
+            args.radius
+                .iter()
+                .copied()
+                .map(SceneSource::Radius)
+                .collect()
+        };
+        if scenes.len() != args.observed.len() {
+            return Err(CliError::Input(format!(
+                "{} scenes (--scene or --radius) but {} --observed images: give one scene per observation, in the same order",
+                scenes.len(),
+                args.observed.len()
+            )));
+        }
+        return Ok(scenes
+            .into_iter()
+            .zip(&args.observed)
+            .map(|(scene, observed)| Source {
+                name: default_name(observed),
+                scene,
+                observed: observed.clone(),
+            })
+            .collect());
+    };
+    let what = format!("manifest {}", manifest.display());
+    let text = std::fs::read_to_string(manifest)
+        .map_err(|e| CliError::Input(format!("cannot read {what}: {e}")))?;
+    let parsed: Manifest =
+        toml::from_str(&text).map_err(|e| CliError::Input(format!("{what}: {e}")))?;
+    if parsed.observation.is_empty() {
+        return Err(CliError::Input(format!(
+            "{what} lists no observation: give one [[observation]] table per image"
+        )));
+    }
+    let dir = manifest.parent().unwrap_or(Path::new(""));
+    parsed
+        .observation
+        .into_iter()
+        .enumerate()
+        .map(|(k, e)| {
+            let name = e.name.unwrap_or_else(|| default_name(&e.observed));
+            let scene = match (e.scene, e.radius) {
+                (Some(s), None) => SceneSource::File(dir.join(s)),
+                (None, Some(r)) => SceneSource::Radius(r),
+                _ => {
+                    return Err(CliError::Input(format!(
+                        "{what}, observation {} (`{name}`): give exactly one of `scene` and `radius`",
+                        k + 1
+                    )));
+                }
+            };
+            Ok(Source {
+                name,
+                scene,
+                observed: dir.join(e.observed),
+            })
+        })
+        .collect()
+}
+
+/// Read and check every observation and its scene; a failure names the observation.
+fn read_observations(args: &FitArgs, quiet: bool) -> Result<Vec<JointObservation>, CliError> {
+    let sources = sources(args)?;
+    let several = sources.len() > 1;
+    let mut out = Vec::with_capacity(sources.len());
+    for (k, s) in sources.into_iter().enumerate() {
+        let label = |e: &dyn std::fmt::Display| {
+            if several || args.manifest.is_some() {
+                CliError::Input(format!("observation {} (`{}`): {e}", k + 1, s.name))
+            } else {
+                CliError::Input(e.to_string())
+            }
+        };
+        let scene = match &s.scene {
+            SceneSource::File(path) => Scene::from_file(path),
+            SceneSource::Radius(r) => Scene::paper_default(*r),
+        }
+        .map_err(|e| label(&e))?;
+        let observation =
+            Observation::read(&s.observed, &scene, args.ignore_nonfinite).map_err(|e| match e {
+                FitError::Observation(m) => label(&m),
+                other => label(&other),
+            })?;
+        if observation.skipped > 0 && !quiet {
+            eprintln!(
+                "sssfit: warning: {}: {} sphere pixels with a non-finite observation were left out",
+                s.name, observation.skipped
+            );
+        }
+        out.push(JointObservation {
+            name: s.name,
+            scene,
+            observation,
+        });
+    }
+    Ok(out)
 }
 
 /// Parse `A,B` into two finite numbers.
@@ -150,15 +315,7 @@ fn error(e: FitError) -> CliError {
 
 pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
     // 1. Every input, before any work.
-    let scene = args.scene.load()?;
-    let observation =
-        Observation::read(&args.observed, &scene, args.ignore_nonfinite).map_err(error)?;
-    if observation.skipped > 0 && !quiet {
-        eprintln!(
-            "sssfit: warning: {} sphere pixels with a non-finite observation were left out",
-            observation.skipped
-        );
-    }
+    let observations = read_observations(args, quiet)?;
     let kind = args.integrator;
     let path = path_options(args, quiet)?;
     let options = FitOptions {
@@ -183,45 +340,97 @@ pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
         path,
         ..FitOptions::default()
     };
-    // 2. The fit.
-    let (report, problems) = fit(&scene, args.model, &observation, &options).map_err(error)?;
-    // 3. The outputs: the report, then the prediction.
+    // 2. The fit: of one observation, or joint. The predictions: per channel, per observation.
+    let (report, predictions): (FitReport, Vec<Vec<Image>>) = match observations.as_slice() {
+        [one] => {
+            let (report, problems) =
+                fit(&one.scene, args.model, &one.observation, &options).map_err(error)?;
+            let images = predictions(&problems, &report);
+            (report, vec![images])
+        }
+        _ => {
+            let (report, problems) =
+                fit_joint(&observations, args.model, &options).map_err(error)?;
+            let images = (0..observations.len())
+                .map(|i| {
+                    let members: Vec<FitProblem> =
+                        problems.iter().map(|p| p.members()[i].clone()).collect();
+                    predictions(&members, &report)
+                })
+                .collect();
+            (report, images)
+        }
+    };
+    // 3. The outputs: the report, then the predictions.
     let mut json = serde_json::to_string_pretty(&report)
         .map_err(|e| CliError::Failure(format!("cannot encode the report: {e}")))?;
     json.push('\n');
     if let Some(path) = &args.prediction {
-        let images: Vec<_> = problems
-            .iter()
-            .zip(&report.channels)
-            .map(|(p, c)| p.prediction([c.sigma_a, c.sigma_s]))
-            .collect();
-        let (r, g, b) = match images.as_slice() {
-            [one] => (one, one, one),
-            [r, g, b] => (r, g, b),
-            _ => unreachable!("one or three channels"),
-        };
-        write_exr(
-            path,
-            r.width,
-            r.height,
-            &[
-                (channel::R, &r.values),
-                (channel::G, &g.values),
-                (channel::B, &b.values),
-            ],
-        )
-        .map_err(|e| CliError::Failure(e.to_string()))?;
-        write_png_preview(&preview_path(path), r).map_err(|e| CliError::Failure(e.to_string()))?;
+        for (k, images) in predictions.iter().enumerate() {
+            let path = if predictions.len() == 1 {
+                path.clone()
+            } else {
+                numbered(path, k + 1)
+            };
+            write_prediction(&path, images)?;
+        }
     }
     crate::io::write_bytes_atomic(&args.report, json.as_bytes())?;
     print!("{}", summary(&report));
     Ok(())
 }
 
+/// The predicted image of every channel at its estimate.
+fn predictions(problems: &[FitProblem], report: &FitReport) -> Vec<Image> {
+    problems
+        .iter()
+        .zip(&report.channels)
+        .map(|(p, c)| p.prediction([c.sigma_a, c.sigma_s]))
+        .collect()
+}
+
+/// `STEM-k.EXT` beside `path`.
+fn numbered(path: &Path, k: usize) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}-{k}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{k}"),
+    };
+    path.with_file_name(name)
+}
+
+/// Write the predicted channels (one grey, or R, G, B) as an EXR with a PNG preview.
+fn write_prediction(path: &Path, images: &[Image]) -> Result<(), CliError> {
+    let (r, g, b) = match images {
+        [one] => (one, one, one),
+        [r, g, b] => (r, g, b),
+        _ => unreachable!("one or three channels"),
+    };
+    write_exr(
+        path,
+        r.width,
+        r.height,
+        &[
+            (channel::R, &r.values),
+            (channel::G, &g.values),
+            (channel::B, &b.values),
+        ],
+    )
+    .map_err(|e| CliError::Failure(e.to_string()))?;
+    write_png_preview(&preview_path(path), r).map_err(|e| CliError::Failure(e.to_string()))
+}
+
 /// The human-readable summary of a report.
 pub fn summary(report: &FitReport) -> String {
+    let joint = if report.observations.is_empty() {
+        String::new()
+    } else {
+        format!(" of {} observations", report.observations.len())
+    };
     let mut s = format!(
-        "{} fit with {} ({} {} samples/pixel{}), {:.2} s\n",
+        "{} fit{joint} with {} ({} {} samples/pixel{}), {:.2} s\n",
         report.model,
         report.method,
         report.integrator,
@@ -251,6 +460,18 @@ pub fn summary(report: &FitReport) -> String {
             c.termination,
             if c.converged { "" } else { " (NOT CONVERGED)" }
         );
+        for o in &c.observations {
+            s += &format!(
+                "          {}: E' = {:.3e}, cost {:.4e} over {} pixels (s^2 {:.3e}), mean residual {:+.2e}, largest {:.2e} of its maximum\n",
+                o.name,
+                o.e_prime,
+                o.cost,
+                o.pixels,
+                o.residual_variance,
+                o.mean_relative_residual,
+                o.max_relative_residual
+            );
+        }
         if let Some(p) = &c.path {
             s += &format!(
                 "          path model: start ({:.4e}, {:.4e}) from the {} ({:.1} s); records of {} spp, {:.3e} paths in {:.1} s ({} contributions, {:.1} MB in the last)
