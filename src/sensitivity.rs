@@ -8,6 +8,11 @@
 //! `cov >= I^-1`, and the least-squares fit attains it asymptotically. The bounds are reported for
 //! `theta = (sigma_a, sigma_s)` and, scale-free, for `(ln sigma_a, ln sigma_s)`, whose standard deviations
 //! are relative errors and whose condition number is dimensionless.
+//!
+//! A set of images (several radii, views or light directions of the same material) has independent
+//! noises, so its information is the sum of its members' ([`combine`]); [`design_search`] evaluates
+//! every set of a few images from a candidate list and ranks them by the worst relative bound over a
+//! range of materials.
 
 use crate::forward::{BssrdfImage, ForwardError, ImageModel, IntegratorConfig};
 use crate::material::{Material, MaterialError};
@@ -30,6 +35,9 @@ pub enum SensitivityError {
     /// The noise level is not a positive number.
     #[error("the noise must be a positive fraction of the image maximum, not {0}")]
     Noise(f64),
+    /// A set or a design search that cannot be formed.
+    #[error("design: {0}")]
+    Design(String),
 }
 
 /// The information an image carries about the coefficients, at one radius and for one model.
@@ -108,19 +116,7 @@ pub fn analyse_model<F: ImageModel>(
         pixels += 1;
     }
     let fisher = jtj / (noise * noise);
-    // 2. The bounds: the inverse of the Fisher information (infinite where it is singular).
-    let (crb, correlation) = match fisher.try_inverse() {
-        Some(cov) => {
-            let (va, vs) = (cov[(0, 0)].max(0.0), cov[(1, 1)].max(0.0));
-            ([va.sqrt(), vs.sqrt()], cov[(0, 1)] / (va * vs).sqrt())
-        }
-        None => ([f64::INFINITY; 2], f64::NAN),
-    };
-    // 3. Log space: I_log = D I D with D = diag(sigma).
-    let d = Matrix2::new(material.sigma_a, 0.0, 0.0, material.sigma_s);
-    let fisher_log = d * fisher * d;
-    let eigen = fisher_log.symmetric_eigenvalues();
-    let (lo, hi) = (eigen.min(), eigen.max());
+    let b = Bounds::of(&fisher, [material.sigma_a, material.sigma_s]);
     Sensitivity {
         model,
         radius: forward.scene().sphere.radius,
@@ -136,12 +132,275 @@ pub fn analyse_model<F: ImageModel>(
             fisher[(1, 0)],
             fisher[(1, 1)],
         ],
-        crb_sigma_a: crb[0],
-        crb_sigma_s: crb[1],
-        relative_crb: [crb[0] / material.sigma_a, crb[1] / material.sigma_s],
-        correlation,
-        condition_number: if lo > 0.0 { hi / lo } else { f64::INFINITY },
+        crb_sigma_a: b.crb[0],
+        crb_sigma_s: b.crb[1],
+        relative_crb: b.relative,
+        correlation: b.correlation,
+        condition_number: b.condition_number,
     }
+}
+
+/// The Cramer-Rao bounds of a Fisher information for `(sigma_a, sigma_s)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Bounds {
+    /// The bounds on the standard deviations of `sigma_a`, `sigma_s` (infinite where `I` is singular).
+    crb: [f64; 2],
+    /// Relative to the coefficients (the standard deviations of `ln sigma`).
+    relative: [f64; 2],
+    /// The correlation at the bound.
+    correlation: f64,
+    /// The condition number of the information in log space.
+    condition_number: f64,
+}
+
+impl Bounds {
+    /// `cov >= I^-1`, and the condition number of `I_log = D I D`, `D = diag(sigma)`.
+    fn of(fisher: &Matrix2<f64>, sigma: [f64; 2]) -> Self {
+        // 1. The bounds: the inverse of the Fisher information (infinite where it is singular).
+        let (crb, correlation) = match fisher.try_inverse() {
+            Some(cov) => {
+                // A covariance has non-negative diagonal entries; the clamps only guard rounding.
+                let (va, vs) = (cov[(0, 0)].max(0.0), cov[(1, 1)].max(0.0));
+                ([va.sqrt(), vs.sqrt()], cov[(0, 1)] / (va * vs).sqrt())
+            }
+            None => ([f64::INFINITY; 2], f64::NAN),
+        };
+        // 2. Log space: I_log = D I D with D = diag(sigma).
+        let d = Matrix2::new(sigma[0], 0.0, 0.0, sigma[1]);
+        let eigen = (d * fisher * d).symmetric_eigenvalues();
+        let (lo, hi) = (eigen.min(), eigen.max());
+        Self {
+            crb,
+            relative: [crb[0] / sigma[0], crb[1] / sigma[1]],
+            correlation,
+            condition_number: if lo > 0.0 { hi / lo } else { f64::INFINITY },
+        }
+    }
+}
+
+/// What a set of images (a design: several radii, views or light directions) says about one material:
+/// the images' noises are independent, so the Fisher information of the set is the sum of its
+/// members', `I = sum_i J_i^T J_i / sigma_n,i^2`, and its bounds are never worse than the best member's
+/// (adding information can only shrink `I^-1`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SetSensitivity {
+    /// The members' labels (a radius, or a scene file), in order.
+    pub members: Vec<String>,
+    /// The model.
+    pub model: ModelKind,
+    /// `sigma_a` at which the Jacobians are taken (mm^-1).
+    pub sigma_a: f64,
+    /// `sigma_s` (mm^-1).
+    pub sigma_s: f64,
+    /// The pixel noise of each member, as a fraction of its own image maximum.
+    pub noise_fraction: f64,
+    /// The summed Fisher information for `(sigma_a, sigma_s)`, row-major (mm^2).
+    pub fisher: [f64; 4],
+    /// The Cramer-Rao bound on the standard deviation of `sigma_a` (mm^-1).
+    pub crb_sigma_a: f64,
+    /// The bound on `sigma_s` (mm^-1).
+    pub crb_sigma_s: f64,
+    /// The bounds relative to the coefficients.
+    pub relative_crb: [f64; 2],
+    /// The correlation of the two estimates at the bound.
+    pub correlation: f64,
+    /// The condition number of the information in log space.
+    pub condition_number: f64,
+}
+
+impl SetSensitivity {
+    /// The larger of the two relative bounds.
+    pub fn worst_relative_crb(&self) -> f64 {
+        self.relative_crb[0].max(self.relative_crb[1])
+    }
+}
+
+/// The sensitivity of a set of images from its members' ([`analyse`] of each, at the same material,
+/// model and noise fraction), labelled `labels`.
+pub fn combine(
+    members: &[Sensitivity],
+    labels: &[String],
+    noise_fraction: f64,
+) -> Result<SetSensitivity, SensitivityError> {
+    let Some(first) = members.first() else {
+        return Err(SensitivityError::Design(
+            "a set needs at least one image".to_string(),
+        ));
+    };
+    if let Some(m) = members.iter().find(|m| {
+        m.model != first.model || m.sigma_a != first.sigma_a || m.sigma_s != first.sigma_s
+    }) {
+        return Err(SensitivityError::Design(format!(
+            "the members of a set must share the model and the material: {} at ({}, {}) beside {} at ({}, {})",
+            m.model, m.sigma_a, m.sigma_s, first.model, first.sigma_a, first.sigma_s
+        )));
+    }
+    let mut fisher = Matrix2::zeros();
+    for m in members {
+        fisher += Matrix2::new(m.fisher[0], m.fisher[1], m.fisher[2], m.fisher[3]);
+    }
+    let b = Bounds::of(&fisher, [first.sigma_a, first.sigma_s]);
+    Ok(SetSensitivity {
+        members: labels.to_vec(),
+        model: first.model,
+        sigma_a: first.sigma_a,
+        sigma_s: first.sigma_s,
+        noise_fraction,
+        fisher: [
+            fisher[(0, 0)],
+            fisher[(0, 1)],
+            fisher[(1, 0)],
+            fisher[(1, 1)],
+        ],
+        crb_sigma_a: b.crb[0],
+        crb_sigma_s: b.crb[1],
+        relative_crb: b.relative,
+        correlation: b.correlation,
+        condition_number: b.condition_number,
+    })
+}
+
+/// One candidate image of a design search: a label and its scene.
+#[derive(Debug, Clone)]
+pub struct Candidate {
+    /// The label in tables (`R = 10 mm`, or a scene file).
+    pub label: String,
+    /// The scene (its sphere, camera and light; `eta` and `g` are the material's).
+    pub scene: Scene,
+}
+
+/// A design search: every set of `sizes` distinct candidates, evaluated at every material.
+#[derive(Debug, Clone)]
+pub struct DesignSearch {
+    /// The candidate images.
+    pub candidates: Vec<Candidate>,
+    /// The numbers of images per design (for example 1, 2, 3).
+    pub sizes: Vec<usize>,
+    /// The materials `(sigma_a, sigma_s)` (mm^-1) over which the worst bound is taken.
+    pub materials: Vec<[f64; 2]>,
+    /// The pixel noise of every image, as a fraction of its own maximum.
+    pub noise_fraction: f64,
+    /// The model whose Jacobian is used.
+    pub model: ModelKind,
+    /// The forward model's integrator.
+    pub integrator: IntegratorConfig,
+}
+
+/// One design of a search, with its worst relative bound over the materials.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Design {
+    /// The candidates' indices, increasing.
+    pub members: Vec<usize>,
+    /// Their labels.
+    pub labels: Vec<String>,
+    /// The largest relative bound over both coefficients and every material: the figure minimised.
+    pub worst_relative_crb: f64,
+    /// The material where it is reached.
+    pub worst_material: [f64; 2],
+    /// The set's sensitivity at every material, in the search's order.
+    pub materials: Vec<SetSensitivity>,
+}
+
+/// Every subset of `0..n` with `k` elements, in lexicographic order.
+pub fn subsets(n: usize, k: usize) -> Vec<Vec<usize>> {
+    let mut out = Vec::new();
+    let mut current = Vec::with_capacity(k);
+    fn extend(
+        start: usize,
+        n: usize,
+        k: usize,
+        current: &mut Vec<usize>,
+        out: &mut Vec<Vec<usize>>,
+    ) {
+        if current.len() == k {
+            out.push(current.clone());
+            return;
+        }
+        for i in start..n {
+            current.push(i);
+            extend(i + 1, n, k, current, out);
+            current.pop();
+        }
+    }
+    if k > 0 && k <= n {
+        extend(0, n, k, &mut current, &mut out);
+    }
+    out
+}
+
+/// Run a design search: one analysis of every candidate at every material (its Jacobian), then every
+/// set of the given sizes from the summed information. Returns every design, best (the smallest
+/// worst relative bound) first; `progress` is called after each candidate's analyses.
+pub fn design_search(
+    search: &DesignSearch,
+    mut progress: impl FnMut(),
+) -> Result<Vec<Design>, SensitivityError> {
+    if search.candidates.is_empty() || search.materials.is_empty() {
+        return Err(SensitivityError::Design(
+            "a design search needs at least one candidate and one material".to_string(),
+        ));
+    }
+    if let Some(k) = search
+        .sizes
+        .iter()
+        .find(|&&k| k == 0 || k > search.candidates.len())
+    {
+        return Err(SensitivityError::Design(format!(
+            "a design of {k} images from {} candidates",
+            search.candidates.len()
+        )));
+    }
+    if !(search.noise_fraction.is_finite() && search.noise_fraction > 0.0) {
+        return Err(SensitivityError::Noise(search.noise_fraction));
+    }
+    // 1. Every candidate at every material: analyses[c][m].
+    let mut analyses = Vec::with_capacity(search.candidates.len());
+    for c in &search.candidates {
+        let mut row = Vec::with_capacity(search.materials.len());
+        for m in &search.materials {
+            let material = Material::new(m[0], m[1], c.scene.g, c.scene.eta)?;
+            row.push(analyse(
+                &c.scene,
+                search.model,
+                &material,
+                search.noise_fraction,
+                search.integrator,
+            )?);
+        }
+        analyses.push(row);
+        progress();
+    }
+    // 2. Every set: the summed information at every material, the worst relative bound.
+    let mut designs = Vec::new();
+    for &k in &search.sizes {
+        for members in subsets(search.candidates.len(), k) {
+            let labels: Vec<String> = members
+                .iter()
+                .map(|&i| search.candidates[i].label.clone())
+                .collect();
+            let sets = (0..search.materials.len())
+                .map(|m| {
+                    let rows: Vec<Sensitivity> =
+                        members.iter().map(|&i| analyses[i][m].clone()).collect();
+                    combine(&rows, &labels, search.noise_fraction)
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            let (worst, at) = sets
+                .iter()
+                .enumerate()
+                .map(|(m, s)| (s.worst_relative_crb(), m))
+                .fold((f64::NEG_INFINITY, 0), |a, b| if b.0 > a.0 { b } else { a });
+            designs.push(Design {
+                members,
+                labels,
+                worst_relative_crb: worst,
+                worst_material: search.materials[at],
+                materials: sets,
+            });
+        }
+    }
+    designs.sort_by(|a, b| a.worst_relative_crb.total_cmp(&b.worst_relative_crb));
+    Ok(designs)
 }
 
 /// [`analyse`] for every radius and model, on the paper's default scene of each radius.

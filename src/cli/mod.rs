@@ -5,6 +5,7 @@
 //! malformed or missing input file, an invalid value), 1 on any other failure, 0 on success.
 
 mod bssrdf;
+mod design;
 mod export;
 mod fit;
 mod predict;
@@ -19,6 +20,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 pub use bssrdf::{BssrdfArgs, QueryError, parse_queries};
+pub use design::DesignArgs;
 pub use export::ExportArgs;
 pub use fit::{FitArgs, summary};
 pub use predict::{PredictArgs, default_samples};
@@ -45,12 +47,17 @@ pub enum Command {
     Bssrdf(BssrdfArgs),
     /// Predict the image of a scene with a model (the forward model), optionally with its derivatives.
     Predict(PredictArgs),
-    /// Fit sigma_a and sigma_s to an observed image.
+    /// Fit sigma_a and sigma_s to an observed image, or to several images of one material at once
+    /// (repeated --scene/--observed pairs, or --manifest).
     Fit(FitArgs),
     /// Export the forward model's sample set and values (for the cross-checks).
     ExportSamples(ExportArgs),
-    /// Cramer-Rao bounds of sigma_a and sigma_s against the sphere's curvature, for both models.
+    /// Cramer-Rao bounds of sigma_a and sigma_s against the sphere's curvature, for both models (and of
+    /// the set of all radii with --joint).
     Sensitivity(SensitivityArgs),
+    /// Which images to take: every set of a few candidate images (radii, views, light directions)
+    /// ranked by the worst relative Cramer-Rao bound over a range of materials.
+    Design(DesignArgs),
     /// Reproduce the paper's experiment: render, fit both models, write its tables and figures.
     Reproduce(ReproduceArgs),
     /// Render the ground-truth image of a scene by volumetric path tracing, with standard errors.
@@ -120,6 +127,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Fit(args) => fit::run(&args, cli.quiet),
         Command::ExportSamples(args) => export::run(&args, cli.quiet),
         Command::Sensitivity(args) => sensitivity::run(&args, cli.quiet),
+        Command::Design(args) => design::run(&args, cli.quiet),
         Command::Reproduce(args) => reproduce::run(&args, cli.quiet),
         Command::Render(args) => render::run(&args, cli.quiet),
     }

@@ -5,7 +5,7 @@ use crate::forward::IntegratorConfig;
 use crate::models::ModelKind;
 use crate::plot::{LinePlot, Series, write_line_plot};
 use crate::progress::Progress;
-use crate::sensitivity::{Sensitivity, analyse};
+use crate::sensitivity::{Sensitivity, SetSensitivity, analyse, combine};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -29,6 +29,10 @@ pub struct SensitivityArgs {
     /// The pixel noise: standard deviation as a fraction of the image's largest pixel value.
     #[arg(long, default_value_t = 0.01, allow_negative_numbers = true)]
     pub noise: f64,
+    /// Also evaluate the set of all the radii as one joint measurement (the sum of their Fisher
+    /// information): sensitivity_joint.md and .json.
+    #[arg(long)]
+    pub joint: bool,
     /// The output folder: sensitivity.md, .csv, .json and the plots.
     #[arg(long)]
     pub out: PathBuf,
@@ -80,7 +84,52 @@ pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
     // 3. The outputs.
     write_outputs(&args.out, &rows, args.noise).map_err(CliError::Failure)?;
     print!("{}", table(&rows, args.noise));
+    if args.joint {
+        let sets = joint_sets(&rows, args.noise)?;
+        let text = joint_table(&sets);
+        let mut json =
+            serde_json::to_string_pretty(&sets).map_err(|e| CliError::Failure(e.to_string()))?;
+        json.push('\n');
+        crate::io::write_bytes_atomic(&args.out.join("sensitivity_joint.md"), text.as_bytes())?;
+        crate::io::write_bytes_atomic(&args.out.join("sensitivity_joint.json"), json.as_bytes())?;
+        print!("\n{text}");
+    }
     Ok(())
+}
+
+/// The set of all radii, per model.
+fn joint_sets(rows: &[Sensitivity], noise: f64) -> Result<Vec<SetSensitivity>, CliError> {
+    ModelKind::ALL
+        .iter()
+        .map(|&model| {
+            let members: Vec<Sensitivity> =
+                rows.iter().filter(|r| r.model == model).cloned().collect();
+            let labels: Vec<String> = members.iter().map(|r| format!("R{}", r.radius)).collect();
+            combine(&members, &labels, noise).map_err(|e| CliError::Failure(e.to_string()))
+        })
+        .collect()
+}
+
+/// The Markdown table of the joint sets.
+fn joint_table(sets: &[SetSensitivity]) -> String {
+    let mut s = String::from(
+        "All radii as one measurement (Fisher information summed)\n\n| model | images | std sigma_a (mm^-1) | relative | std sigma_s (mm^-1) | relative | correlation | condition (log space) |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in sets {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.3e} | {:.2e} | {:.3e} | {:.2e} | {:+.4} | {:.3e} |",
+            r.model,
+            r.members.join(" + "),
+            r.crb_sigma_a,
+            r.relative_crb[0],
+            r.crb_sigma_s,
+            r.relative_crb[1],
+            r.correlation,
+            r.condition_number
+        );
+    }
+    s
 }
 
 /// The Markdown table of a sweep.
