@@ -175,8 +175,9 @@ fn percent(x: f64) -> String {
 /// bounds at every material.
 pub fn table(search: &DesignSearch, designs: &[Design], top: usize) -> String {
     let mut s = format!(
-        "Designs ranked by the worst relative Cramer-Rao bound over {} materials, {} model, pixel noise {} x each image's maximum\n\n",
+        "Designs ranked by the worst relative Cramer-Rao bound over {} material{}, {} model, pixel noise {} x each image's maximum\n\n",
         search.materials.len(),
+        if search.materials.len() == 1 { "" } else { "s" },
         search.model,
         search.noise_fraction
     );
