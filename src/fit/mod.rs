@@ -22,6 +22,11 @@
 //! ends on a face of the box is re-centred there and continued. The final estimate is then
 //! the optimum of an objective whose sample set is matched to it. Every evaluation of every phase is
 //! counted.
+//!
+//! **Several images.** The solvers see a problem only through [`LeastSquares`], which [`FitProblem`]
+//! (one image) and [`JointProblem`] (several images of one material, residuals stacked) implement;
+//! [`fit_joint`] fits one `(sigma_a, sigma_s)` per channel to several observations with the same
+//! solvers, re-centring and report, plus each observation's share.
 
 mod joint;
 mod lm;
