@@ -316,6 +316,17 @@ fn error(e: FitError) -> CliError {
 pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
     // 1. Every input, before any work.
     let observations = read_observations(args, quiet)?;
+    let with_stderr = observations
+        .iter()
+        .filter(|o| o.observation.stderr.is_some())
+        .count();
+    if !args.unweighted && with_stderr > 0 && with_stderr < observations.len() && !quiet {
+        // Weights 1/stderr^2 beside weights 1 put the images on unrelated scales.
+        eprintln!(
+            "sssfit: warning: {with_stderr} of {} observations have standard errors and are weighted by 1/stderr^2, the others by 1; pass --unweighted to weigh every pixel alike",
+            observations.len()
+        );
+    }
     let kind = args.integrator;
     let path = path_options(args, quiet)?;
     let options = FitOptions {

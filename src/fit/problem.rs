@@ -349,7 +349,7 @@ impl<M: ImageModel> FitProblem<M> {
 
 /// A least-squares problem in `p = (ln sigma_a, ln sigma_s)` as the solvers see it: the objective with
 /// its Gauss-Newton model, the cost alone, the residuals and their Jacobian, and the region where the
-/// forward model (or models) may be trusted. [`FitProblem`] (one image) and [`JointProblem`] (several
+/// forward model (or models) may be trusted. [`FitProblem`] (one image) and [`JointProblem`](super::JointProblem) (several
 /// images of one material) implement it, and every solver (`lm`, `lbfgs`, `nelder-mead`) runs on
 /// either.
 pub trait LeastSquares: Sync {
