@@ -438,3 +438,29 @@ fn bad_joint_fits_name_the_observation() {
     let e = fit_joint(&observations, FitModel::Path, &options).unwrap_err();
     assert!(matches!(e, FitError::Setting(_)), "{e}");
 }
+
+#[test]
+fn a_grey_observation_joins_an_rgb_one_in_every_channel() {
+    // The second image has R, G and B that differ (in a background pixel, which is not fitted): the
+    // joint fit has three channels, and the grey first image takes part in each of them.
+    let truth = [0.02, 0.5];
+    let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], ModelKind::Dipole, truth);
+    let scene = observations[1].scene;
+    let mut rgb = predicted(&scene, ModelKind::Dipole, truth, None);
+    let background = scene.sphere_mask().iter().position(|m| !m).unwrap();
+    rgb.channels[2].1[background] += 1.0;
+    observations[1].observation = Observation::from_exr(&rgb, "rgb", &scene, false).unwrap();
+    assert_eq!(observations[1].observation.channels.len(), 3);
+    let options = FitOptions {
+        integrator: integrator(),
+        ..FitOptions::default()
+    };
+    let (report, _) = fit_joint(&observations, ModelKind::Dipole, &options).unwrap();
+    let names: Vec<&str> = report.channels.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, ["R", "G", "B"]);
+    for c in &report.channels {
+        assert_eq!(c.observations.len(), 2);
+        assert!(((c.sigma_a - truth[0]) / truth[0]).abs() < 1e-6, "{c:?}");
+        assert!(((c.sigma_s - truth[1]) / truth[1]).abs() < 1e-6, "{c:?}");
+    }
+}
