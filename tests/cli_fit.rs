@@ -712,11 +712,13 @@ fn bad_manifests_name_the_observation_and_exit_with_code_2() {
             o,
             "--model",
             "path",
+            "--spp",
+            "100",
             "--report",
             rep,
         ],
         2,
-        "path model fits one observation",
+        "--spp 100",
         &report,
     );
 }

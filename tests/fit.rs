@@ -432,10 +432,12 @@ fn bad_joint_fits_name_the_observation() {
         e.to_string().contains("glass") && e.to_string().contains("eta"),
         "{e}"
     );
-    // No observation; the path model.
+    // No observation; path-model settings out of range.
     assert!(fit_joint(&[], ModelKind::Dipole, &options).is_err());
     let observations = joint_observations(&[(2.0, 16)], ModelKind::Dipole, truth);
-    let e = fit_joint(&observations, FitModel::Path, &options).unwrap_err();
+    let mut odd = options.clone();
+    odd.path.spp = 100;
+    let e = fit_joint(&observations, FitModel::Path, &odd).unwrap_err();
     assert!(matches!(e, FitError::Setting(_)), "{e}");
 }
 

@@ -3,7 +3,10 @@
 //! spread of fits with independent records, a constant environment, RGB channels fitted one by one, and
 //! the error cases.
 
-use sssfit::fit::{FitError, FitModel, FitOptions, Observation, PathFitOptions, PathStart, fit};
+use sssfit::fit::{
+    FitError, FitModel, FitOptions, JointObservation, Observation, PathFitOptions, PathStart, fit,
+    fit_joint,
+};
 use sssfit::image::ExrImage;
 use sssfit::material::Material;
 use sssfit::render::{RenderSettings, Renderer};
@@ -209,4 +212,53 @@ fn bad_settings_are_clear_errors() {
         fit(&s, FitModel::Path, &obs, &odd),
         Err(FitError::Setting(_))
     ));
+}
+
+#[test]
+fn a_joint_path_fit_of_two_spheres_recovers_the_material_of_their_renders() {
+    // Two spheres of 2 and 12 mm rendered at the truth, fitted together with one record per image.
+    let truth = [0.02, 0.8];
+    let spheres = [
+        "[sphere]\nradius = 2.0\n[camera]\nwidth = 16\nheight = 16\nextent = 4.4\n",
+        "[sphere]\nradius = 12.0\n[camera]\nwidth = 16\nheight = 16\nextent = 26.4\n",
+    ];
+    let observations: Vec<JointObservation> = spheres
+        .iter()
+        .enumerate()
+        .map(|(k, toml)| {
+            let s = scene(toml);
+            let exr = observed(&s, truth, 1024, 10 + k as u64);
+            JointObservation {
+                name: format!("sphere {k}"),
+                observation: Observation::from_exr(&exr, "render", &s, false).unwrap(),
+                scene: s,
+            }
+        })
+        .collect();
+    let (report, problems) = fit_joint(&observations, FitModel::Path, &options(256, 3)).unwrap();
+    let c = &report.channels[0];
+    let p = c.path.as_ref().unwrap();
+    let (z, rel) = errors(c, truth);
+    println!(
+        "joint: ({:.5}, {:.5}) z {z:.2?} rel {rel:.4?}, records {:?}, {}, {:.1} s",
+        c.sigma_a, c.sigma_s, p.records, c.termination, c.wall_seconds
+    );
+    assert!(c.converged, "{c:?}");
+    assert_eq!(report.integrator, "path");
+    assert_eq!(*p.records.last().unwrap(), 256);
+    assert_eq!(problems[0].members().len(), 2);
+    assert_eq!(c.observations.len(), 2);
+    for (k, zk) in z.iter().enumerate() {
+        assert!(zk.abs() < 4.0, "coefficient {k}: z = {zk}, {c:?}");
+    }
+    // The joint standard errors are smaller than either image's alone.
+    for o in &observations {
+        let (single, _) = fit(&o.scene, FitModel::Path, &o.observation, &options(256, 3)).unwrap();
+        let s = &single.channels[0];
+        println!(
+            "{}: ({:.5} +- {:.1e}, {:.5} +- {:.1e})",
+            o.name, s.sigma_a, s.stderr_sigma_a, s.sigma_s, s.stderr_sigma_s
+        );
+        assert!(c.stderr_sigma_a < s.stderr_sigma_a && c.stderr_sigma_s < s.stderr_sigma_s);
+    }
 }

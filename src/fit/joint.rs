@@ -241,7 +241,7 @@ pub struct ObservationFit {
 }
 
 /// The share of `member` (named `name`) at `p`.
-fn observation_fit<M: ImageModel>(
+pub(super) fn observation_fit<M: ImageModel>(
     member: &FitProblem<M>,
     name: &str,
     p: [f64; 2],
@@ -300,7 +300,7 @@ fn joint_channels(observations: &[JointObservation]) -> Result<Vec<String>, FitE
 }
 
 /// The channel `name` of an observation (`R`, `G` and `B` are all in a merged `R,G,B`).
-fn channel_of<'a>(o: &'a Observation, name: &str) -> Option<&'a ObservedChannel> {
+pub(super) fn channel_of<'a>(o: &'a Observation, name: &str) -> Option<&'a ObservedChannel> {
     o.channels
         .iter()
         .find(|c| c.name == name || (c.name == "R,G,B" && matches!(name, "R" | "G" | "B")))
@@ -323,7 +323,7 @@ fn check_material(observations: &[JointObservation]) -> Result<(), FitError> {
 /// The joint fit of channel `channel` with the BSSRDF `kind` from one start: every member's image
 /// integral built around `init`, the re-centring phases on the joint problem, and the statistics of the
 /// stacked residuals at the optimum.
-fn joint_fit_from(
+pub(super) fn joint_fit_from(
     observations: &[JointObservation],
     kind: ModelKind,
     channel: &str,
@@ -379,12 +379,9 @@ fn joint_fit_from(
 }
 
 /// Fit one `(sigma_a, sigma_s)` per channel to several observations of one material at once, with the
-/// BSSRDF model `model` (docs/fitting.md, "Joint fits"); returns the report (with each observation's
+/// forward model `model`: a BSSRDF model, or the path model with one record per observation
+/// (src/fit/path/joint.rs); docs/fitting.md, "Joint fits". Returns the report (with each observation's
 /// share in every channel) and, per channel, the joint problem at the optimum.
-///
-/// The path model is not available for joint fits: its record-and-settle loop (src/fit/path.rs) is
-/// written for one record; a joint one needs a record per observation and a settling rule over the
-/// joint standard errors ([`FitError::Setting`]).
 pub fn fit_joint(
     observations: &[JointObservation],
     model: impl Into<FitModel>,
@@ -392,11 +389,6 @@ pub fn fit_joint(
 ) -> Result<(FitReport, Vec<JointProblem>), FitError> {
     let model = model.into();
     let start = Instant::now();
-    let Some(kind) = model.bssrdf() else {
-        return Err(FitError::Setting(
-            "a joint fit of several observations is available with the `directional` and `dipole` models; the path model fits one observation at a time".to_string(),
-        ));
-    };
     let Some(first) = observations.first() else {
         return Err(FitError::Observation(
             "a joint fit needs at least one observation".to_string(),
@@ -415,7 +407,13 @@ pub fn fit_joint(
         let mut best: Option<(ChannelFit, JointProblem)> = None;
         let mut first_error = None;
         for &init in std::iter::once(&options.init).chain(&options.extra_starts) {
-            match joint_fit_from(observations, kind, channel, options, init) {
+            let attempt = match model.bssrdf() {
+                Some(kind) => joint_fit_from(observations, kind, channel, options, init),
+                None => {
+                    super::path::joint::fit_path_joint_from(observations, channel, options, init)
+                }
+            };
+            match attempt {
                 Ok(f) => {
                     if best.as_ref().is_none_or(|b| f.0.cost < b.0.cost) {
                         best = Some(f);
@@ -439,8 +437,14 @@ pub fn fit_joint(
         FitReport {
             model,
             method: options.method,
-            integrator: options.integrator.kind.name().to_string(),
-            samples: options.integrator.samples,
+            integrator: match model {
+                FitModel::Path => "path".to_string(),
+                _ => options.integrator.kind.name().to_string(),
+            },
+            samples: match model {
+                FitModel::Path => options.path.spp as usize,
+                _ => options.integrator.samples,
+            },
             weighted: observations.iter().any(weighted),
             channels: fits,
             observations: observations

@@ -26,7 +26,8 @@
 //! **Several images.** The solvers see a problem only through [`LeastSquares`], which [`FitProblem`]
 //! (one image) and [`JointProblem`] (several images of one material, residuals stacked) implement;
 //! [`fit_joint`] fits one `(sigma_a, sigma_s)` per channel to several observations with the same
-//! solvers, re-centring and report, plus each observation's share.
+//! solvers, re-centring (or, for the path model, re-recording of every image) and report, plus each
+//! observation's share.
 
 mod joint;
 mod lm;

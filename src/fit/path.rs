@@ -18,6 +18,8 @@
 //! share) plus the record's (the spread of its batches, with the mirror copies of a pixel perfectly
 //! correlated).
 
+pub(super) mod joint;
+
 use super::statistics::{Statistics, at_optimum, boundary_termination, normal_matrix, spread};
 use super::{
     AnyModel, ChannelFit, Counts, FitError, FitOptions, FitProblem, Observation, ObservedChannel,
@@ -500,6 +502,22 @@ fn noise_covariance(
     p: [f64; 2],
     stats: &Statistics,
 ) -> Noise {
+    let (meat_observation, meat_model) = meats(problem, model, observation, p, stats.cost);
+    // The curvature of the expected cost: J^T J less the Jacobian's own noise.
+    let expected = problem.objective(p).expected_normal.unwrap_or(stats.jtj);
+    sandwich(stats, expected, meat_observation, meat_model)
+}
+
+/// The two meats of one image at `p`: the covariance of `J^T W delta r` from the observation's noise
+/// and from the record's. `cost` is the image's cost at `p` (for an observation without standard
+/// errors, whose noise is the residuals' spread less the model's share).
+fn meats(
+    problem: &FitProblem,
+    model: &PathModel,
+    observation: &Observation,
+    p: [f64; 2],
+    cost: f64,
+) -> (Matrix2<f64>, Matrix2<f64>) {
     let (_, j) = problem.residuals_and_jacobian(p);
     let (_, _, variance) = model.predict(&problem.material_at(p));
     let w: Vec<f64> = problem.sqrt_weights().iter().map(|s| s * s).collect();
@@ -540,14 +558,23 @@ fn noise_covariance(
         None => {
             let n = (problem.len() as f64 - 2.0).max(1.0);
             // The residual variance less the model's expected share; a variance is at least 0.
-            let s2 = ((stats.cost - model_cost) / n).max(0.0);
+            let s2 = ((cost - model_cost) / n).max(0.0);
             normal_matrix(&j) * s2
         }
     };
+    (meat_observation, meat_model)
+}
+
+/// The covariance `A (M_obs + M_model) A` with `A` the inverse of the expected normal matrix, and its
+/// two shares. Where that matrix is not positive definite the data cannot separate the coefficients at
+/// this noise: no standard error.
+fn sandwich(
+    stats: &Statistics,
+    expected: Matrix2<f64>,
+    meat_observation: Matrix2<f64>,
+    meat_model: Matrix2<f64>,
+) -> Noise {
     let mut out = stats.clone();
-    // The curvature of the expected cost: J^T J less the Jacobian's own noise. Where that is not
-    // positive definite the data cannot separate the coefficients at this noise: no standard error.
-    let expected = problem.objective(p).expected_normal.unwrap_or(stats.jtj);
     let definite = expected[(0, 0)] > 0.0 && expected.determinant() > 0.0;
     let Some(a) = expected
         .try_inverse()
