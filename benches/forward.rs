@@ -14,7 +14,7 @@ use sssfit::image::Image;
 use sssfit::material::{Coefficients, Material};
 use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole, Query};
 use sssfit::plot::{LinePlot, Series, write_line_plot};
-use sssfit::scalar::Scalar;
+use sssfit::scalar::{Real, Scalar};
 use sssfit::scene::Scene;
 use std::fmt::Write as _;
 use std::time::Instant;
@@ -62,11 +62,15 @@ fn config(kind: IntegratorKind, samples: usize) -> IntegratorConfig {
 /// model would cost without its once-per-image precomputation.
 struct Underived<M>(M);
 impl<M: BssrdfModel> BssrdfModel for Underived<M> {
+    type Geometry<R: Real> = M::Geometry<R>;
     fn name(&self) -> &'static str {
         self.0.name()
     }
-    fn sd<T: Scalar>(&self, c: &Coefficients<T>, q: &Query) -> T {
-        self.0.sd(&c.material.coefficients(), q)
+    fn geometry<R: Real>(&self, eta: f64, q: &Query<R>) -> M::Geometry<R> {
+        self.0.geometry(eta, q)
+    }
+    fn sd_at<T: Scalar>(&self, c: &Coefficients<T>, g: &M::Geometry<T::Real>) -> T {
+        self.0.sd_at(&c.material.coefficients(), g)
     }
 }
 

@@ -11,58 +11,61 @@
 //! polynomial fits of d'Eon and Irving (2011), used by Frisvad et al. (2014) and by every public
 //! implementation of the directional dipole; the reference values of the models are computed with them.
 
+use crate::scalar::Real;
+
 /// Unpolarised Fresnel reflectance for light in a medium of index `n1` that strikes a medium of index
-/// `n2` with `cos_1 = cos theta_1` (the cosine with the normal on the side of `n1`).
+/// `n2` with `cos_1 = cos theta_1` (the cosine with the normal on the side of `n1`), for one cosine
+/// (`f64`) or for lanes of them.
 ///
 /// Total internal reflection (`n1 > n2` beyond the critical angle) gives 1. `cos_1` is clamped to
 /// `[0, 1]`: a cosine a rounding error above 1 is 1, and a direction at or below the tangent plane is
 /// grazing, where the reflectance is 1. An index-matched boundary (`n1 == n2`) reflects nothing.
-pub fn reflectance(cos_1: f64, n1: f64, n2: f64) -> f64 {
+#[inline(always)]
+pub fn reflectance<R: Real>(cos_1: R, n1: f64, n2: f64) -> R {
     if n1 == n2 {
-        return 0.0;
+        return R::from(0.0);
     }
     // Clamp: a unit-vector dot product can exceed 1 by rounding; cosines <= 0 are grazing.
     let c1 = cos_1.clamp(0.0, 1.0);
     // 1. Snell's law: sin^2 theta_2 = (n1/n2)^2 (1 - c1^2).
     let ratio = n1 / n2;
-    let sin2_t = ratio * ratio * (1.0 - c1 * c1);
-    if sin2_t >= 1.0 {
-        // Total internal reflection (also the exactly grazing case c1 = 0 when n1 > n2).
-        return 1.0;
-    }
-    let c2 = (1.0 - sin2_t).sqrt();
+    let sin2_t = (-(c1 * c1) + 1.0) * (ratio * ratio);
+    // Total internal reflection where sin^2 theta_2 >= 1 (also the exactly grazing case c1 = 0 when
+    // n1 > n2); there the radicand is clamped at 0 so that the unused side stays finite.
+    let total = sin2_t.ge(1.0);
+    let c2 = (-sin2_t + 1.0).max(0.0).sqrt();
     // 2. The two polarisations; at c1 = 0 (n1 < n2) both ratios are exactly -1 or 1.
-    let r_s = (n1 * c1 - n2 * c2) / (n1 * c1 + n2 * c2);
-    let r_p = (n2 * c1 - n1 * c2) / (n2 * c1 + n1 * c2);
-    0.5 * (r_s * r_s + r_p * r_p)
+    let r_s = (c1 * n1 - c2 * n2) / (c1 * n1 + c2 * n2);
+    let r_p = (c1 * n2 - c2 * n1) / (c1 * n2 + c2 * n1);
+    R::select(total, R::from(1.0), (r_s * r_s + r_p * r_p) * 0.5)
 }
 
 /// Reflectance for light arriving from outside (index 1) onto a material of relative index `eta`,
 /// at the external cosine `cos_theta`.
-#[inline]
-pub fn reflectance_external(eta: f64, cos_theta: f64) -> f64 {
+#[inline(always)]
+pub fn reflectance_external<R: Real>(eta: f64, cos_theta: R) -> R {
     reflectance(cos_theta, 1.0, eta)
 }
 
 /// Reflectance for light inside a material of relative index `eta` that strikes the boundary toward
 /// the outside, at the internal cosine `cos_theta`; 1 under total internal reflection.
-#[inline]
-pub fn reflectance_internal(eta: f64, cos_theta: f64) -> f64 {
+#[inline(always)]
+pub fn reflectance_internal<R: Real>(eta: f64, cos_theta: R) -> R {
     reflectance(cos_theta, eta, 1.0)
 }
 
 /// Transmittance `1 - F_r` for light entering from outside at the external cosine `cos_theta`: the
 /// `T12` and `T21` of the BSSRDF models.
-#[inline]
-pub fn transmittance_external(eta: f64, cos_theta: f64) -> f64 {
-    1.0 - reflectance_external(eta, cos_theta)
+#[inline(always)]
+pub fn transmittance_external<R: Real>(eta: f64, cos_theta: R) -> R {
+    -reflectance_external(eta, cos_theta) + 1.0
 }
 
 /// Transmittance `1 - F_r` for light leaving the material at the internal cosine `cos_theta`; 0 under
 /// total internal reflection.
-#[inline]
-pub fn transmittance_internal(eta: f64, cos_theta: f64) -> f64 {
-    1.0 - reflectance_internal(eta, cos_theta)
+#[inline(always)]
+pub fn transmittance_internal<R: Real>(eta: f64, cos_theta: R) -> R {
+    -reflectance_internal(eta, cos_theta) + 1.0
 }
 
 /// `2 C1(eta)`: the hemispherical (diffuse) reflectance of the boundary seen from inside a medium of
@@ -73,18 +76,18 @@ pub fn transmittance_internal(eta: f64, cos_theta: f64) -> f64 {
 /// The branch `eta > 1` is used above 1 and the branch `eta < 1` up to and including 1, as in the
 /// authors' reference program: at `eta = 1` this gives 0.0002, close to the exact 0 (the other fit gives
 /// 0.0043).
-pub fn two_c1(eta: f64) -> f64 {
-    if eta <= 1.0 {
+pub fn two_c1<R: Real>(eta: R) -> R {
+    R::select(
+        eta.le(1.0),
         horner(
             eta,
             &[0.919317, -3.4793, 6.75335, -7.80989, 4.98554, -1.36881],
-        )
-    } else {
+        ),
         horner(
             eta,
             &[-9.23372, 22.2272, -20.9292, 10.2291, -2.54396, 0.254913],
-        )
-    }
+        ),
+    )
 }
 
 /// `3 C2(eta)`: three times the second moment of the internal reflectance, by the polynomial fits of
@@ -94,18 +97,19 @@ pub fn two_c1(eta: f64) -> f64 {
 /// f64 by Horner's rule in `eta` and in `1/eta`, which keeps about 12 significant digits. The branch
 /// `eta > 1` is used from 1 up (the authors' reference program has only that one), the branch `eta < 1`
 /// below.
-pub fn three_c2(eta: f64) -> f64 {
-    if eta < 1.0 {
+pub fn three_c2<R: Real>(eta: R) -> R {
+    let u = eta.recip();
+    R::select(
+        eta.lt(1.0),
         horner(
             eta,
             &[0.828421, -2.62051, 3.36231, -1.95284, 0.236494, 0.145787],
-        )
-    } else {
-        let u = 1.0 / eta;
-        -1641.1
-            + eta * horner(eta, &[1213.67, -568.556, 164.798, -27.0181, 1.91826])
-            + u * horner(u, &[1376.53, -656.175, 135.926])
-    }
+        ),
+        // (-1641.1 + eta h1(eta)) + u h2(u), in this order.
+        eta * horner(eta, &[1213.67, -568.556, 164.798, -27.0181, 1.91826])
+            + (-1641.1)
+            + u * horner(u, &[1376.53, -656.175, 135.926]),
+    )
 }
 
 /// The internal diffuse reflectance fit used by Jensen et al. (2001), after Groenhuis et al. (1983):
@@ -116,20 +120,20 @@ pub fn f_dr_jensen(eta: f64) -> f64 {
 
 /// `C_phi(eta) = (1 - 2 C1(eta)) / 4`, the fluence boundary constant of d'Eon's better dipole.
 #[inline]
-pub fn c_phi(eta: f64) -> f64 {
-    0.25 * (1.0 - two_c1(eta))
+pub fn c_phi<R: Real>(eta: R) -> R {
+    (-two_c1(eta) + 1.0) * 0.25
 }
 
 /// `C_E(eta) = (1 - 3 C2(eta)) / 2`, the flux boundary constant of d'Eon's better dipole.
 #[inline]
-pub fn c_e(eta: f64) -> f64 {
-    0.5 * (1.0 - three_c2(eta))
+pub fn c_e<R: Real>(eta: R) -> R {
+    (-three_c2(eta) + 1.0) * 0.5
 }
 
 /// Evaluate `c[0] + c[1] x + c[2] x^2 + ...` by Horner's rule.
-#[inline]
-fn horner(x: f64, c: &[f64]) -> f64 {
-    c.iter().rev().fold(0.0, |acc, &ci| acc * x + ci)
+#[inline(always)]
+fn horner<R: Real>(x: R, c: &[f64]) -> R {
+    c.iter().rev().fold(R::from(0.0), |acc, &ci| acc * x + ci)
 }
 
 #[cfg(test)]

@@ -41,6 +41,7 @@ pub mod forward;
 pub mod fresnel;
 pub mod image;
 pub mod io;
+pub mod lanes;
 pub mod material;
 pub mod models;
 pub mod numerics;

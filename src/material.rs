@@ -18,7 +18,7 @@
 //! BSSRDF evaluation.
 
 use crate::fresnel;
-use crate::scalar::Scalar;
+use crate::scalar::{Real, Scalar};
 use std::f64::consts::PI;
 
 /// The largest coefficient accepted (mm^-1).
@@ -66,7 +66,7 @@ pub struct Material<T: Scalar = f64> {
     pub eta: f64,
 }
 
-impl<T: Scalar> Material<T> {
+impl<T: Scalar<Real = f64>> Material<T> {
     /// A material, after checking every coefficient: all finite, `sigma_a >= 0`, `sigma_s > 0`,
     /// `eta > 0`, `|g| < 1`. The checks use the real parts of `sigma_a` and `sigma_s`.
     pub fn new(sigma_a: T, sigma_s: T, g: f64, eta: f64) -> Result<Self, MaterialError> {
@@ -112,7 +112,9 @@ impl<T: Scalar> Material<T> {
             eta,
         })
     }
+}
 
+impl<T: Scalar> Material<T> {
     /// Every derived constant of both models, computed once.
     pub fn coefficients(&self) -> Coefficients<T> {
         Coefficients::new(self)
@@ -220,11 +222,11 @@ impl<T: Scalar> Coefficients<T> {
         //    derivative, which would turn the derivative with respect to sigma_s into 0 * inf = NaN; there
         //    sigma_tr is identically 0 along sigma_a = 0, so it is given a zero derivative (the derivative
         //    with respect to sigma_a at sigma_a = 0 is then the part that does not pass through sigma_tr).
-        let sigma_tr = if sigma_a.value() > 0.0 {
-            (sigma_a * sigma_t_p * 3.0).sqrt()
-        } else {
-            T::from(0.0)
-        };
+        let sigma_tr = T::select(
+            sigma_a.value().gt(0.0),
+            (sigma_a * sigma_t_p * 3.0).sqrt(),
+            T::from(0.0),
+        );
         // 3. Boundary constants (polynomial moment fits, d'Eon and Irving 2011).
         let c_phi = fresnel::c_phi(eta);
         let c_phi_ext = fresnel::c_phi(1.0 / eta);
@@ -272,6 +274,38 @@ impl<T: Scalar> Coefficients<T> {
     #[inline]
     pub fn eta(&self) -> f64 {
         self.material.eta
+    }
+
+    /// The same coefficients with every quantity of type `T` mapped by `f` (for example into lanes),
+    /// the constants of `eta` kept.
+    #[inline]
+    pub fn map<U: Scalar>(&self, f: impl Fn(T) -> U) -> Coefficients<U> {
+        Coefficients {
+            material: self.material.map(&f),
+            sigma_s_p: f(self.sigma_s_p),
+            sigma_t_p: f(self.sigma_t_p),
+            sigma_t: f(self.sigma_t),
+            alpha_p: f(self.alpha_p),
+            d: f(self.d),
+            sigma_tr: f(self.sigma_tr),
+            d_e: f(self.d_e),
+            a: self.a,
+            c_phi: self.c_phi,
+            c_phi_ext: self.c_phi_ext,
+            c_e: self.c_e,
+            z_v_dd: f(self.z_v_dd),
+            d_e_sq: f(self.d_e_sq),
+            d_sq: f(self.d_sq),
+            d_d_e: f(self.d_d_e),
+            c_phi_over_d: f(self.c_phi_over_d),
+            c_e_3d: f(self.c_e_3d),
+            d_back_sq: f(self.d_back_sq),
+            sp_d_prefactor: self.sp_d_prefactor,
+            f_dr: self.f_dr,
+            a_j: self.a_j,
+            z_r: f(self.z_r),
+            z_v: f(self.z_v),
+        }
     }
 }
 

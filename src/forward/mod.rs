@@ -17,18 +17,26 @@
 //! mirror plane only half of the pixels are computed.
 
 mod integrators;
+mod kernels;
 
+pub use crate::lanes::{Isa, Kernel};
 pub use integrators::{
     GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
 };
 
 use crate::image::Image;
+use crate::lanes::{self, Lanes, Widen};
 use crate::material::{Coefficients, Material};
 use crate::models::{BssrdfModel, Query};
 use crate::progress::Progress;
-use crate::scalar::{Grad2, Scalar, grad2_parts};
+use crate::scalar::{Grad2, Scalar, Vector, grad2_parts};
 use crate::scene::{Mirror, Scene};
+use kernels::{
+    BuildGeometry, ChunkedGeometry, GeometryCache, KeptSum, SampleSum, SampleTerms, query,
+};
 use rayon::prelude::*;
+use std::any::Any;
+use std::sync::Arc;
 
 /// A forward model that cannot be built for a scene or a setting.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -60,8 +68,14 @@ pub struct IntegratorConfig {
     /// Compute only half of the pixels where the scene has a mirror plane (default `true`).
     pub use_mirror: bool,
     /// Keep the sample set in memory when it needs at most this many bytes (default 1 GiB); otherwise
-    /// it is regenerated, identically, at every evaluation.
+    /// it is regenerated, identically, at every evaluation. The same budget applies, separately, to the
+    /// geometry the lane kernels keep per model (about 88 bytes per sample for the directional dipole,
+    /// 16 for the classic one); over it, the geometry is computed at every evaluation.
     pub cache_bytes: usize,
+    /// How the sums are evaluated (default: in lanes on the best instruction set of this CPU,
+    /// [`Kernel::best`]). `f64` and [`Grad2`] evaluations take the lane path; other scalar types
+    /// (other dual numbers) always take the scalar one.
+    pub kernel: Kernel,
 }
 
 impl Default for IntegratorConfig {
@@ -75,6 +89,7 @@ impl Default for IntegratorConfig {
             lit_cap_only: true,
             use_mirror: true,
             cache_bytes: 1 << 30,
+            kernel: Kernel::best(),
         }
     }
 }
@@ -107,6 +122,17 @@ impl IntegratorConfig {
             return Err(ForwardError::Setting(
                 "qmc needs at least 2 batches for its standard error".into(),
             ));
+        }
+        if !self.kernel.available() {
+            return Err(ForwardError::Setting(format!(
+                "the {} kernel needs an instruction set this CPU does not have (available: {})",
+                self.kernel,
+                Kernel::all_available()
+                    .iter()
+                    .map(|k| k.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
         }
         Ok(())
     }
@@ -156,6 +182,8 @@ pub struct ForwardModel {
     progress: Progress,
     /// `sigma_t' R` of the reference material.
     optical_radius: f64,
+    /// The geometry of the sample sets in lanes, per model type, built on first use.
+    geometry: GeometryCache,
 }
 
 impl std::fmt::Debug for ForwardModel {
@@ -243,6 +271,7 @@ impl ForwardModel {
             cache: None,
             progress,
             optical_radius,
+            geometry: GeometryCache::default(),
         };
         let bytes = model.pixels.len() * config.samples * std::mem::size_of::<Sample>();
         if bytes <= config.cache_bytes {
@@ -356,7 +385,7 @@ impl ForwardModel {
         index: usize,
     ) -> T {
         let px = PixelGeometry::new(index, view, self.scene.eta);
-        self.pixel_sum(model, c, &px, &self.samples_of(&px))
+        self.pixel_value(model, c, &px, &self.samples_of(&px))
     }
 
     /// The number of batches the samples of a pixel are split into for the standard error.
@@ -368,7 +397,8 @@ impl ForwardModel {
         }
     }
 
-    /// `T21 sum_k weight_k S_d(x_i,k; x_o)` over a sample set, summed in order.
+    /// `T21 sum_k weight_k S_d(x_i,k; x_o)` over a sample set, summed in order, one sample at a time
+    /// (the scalar kernel: the reference). A lane scalar type gets the same value in every lane.
     #[inline]
     fn pixel_sum<T: Scalar, M: BssrdfModel>(
         &self,
@@ -377,26 +407,47 @@ impl ForwardModel {
         px: &PixelGeometry,
         samples: &[Sample],
     ) -> T {
-        let (center, radius, w_l) = (self.context.center, self.context.radius, self.context.w_l);
         let mut sum = T::from(0.0);
         for s in samples {
+            let q = query(&self.context, px, s);
             let q = Query {
-                xi: center + radius * s.ni,
-                ni: s.ni,
-                wi: w_l,
-                xo: px.view.xo,
-                no: px.view.no,
-                wo: px.view.wo,
+                xi: Vector::splat(q.xi),
+                ni: Vector::splat(q.ni),
+                wi: Vector::splat(q.wi),
+                xo: Vector::splat(q.xo),
+                no: Vector::splat(q.no),
+                wo: Vector::splat(q.wo),
             };
             sum += model.sd(c, &q) * s.weight;
         }
         sum * px.t21
     }
 
+    /// `f` of the sample set of computed pixel `k` (kept, or generated again).
+    fn with_samples<R>(&self, k: usize, px: &PixelGeometry, f: impl FnOnce(&[Sample]) -> R) -> R {
+        match self.cached(k) {
+            Some(samples) => f(samples),
+            None => f(&self.samples_of(px)),
+        }
+    }
+
     /// The value of every computed pixel, over any scalar type: the generic core of the forward model.
     /// Returns one value per image pixel (background pixels 0), computed in parallel over pixels and
     /// identical whatever the thread count.
+    ///
+    /// With a lane [`Kernel`] (the default), `f64` and [`Grad2`] are evaluated in lanes
+    /// (module `kernels`); every other scalar type, and the [`Kernel::Scalar`] setting, one sample at a
+    /// time.
     pub fn evaluate<T: Scalar, M: BssrdfModel>(&self, model: &M, c: &Coefficients<T>) -> Vec<T> {
+        if let Kernel::Lanes(isa) = self.config.kernel {
+            let any: &dyn Any = c;
+            if let Some(c) = any.downcast_ref::<Coefficients<f64>>() {
+                return same_type(self.evaluate_lanes(model, c, isa));
+            }
+            if let Some(c) = any.downcast_ref::<Coefficients<Grad2>>() {
+                return same_type(self.evaluate_lanes(model, c, isa));
+            }
+        }
         self.progress.restart(self.pixels.len() as u64, "pixels");
         let computed: Vec<T> = self
             .pixels
@@ -404,14 +455,171 @@ impl ForwardModel {
             .enumerate()
             .map(|(k, px)| {
                 self.progress.inc(1);
-                match self.cached(k) {
-                    Some(samples) => self.pixel_sum(model, c, px, samples),
-                    None => self.pixel_sum(model, c, px, &self.samples_of(px)),
-                }
+                self.with_samples(k, px, |samples| self.pixel_sum(model, c, px, samples))
             })
             .collect();
         self.progress.finish();
         self.expand(computed)
+    }
+
+    /// [`ForwardModel::evaluate`] in lanes on `isa`.
+    fn evaluate_lanes<S: Widen, M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<S>,
+        isa: Isa,
+    ) -> Vec<S> {
+        crate::with_width!(isa.width(), W => self.evaluate_width::<S, M, W>(model, c, isa))
+    }
+
+    /// [`ForwardModel::evaluate`] in `W` lanes on `isa`: from the kept geometry where there is one.
+    fn evaluate_width<S: Widen, M: BssrdfModel, const W: usize>(
+        &self,
+        model: &M,
+        c: &Coefficients<S>,
+        isa: Isa,
+    ) -> Vec<S> {
+        let wide = c.map(|x| x.widen::<W>());
+        let kept = self.kept_geometry::<M, W>(model, c.eta(), isa);
+        self.progress.restart(self.pixels.len() as u64, "pixels");
+        let computed: Vec<S> = self
+            .pixels
+            .par_iter()
+            .enumerate()
+            .map(|(k, px)| {
+                self.progress.inc(1);
+                let sum = match &kept {
+                    Some(g) => lanes::enter(
+                        isa,
+                        KeptSum {
+                            model,
+                            c: &wide,
+                            chunks: g.pixel(k),
+                        },
+                    ),
+                    None => self.with_samples(k, px, |samples| {
+                        lanes::enter(
+                            isa,
+                            SampleSum::<M, S::Wide<W>, W> {
+                                model,
+                                c: &wide,
+                                ctx: &self.context,
+                                px,
+                                samples,
+                            },
+                        )
+                    }),
+                };
+                S::sum_lanes(sum) * px.t21
+            })
+            .collect();
+        self.progress.finish();
+        self.expand(computed)
+    }
+
+    /// The geometry of model `M` on every kept sample set, in chunks of `W` (built on first use); `None`
+    /// when the sample sets are not kept or the geometry would exceed the memory budget.
+    fn kept_geometry<M: BssrdfModel, const W: usize>(
+        &self,
+        model: &M,
+        eta: f64,
+        isa: Isa,
+    ) -> Option<Arc<ChunkedGeometry<M, W>>> {
+        let (flat, offsets) = self.cache.as_ref()?;
+        self.geometry.get_or_build::<M, W>(eta, || {
+            let n_chunks: usize = offsets.windows(2).map(|o| (o[1] - o[0]).div_ceil(W)).sum();
+            if ChunkedGeometry::<M, W>::bytes(n_chunks) > self.config.cache_bytes {
+                return None;
+            }
+            let per_pixel = self
+                .pixels
+                .par_iter()
+                .enumerate()
+                .map(|(k, px)| {
+                    lanes::enter(
+                        isa,
+                        BuildGeometry::<M, W> {
+                            model,
+                            eta,
+                            ctx: &self.context,
+                            px,
+                            samples: &flat[offsets[k]..offsets[k + 1]],
+                        },
+                    )
+                })
+                .collect();
+            Some(ChunkedGeometry::new(per_pixel))
+        })
+    }
+
+    /// `T21 sum_k weight_k S_d,k` of one pixel with this model's kernel (no kept geometry: for the
+    /// odd pixel).
+    fn pixel_value<T: Scalar, M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<T>,
+        px: &PixelGeometry,
+        samples: &[Sample],
+    ) -> T {
+        fn lanes_of<S: Widen, M: BssrdfModel>(
+            fm: &ForwardModel,
+            model: &M,
+            c: &Coefficients<S>,
+            px: &PixelGeometry,
+            samples: &[Sample],
+            isa: Isa,
+        ) -> S {
+            crate::with_width!(isa.width(), W => {
+                let wide = c.map(|x| x.widen::<W>());
+                let task = SampleSum::<M, S::Wide<W>, W> {
+                    model,
+                    c: &wide,
+                    ctx: &fm.context,
+                    px,
+                    samples,
+                };
+                S::sum_lanes(lanes::enter(isa, task)) * px.t21
+            })
+        }
+        if let Kernel::Lanes(isa) = self.config.kernel {
+            let any: &dyn Any = c;
+            if let Some(c) = any.downcast_ref::<Coefficients<f64>>() {
+                return same_type(lanes_of(self, model, c, px, samples, isa));
+            }
+            if let Some(c) = any.downcast_ref::<Coefficients<Grad2>>() {
+                return same_type(lanes_of(self, model, c, px, samples, isa));
+            }
+        }
+        self.pixel_sum(model, c, px, samples)
+    }
+
+    /// `weight_k S_d,k` of every sample of one pixel, in order, with this model's kernel.
+    fn sample_terms<M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients,
+        px: &PixelGeometry,
+        samples: &[Sample],
+    ) -> Vec<f64> {
+        match self.config.kernel {
+            Kernel::Lanes(isa) => crate::with_width!(isa.width(), W => {
+                let wide = c.map(Lanes::<W>::splat);
+                lanes::enter(
+                    isa,
+                    SampleTerms::<M, W> {
+                        model,
+                        c: &wide,
+                        ctx: &self.context,
+                        px,
+                        samples,
+                    },
+                )
+            }),
+            Kernel::Scalar => samples
+                .iter()
+                .map(|s| model.sd(c, &query(&self.context, px, s)) * s.weight)
+                .collect(),
+        }
     }
 
     fn image_of(&self, values: Vec<f64>) -> Image {
@@ -458,12 +666,14 @@ impl ForwardModel {
     ) -> (f64, Option<f64>) {
         let batches = self.batches(samples.len());
         if batches < 2 {
-            return (self.pixel_sum(model, c, px, samples), None);
+            return (self.pixel_value(model, c, px, samples), None);
         }
         let per = samples.len() / batches;
-        let means: Vec<f64> = samples
+        // The batch sums in sample order, as `pixel_sum` would add them.
+        let terms = self.sample_terms(model, c, px, samples);
+        let means: Vec<f64> = terms
             .chunks(per)
-            .map(|chunk| self.pixel_sum(model, c, px, chunk) * batches as f64)
+            .map(|chunk| chunk.iter().sum::<f64>() * px.t21 * batches as f64)
             .collect();
         let b = means.len() as f64;
         let mean = means.iter().sum::<f64>() / b;
@@ -499,9 +709,10 @@ impl ForwardModel {
             .pixels
             .par_iter()
             .enumerate()
-            .map(|(k, px)| match self.cached(k) {
-                Some(samples) => self.pixel_statistics(model, &c, px, samples),
-                None => self.pixel_statistics(model, &c, px, &self.samples_of(px)),
+            .map(|(k, px)| {
+                self.with_samples(k, px, |samples| {
+                    self.pixel_statistics(model, &c, px, samples)
+                })
             })
             .collect();
         let values = self.expand(computed.iter().map(|p| p.0).collect());
@@ -539,6 +750,56 @@ impl ForwardModel {
                 jacobian: None,
                 stderr,
             }
+        }
+    }
+}
+
+/// `a` as the type `B`, which it is (checked at run time: the lane paths are taken for `f64` and
+/// [`Grad2`] only, found by their type ids).
+fn same_type<A: 'static, B: 'static>(a: A) -> B {
+    *(Box::new(a) as Box<dyn Any>)
+        .downcast::<B>()
+        .unwrap_or_else(|_| unreachable!("the lane path returns the caller's scalar type"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::models::{ClassicDipole, DirectionalDipole};
+
+    /// Every lane width on every instruction set this CPU has (8 lanes is what AVX-512 uses: its code
+    /// runs here on narrower registers), against the scalar kernel.
+    #[test]
+    fn every_lane_width_matches_the_scalar_kernel() {
+        let mut scene = Scene::paper_default(10.0).unwrap();
+        scene.camera.width = 16;
+        scene.camera.height = 16;
+        let m = Material::new(0.01, 0.3, scene.g, scene.eta).unwrap();
+        let config = IntegratorConfig {
+            kernel: Kernel::Scalar,
+            ..IntegratorConfig::of(IntegratorKind::Quadrature, 64)
+        };
+        let fm = ForwardModel::new(&scene, config, &m).unwrap();
+        let c = crate::derivatives::seed_sigma(&m).coefficients();
+        let want_d: Vec<Grad2> = fm.evaluate(&DirectionalDipole, &c);
+        let want_c: Vec<Grad2> = fm.evaluate(&ClassicDipole, &c);
+        let close = |a: &[Grad2], b: &[Grad2]| {
+            a.iter().zip(b).all(|(x, y)| {
+                let (gx, gy) = (grad2_parts(x), grad2_parts(y));
+                (x.re - y.re).abs() <= 1e-13 * y.re.abs()
+                    && (0..2).all(|j| (gx[j] - gy[j]).abs() <= 1e-11 * gy[j].abs().max(1e-3 * y.re))
+            })
+        };
+        for isa in Isa::all_available() {
+            let d1 = fm.evaluate_width::<Grad2, _, 1>(&DirectionalDipole, &c, isa);
+            let d4 = fm.evaluate_width::<Grad2, _, 4>(&DirectionalDipole, &c, isa);
+            let d8 = fm.evaluate_width::<Grad2, _, 8>(&DirectionalDipole, &c, isa);
+            let c8 = fm.evaluate_width::<Grad2, _, 8>(&ClassicDipole, &c, isa);
+            assert!(
+                close(&d1, &want_d) && close(&d4, &want_d) && close(&d8, &want_d),
+                "{isa}"
+            );
+            assert!(close(&c8, &want_c), "{isa}");
         }
     }
 }

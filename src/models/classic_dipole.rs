@@ -2,7 +2,7 @@
 
 use super::{BssrdfModel, Query};
 use crate::material::Coefficients;
-use crate::scalar::Scalar;
+use crate::scalar::{Real, Scalar, Vector};
 use std::f64::consts::PI;
 
 /// The classic dipole BSSRDF (Jensen et al. 2001) with Jensen's `1/pi` normalisation:
@@ -34,7 +34,8 @@ pub struct ClassicDipole;
 
 impl ClassicDipole {
     /// The diffuse reflectance profile `R_d(r)` (mm^-2) at the distance `r` (mm).
-    pub fn r_d<T: Scalar>(c: &Coefficients<T>, r: f64) -> T {
+    #[inline(always)]
+    pub fn r_d<T: Scalar>(c: &Coefficients<T>, r: T::Real) -> T {
         let r2 = r * r;
         let d_r = (c.z_r * c.z_r + r2).sqrt();
         let d_v = (c.z_v * c.z_v + r2).sqrt();
@@ -52,22 +53,32 @@ impl ClassicDipole {
         let one_minus_alpha = -c.alpha_p + 1.0;
         // At alpha' = 1 (sigma_a = 0) the square root has an infinite derivative: the value is 0 there,
         // and it is given a zero derivative so that no 0 * inf = NaN reaches the other derivatives.
-        let root = if one_minus_alpha.value() > 0.0 {
-            (one_minus_alpha * 3.0).sqrt()
-        } else {
-            T::from(0.0)
-        };
+        let root = T::select(
+            one_minus_alpha.value().gt(0.0),
+            (one_minus_alpha * 3.0).sqrt(),
+            T::from(0.0),
+        );
         c.alpha_p * 0.5 * ((root * (-4.0 / 3.0 * c.a_j)).exp() + 1.0) * (-root).exp()
     }
 }
 
 impl BssrdfModel for ClassicDipole {
+    /// The distance `r = |x_o - x_i|` (mm).
+    type Geometry<R: Real> = R;
+
     fn name(&self) -> &'static str {
         "dipole"
     }
 
-    /// `S_d = R_d(|x_o - x_i|) / pi`.
-    fn sd<T: Scalar>(&self, c: &Coefficients<T>, q: &Query) -> T {
-        Self::r_d(c, (q.xo - q.xi).length()) * (1.0 / PI)
+    /// `r = |x_o - x_i|`.
+    #[inline(always)]
+    fn geometry<R: Real>(&self, _eta: f64, q: &Query<R>) -> R {
+        (q.xo - q.xi).length()
+    }
+
+    /// `S_d = R_d(r) / pi`.
+    #[inline(always)]
+    fn sd_at<T: Scalar>(&self, c: &Coefficients<T>, r: &T::Real) -> T {
+        Self::r_d(c, *r) * (1.0 / PI)
     }
 }

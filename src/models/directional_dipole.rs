@@ -2,15 +2,14 @@
 
 use super::{BssrdfModel, Query};
 use crate::material::Coefficients;
-use crate::scalar::Scalar;
-use glam::DVec3;
+use crate::scalar::{Real, Scalar, Vector};
 
 /// Below this sine of the angle between `n_i` and `x_o - x_i` (with `r > 0`), the modified normal
 /// `n_i*` is undefined: the point of emergence is the antipode of the point of incidence (on a sphere)
 /// or straight above it. The direction of `n_i - (n_i . x^) x^` is then rounding noise (its error is
 /// about 1e-16 / sine), the configuration is a set of measure zero, and its contribution on a sphere is
 /// of order `exp(-2 sigma_tr R)`: `S_d` is 0 there, as in appleseed.
-const ANTIPODE_SINE: f64 = 1e-12;
+pub const ANTIPODE_SINE: f64 = 1e-12;
 
 /// The directional dipole BSSRDF (Frisvad et al. 2014), as implemented by the authors' reference program.
 ///
@@ -58,96 +57,152 @@ pub struct DipoleTerms<T: Scalar = f64> {
     pub virtual_source: T,
 }
 
+/// The geometry of a query of the directional dipole: everything of `S_d` that does not depend on the
+/// coefficients (steps 1 to 3 of the construction, and the geometric parts of steps 4 and 5), with
+/// `x = x_o - x_i`, the refracted direction `w12`, the modified normal `n_i*` and the virtual source's
+/// direction `w_v`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DipoleGeometry<R: Real = f64> {
+    /// `r^2 = |x|^2` (mm^2).
+    pub r2: R,
+    /// `x . w12` (mm).
+    pub x_dot_w12: R,
+    /// `x . n_o` (mm).
+    pub x_dot_no: R,
+    /// `mu0 = -n_o . w12`: front-lit where it is positive.
+    pub mu0: R,
+    /// `rho = sqrt(r^2 - (x . w12)^2)` (mm), the distance of `x_o` from the refracted ray:
+    /// `cos beta = -rho / sqrt(r^2 + d_e^2)`.
+    pub rho: R,
+    /// `-(n_i* . w_v)`.
+    pub ns_dot_wv: R,
+    /// `x . w_v` (mm).
+    pub x_dot_wv: R,
+    /// `-(n_i* . n_o)`.
+    pub ns_dot_no: R,
+    /// `w_v . n_o`.
+    pub wv_dot_no: R,
+    /// Where `n_i*` is undefined (the antipode, see [`ANTIPODE_SINE`]): `S_d = 0` there.
+    pub antipode: R::Mask,
+}
+
 impl DirectionalDipole {
     /// The dipole construction of section 4.4 of `docs/models.md`: both sources and their distances.
     /// `None` at the antipode, where the modified normal `n_i*` is undefined.
-    pub fn terms<T: Scalar>(c: &Coefficients<T>, q: &Query) -> Option<DipoleTerms<T>> {
+    pub fn terms<T: Scalar<Real = f64>>(c: &Coefficients<T>, q: &Query) -> Option<DipoleTerms<T>> {
+        let g = DirectionalDipole.geometry(c.eta(), q);
+        (!g.antipode).then(|| Self::terms_at(c, &g))
+    }
+
+    /// Steps 4 to 6 of the construction from the geometry of the query: both sources and their
+    /// distances (meaningless at the antipode, where [`BssrdfModel::sd_at`] gives 0).
+    #[inline(always)]
+    pub fn terms_at<T: Scalar>(c: &Coefficients<T>, g: &DipoleGeometry<T::Real>) -> DipoleTerms<T> {
+        // 4. The virtual source x_v = x_i + 2 A d_e n_i*, its distance d_v (exact, since n_i* is
+        //    perpendicular to x), and (x_o - x_v) . w_v and (x_o - x_v) . n_o, with
+        //    x_o - x_v = x - 2 A d_e n_i*.
+        let z_v = c.z_v_dd;
+        let d_v_sq = z_v * z_v + g.r2;
+        let xv_dot_wv = z_v * g.ns_dot_wv + g.x_dot_wv;
+        let xv_dot_no = z_v * g.ns_dot_no + g.x_dot_no;
+        // 5. The real-source distance d_r, modified so that it never vanishes.
+        //    Front-lit: d_r^2 = r^2 + D mu0 (D mu0 - 2 d_e cos_beta), with
+        //    -cos_beta = rho / sqrt(r^2 + d_e^2) (rho is geometry: no square root of a quantity that can
+        //    vanish carries a derivative).
+        let minus_cos_beta = (c.d_e_sq + g.r2).rsqrt() * g.rho;
+        let front = c.d_sq * (g.mu0 * g.mu0) + c.d_d_e * minus_cos_beta * (g.mu0 * 2.0) + g.r2;
+        //    Back-lit: d_r^2 = r^2 + (1 / (3 sigma_t))^2, with the unreduced sigma_t.
+        let back = c.d_back_sq + g.r2;
+        let d_r_sq = T::select(g.mu0.gt(0.0), front, back);
+        // 6. The two ray-source profiles.
+        let x_dot_w12 = T::constant(g.x_dot_w12);
+        let real = sp_d(c, d_r_sq, x_dot_w12, -g.mu0, T::constant(g.x_dot_no));
+        let virt = sp_d(c, d_v_sq, xv_dot_wv, g.wv_dot_no, xv_dot_no);
+        DipoleTerms {
+            d_r: real.0,
+            d_v: virt.0,
+            real: real.1,
+            virtual_source: virt.1,
+        }
+    }
+}
+
+impl BssrdfModel for DirectionalDipole {
+    type Geometry<R: Real> = DipoleGeometry<R>;
+
+    fn name(&self) -> &'static str {
+        "directional"
+    }
+
+    /// Steps 1 to 3 of the construction (section 4.4 of `docs/models.md`) and the geometric parts of
+    /// steps 4 and 5.
+    #[inline(always)]
+    fn geometry<R: Real>(&self, eta: f64, q: &Query<R>) -> DipoleGeometry<R> {
         // 1. The separation x = x_o - x_i and r = |x|.
         let x = q.xo - q.xi;
         let r2 = x.length_squared();
         let r = r2.sqrt();
         // 2. The refracted direction of the real source, w12 (into the medium).
-        let w12 = refracted_direction(q.ni, q.wi, c.eta());
-        // 3. The modified tangent-plane normal n_i* (perpendicular to x, so that x_o lies in the plane).
-        let ni_star = if r == 0.0 {
-            q.ni
-        } else {
-            let x_hat = x / r;
-            let perp = q.ni - q.ni.dot(x_hat) * x_hat;
-            let sine = perp.length();
-            if sine < ANTIPODE_SINE {
-                return None;
-            }
-            perp / sine
-        };
-        // 4. The virtual source x_v = x_i + 2 A d_e n_i*, its distance d_v (exact, since n_i* is
-        //    perpendicular to x) and direction w_v (w12 mirrored in the modified tangent plane).
-        let z_v = c.z_v_dd;
-        let d_v_sq = z_v * z_v + r2;
-        let w_v = w12 - 2.0 * w12.dot(ni_star) * ni_star;
-        //    (x_o - x_v) . w_v and (x_o - x_v) . n_o, with x_o - x_v = x - 2 A d_e n_i*.
-        let xv_dot_wv = z_v * (-ni_star.dot(w_v)) + x.dot(w_v);
-        let xv_dot_no = z_v * (-ni_star.dot(q.no)) + x.dot(q.no);
-        // 5. The real-source distance d_r, modified so that it never vanishes.
+        let w12 = refracted_direction(q.ni, q.wi, eta);
+        // 3. The modified tangent-plane normal n_i* (perpendicular to x, so that x_o lies in the plane):
+        //    n_i itself at r = 0 (the paper's rule); undefined at the antipode. The divisors of the side
+        //    not taken are replaced by 1 so that it stays finite.
+        let coincident = r.eq(0.0);
+        let x_hat = x / R::select(coincident, R::from(1.0), r);
+        let perp = q.ni - x_hat * q.ni.dot(x_hat);
+        let sine = perp.length();
+        let antipode = sine.lt(ANTIPODE_SINE) & !coincident;
+        let ni_star = R::Vec3::select(
+            coincident | antipode,
+            q.ni,
+            perp / R::select(antipode, R::from(1.0), sine),
+        );
+        // 4. The direction of the virtual source, w_v: w12 mirrored in the modified tangent plane.
+        let w_v = w12 - ni_star * (w12.dot(ni_star) * 2.0);
+        // 5. The distance of x_o from the refracted ray, rho = sqrt(r^2 - (x . w12)^2). The radicand is
+        //    >= 0 in exact arithmetic but goes slightly negative in floating point when x_o lies on the
+        //    refracted ray: clamp it at 0.
         let x_dot_w12 = x.dot(w12);
-        let mu0 = -q.no.dot(w12);
-        let d_r_sq = if mu0 > 0.0 {
-            // Front-lit: d_r^2 = r^2 + D mu0 (D mu0 - 2 d_e cos_beta), with
-            // cos_beta = -sqrt((r^2 - (x . w12)^2) / (r^2 + d_e^2)).
-            // The radicand r^2 - (x . w12)^2 is >= 0 in exact arithmetic but goes slightly negative in
-            // floating point when x_o lies on the refracted ray: clamp it at 0. Where it is 0 the square
-            // root is skipped, since its derivative would be 0 * inf = NaN.
-            let radicand = (r2 - x_dot_w12 * x_dot_w12).max(0.0);
-            let minus_cos_beta = if radicand > 0.0 {
-                ((c.d_e_sq + r2).recip() * radicand).sqrt()
-            } else {
-                T::from(0.0)
-            };
-            c.d_sq * (mu0 * mu0) + c.d_d_e * minus_cos_beta * (2.0 * mu0) + r2
-        } else {
-            // Back-lit: d_r^2 = r^2 + (1 / (3 sigma_t))^2, with the unreduced sigma_t.
-            c.d_back_sq + r2
-        };
-        // 6. The two ray-source profiles.
-        let real = sp_d(c, d_r_sq, T::from(x_dot_w12), -mu0, T::from(x.dot(q.no)));
-        let virt = sp_d(c, d_v_sq, xv_dot_wv, w_v.dot(q.no), xv_dot_no);
-        Some(DipoleTerms {
-            d_r: real.0,
-            d_v: virt.0,
-            real: real.1,
-            virtual_source: virt.1,
-        })
-    }
-}
-
-impl BssrdfModel for DirectionalDipole {
-    fn name(&self) -> &'static str {
-        "directional"
+        let rho = (r2 - x_dot_w12 * x_dot_w12).max(0.0).sqrt();
+        DipoleGeometry {
+            r2,
+            x_dot_w12,
+            x_dot_no: x.dot(q.no),
+            mu0: -q.no.dot(w12),
+            rho,
+            ns_dot_wv: -ni_star.dot(w_v),
+            x_dot_wv: x.dot(w_v),
+            ns_dot_no: -ni_star.dot(q.no),
+            wv_dot_no: w_v.dot(q.no),
+            antipode,
+        }
     }
 
     /// `S_d = max(S'_d(x_o - x_i, w12, d_r) - S'_d(x_o - x_v, w_v, d_v), 0)` (section 4.4 of
     /// `docs/models.md`); 0 at the antipode.
-    fn sd<T: Scalar>(&self, c: &Coefficients<T>, q: &Query) -> T {
-        let Some(terms) = Self::terms(c, q) else {
-            return T::from(0.0);
-        };
+    #[inline(always)]
+    fn sd_at<T: Scalar>(&self, c: &Coefficients<T>, g: &DipoleGeometry<T::Real>) -> T {
+        let terms = Self::terms_at(c, g);
         let s_d = terms.real - terms.virtual_source;
         // Clamp at 0, as in all implementations: the difference can be slightly negative at low albedo,
         // oblique incidence and large r, where the diffusion approximation is not valid anyway.
-        if s_d.value() > 0.0 { s_d } else { T::from(0.0) }
+        T::select(s_d.value().gt(0.0) & !g.antipode, s_d, T::from(0.0))
     }
 }
 
 /// The refracted direction `w12 = -(1/eta) w_i - n_i (sqrt(1 - (1 - c^2)/eta^2) - c/eta)`, `c = n_i . w_i`:
 /// the direction of the light that enters at `x_i`, pointing into the medium (`w12 . n_i < 0`).
-pub fn refracted_direction(ni: DVec3, wi: DVec3, eta: f64) -> DVec3 {
+#[inline(always)]
+pub fn refracted_direction<V: Vector>(ni: V, wi: V, eta: f64) -> V {
     // Clamp: light from at or below the tangent plane (c <= 0) is treated as grazing; T12 = 0 there.
     let c = ni.dot(wi).clamp(0.0, 1.0);
     let inv_eta = 1.0 / eta;
     // Clamp: for eta < 1 the radicand is negative beyond the critical angle (no light enters, T12 = 0);
     // the direction is then the grazing one.
-    let cos_t = (1.0 - (1.0 - c * c) * inv_eta * inv_eta).max(0.0).sqrt();
-    -inv_eta * wi - (cos_t - c * inv_eta) * ni
+    let cos_t = (-((-(c * c) + 1.0) * inv_eta * inv_eta) + 1.0)
+        .max(0.0)
+        .sqrt();
+    wi * -inv_eta - ni * (cos_t - c * inv_eta)
 }
 
 /// The ray-source diffusion profile `S'_d(x, w, r)` of section 4.3 of `docs/models.md`, given `r^2`,
@@ -168,8 +223,8 @@ pub fn refracted_direction(ni: DVec3, wi: DVec3, eta: f64) -> DVec3 {
 /// ```
 ///
 /// (times the same prefactors), which needs fewer operations on dual numbers.
-#[inline]
-fn sp_d<T: Scalar>(c: &Coefficients<T>, r2: T, x_dot_w: T, w_dot_n: f64, x_dot_n: T) -> (T, T) {
+#[inline(always)]
+fn sp_d<T: Scalar>(c: &Coefficients<T>, r2: T, x_dot_w: T, w_dot_n: T::Real, x_dot_n: T) -> (T, T) {
     let r = r2.sqrt();
     let inv_r = r.recip();
     let inv_r2 = inv_r * inv_r;
@@ -186,6 +241,7 @@ fn sp_d<T: Scalar>(c: &Coefficients<T>, r2: T, x_dot_w: T, w_dot_n: f64, x_dot_n
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::DVec3;
 
     #[test]
     fn refracted_direction_is_unit_and_inward() {

@@ -4,37 +4,46 @@
 //! the flux arriving at `x_i` from `w_i`. Both models factor it as `S = T12 S_d T21`, with the Fresnel
 //! transmittances `T12 = 1 - F_r(n_i . w_i)` and `T21 = 1 - F_r(n_o . w_o)` evaluated at the external
 //! angles ([`crate::fresnel::transmittance_external`]) and a spatial part `S_d` that does not depend
-//! on `w_o`. A model implements [`BssrdfModel::sd`]; [`BssrdfModel::s`] supplies the Fresnel factors.
+//! on `w_o`. A model implements [`BssrdfModel::geometry`] and [`BssrdfModel::sd_at`];
+//! [`BssrdfModel::sd`] is their composition and [`BssrdfModel::s`] supplies the Fresnel factors.
 //!
 //! Conventions: `n_i`, `n_o` are outward unit normals; `w_i` is the unit vector from `x_i` **toward the
 //! light**; `w_o` the unit vector from `x_o` **toward the camera**; lengths in mm.
 
+mod batch;
 mod classic_dipole;
 mod directional_dipole;
 
+pub use batch::{bssrdf_wrt_sigma_many, sd_and_s_many};
 pub use classic_dipole::ClassicDipole;
-pub use directional_dipole::{DipoleTerms, DirectionalDipole, refracted_direction};
+pub use directional_dipole::{
+    ANTIPODE_SINE, DipoleGeometry, DipoleTerms, DirectionalDipole, refracted_direction,
+};
 
 use crate::fresnel;
+use crate::lanes::{Lanes, Vec3};
 use crate::material::Coefficients;
-use crate::scalar::Scalar;
+use crate::scalar::{Real, Scalar, Vector};
 use glam::DVec3;
 
 /// One BSSRDF query: a point of incidence and a point of emergence, with their normals and directions.
+///
+/// `Query` (`R = f64`) is one query, with [`glam::DVec3`] vectors; `Query<Lanes<W>>` is `W` queries at
+/// once, one per lane ([`crate::lanes`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Query {
+pub struct Query<R: Real = f64> {
     /// Point of incidence `x_i` (mm).
-    pub xi: DVec3,
+    pub xi: R::Vec3,
     /// Outward unit normal `n_i` at `x_i`.
-    pub ni: DVec3,
+    pub ni: R::Vec3,
     /// Unit vector from `x_i` toward the light, `w_i`.
-    pub wi: DVec3,
+    pub wi: R::Vec3,
     /// Point of emergence `x_o` (mm).
-    pub xo: DVec3,
+    pub xo: R::Vec3,
     /// Outward unit normal `n_o` at `x_o`.
-    pub no: DVec3,
+    pub no: R::Vec3,
     /// Unit vector from `x_o` toward the camera, `w_o`.
-    pub wo: DVec3,
+    pub wo: R::Vec3,
 }
 
 impl Query {
@@ -52,27 +61,66 @@ impl Query {
     }
 }
 
+impl<const W: usize> Query<Lanes<W>> {
+    /// `W` queries in lanes, `f(0), f(1), ...`.
+    #[inline(always)]
+    pub fn from_fn(f: impl Fn(usize) -> Query) -> Self {
+        let queries: [Query; W] = std::array::from_fn(f);
+        let part = |g: fn(&Query) -> DVec3| Vec3::from_fn(|i| g(&queries[i]));
+        Query {
+            xi: part(|q| q.xi),
+            ni: part(|q| q.ni),
+            wi: part(|q| q.wi),
+            xo: part(|q| q.xo),
+            no: part(|q| q.no),
+            wo: part(|q| q.wo),
+        }
+    }
+}
+
 /// An analytic BSSRDF `S = T12 S_d T21`, generic over the scalar type so that one implementation gives
-/// values (`T = f64`) and exact derivatives (`T` a dual number).
+/// values (`T = f64`), exact derivatives (`T` a dual number), and either for `W` queries at once (`T`
+/// a lane type, [`crate::lanes`]).
 ///
-/// Implement [`sd`](BssrdfModel::sd) for a new model; the derived coefficients of the material are
-/// computed once by [`crate::material::Material::coefficients`] and passed to every evaluation.
-pub trait BssrdfModel: Send + Sync {
+/// A model splits `S_d` in two: the [`geometry`](BssrdfModel::geometry) of a query (everything that
+/// does not depend on `sigma_a` and `sigma_s`; the forward model computes it once per sample set and
+/// keeps it), and [`sd_at`](BssrdfModel::sd_at), the rest. Every branch of both is a
+/// [`select`](crate::scalar::Scalar::select), so that the same source runs one query at a time and in
+/// lanes. The derived coefficients of the material are computed once by
+/// [`crate::material::Material::coefficients`] and passed to every evaluation.
+///
+/// The geometry must depend on the query and `eta` only (not on fields of the model value): the
+/// forward model keeps one per model type.
+pub trait BssrdfModel: Send + Sync + 'static {
+    /// What `S_d` needs of a query that does not depend on the coefficients.
+    type Geometry<R: Real>: Copy + Send + Sync + std::fmt::Debug;
+
     /// A short name (`"directional"`, `"dipole"`).
     fn name(&self) -> &'static str;
 
+    /// The coefficient-independent part of `S_d` at a query, for the relative index `eta`.
+    fn geometry<R: Real>(&self, eta: f64, q: &Query<R>) -> Self::Geometry<R>;
+
+    /// The spatial part `S_d` (mm^-2 sr^-1) from the geometry of the query.
+    fn sd_at<T: Scalar>(&self, c: &Coefficients<T>, g: &Self::Geometry<T::Real>) -> T;
+
     /// The spatial part `S_d(x_i, w_i; x_o)` (mm^-2 sr^-1), without the two Fresnel transmittances.
-    fn sd<T: Scalar>(&self, c: &Coefficients<T>, q: &Query) -> T;
+    #[inline(always)]
+    fn sd<T: Scalar>(&self, c: &Coefficients<T>, q: &Query<T::Real>) -> T {
+        self.sd_at(c, &self.geometry(c.eta(), q))
+    }
 
     /// The product of the two Fresnel transmittances `T12 T21`, at the external angles `n_i . w_i` and
     /// `n_o . w_o`. It depends on the geometry and `eta` only, never on `sigma_a` or `sigma_s`.
-    fn transmittance(&self, eta: f64, q: &Query) -> f64 {
+    #[inline(always)]
+    fn transmittance<R: Real>(&self, eta: f64, q: &Query<R>) -> R {
         fresnel::transmittance_external(eta, q.ni.dot(q.wi))
             * fresnel::transmittance_external(eta, q.no.dot(q.wo))
     }
 
     /// The full BSSRDF `S = T12 S_d T21` (mm^-2 sr^-1).
-    fn s<T: Scalar>(&self, c: &Coefficients<T>, q: &Query) -> T {
+    #[inline(always)]
+    fn s<T: Scalar>(&self, c: &Coefficients<T>, q: &Query<T::Real>) -> T {
         self.sd(c, q) * self.transmittance(c.eta(), q)
     }
 }
@@ -143,7 +191,7 @@ impl ModelKind {
     }
 
     /// `S_d` of the chosen model.
-    pub fn sd<T: Scalar>(self, c: &Coefficients<T>, q: &Query) -> T {
+    pub fn sd<T: Scalar>(self, c: &Coefficients<T>, q: &Query<T::Real>) -> T {
         match self {
             ModelKind::Directional => DirectionalDipole.sd(c, q),
             ModelKind::Dipole => ClassicDipole.sd(c, q),
@@ -151,7 +199,7 @@ impl ModelKind {
     }
 
     /// `S` of the chosen model.
-    pub fn s<T: Scalar>(self, c: &Coefficients<T>, q: &Query) -> T {
+    pub fn s<T: Scalar>(self, c: &Coefficients<T>, q: &Query<T::Real>) -> T {
         match self {
             ModelKind::Directional => DirectionalDipole.s(c, q),
             ModelKind::Dipole => ClassicDipole.s(c, q),

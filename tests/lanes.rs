@@ -1,0 +1,550 @@
+//! The lane kernels against the scalar reference, on every instruction set this CPU has (each path
+//! forced in turn): the polynomial `exp` against libm and against mpmath's values; the bare BSSRDF over
+//! the stress grid; the forward model's images, Jacobians and standard errors; and the same bytes
+//! whatever the thread count.
+
+mod common;
+
+use common::stress::{Grid, queries};
+use glam::DVec3;
+use sssfit::derivatives::{ValueAndGradient, bssrdf_wrt_sigma, wrt_sigma};
+use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::lanes::{self, Isa, Kernel, Lanes, Task, exp_lanes};
+use sssfit::material::Material;
+use sssfit::models::{
+    BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind, Query, bssrdf_wrt_sigma_many,
+    sd_and_s_many,
+};
+use sssfit::scalar::{Grad2, Scalar, grad2_parts};
+use sssfit::scene::Scene;
+
+/// The agreement the lane paths must reach with the scalar path, relative to the size of what is
+/// summed or differenced (see `scale_of`).
+const AGREEMENT: f64 = 1e-13;
+
+/// `exp` over a slice, `W` at a time.
+struct ExpTask<'a, const W: usize>(&'a [f64]);
+
+impl<const W: usize> Task for ExpTask<'_, W> {
+    type Output = Vec<f64>;
+    #[inline(always)]
+    fn run(self) -> Vec<f64> {
+        let mut out = Vec::with_capacity(self.0.len());
+        for c in self.0.chunks(W) {
+            let mut l = [0.0; W];
+            l[..c.len()].copy_from_slice(c);
+            out.extend_from_slice(&exp_lanes(Lanes(l)).0[..c.len()]);
+        }
+        out
+    }
+}
+
+fn exp_on(isa: Isa, xs: &[f64]) -> Vec<f64> {
+    sssfit::with_width!(isa.width(), W => lanes::enter(isa, ExpTask::<W>(xs)))
+}
+
+/// The distance in units in the last place between two non-negative f64 (infinity included).
+fn ulps(a: f64, b: f64) -> u64 {
+    assert!(a >= 0.0 && b >= 0.0, "{a} {b}");
+    a.to_bits().abs_diff(b.to_bits())
+}
+
+/// Seeded arguments over the range of `exp` (mostly the models' x <= 0).
+fn exp_arguments() -> Vec<f64> {
+    let mut rng = sssfit::rng::stream(3, 0);
+    use rand::RngExt;
+    let mut xs: Vec<f64> = (0..600_000)
+        .map(|_| rng.random_range(-746.0..0.0))
+        .collect();
+    xs.extend((0..100_000).map(|_| rng.random_range(0.0..710.0)));
+    xs.extend((0..100_000).map(|_| rng.random_range(-1.0..1.0)));
+    xs.extend((0..200_000).map(|_| {
+        let m = 10f64.powf(rng.random_range(-20.0..2.87));
+        if rng.random::<bool>() { m } else { -m }
+    }));
+    // The reduction's boundaries, (k + 1/2) ln 2, and their neighbours.
+    for k in -1076..1024 {
+        let mid = (k as f64 + 0.5) * std::f64::consts::LN_2;
+        for d in -3i64..=3 {
+            xs.push(f64::from_bits((mid.to_bits() as i64 + d) as u64));
+        }
+    }
+    xs.retain(|x| (-746.0..=710.0).contains(x));
+    xs
+}
+
+#[test]
+fn exp_is_within_one_ulp_of_libm_on_every_instruction_set() {
+    let xs = exp_arguments();
+    let libm: Vec<f64> = xs.iter().map(|x| x.exp()).collect();
+    for isa in Isa::all_available() {
+        let ours = exp_on(isa, &xs);
+        let mut worst = (0, 0.0);
+        let mut equal = 0usize;
+        for ((&x, &a), &b) in xs.iter().zip(&ours).zip(&libm) {
+            let d = ulps(a, b);
+            if d > worst.0 {
+                worst = (d, x);
+            }
+            equal += usize::from(d == 0);
+        }
+        println!(
+            "{isa}: {} arguments, {:.4}% identical to libm, worst {} ulp at {:e}",
+            xs.len(),
+            100.0 * equal as f64 / xs.len() as f64,
+            worst.0,
+            worst.1
+        );
+        assert!(
+            worst.0 <= 1,
+            "{isa}: {} ulp from libm at x = {:e}",
+            worst.0,
+            worst.1
+        );
+    }
+}
+
+#[test]
+fn exp_is_within_one_ulp_of_the_exact_value_from_mpmath() {
+    let table = include_str!("data/exp_mpmath.txt");
+    let rows: Vec<(f64, f64, f64)> = table
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            let hex = |s: &str| f64::from_bits(u64::from_str_radix(s, 16).unwrap());
+            (hex(f[0]), hex(f[1]), f[2].parse().unwrap())
+        })
+        .collect();
+    assert!(rows.len() > 2000);
+    let xs: Vec<f64> = rows.iter().map(|r| r.0).collect();
+    // The error of a value in ulps of the correctly rounded one: (value - rounded) / ulp - offset.
+    let error = |value: f64, rounded: f64, offset: f64| -> f64 {
+        if rounded.is_infinite() {
+            return if value.is_infinite() {
+                0.0
+            } else {
+                f64::INFINITY
+            };
+        }
+        (value.to_bits() as f64 - rounded.to_bits() as f64) - offset
+    };
+    let libm_worst = rows
+        .iter()
+        .map(|&(x, r, o)| error(x.exp(), r, o).abs())
+        .fold(0.0, f64::max);
+    println!("libm: worst {libm_worst:.3} ulp from the exact value");
+    assert!(libm_worst < 1.0, "the table or libm is off by {libm_worst}");
+    for isa in Isa::all_available() {
+        let ours = exp_on(isa, &xs);
+        let (mut worst, mut at) = (0.0f64, 0.0);
+        for (&(x, r, o), &v) in rows.iter().zip(&ours) {
+            let e = error(v, r, o).abs();
+            if e > worst {
+                (worst, at) = (e, x);
+            }
+        }
+        println!("{isa}: worst {worst:.3} ulp from the exact value (at {at:e})");
+        assert!(
+            worst < 1.0,
+            "{isa}: {worst} ulp from mpmath's value at x = {at:e}"
+        );
+    }
+}
+
+#[test]
+fn exp_handles_the_ends_of_the_range() {
+    let xs = [
+        f64::NAN,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        -1e300,
+        1e300,
+        -746.0,
+        -745.2,
+        709.8,
+        0.0,
+        -0.0,
+    ];
+    for isa in Isa::all_available() {
+        let e = exp_on(isa, &xs);
+        assert!(e[0].is_nan(), "{isa}");
+        assert_eq!(
+            &e[1..],
+            &[
+                0.0,
+                f64::INFINITY,
+                0.0,
+                f64::INFINITY,
+                0.0,
+                0.0,
+                f64::INFINITY,
+                1.0,
+                1.0
+            ]
+        );
+    }
+}
+
+/// Every (material, query) of the bounded stress grid, in the grid's order.
+fn stress_cases() -> Vec<(Material, Query)> {
+    let grid = Grid::bounded();
+    let mut out = Vec::new();
+    for &radius in &grid.radii {
+        let qs = queries(&grid, radius);
+        for &sa in &grid.sigma_a {
+            for &ss in &grid.sigma_s {
+                for &eta in &grid.eta {
+                    if let Ok(m) = Material::new(sa, ss, 0.0, eta) {
+                        out.extend(qs.iter().map(|(_, q)| (m, *q)));
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The size of what a model's `S_d` (and its derivatives) at one query is computed from: for the
+/// directional dipole the two sources it is the difference of (where they cancel, the difference
+/// cannot be more accurate than a rounding error of the sources), for the classic dipole its two
+/// (positive) sources; for the value and the two derivatives. A derivative is a sum of many
+/// contributions of the chain rule, which cancel where `S` hardly depends on a coefficient (at low
+/// albedo, on `sigma_s`): its scale is at least the value's per unit of the coefficient (an error of
+/// `1e-13 S` in the derivative with respect to `ln sigma`).
+fn scale_of(model: ModelKind, m: &Material, q: &Query) -> [f64; 3] {
+    let [v, a, s] = source_scale(model, m, q);
+    let per_unit = |x: f64, sigma: f64| if sigma > 0.0 { x.max(v / sigma) } else { x };
+    [v, per_unit(a, m.sigma_a), per_unit(s, m.sigma_s)]
+}
+
+/// The sums of the magnitudes of a model's sources, for the value and the two derivatives.
+fn source_scale(model: ModelKind, m: &Material, q: &Query) -> [f64; 3] {
+    match model {
+        ModelKind::Directional => {
+            let c = sssfit::derivatives::seed_sigma(m).coefficients();
+            match DirectionalDipole::terms(&c, q) {
+                Some(t) => {
+                    let (a, b) = (grad2_parts(&t.real), grad2_parts(&t.virtual_source));
+                    [
+                        t.real.re.abs() + t.virtual_source.re.abs(),
+                        a[0].abs() + b[0].abs(),
+                        a[1].abs() + b[1].abs(),
+                    ]
+                }
+                None => [0.0; 3],
+            }
+        }
+        ModelKind::Dipole => {
+            // The two sources of R_d, each with its derivatives.
+            let r = (q.xo - q.xi).length();
+            let g = wrt_sigma(m, |c| {
+                let d = (c.z_r * c.z_r + r * r).sqrt();
+                let t = c.sigma_tr * d;
+                c.z_r * (t + 1.0) * (-t).exp() / (d * d * d) * c.alpha_p
+            });
+            let h = wrt_sigma(m, |c| {
+                let d = (c.z_v * c.z_v + r * r).sqrt();
+                let t = c.sigma_tr * d;
+                c.z_v * (t + 1.0) * (-t).exp() / (d * d * d) * c.alpha_p
+            });
+            let k = 0.25 / std::f64::consts::PI / std::f64::consts::PI;
+            [
+                k * (g.value.abs() + h.value.abs()),
+                k * (g.gradient[0].abs() + h.gradient[0].abs()),
+                k * (g.gradient[1].abs() + h.gradient[1].abs()),
+            ]
+        }
+    }
+}
+
+/// The worst `|lane - scalar| / scale` over the value and the two derivatives.
+fn disagreement(lane: &ValueAndGradient, scalar: &ValueAndGradient, scale: [f64; 3]) -> f64 {
+    let parts = |v: &ValueAndGradient| [v.value, v.gradient[0], v.gradient[1]];
+    let (a, b) = (parts(lane), parts(scalar));
+    (0..3)
+        .map(|j| {
+            let d = (a[j] - b[j]).abs();
+            if d == 0.0 { 0.0 } else { d / scale[j] }
+        })
+        .fold(0.0, f64::max)
+}
+
+fn bssrdf_many(
+    model: ModelKind,
+    cases: &[(Material, Query)],
+    kernel: Kernel,
+) -> Vec<(ValueAndGradient, ValueAndGradient)> {
+    match model {
+        ModelKind::Directional => bssrdf_wrt_sigma_many(&DirectionalDipole, cases, kernel),
+        ModelKind::Dipole => bssrdf_wrt_sigma_many(&ClassicDipole, cases, kernel),
+    }
+}
+
+#[test]
+fn the_bare_bssrdf_in_lanes_matches_the_scalar_path_over_the_stress_grid() {
+    let mut cases = stress_cases();
+    // A second copy in a scrambled order, so that the lanes of a group hold different materials.
+    let n = cases.len();
+    let scrambled: Vec<_> = (0..n).map(|i| cases[(i * 7919) % n]).collect();
+    cases.extend(scrambled);
+    for model in ModelKind::ALL {
+        let scalar: Vec<_> = cases
+            .iter()
+            .map(|(m, q)| match model {
+                ModelKind::Directional => bssrdf_wrt_sigma(&DirectionalDipole, m, q),
+                ModelKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, m, q),
+            })
+            .collect();
+        assert_eq!(
+            bssrdf_many(model, &cases, Kernel::Scalar),
+            scalar,
+            "{model}"
+        );
+        let scales: Vec<[f64; 3]> = cases.iter().map(|(m, q)| scale_of(model, m, q)).collect();
+        for isa in Isa::all_available() {
+            let lanes = bssrdf_many(model, &cases, Kernel::Lanes(isa));
+            let values = match model {
+                ModelKind::Directional => {
+                    sd_and_s_many(&DirectionalDipole, &cases, Kernel::Lanes(isa))
+                }
+                ModelKind::Dipole => sd_and_s_many(&ClassicDipole, &cases, Kernel::Lanes(isa)),
+            };
+            let (mut worst, mut at, mut identical) = (0.0f64, 0, 0usize);
+            for (k, ((l, s), scale)) in lanes.iter().zip(&scalar).zip(&scales).enumerate() {
+                let t = model_transmittance(&cases[k]);
+                let d = disagreement(&l.0, &s.0, *scale).max(disagreement(
+                    &l.1,
+                    &s.1,
+                    scale.map(|x| x * t),
+                ));
+                identical += usize::from(l == s);
+                if d > worst {
+                    (worst, at) = (d, k);
+                }
+                // The f64 batch against the scalar f64 evaluation.
+                let (m, q) = &cases[k];
+                let c = m.coefficients();
+                let want = [model.sd(&c, q), model.s(&c, q)];
+                for (j, scale) in [scale[0], scale[0] * t].into_iter().enumerate() {
+                    let e = (values[k][j] - want[j]).abs();
+                    assert!(
+                        e == 0.0 || e <= AGREEMENT * scale,
+                        "{model} {isa} f64 case {k}: {:?} vs {want:?}",
+                        values[k]
+                    );
+                }
+            }
+            println!(
+                "{model} {isa}: {} cases, {:.1}% identical, worst disagreement {worst:.2e} (case {at}: {:?})",
+                cases.len(),
+                100.0 * identical as f64 / cases.len() as f64,
+                cases[at]
+            );
+            assert!(
+                worst <= AGREEMENT,
+                "{model} {isa}: {worst:e} at case {at}: {:?}",
+                cases[at]
+            );
+        }
+    }
+}
+
+fn model_transmittance((m, q): &(Material, Query)) -> f64 {
+    DirectionalDipole.transmittance(m.eta, q)
+}
+
+/// The forward model of a small default scene with `kernel`.
+fn forward(
+    radius: f64,
+    config: IntegratorConfig,
+    kernel: Kernel,
+) -> (Scene, Material, ForwardModel) {
+    let scene = common::small_scene(radius, 24);
+    let m = Material::new(0.01, 0.3, scene.g, scene.eta).unwrap();
+    let fm = ForwardModel::new(&scene, IntegratorConfig { kernel, ..config }, &m).unwrap();
+    (scene, m, fm)
+}
+
+/// Per pixel of the computed pixels: `T21 sum_k w_k |dS_d,k / dsigma|`, the scale of the Jacobian's
+/// sums (a derivative image crosses 0 where its terms cancel).
+fn jacobian_scale<M: BssrdfModel>(
+    fm: &ForwardModel,
+    model: &M,
+    m: &Material,
+) -> Vec<(usize, [f64; 3])> {
+    let ctx = fm.context();
+    let c = sssfit::derivatives::seed_sigma(m).coefficients();
+    fm.pixel_samples()
+        .into_iter()
+        .map(|(px, samples)| {
+            let mut sum = [0.0; 3];
+            for s in &samples {
+                let q = Query {
+                    xi: ctx.center + ctx.radius * s.ni,
+                    ni: s.ni,
+                    wi: ctx.w_l,
+                    xo: px.view.xo,
+                    no: px.view.no,
+                    wo: px.view.wo,
+                };
+                let v: Grad2 = model.sd(&c, &q);
+                let g = grad2_parts(&v);
+                sum[0] += (v.re * s.weight).abs();
+                sum[1] += (g[0] * s.weight).abs();
+                sum[2] += (g[1] * s.weight).abs();
+            }
+            (px.index, sum.map(|x| x * px.t21))
+        })
+        .collect()
+}
+
+fn check_forward<M: BssrdfModel>(model: &M, radius: f64, config: IntegratorConfig) -> f64 {
+    let (_, m, reference) = forward(radius, config, Kernel::Scalar);
+    let (image, jac) = reference.image_and_jacobian(model, &m);
+    let (value, stderr) = reference.image_and_stderr(model, &m);
+    let scales = jacobian_scale(&reference, model, &m);
+    let mut worst = 0.0f64;
+    for isa in Isa::all_available() {
+        let (_, _, fm) = forward(radius, config, Kernel::Lanes(isa));
+        let (image_l, jac_l) = fm.image_and_jacobian(model, &m);
+        let (value_l, stderr_l) = fm.image_and_stderr(model, &m);
+        let f64_image = fm.image(model, &m);
+        for &(i, scale) in &scales {
+            let got = [image_l.values[i], jac_l[0].values[i], jac_l[1].values[i]];
+            let want = [image.values[i], jac[0].values[i], jac[1].values[i]];
+            for j in 0..3 {
+                let d = (got[j] - want[j]).abs() / scale[j].max(f64::MIN_POSITIVE);
+                assert!(
+                    d <= AGREEMENT,
+                    "{} R {radius} {} {isa}: pixel {i} column {j}: {} vs {} ({d:e})",
+                    model.name(),
+                    config.kind,
+                    got[j],
+                    want[j]
+                );
+                worst = worst.max(d);
+            }
+            // The f64 image and the value of the dual evaluation, and the statistics' estimate.
+            let rel = |a: f64, b: f64| (a - b).abs() / scale[0].max(f64::MIN_POSITIVE);
+            assert!(rel(f64_image.values[i], image.values[i]) <= AGREEMENT);
+            assert!(rel(value_l.values[i], value.values[i]) <= AGREEMENT);
+            if let (Some(a), Some(b)) = (&stderr_l, &stderr) {
+                assert!(
+                    (a.values[i] - b.values[i]).abs()
+                        <= 1e-9 * b.values[i].abs() + 1e-13 * scale[0]
+                );
+            }
+        }
+        assert_eq!(stderr_l.is_some(), stderr.is_some());
+    }
+    worst
+}
+
+#[test]
+fn forward_images_and_jacobians_in_lanes_match_the_scalar_path() {
+    for radius in [1.0, 10.0, 100.0] {
+        for kind in [
+            IntegratorKind::Quadrature,
+            IntegratorKind::Qmc,
+            IntegratorKind::Mc,
+        ] {
+            let config = IntegratorConfig::of(kind, 64);
+            let a = check_forward(&DirectionalDipole, radius, config);
+            let b = check_forward(&ClassicDipole, radius, config);
+            println!("R {radius} {kind}: worst {a:.2e} (directional), {b:.2e} (dipole)");
+        }
+    }
+}
+
+#[test]
+fn every_memory_budget_gives_the_same_lane_results() {
+    // Kept geometry; kept samples without the geometry; nothing kept.
+    let config = IntegratorConfig::of(IntegratorKind::Quadrature, 128);
+    let (_, m, kept) = forward(10.0, config, Kernel::best());
+    let samples_only = kept.sample_count() * std::mem::size_of::<sssfit::forward::Sample>();
+    for model in ModelKind::ALL {
+        let run = |fm: &ForwardModel| match model {
+            ModelKind::Directional => fm.image_and_jacobian(&DirectionalDipole, &m),
+            ModelKind::Dipole => fm.image_and_jacobian(&ClassicDipole, &m),
+        };
+        let want = run(&kept);
+        for cache_bytes in [samples_only, 0] {
+            let (_, _, fm) = forward(
+                10.0,
+                IntegratorConfig {
+                    cache_bytes,
+                    ..config
+                },
+                Kernel::best(),
+            );
+            assert_eq!(run(&fm), want, "{model}, budget {cache_bytes}");
+        }
+    }
+}
+
+#[test]
+fn lane_results_are_the_same_bytes_whatever_the_thread_count() {
+    let config = IntegratorConfig::of(IntegratorKind::Quadrature, 128);
+    for isa in Isa::all_available() {
+        let (_, m, fm) = forward(10.0, config, Kernel::Lanes(isa));
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let (v, j) = fm.image_and_jacobian(&DirectionalDipole, &m);
+                let f = fm.image(&ClassicDipole, &m);
+                let cases: Vec<(Material, Query)> = (0..5000)
+                    .map(|k| {
+                        let t = k as f64 * 1e-3;
+                        (
+                            m,
+                            Query::plane_normal_incidence(DVec3::new(
+                                t.cos() * t,
+                                t.sin() * t,
+                                0.0,
+                            )),
+                        )
+                    })
+                    .collect();
+                (
+                    v,
+                    j,
+                    f,
+                    bssrdf_wrt_sigma_many(&DirectionalDipole, &cases, Kernel::Lanes(isa)),
+                )
+            })
+        };
+        let one = run(1);
+        let two = run(2);
+        assert!(
+            one.0
+                .values
+                .iter()
+                .zip(&two.0.values)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
+        assert!(one.1 == two.1 && one.2 == two.2 && one.3 == two.3, "{isa}");
+    }
+}
+
+#[test]
+fn a_kernel_the_cpu_lacks_is_refused_with_a_clear_message() {
+    let scene = common::small_scene(10.0, 8);
+    let m = Material::new(0.01, 0.3, scene.g, scene.eta).unwrap();
+    for isa in Isa::ALL {
+        let config = IntegratorConfig {
+            kernel: Kernel::Lanes(isa),
+            ..IntegratorConfig::default()
+        };
+        match ForwardModel::new(&scene, config, &m) {
+            Ok(_) => assert!(isa.available()),
+            Err(e) => {
+                assert!(!isa.available());
+                assert!(e.to_string().contains(isa.name()), "{e}");
+            }
+        }
+    }
+}
