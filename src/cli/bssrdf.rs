@@ -1,9 +1,9 @@
 //! `sssfit bssrdf`: evaluate a model and its derivatives at the queries of a JSON file.
 
 use super::CliError;
-use crate::derivatives::bssrdf_wrt_sigma;
+use crate::lanes::Kernel;
 use crate::material::Material;
-use crate::models::{ClassicDipole, DirectionalDipole, ModelKind, Query};
+use crate::models::{ClassicDipole, DirectionalDipole, ModelKind, Query, bssrdf_wrt_sigma_many};
 use glam::DVec3;
 use serde_json::{Map, Value};
 use std::path::PathBuf;
@@ -158,25 +158,24 @@ struct QueryResult {
     ds_dsigma_s: f64,
 }
 
-/// Evaluate `model` at every query: `S_d`, `S` and their derivatives with respect to sigma.
+/// Evaluate `model` at every query: `S_d`, `S` and their derivatives with respect to sigma, in lanes
+/// on the best instruction set of this CPU (agreeing with the one-at-a-time evaluation to rounding).
 fn evaluate(model: ModelKind, queries: &[MaterialQuery]) -> Vec<QueryResult> {
-    queries
-        .iter()
-        .map(|mq| {
-            let (sd, s) = match model {
-                ModelKind::Directional => {
-                    bssrdf_wrt_sigma(&DirectionalDipole, &mq.material, &mq.query)
-                }
-                ModelKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, &mq.material, &mq.query),
-            };
-            QueryResult {
-                sd: sd.value,
-                s: s.value,
-                dsd_dsigma_a: sd.gradient[0],
-                dsd_dsigma_s: sd.gradient[1],
-                ds_dsigma_a: s.gradient[0],
-                ds_dsigma_s: s.gradient[1],
-            }
+    let cases: Vec<(Material, Query)> = queries.iter().map(|mq| (mq.material, mq.query)).collect();
+    let kernel = Kernel::best();
+    let results = match model {
+        ModelKind::Directional => bssrdf_wrt_sigma_many(&DirectionalDipole, &cases, kernel),
+        ModelKind::Dipole => bssrdf_wrt_sigma_many(&ClassicDipole, &cases, kernel),
+    };
+    results
+        .into_iter()
+        .map(|(sd, s)| QueryResult {
+            sd: sd.value,
+            s: s.value,
+            dsd_dsigma_a: sd.gradient[0],
+            dsd_dsigma_s: sd.gradient[1],
+            ds_dsigma_a: s.gradient[0],
+            ds_dsigma_s: s.gradient[1],
         })
         .collect()
 }
