@@ -1,5 +1,6 @@
-//! Throughput of one BSSRDF evaluation, per model, for f64 values and for the 2-gradient dual, plus a
-//! hand-written f64 directional dipole as the yardstick for the generic code at `T = f64`.
+//! Throughput of one BSSRDF evaluation, per model, for f64 values and for the 2-gradient dual, one query
+//! at a time (the scalar kernel) and in lanes (the batch functions on the best instruction set of this
+//! CPU), plus a hand-written f64 directional dipole as the yardstick for the generic code at `T = f64`.
 //!
 //! `cargo bench --bench bssrdf`; the figures go to docs/benchmarks.md.
 
@@ -8,8 +9,12 @@ use glam::DVec3;
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use sssfit::derivatives::seed_sigma;
+use sssfit::lanes::Kernel;
 use sssfit::material::{Coefficients, Material};
-use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole, Query};
+use sssfit::models::{
+    BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind, Query, bssrdf_wrt_sigma_many,
+    sd_and_s_many,
+};
 use sssfit::scalar::{Grad2, grad2_parts};
 use std::hint::black_box;
 
@@ -129,6 +134,41 @@ fn bench(crit: &mut Criterion) {
                 .sum::<f64>()
         })
     });
+    // The lane kernel of this CPU's best instruction set, on one thread (a pool of one), through the
+    // batch functions (each case with its material; the coefficients are derived once here).
+    let cases: Vec<(Material, Query)> = qs.iter().map(|q| (material, *q)).collect();
+    let kernel = Kernel::best();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    for (name, model) in [
+        ("directional", ModelKind::Directional),
+        ("dipole", ModelKind::Dipole),
+    ] {
+        group.bench_function(format!("{name}/lanes-f64-{kernel}"), |b| {
+            b.iter(|| {
+                pool.install(|| match model {
+                    ModelKind::Directional => {
+                        sd_and_s_many(&DirectionalDipole, black_box(&cases), kernel)
+                    }
+                    ModelKind::Dipole => sd_and_s_many(&ClassicDipole, black_box(&cases), kernel),
+                })
+            })
+        });
+        group.bench_function(format!("{name}/lanes-grad2-{kernel}"), |b| {
+            b.iter(|| {
+                pool.install(|| match model {
+                    ModelKind::Directional => {
+                        bssrdf_wrt_sigma_many(&DirectionalDipole, black_box(&cases), kernel)
+                    }
+                    ModelKind::Dipole => {
+                        bssrdf_wrt_sigma_many(&ClassicDipole, black_box(&cases), kernel)
+                    }
+                })
+            })
+        });
+    }
     group.bench_function("dipole/f64", |b| {
         b.iter(|| {
             qs.iter()

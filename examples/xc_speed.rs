@@ -3,26 +3,32 @@
 //!
 //! ```text
 //! cargo run --release --example xc_speed -- --export DIR [--runs N] [--queries N] [--write-bssrdf FILE]
-//!     [--only image|jacobian]
+//!     [--only image|jacobian] [--kernel scalar|baseline|avx2|avx512]
 //! ```
 //!
 //! `DIR` is a folder written by `sssfit export-samples` (the default quadrature, with the mirror). The
 //! example builds the same `ForwardModel` again (the sample set is deterministic), checks that its sample
 //! count and its image with the Jacobian equal the export's `rust.npy` bit for bit, then times
 //! `ForwardModel::image` (f64) and `ForwardModel::image_and_jacobian` (one 2-gradient dual pass) on the
-//! rayon pool (all cores unless RAYON_NUM_THREADS is set), and the bare BSSRDF `S = T12 S_d T21` over
-//! the first `--queries` samples of the export as queries (x_i, n_i of the sample; x_o, n_o, w_o of its
-//! pixel; w_i the light), in f64 and over `Grad2`, on the pool and on one thread. It prints one JSON
-//! object on stdout; `--write-bssrdf` writes the values as `.npy` (Q x 4: the f64 S, then the Grad2 S
-//! and its two derivatives) for the Python side to check that it computes the same numbers. `--only`
-//! runs just one evaluation `--runs` times, without the checks (for a profiler).
+//! rayon pool (all cores unless RAYON_NUM_THREADS is set), with the default kernel (lanes on the best
+//! instruction set of the CPU) and with the scalar kernel (one sample at a time, the reference); and
+//! the bare BSSRDF `S = T12 S_d T21` over the first `--queries` samples of the export as queries (x_i,
+//! n_i of the sample; x_o, n_o, w_o of its pixel; w_i the light), in f64 and with its two derivatives,
+//! with the batch functions (`sd_and_s_many`, `bssrdf_wrt_sigma_many`: lanes) on the pool and on one
+//! thread, and one query at a time with the scalar kernel. It prints one JSON object on stdout;
+//! `--write-bssrdf` writes the lane values as `.npy` (Q x 4: the f64 S, then the S of the dual
+//! evaluation and its two derivatives) for the Python side to check that it computes the same numbers.
+//! `--only` runs just one evaluation `--runs` times, without the checks (for a profiler);
+//! `--kernel scalar|baseline|avx2|avx512` chooses the kernel of the forward model.
 
 use rayon::prelude::*;
 use sssfit::derivatives::seed_sigma;
 use sssfit::export::npy_f64;
-use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind, Kernel};
 use sssfit::material::Material;
-use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole, Query};
+use sssfit::models::{
+    BssrdfModel, ClassicDipole, DirectionalDipole, Query, bssrdf_wrt_sigma_many, sd_and_s_many,
+};
 use sssfit::scalar::{Grad2, grad2_parts};
 use sssfit::scene::Scene;
 use std::path::{Path, PathBuf};
@@ -92,6 +98,7 @@ struct Args {
     queries: usize,
     write_bssrdf: Option<PathBuf>,
     only: Option<String>,
+    kernel: Kernel,
 }
 
 fn parse_args() -> Args {
@@ -101,6 +108,7 @@ fn parse_args() -> Args {
         queries: 1_000_000,
         write_bssrdf: None,
         only: None,
+        kernel: Kernel::best(),
     };
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
@@ -111,6 +119,7 @@ fn parse_args() -> Args {
             "--queries" => args.queries = value().parse().expect("--queries N"),
             "--write-bssrdf" => args.write_bssrdf = Some(value().into()),
             "--only" => args.only = Some(value()),
+            "--kernel" => args.kernel = value().parse().unwrap_or_else(|e| panic!("{e}")),
             other => panic!("unknown argument {other}"),
         }
     }
@@ -143,7 +152,10 @@ fn run<M: BssrdfModel>(
     let scene = Scene::paper_default(num("sphere_radius")).unwrap();
     let material = Material::new(num("sigma_a"), num("sigma_s"), num("g"), num("eta")).unwrap();
     let kind: IntegratorKind = meta["integrator"].as_str().unwrap().parse().unwrap();
-    let config = IntegratorConfig::of(kind, num("samples_per_pixel") as usize);
+    let config = IntegratorConfig {
+        kernel: args.kernel,
+        ..IntegratorConfig::of(kind, num("samples_per_pixel") as usize)
+    };
     let forward = ForwardModel::new(&scene, config, &material).unwrap();
     if let Some(only) = &args.only {
         // For profilers: only the one evaluation, `runs` times, no checks.
@@ -186,15 +198,29 @@ fn run<M: BssrdfModel>(
         let rel = (f64_image.values[index] - ours[0]).abs() / ours[0].abs().max(f64::MIN_POSITIVE);
         f64_vs_dual = f64_vs_dual.max(rel);
     }
-    assert_eq!(
-        max_diff, 0.0,
-        "the rebuilt forward model differs from rust.npy"
-    );
+    // The export was made with the default kernel; another kernel agrees to rounding.
+    if args.kernel == Kernel::best() {
+        assert_eq!(
+            max_diff, 0.0,
+            "the rebuilt forward model differs from rust.npy"
+        );
+    }
 
-    // 2. The image integral.
+    // 2. The image integral: the default (lane) kernel, and the scalar kernel for comparison.
     let threads = rayon::current_num_threads();
     let (t_image, image_runs) = time(args.runs, || forward.image(model, &material));
     let (t_jac, jac_runs) = time(args.runs, || forward.image_and_jacobian(model, &material));
+    let scalar = ForwardModel::new(
+        &scene,
+        IntegratorConfig {
+            kernel: Kernel::Scalar,
+            ..config
+        },
+        &material,
+    )
+    .unwrap();
+    let (t_image_scalar, _) = time(args.runs, || scalar.image(model, &material));
+    let (t_jac_scalar, _) = time(args.runs, || scalar.image_and_jacobian(model, &material));
 
     // 3. The bare BSSRDF over the first `queries` samples as queries.
     let w_l = scene.directional_light().unwrap().0;
@@ -219,43 +245,64 @@ fn run<M: BssrdfModel>(
         }
         out
     };
+    let cases: Vec<(Material, Query)> = queries.iter().map(|q| (material, *q)).collect();
+    let kernel = forward.config().kernel;
+    let one_thread = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    //    The lane kernel (the batch functions, which spread over the pool).
+    let mut out_f64 = Vec::new();
+    let mut out_dual = Vec::new();
+    let (t_q64, _) = time(args.runs, || out_f64 = sd_and_s_many(model, &cases, kernel));
+    let (t_qd, _) = time(args.runs, || {
+        out_dual = bssrdf_wrt_sigma_many(model, &cases, kernel)
+    });
+    let (t_q64_1, _) = time(args.runs, || {
+        one_thread.install(|| sd_and_s_many(model, &cases, kernel))
+    });
+    let (t_qd_1, _) = time(args.runs, || {
+        one_thread.install(|| bssrdf_wrt_sigma_many(model, &cases, kernel))
+    });
+    //    The scalar kernel: `S` one query at a time, over f64 and Grad2.
     let c = material.coefficients();
     let cd = seed_sigma(&material).coefficients();
     const CHUNK: usize = 4096;
-    let mut out_f64 = vec![0.0f64; n_q];
-    let mut out_dual = vec![Grad2::from_re(0.0); n_q];
-    let (t_q64, _) = time(args.runs, || {
-        out_f64
+    let mut s_f64 = vec![0.0f64; n_q];
+    let mut s_dual = vec![Grad2::from_re(0.0); n_q];
+    let (t_q64_scalar, _) = time(args.runs, || {
+        s_f64
             .par_chunks_mut(CHUNK)
             .zip(queries.par_chunks(CHUNK))
             .for_each(|(o, q)| o.iter_mut().zip(q).for_each(|(o, q)| *o = model.s(&c, q)));
     });
-    let (t_qd, _) = time(args.runs, || {
-        out_dual
+    let (t_qd_scalar, _) = time(args.runs, || {
+        s_dual
             .par_chunks_mut(CHUNK)
             .zip(queries.par_chunks(CHUNK))
             .for_each(|(o, q)| o.iter_mut().zip(q).for_each(|(o, q)| *o = model.s(&cd, q)));
     });
-    let (t_q64_1, _) = time(args.runs, || {
-        out_f64
-            .iter_mut()
-            .zip(&queries)
-            .for_each(|(o, q)| *o = model.s(&c, q));
-    });
-    let (t_qd_1, _) = time(args.runs, || {
-        out_dual
-            .iter_mut()
-            .zip(&queries)
-            .for_each(|(o, q)| *o = model.s(&cd, q));
-    });
     if let Some(path) = &args.write_bssrdf {
         let mut data = Vec::with_capacity(4 * n_q);
-        for (v, d) in out_f64.iter().zip(&out_dual) {
-            let [da, ds] = grad2_parts(d);
-            data.extend_from_slice(&[*v, d.re, da, ds]);
+        for (v, (_, s)) in out_f64.iter().zip(&out_dual) {
+            data.extend_from_slice(&[v[1], s.value, s.gradient[0], s.gradient[1]]);
         }
         std::fs::write(path, npy_f64(n_q, 4, &data)).unwrap();
     }
+    // The lane kernel against the scalar one, on the bare BSSRDF (relative to the largest value).
+    let largest = s_f64.iter().fold(0.0f64, |a, &b| a.max(b.abs()));
+    let lanes_vs_scalar = out_dual
+        .iter()
+        .zip(&s_dual)
+        .map(|((_, l), s)| {
+            let g = grad2_parts(s);
+            (l.value - s.re)
+                .abs()
+                .max((l.gradient[0] - g[0]).abs() * material.sigma_a)
+                .max((l.gradient[1] - g[1]).abs() * material.sigma_s)
+                / largest
+        })
+        .fold(0.0f64, f64::max);
     let result = serde_json::json!({
         "model": model.name(),
         "radius": num("sphere_radius"),
@@ -264,15 +311,21 @@ fn run<M: BssrdfModel>(
         "samples": n_s,
         "identical_to_export": max_diff == 0.0,
         "f64_image_vs_dual_value_max_rel": f64_vs_dual,
+        "kernel": kernel.name(),
         "image_s": t_image,
         "image_runs": image_runs,
         "image_and_jacobian_s": t_jac,
         "image_and_jacobian_runs": jac_runs,
+        "image_scalar_s": t_image_scalar,
+        "image_and_jacobian_scalar_s": t_jac_scalar,
         "bssrdf_queries": n_q,
         "bssrdf_f64_s": t_q64,
         "bssrdf_grad2_s": t_qd,
         "bssrdf_f64_1thread_s": t_q64_1,
         "bssrdf_grad2_1thread_s": t_qd_1,
+        "bssrdf_f64_scalar_s": t_q64_scalar,
+        "bssrdf_grad2_scalar_s": t_qd_scalar,
+        "bssrdf_lanes_vs_scalar_max_rel": lanes_vs_scalar,
     });
     println!("{result}");
 }

@@ -265,9 +265,11 @@ def main(argv=None):
     objs = dict(ji=image_jax.JaxImage(ex, impl="soa"), di=image_drjit.DrjitImage(ex),
                 jbs=JaxBssrdf(q, a.model, "soa"), jbr=JaxBssrdf(q, a.model, "ref"), db=DrjitBssrdf(q, a.model))
     objs["jd"] = image_jax.JaxImageDevices(ex) if jax.device_count() >= 2 else None
-    # the Rust BSSRDF values: the f64 S must equal the dual's value
+    # the Rust BSSRDF values: the f64 S and the dual's value agree to rounding
     if not np.array_equal(want_q[:, 0], want_q[:, 1]):
         print("bench: note: Rust's f64 and Grad2 values of S differ in the last bits")
+    print(f"bench: Rust kernel {first['kernel']}; its bare BSSRDF against the scalar kernel: "
+          f"{first['bssrdf_lanes_vs_scalar_max_rel']:.1e} of the largest value")
     failures = []
     rounds = []
     for k in range(a.rounds):
@@ -277,7 +279,8 @@ def main(argv=None):
               f"{load()[0]:.2f}", flush=True)
     load1 = load()
     keys = ("image_s", "image_and_jacobian_s", "bssrdf_f64_s", "bssrdf_grad2_s", "bssrdf_f64_1thread_s",
-            "bssrdf_grad2_1thread_s")
+            "bssrdf_grad2_1thread_s", "image_scalar_s", "image_and_jacobian_scalar_s", "bssrdf_f64_scalar_s",
+            "bssrdf_grad2_scalar_s")
     med = {k: float(np.median([r["rust"][k] for r in rounds])) for k in keys}
     best = {k: float(np.min([r["rust"][k] for r in rounds])) for k in keys}
     for k in rounds[0]["python"]:
@@ -292,38 +295,50 @@ def main(argv=None):
         lines.append(f"| {work} | {name} | {med[key]:.4f} | {best[key]:.4f} | {n / best[key] / 1e6:.1f} | "
                      f"{best[key] / best[rust_key]:.2f} | {med[key] / med[rust_key]:.2f} |")
 
+    kernel = first["kernel"]
     jac, rj = "image + Jacobian", "image_and_jacobian_s"
-    row(jac, "Rust `image_and_jacobian` (Grad2)", rj, rj, n_s)
+    row(jac, f"Rust `image_and_jacobian`, lanes ({kernel})", rj, rj, n_s)
+    row(jac, "Rust `image_and_jacobian`, scalar kernel (Grad2)", "image_and_jacobian_scalar_s", rj, n_s)
     jac_jax = [k for k in ("jax soa jacfwd", "jax soa jacrev", "jax soa jacfwd, 2 devices") if k in med]
     jac_dr = ["drjit ad_fwd", "drjit ad_rev", "drjit dual_flat", "drjit dual_loop"]
     for k in jac_jax + jac_dr:
         row(jac, k, k, rj, n_s)
     img, ri = "f64 image", "image_s"
-    row(img, "Rust `image` (f64)", ri, ri, n_s)
+    row(img, f"Rust `image`, lanes ({kernel})", ri, ri, n_s)
+    row(img, "Rust `image`, scalar kernel (f64)", "image_scalar_s", ri, n_s)
     for k in ("jax soa f64 image", "jax soa f64 image, 2 devices", "drjit f64 image (scatter)",
               "drjit f64 image (loop)"):
         if k in med:
             row(img, k, k, ri, n_s)
     bj, rb = "BSSRDF + 2 derivatives", "bssrdf_grad2_s"
-    row(bj, "Rust `s` over Grad2, 2 threads", rb, rb, n_q)
-    row(bj, "Rust `s` over Grad2, 1 thread", "bssrdf_grad2_1thread_s", rb, n_q)
+    row(bj, f"Rust `bssrdf_wrt_sigma_many`, lanes ({kernel}), 2 threads", rb, rb, n_q)
+    row(bj, f"Rust `bssrdf_wrt_sigma_many`, lanes ({kernel}), 1 thread", "bssrdf_grad2_1thread_s", rb, n_q)
+    row(bj, "Rust `s` over Grad2 (scalar kernel), 2 threads", "bssrdf_grad2_scalar_s", rb, n_q)
     for k in ("jax soa bssrdf jacfwd", "jax ref bssrdf jacfwd", "drjit bssrdf ad_fwd", "drjit bssrdf ad_rev",
               "drjit bssrdf dual"):
         row(bj, k, k, rb, n_q)
     bf, rf = "BSSRDF f64", "bssrdf_f64_s"
-    row(bf, "Rust `s` (f64), 2 threads", rf, rf, n_q)
-    row(bf, "Rust `s` (f64), 1 thread", "bssrdf_f64_1thread_s", rf, n_q)
+    row(bf, f"Rust `sd_and_s_many`, lanes ({kernel}), 2 threads", rf, rf, n_q)
+    row(bf, f"Rust `sd_and_s_many`, lanes ({kernel}), 1 thread", "bssrdf_f64_1thread_s", rf, n_q)
+    row(bf, "Rust `s` (f64, scalar kernel), 2 threads", "bssrdf_f64_scalar_s", rf, n_q)
     for k in ("jax soa bssrdf f64", "jax ref bssrdf f64", "drjit bssrdf f64"):
         row(bf, k, k, rf, n_q)
 
     targets = []
+    met = lambda ok: "met" if ok else "NOT met"  # noqa: E731
     for label, t in (("best round", best), ("median of rounds", med)):
         jax_best = min(t[k] for k in jac_jax)
         dr_best = min(t[k] for k in jac_dr)
         r = t[rj]
         targets.append(f"image + Jacobian ({label}): best JAX / Rust = {jax_best / r:.2f} (target >= 3: "
-                       f"{'met' if jax_best / r >= 3 else 'NOT met'}); best Dr.Jit / Rust = {dr_best / r:.2f} "
-                       f"(target >= 1: {'met' if dr_best / r >= 1 else 'NOT met'})")
+                       f"{met(jax_best / r >= 3)}); best Dr.Jit / Rust = {dr_best / r:.2f} "
+                       f"(target >= 1: {met(dr_best / r >= 1)})")
+        dr_img = min(t[k] for k in ("drjit f64 image (scatter)", "drjit f64 image (loop)") if k in t)
+        targets.append(f"f64 image ({label}): best Dr.Jit / Rust = {dr_img / t[ri]:.2f} (target >= 1: "
+                       f"{met(dr_img / t[ri] >= 1)})")
+        dr_b = min(t[k] for k in ("drjit bssrdf ad_fwd", "drjit bssrdf ad_rev", "drjit bssrdf dual"))
+        targets.append(f"BSSRDF + 2 derivatives ({label}): best Dr.Jit / Rust = {dr_b / t[rb]:.2f} "
+                       f"(target >= 1: {met(dr_b / t[rb] >= 1)})")
     print("\n".join(lines))
     print("\n" + "\n".join(targets))
     print(f"load average before {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}, after "
