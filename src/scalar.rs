@@ -228,6 +228,16 @@ impl<T: DualNum<Primitive = f64> + DualNumCopy> Scalar for T {
     }
 }
 
+/// A scalar of one value at a time: `f64` or a num-dual number over f64, with every function of
+/// num-dual (`ln`, `powi`, ...). The image models ([`crate::forward::ImageModel`]), the fits and the
+/// path model are written over it; the BSSRDF models over the wider [`Scalar`], which includes lanes.
+///
+/// Both traits name `sqrt`, `exp` and `recip`; on a `T: Single` a method call picks [`Scalar`]'s (it
+/// takes `self` by value, num-dual's by reference), and the two compute the same.
+pub trait Single: Scalar<Real = f64> + DualNum<Primitive = f64> + DualNumCopy {}
+
+impl<T: DualNum<Primitive = f64> + DualNumCopy> Single for T {}
+
 impl Real for f64 {
     type Mask = bool;
     type Vec3 = DVec3;

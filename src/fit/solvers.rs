@@ -6,6 +6,7 @@
 //! dual pass, which also gives the cost, kept for the next request at the same point) as both.
 
 use super::{Bounds, FitProblem, Solve};
+use crate::forward::ImageModel;
 use argmin::core::{
     CostFunction, Error, Executor, Gradient, State, TerminationReason, TerminationStatus,
 };
@@ -22,8 +23,8 @@ type Evaluated = ([f64; 2], f64, [f64; 2]);
 struct Counters(Cell<usize>, Cell<usize>);
 
 /// The fit problem as an argmin problem, with counters and a one-point cache.
-struct Objective<'a> {
-    problem: &'a FitProblem,
+struct Objective<'a, M: ImageModel> {
+    problem: &'a FitProblem<M>,
     /// The box: the model is evaluated at the projection of the parameters onto it, plus a quadratic
     /// penalty on the distance to it, which keeps the cost continuous for the line search.
     bounds: Bounds,
@@ -37,9 +38,9 @@ struct Objective<'a> {
     cost_with_gradient: bool,
 }
 
-impl<'a> Objective<'a> {
+impl<'a, M: ImageModel> Objective<'a, M> {
     fn new(
-        problem: &'a FitProblem,
+        problem: &'a FitProblem<M>,
         scale: f64,
         bounds: Bounds,
         cost_with_gradient: bool,
@@ -74,17 +75,16 @@ impl<'a> Objective<'a> {
         {
             return Ok((c, g));
         }
-        let (r, j) = self.problem.residuals_and_jacobian(p);
+        let o = self.problem.objective(p);
         self.residual_evaluations
             .set(self.residual_evaluations.get() + 1);
         self.jacobian_evaluations
             .set(self.jacobian_evaluations.get() + 1);
-        let cost: f64 = r.iter().map(|x| x * x).sum::<f64>() / self.scale;
-        let mut g = [0.0; 2];
-        for (ri, ji) in r.iter().zip(&j) {
-            g[0] += 2.0 * ri * ji[0] / self.scale;
-            g[1] += 2.0 * ri * ji[1] / self.scale;
-        }
+        let cost = o.cost / self.scale;
+        let g = [
+            2.0 * o.gradient[0] / self.scale,
+            2.0 * o.gradient[1] / self.scale,
+        ];
         if !cost.is_finite() || g.iter().any(|x| !x.is_finite()) {
             return Err(Error::msg("the model gave non-finite values"));
         }
@@ -96,7 +96,7 @@ impl<'a> Objective<'a> {
 /// The weight of the penalty outside the box, per unit of normalised cost and squared excess.
 const PENALTY: f64 = 1e3;
 
-impl CostFunction for Objective<'_> {
+impl<M: ImageModel> CostFunction for Objective<'_, M> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, p: &Self::Param) -> Result<f64, Error> {
@@ -116,7 +116,7 @@ impl CostFunction for Objective<'_> {
     }
 }
 
-impl Gradient for Objective<'_> {
+impl<M: ImageModel> Gradient for Objective<'_, M> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, p: &Self::Param) -> Result<Vec<f64>, Error> {
@@ -149,8 +149,8 @@ fn termination(status: &TerminationStatus) -> (String, bool) {
 }
 
 /// L-BFGS (memory 7) with a More-Thuente line search and the exact gradient.
-pub(super) fn lbfgs(
-    problem: &FitProblem,
+pub(super) fn lbfgs<M: ImageModel>(
+    problem: &FitProblem<M>,
     p0: [f64; 2],
     scale: f64,
     bounds: Bounds,
@@ -181,18 +181,10 @@ pub(super) fn lbfgs(
     // gradient is at rounding level and no further decrease exists: check the gradient at the best
     // point, and accept that stop as convergence when it is below 1e-8 of the cost scale.
     if !solve.converged {
-        let (r, j) = problem.residuals_and_jacobian(solve.p);
+        let o = problem.objective(solve.p);
         solve.residual_evaluations += 1;
         solve.jacobian_evaluations += 1;
-        let g: f64 = (0..2)
-            .map(|k| {
-                r.iter()
-                    .zip(&j)
-                    .map(|(ri, ji)| 2.0 * ri * ji[k])
-                    .sum::<f64>()
-                    .abs()
-            })
-            .fold(0.0, f64::max);
+        let g = (2.0 * o.gradient[0].abs()).max(2.0 * o.gradient[1].abs());
         if g <= 1e-8 * scale {
             solve.converged = true;
             solve.termination = format!(
@@ -207,8 +199,8 @@ pub(super) fn lbfgs(
 
 /// Nelder-Mead on cost values alone, from the simplex `p0`, `p0 + size e_a`, `p0 + size e_s` (log
 /// space); it stops when the spread of the simplex's normalised costs is below 1e-15.
-pub(super) fn nelder_mead(
-    problem: &FitProblem,
+pub(super) fn nelder_mead<M: ImageModel>(
+    problem: &FitProblem<M>,
     p0: [f64; 2],
     scale: f64,
     size: f64,
@@ -263,5 +255,6 @@ fn finish(
         jacobian_evaluations: counters.1.get(),
         termination,
         converged,
+        left_trust: false,
     })
 }

@@ -16,10 +16,12 @@
 //! the lit cap is sampled, the coefficients are derived once per evaluation, and where the scene has a
 //! mirror plane only half of the pixels are computed.
 
+mod image_model;
 mod integrators;
 mod kernels;
 
 pub use crate::lanes::{Isa, Kernel};
+pub use image_model::{BSSRDF_TRUST, BssrdfImage, Evaluation, ImageModel, PixelNoise};
 pub use integrators::{
     GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
 };
@@ -184,6 +186,8 @@ pub struct ForwardModel {
     optical_radius: f64,
     /// The geometry of the sample sets in lanes, per model type, built on first use.
     geometry: GeometryCache,
+    /// The reference material the sample set was built for.
+    reference: Material,
 }
 
 impl std::fmt::Debug for ForwardModel {
@@ -272,6 +276,7 @@ impl ForwardModel {
             progress,
             optical_radius,
             geometry: GeometryCache::default(),
+            reference: *reference,
         };
         let bytes = model.pixels.len() * config.samples * std::mem::size_of::<Sample>();
         if bytes <= config.cache_bytes {
@@ -305,6 +310,11 @@ impl ForwardModel {
     /// The integrator settings.
     pub fn config(&self) -> &IntegratorConfig {
         &self.config
+    }
+
+    /// The reference material the sample set was built for.
+    pub fn reference(&self) -> &Material {
+        &self.reference
     }
 
     /// The mask of sphere pixels.

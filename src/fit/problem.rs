@@ -1,0 +1,348 @@
+//! The least-squares problem of one channel, over any forward model ([`ImageModel`]).
+
+use crate::forward::{BssrdfImage, Evaluation, ForwardModel, ImageModel};
+use crate::image::Image;
+use crate::material::Material;
+use crate::models::ModelKind;
+use crate::path_model::PathModel;
+use crate::scalar::Single;
+use crate::scene::Scene;
+use nalgebra::Matrix2;
+
+/// The forward models a fit can use, behind one type: the image integral of a BSSRDF model, and the
+/// renderer's reweighted paths.
+#[derive(Debug, Clone)]
+pub enum AnyModel {
+    /// The directional or the classic dipole, through the image integral.
+    Bssrdf(BssrdfImage),
+    /// The path tracer's paths, recorded at a reference and reweighted ([`crate::path_model`]).
+    Path(PathModel),
+}
+
+/// `match` over the variants of [`AnyModel`], binding the model to `$m`.
+macro_rules! each_model {
+    ($self:expr, $m:ident => $body:expr) => {
+        match $self {
+            AnyModel::Bssrdf($m) => $body,
+            AnyModel::Path($m) => $body,
+        }
+    };
+}
+
+impl ImageModel for AnyModel {
+    fn scene(&self) -> &Scene {
+        each_model!(self, m => m.scene())
+    }
+
+    fn name(&self) -> &'static str {
+        each_model!(self, m => m.name())
+    }
+
+    fn evaluate<T: Single>(&self, material: &Material<T>) -> Vec<T> {
+        each_model!(self, m => m.evaluate(material))
+    }
+
+    fn value_and_jacobian(&self, material: &Material) -> (Vec<f64>, Vec<[f64; 2]>) {
+        each_model!(self, m => m.value_and_jacobian(material))
+    }
+
+    fn evaluation(&self, material: &Material) -> Evaluation {
+        each_model!(self, m => m.evaluation(material))
+    }
+
+    fn values_and_variance(&self, material: &Material) -> (Vec<f64>, Option<Vec<f64>>) {
+        each_model!(self, m => m.values_and_variance(material))
+    }
+
+    fn step_tolerance(&self) -> f64 {
+        each_model!(self, m => m.step_tolerance())
+    }
+
+    fn reference(&self) -> &Material {
+        each_model!(self, m => m.reference())
+    }
+
+    fn trust_box(&self) -> [f64; 2] {
+        each_model!(self, m => m.trust_box())
+    }
+
+    fn trusts(&self, material: &Material) -> bool {
+        each_model!(self, m => m.trusts(material))
+    }
+}
+
+/// The objective of a fit at one point, with its Gauss-Newton model.
+///
+/// For a deterministic forward model it is the weighted squared error `sum r^2`, with half gradient
+/// `J^T r` and normal matrix `J^T J`. For a Monte Carlo model (the path model), whose value `L` and
+/// Jacobian in a pixel come from the same samples, the squared error would be biased: its expectation is
+/// `(E L - y)^2 + var L`, and the estimates of `L` and of its derivatives are correlated, which pulls the
+/// minimum by an amount proportional to the variance (measured: 16% in sigma_s with 64 samples per
+/// pixel, 0.5% with 1024). So the cost is `sum w ((L - y)^2 - var L)`, with `var L` and the covariances
+/// `cov(L, dL/dsigma)` from the batches: an unbiased estimate of the expected squared error at every
+/// point, whose minimum is unbiased to second order in the noise. Its normal matrix is likewise that of
+/// the expected model, `J^T J - cov(J)`, which keeps Gauss-Newton's fast convergence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Objective {
+    /// The cost.
+    pub cost: f64,
+    /// Half its gradient with respect to `(ln sigma_a, ln sigma_s)`.
+    pub gradient: [f64; 2],
+    /// The normal matrix in log space: `J^T J`, less the Jacobian's own noise `cov(J)` for a Monte Carlo
+    /// model where that stays positive definite.
+    pub normal: Matrix2<f64>,
+    /// For a Monte Carlo model, `J^T J - cov(J)`, the normal matrix of the expected model (it need not be
+    /// positive definite: where it is not, the noise hides the curvature of the cost); `None` otherwise.
+    pub expected_normal: Option<Matrix2<f64>>,
+    /// The weighted residuals `sqrt(w) (L - y)`.
+    pub residuals: Vec<f64>,
+    /// Their Jacobian with respect to `(ln sigma_a, ln sigma_s)`.
+    pub jacobian: Vec<[f64; 2]>,
+}
+
+impl Objective {
+    /// Whether every number of the objective is finite.
+    pub fn is_finite(&self) -> bool {
+        self.cost.is_finite()
+            && self.gradient.iter().all(|g| g.is_finite())
+            && self.normal.iter().all(|x| x.is_finite())
+    }
+}
+
+/// The least-squares problem of one channel: residuals `sqrt(w_k) (L_pred,k(p) - L_obs,k)` over the
+/// fitted pixels, as functions of `p = (ln sigma_a, ln sigma_s)` (or of any material a caller builds),
+/// with the forward model `M`.
+#[derive(Debug, Clone)]
+pub struct FitProblem<M: ImageModel = AnyModel> {
+    model: M,
+    eta: f64,
+    g: f64,
+    /// Row-major indices of the fitted pixels.
+    pixels: Vec<usize>,
+    /// The observed values of the fitted pixels.
+    observed: Vec<f64>,
+    /// `sqrt(w_k)` of the fitted pixels.
+    sqrt_weights: Vec<f64>,
+}
+
+impl FitProblem<AnyModel> {
+    /// The problem of fitting the BSSRDF `model` to the observed `values` (row-major, every pixel) at
+    /// `pixels`, with `sqrt_weights` per fitted pixel, using the image integral `forward` (whose scene
+    /// gives `eta` and `g`, and whose reference material its trust).
+    pub fn new(
+        forward: ForwardModel,
+        model: ModelKind,
+        pixels: Vec<usize>,
+        values: &[f64],
+        sqrt_weights: Vec<f64>,
+    ) -> Self {
+        let reference = *forward.reference();
+        FitProblem::with_model(
+            AnyModel::Bssrdf(BssrdfImage::from_forward(forward, model, &reference)),
+            pixels,
+            values,
+            sqrt_weights,
+        )
+    }
+}
+
+impl<M: ImageModel> FitProblem<M> {
+    /// The problem of fitting the forward model `model` to the observed `values` (row-major, every
+    /// pixel) at `pixels`, with `sqrt_weights` per fitted pixel.
+    pub fn with_model(
+        model: M,
+        pixels: Vec<usize>,
+        values: &[f64],
+        sqrt_weights: Vec<f64>,
+    ) -> Self {
+        let observed = pixels.iter().map(|&k| values[k]).collect();
+        let (eta, g) = (model.scene().eta, model.scene().g);
+        Self {
+            model,
+            eta,
+            g,
+            pixels,
+            observed,
+            sqrt_weights,
+        }
+    }
+
+    /// The forward model.
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+
+    /// The forward model, to re-centre it (a new sample set or new recorded paths).
+    pub fn model_mut(&mut self) -> &mut M {
+        &mut self.model
+    }
+
+    /// The number of residuals.
+    pub fn len(&self) -> usize {
+        self.pixels.len()
+    }
+
+    /// Whether there are no residuals.
+    pub fn is_empty(&self) -> bool {
+        self.pixels.is_empty()
+    }
+
+    /// The observed values of the fitted pixels.
+    pub fn observed(&self) -> &[f64] {
+        &self.observed
+    }
+
+    /// The fitted pixels (row-major indices).
+    pub fn pixels(&self) -> &[usize] {
+        &self.pixels
+    }
+
+    /// `sqrt(w_k)` of the fitted pixels.
+    pub fn sqrt_weights(&self) -> &[f64] {
+        &self.sqrt_weights
+    }
+
+    /// The residuals for any material over any scalar: the generic core, through which a caller's own
+    /// parameterisation (and its derivatives) flows.
+    pub fn residuals_of<T: Single>(&self, material: &Material<T>) -> Vec<T> {
+        let image = self.model.evaluate(material);
+        self.pixels
+            .iter()
+            .zip(&self.observed)
+            .zip(&self.sqrt_weights)
+            .map(|((&k, &obs), &w)| (image[k] - obs) * w)
+            .collect()
+    }
+
+    /// The material of the scene with the coefficients `(sigma_a, sigma_s)`.
+    pub fn material<T: Single>(&self, sigma_a: T, sigma_s: T) -> Material<T> {
+        Material {
+            sigma_a,
+            sigma_s,
+            g: self.g,
+            eta: self.eta,
+        }
+    }
+
+    /// The material at `p = (ln sigma_a, ln sigma_s)`.
+    pub fn material_at(&self, p: [f64; 2]) -> Material {
+        self.material(p[0].exp(), p[1].exp())
+    }
+
+    /// The residuals at `p = (ln sigma_a, ln sigma_s)` (f64 only).
+    pub fn residuals(&self, p: [f64; 2]) -> Vec<f64> {
+        self.residuals_of(&self.material_at(p))
+    }
+
+    /// The residuals at `p = (ln sigma_a, ln sigma_s)` and their Jacobian with respect to `p` (one row
+    /// of two derivatives per residual): the model's exact Jacobian with respect to `sigma`, times
+    /// `d sigma / d ln sigma = sigma`.
+    pub fn residuals_and_jacobian(&self, p: [f64; 2]) -> (Vec<f64>, Vec<[f64; 2]>) {
+        let material = self.material_at(p);
+        let (values, jacobian) = self.model.value_and_jacobian(&material);
+        let sigma = [material.sigma_a, material.sigma_s];
+        self.pixels
+            .iter()
+            .zip(&self.observed)
+            .zip(&self.sqrt_weights)
+            .map(|((&k, &obs), &w)| {
+                let j = jacobian[k];
+                (
+                    (values[k] - obs) * w,
+                    [j[0] * sigma[0] * w, j[1] * sigma[1] * w],
+                )
+            })
+            .unzip()
+    }
+
+    /// The cost at `p` ([`Objective::cost`]): `sum r^2`, less the model's own variance for a Monte Carlo
+    /// model.
+    pub fn cost(&self, p: [f64; 2]) -> f64 {
+        let (values, variance) = self.model.values_and_variance(&self.material_at(p));
+        let mut cost = 0.0;
+        for ((&k, &obs), &w) in self
+            .pixels
+            .iter()
+            .zip(&self.observed)
+            .zip(&self.sqrt_weights)
+        {
+            let r = (values[k] - obs) * w;
+            cost += r * r - variance.as_ref().map_or(0.0, |v| w * w * v[k]);
+        }
+        cost
+    }
+
+    /// The objective at `p = (ln sigma_a, ln sigma_s)` with its Gauss-Newton model ([`Objective`]).
+    pub fn objective(&self, p: [f64; 2]) -> Objective {
+        let material = self.material_at(p);
+        let e = self.model.evaluation(&material);
+        let sigma = [material.sigma_a, material.sigma_s];
+        let mut o = Objective {
+            cost: 0.0,
+            gradient: [0.0; 2],
+            normal: Matrix2::zeros(),
+            expected_normal: None,
+            residuals: Vec::with_capacity(self.pixels.len()),
+            jacobian: Vec::with_capacity(self.pixels.len()),
+        };
+        // E[J^T J] = (E J)^T (E J) + cov(J): the noise's share of the normal matrix.
+        let mut noise_normal = Matrix2::zeros();
+        for ((&k, &obs), &w) in self
+            .pixels
+            .iter()
+            .zip(&self.observed)
+            .zip(&self.sqrt_weights)
+        {
+            let r = (e.values[k] - obs) * w;
+            let j = [
+                e.jacobian[k][0] * sigma[0] * w,
+                e.jacobian[k][1] * sigma[1] * w,
+            ];
+            o.cost += r * r;
+            for a in 0..2 {
+                o.gradient[a] += j[a] * r;
+                for b in 0..2 {
+                    o.normal[(a, b)] += j[a] * j[b];
+                }
+            }
+            if let Some(noise) = &e.noise {
+                // E[(L - y)^2] = (E L - y)^2 + var L: subtract the estimate's own variance, and from
+                // the gradient its covariance with the derivatives' estimates (log space).
+                let n = noise[k];
+                o.cost -= w * w * n.variance;
+                o.gradient[0] -= w * w * n.covariance[0] * sigma[0];
+                o.gradient[1] -= w * w * n.covariance[1] * sigma[1];
+                let [aa, as_, ss] = n.jacobian_covariance;
+                noise_normal += Matrix2::new(
+                    aa * sigma[0] * sigma[0],
+                    as_ * sigma[0] * sigma[1],
+                    as_ * sigma[0] * sigma[1],
+                    ss * sigma[1] * sigma[1],
+                ) * (w * w);
+            }
+            o.residuals.push(r);
+            o.jacobian.push(j);
+        }
+        // The normal matrix of the expected model, where it stays positive definite (with few samples
+        // the noise's share can exceed the signal's; the plain J^T J is then the safer model).
+        if e.noise.is_some() {
+            let corrected = o.normal - noise_normal;
+            if corrected[(0, 0)] > 0.0 && corrected.determinant() > 0.0 {
+                o.normal = corrected;
+            }
+            o.expected_normal = Some(corrected);
+        }
+        o
+    }
+
+    /// The predicted image at `(sigma_a, sigma_s)`.
+    pub fn prediction(&self, sigma: [f64; 2]) -> Image {
+        let scene = self.model.scene();
+        Image {
+            width: scene.camera.width,
+            height: scene.camera.height,
+            values: self.model.evaluate(&self.material(sigma[0], sigma[1])),
+            mask: scene.sphere_mask(),
+        }
+    }
+}
