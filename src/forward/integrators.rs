@@ -191,6 +191,19 @@ pub struct SamplingContext {
     pub split_at_switch: bool,
 }
 
+/// One azimuth of a pixel's quadrature: its tangent direction, its weight and the pieces of its lit
+/// interval (the ends and the switch points between, in increasing order; empty when nothing is lit).
+/// Independent of the material.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Azimuth {
+    /// The unit tangent at `x_o` along the azimuth.
+    pub t: DVec3,
+    /// The azimuth's quadrature weight (radians).
+    pub d_phi: f64,
+    /// The edges of the pieces of the lit interval (polar angles from `n_o`, radians).
+    pub edges: Vec<f64>,
+}
+
 impl SamplingContext {
     /// The context of a scene with a directional light.
     pub fn new(scene: &Scene, w_l: DVec3, irradiance: f64, map: RadialMap) -> Self {
@@ -263,31 +276,55 @@ impl SamplingContext {
             let t1 = at(k);
             let g1 = self.switch_function(px, t, t1);
             if (g0 > 0.0) != (g1 > 0.0) {
-                // Bisection to the resolution of f64 (the switch function is smooth and monotone enough
-                // within one cell; 60 halvings reach 1e-18 of the cell).
-                let (mut a, mut b, ga) = (t0, t1, g0 > 0.0);
-                for _ in 0..60 {
-                    let m = 0.5 * (a + b);
-                    if (self.switch_function(px, t, m) > 0.0) == ga {
-                        a = m;
-                    } else {
-                        b = m;
-                    }
-                }
-                points.push(0.5 * (a + b));
+                points.push(self.switch_root(px, t, (t0, g0), (t1, g1)));
             }
             (t0, g0) = (t1, g1);
         }
         points
     }
 
-    /// The quadrature samples of a pixel: about `n_phi` azimuths times `n_theta` radial nodes.
-    ///
-    /// Azimuth: Gauss-Legendre on the two halves split at the directions along the terminator seen from
-    /// `x_o` (`t . w_L = 0`): near the terminator the lit interval of an azimuth jumps from nearly
-    /// nothing to nearly everything across them, which a periodic rule would resolve only slowly.
-    /// Radius: Gauss-Legendre in the mapped coordinate of every piece of the lit interval, the pieces
-    /// split at the switch points of the directional dipole.
+    /// The switch point in a cell `(a, b)` of the grid where the switch function changes sign (`f_a`,
+    /// `f_b` its values at the ends), to the resolution of f64: the Illinois variant of regula falsi,
+    /// which converges superlinearly on the smooth switch function (about 6 to 10 evaluations where a
+    /// bisection needs 60; the search for the switch points was most of the cost of building a sample
+    /// set), with a bisection step wherever the secant point falls outside the bracket.
+    fn switch_root(&self, px: &PixelGeometry, t: DVec3, lo: (f64, f64), hi: (f64, f64)) -> f64 {
+        let ((mut a, mut f_a), (mut b, mut f_b)) = (lo, hi);
+        // Which end was kept by the last step (+1: a, -1: b), for the Illinois halving.
+        let mut kept = 0;
+        // At most 100 steps: the bisection fallback alone halves the bracket to f64 resolution in 60.
+        for _ in 0..100 {
+            if b - a <= 4.0 * f64::EPSILON * a.abs().max(b.abs()) {
+                break;
+            }
+            let secant = (a * f_b - b * f_a) / (f_b - f_a);
+            // Safeguard: rounding (or an end value of exactly 0) can put the secant point on or outside
+            // the bracket; bisect there.
+            let m = if secant > a && secant < b {
+                secant
+            } else {
+                0.5 * (a + b)
+            };
+            let f_m = self.switch_function(px, t, m);
+            if (f_m > 0.0) == (f_b > 0.0) {
+                (b, f_b) = (m, f_m);
+                if kept == 1 {
+                    f_a *= 0.5;
+                }
+                kept = 1;
+            } else {
+                (a, f_a) = (m, f_m);
+                if kept == -1 {
+                    f_b *= 0.5;
+                }
+                kept = -1;
+            }
+        }
+        0.5 * (a + b)
+    }
+
+    /// The quadrature samples of a pixel: about `n_phi` azimuths times `n_theta` radial nodes
+    /// ([`SamplingContext::azimuths`], then [`SamplingContext::radial_quadrature`] on each).
     pub fn quadrature(
         &self,
         px: &PixelGeometry,
@@ -296,44 +333,64 @@ impl SamplingContext {
         rules: &GaussRules,
         out: &mut Vec<Sample>,
     ) {
+        for azimuth in self.azimuths(px, n_phi, rules) {
+            self.radial_quadrature(px, &azimuth, n_theta, rules, out);
+        }
+    }
+
+    /// The azimuths of a pixel's quadrature and the pieces of their lit intervals, which do not depend on
+    /// the material (only their radial nodes do, through the radial map).
+    ///
+    /// Azimuth: Gauss-Legendre on the two halves split at the directions along the terminator seen from
+    /// `x_o` (`t . w_L = 0`): near the terminator the lit interval of an azimuth jumps from nearly
+    /// nothing to nearly everything across them, which a periodic rule would resolve only slowly.
+    /// The lit interval is split at the switch points of the directional dipole (found on a grid of
+    /// this context's radial map).
+    pub fn azimuths(&self, px: &PixelGeometry, n_phi: usize, rules: &GaussRules) -> Vec<Azimuth> {
         // The azimuth of the light's projection on the tangent plane (0 when the light is along n_o).
         let phi0 = self.w_l.dot(px.t2).atan2(self.w_l.dot(px.t1));
         // The azimuths split evenly between the half toward the light and the half away from it (an
         // uneven split by the distance to the terminator was measured to be worse).
         let n_near = n_phi.div_ceil(2);
         let n_far = (n_phi - n_near).max(1);
+        let mut out = Vec::with_capacity(n_near + n_far);
         for (center, n) in [(phi0, n_near), (phi0 + PI, n_far)] {
             for &(x, wx) in rules.rule(n.clamp(1, rules.max())) {
                 let phi = center + 0.5 * PI * x;
                 let t = px.tangent(phi);
                 let d_phi = 0.5 * PI * wx;
-                self.radial_quadrature(px, t, d_phi, n_theta, rules, out);
+                let (lo, hi) = self.lit_interval(px.view.no, t);
+                let mut edges = Vec::new();
+                if hi > lo {
+                    edges.push(lo);
+                    if self.split_at_switch {
+                        edges.extend(self.switch_points(px, t, lo, hi));
+                    }
+                    edges.push(hi);
+                }
+                out.push(Azimuth { t, d_phi, edges });
             }
         }
+        out
     }
 
-    /// The radial nodes of one azimuth of weight `d_phi`.
-    fn radial_quadrature(
+    /// The radial nodes of one azimuth: Gauss-Legendre in the mapped coordinate of every piece of the
+    /// lit interval.
+    pub fn radial_quadrature(
         &self,
         px: &PixelGeometry,
-        t: DVec3,
-        d_phi: f64,
+        azimuth: &Azimuth,
         n_theta: usize,
         rules: &GaussRules,
         out: &mut Vec<Sample>,
     ) {
-        let (lo, hi) = self.lit_interval(px.view.no, t);
-        if hi <= lo {
+        let (t, d_phi, edges) = (azimuth.t, azimuth.d_phi, &azimuth.edges);
+        let (Some(&lo), Some(&hi)) = (edges.first(), edges.last()) else {
             return;
-        }
+        };
         // The map starts at the near end of the lit interval: at x_o when it is lit, at the terminator
         // when x_o is in shadow (the profile peaks just inside the lit cap then).
         let origin = lo;
-        let mut edges = vec![lo];
-        if self.split_at_switch {
-            edges.extend(self.switch_points(px, t, lo, hi));
-        }
-        edges.push(hi);
         let v = |theta: f64| self.map.v(theta - origin);
         let v_total = v(hi) - v(lo);
         for w in edges.windows(2) {
@@ -439,6 +496,59 @@ impl GaussRules {
 mod tests {
     use super::*;
     use crate::material::Material;
+
+    /// The switch points against a plain bisection to the resolution of f64 (60 halvings of the cell),
+    /// over every pixel and 16 azimuths of the default scene at three radii: the same points to a few
+    /// ulps, and the switch function changes sign across each.
+    #[test]
+    fn the_switch_points_match_a_bisection() {
+        let m = Material::new(0.01, 0.3, 0.0, 1.33).unwrap();
+        let mut found = 0;
+        for radius in [1.0, 10.0, 100.0] {
+            let mut scene = crate::scene::Scene::paper_default(radius).unwrap();
+            scene.camera.width = 32;
+            scene.camera.height = 32;
+            let (w_l, irradiance) = scene.directional_light().unwrap();
+            let map = RadialMap::for_profile(&m.coefficients(), radius);
+            let ctx = SamplingContext::new(&scene, w_l, irradiance, map);
+            for index in 0..32 * 32 {
+                let Some(view) = scene.pixel_view(index / 32, index % 32) else {
+                    continue;
+                };
+                let px = PixelGeometry::new(index, view, scene.eta);
+                for k in 0..16 {
+                    let t = px.tangent(TAU * k as f64 / 16.0);
+                    let (lo, hi) = ctx.lit_interval(px.view.no, t);
+                    if hi <= lo {
+                        continue;
+                    }
+                    for root in ctx.switch_points(&px, t, lo, hi) {
+                        // A bracket of the root, from the grid cell's side: bisect 60 times.
+                        let f = |x: f64| ctx.switch_function(&px, t, x) > 0.0;
+                        let width = 1e-6 * (hi - lo);
+                        let (mut a, mut b) = ((root - width).max(lo), (root + width).min(hi));
+                        assert_ne!(f(a), f(b), "R {radius} pixel {index} azimuth {k}");
+                        let side = f(a);
+                        for _ in 0..60 {
+                            let mid = 0.5 * (a + b);
+                            if f(mid) == side {
+                                a = mid;
+                            } else {
+                                b = mid;
+                            }
+                        }
+                        let bisected = 0.5 * (a + b);
+                        assert!(
+                            (root - bisected).abs() <= 1e-14 * root.abs().max(1e-3),
+                            "R {radius} pixel {index} azimuth {k}: {root} vs {bisected}"
+                        );
+                        found += 1;
+                    }
+                }
+            }
+        }
+        assert!(found > 100, "only {found} switch points");
+    }
 
     #[test]
     fn the_radial_map_is_inverse_and_its_jacobian_is_exact() {
