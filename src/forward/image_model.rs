@@ -151,9 +151,10 @@ impl BssrdfImage {
         self.kind
     }
 
-    /// Rebuild the sample set around a new reference material (same scene and integrator settings).
+    /// Rebuild the sample set around a new reference material (same scene and integrator settings;
+    /// the quadrature keeps what does not depend on the material, [`ForwardModel::recentred`]).
     pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
-        self.forward = ForwardModel::new(self.forward.scene(), *self.forward.config(), reference)?;
+        self.forward = self.forward.recentred(reference)?;
         self.reference = *reference;
         Ok(())
     }

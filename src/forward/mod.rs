@@ -23,7 +23,7 @@ mod kernels;
 pub use crate::lanes::{Isa, Kernel};
 pub use image_model::{BSSRDF_TRUST, BssrdfImage, Evaluation, ImageModel, PixelNoise};
 pub use integrators::{
-    GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
+    Azimuth, GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
 };
 
 use crate::image::Image;
@@ -188,6 +188,9 @@ pub struct ForwardModel {
     geometry: GeometryCache,
     /// The reference material the sample set was built for.
     reference: Material,
+    /// The quadrature's azimuths of every computed pixel, with the switch points of their lit intervals
+    /// (kept with the sample sets, for [`ForwardModel::recentred`]).
+    azimuths: Option<Arc<Vec<Vec<Azimuth>>>>,
 }
 
 impl std::fmt::Debug for ForwardModel {
@@ -277,29 +280,107 @@ impl ForwardModel {
             optical_radius,
             geometry: GeometryCache::default(),
             reference: *reference,
+            azimuths: None,
         };
         let bytes = model.pixels.len() * config.samples * std::mem::size_of::<Sample>();
         if bytes <= config.cache_bytes {
-            model.progress.restart(model.pixels.len() as u64, "samples");
-            let sets: Vec<Vec<Sample>> = model
-                .pixels
-                .par_iter()
-                .map(|px| {
-                    model.progress.inc(1);
-                    model.samples_of(px)
-                })
-                .collect();
-            model.progress.finish();
-            let mut offsets = Vec::with_capacity(sets.len() + 1);
-            offsets.push(0);
-            let mut flat = Vec::with_capacity(sets.iter().map(Vec::len).sum());
-            for set in sets {
-                flat.extend_from_slice(&set);
-                offsets.push(flat.len());
+            if config.kind == IntegratorKind::Quadrature {
+                let (n_phi, _) = config.quadrature_split(optical_radius);
+                let azimuths: Vec<Vec<Azimuth>> = model
+                    .pixels
+                    .par_iter()
+                    .map(|px| model.context.azimuths(px, n_phi, &model.rules))
+                    .collect();
+                model.azimuths = Some(Arc::new(azimuths));
             }
-            model.cache = Some((flat, offsets));
+            model.keep_samples();
         }
         Ok(model)
+    }
+
+    /// The same forward model with its sample sets built around another reference material.
+    ///
+    /// With the quadrature, the azimuths and the pieces of their lit intervals do not depend on the
+    /// material, and finding the pieces' switch points is most of the cost of a build: they are kept,
+    /// and only the radial nodes are placed again by the new reference's radial map (unless the new
+    /// reference changes the split into azimuths and radial nodes). The switch points were found on the
+    /// grid of the first reference's map; a build from scratch finds the same points (to rounding)
+    /// except where two of them share a cell of one grid and not of the other. Otherwise (Monte Carlo,
+    /// QMC, sample sets not kept) it is [`ForwardModel::new`].
+    pub fn recentred(&self, reference: &Material) -> Result<Self, ForwardError> {
+        let optical_radius = reference.coefficients().sigma_t_p * self.scene.sphere.radius;
+        let same_split = self.config.quadrature_split(optical_radius)
+            == self.config.quadrature_split(self.optical_radius);
+        let Some(azimuths) = self.azimuths.as_ref().filter(|_| same_split) else {
+            return Self::build(&self.scene, self.config, reference, self.progress.clone());
+        };
+        let mut model = self.clone_without_samples();
+        model.context.map =
+            RadialMap::for_profile(&reference.coefficients(), self.scene.sphere.radius);
+        model.optical_radius = optical_radius;
+        model.reference = *reference;
+        model.azimuths = Some(Arc::clone(azimuths));
+        model.keep_samples();
+        Ok(model)
+    }
+
+    /// A copy that shares nothing of the sample sets (for [`ForwardModel::recentred`]).
+    fn clone_without_samples(&self) -> Self {
+        Self {
+            scene: self.scene,
+            config: self.config,
+            context: self.context.clone(),
+            mask: self.mask.clone(),
+            pixels: self.pixels.clone(),
+            source: self.source.clone(),
+            rules: self.rules.clone(),
+            cache: None,
+            progress: self.progress.clone(),
+            optical_radius: self.optical_radius,
+            geometry: GeometryCache::default(),
+            reference: self.reference,
+            azimuths: None,
+        }
+    }
+
+    /// Generate and keep the sample set of every computed pixel (the quadrature's from the kept
+    /// azimuths, when there are).
+    fn keep_samples(&mut self) {
+        self.progress.restart(self.pixels.len() as u64, "samples");
+        let sets: Vec<Vec<Sample>> = self
+            .pixels
+            .par_iter()
+            .enumerate()
+            .map(|(k, px)| {
+                self.progress.inc(1);
+                match &self.azimuths {
+                    Some(azimuths) => {
+                        let (_, n_theta) = self.config.quadrature_split(self.optical_radius);
+                        let mut out = Vec::with_capacity(self.config.samples + 16);
+                        for azimuth in &azimuths[k] {
+                            self.context.radial_quadrature(
+                                px,
+                                azimuth,
+                                n_theta,
+                                &self.rules,
+                                &mut out,
+                            );
+                        }
+                        out
+                    }
+                    None => self.samples_of(px),
+                }
+            })
+            .collect();
+        self.progress.finish();
+        let mut offsets = Vec::with_capacity(sets.len() + 1);
+        offsets.push(0);
+        let mut flat = Vec::with_capacity(sets.iter().map(Vec::len).sum());
+        for set in sets {
+            flat.extend_from_slice(&set);
+            offsets.push(flat.len());
+        }
+        self.cache = Some((flat, offsets));
     }
 
     /// The scene.
@@ -776,6 +857,49 @@ fn same_type<A: 'static, B: 'static>(a: A) -> B {
 mod tests {
     use super::*;
     use crate::models::{ClassicDipole, DirectionalDipole};
+
+    /// A model re-centred on a material (the quadrature's azimuths and switch points kept) against one
+    /// built at that material from scratch: the same pixels and sample counts, and images that agree
+    /// to rounding; Monte Carlo is rebuilt, identically.
+    #[test]
+    fn a_recentred_model_matches_one_built_at_its_reference() {
+        let first = Material::new(0.01, 0.5, 0.0, 1.33).unwrap();
+        let other = Material::new(0.03, 0.25, 0.0, 1.33).unwrap();
+        for radius in [1.0, 10.0, 100.0] {
+            let mut scene = Scene::paper_default(radius).unwrap();
+            scene.camera.width = 24;
+            scene.camera.height = 24;
+            for kind in [IntegratorKind::Quadrature, IntegratorKind::Mc] {
+                let config = IntegratorConfig::of(kind, 128);
+                let fresh = ForwardModel::new(&scene, config, &other).unwrap();
+                let moved = ForwardModel::new(&scene, config, &first)
+                    .unwrap()
+                    .recentred(&other)
+                    .unwrap();
+                assert_eq!(moved.reference(), &other);
+                assert_eq!(
+                    moved.sample_count(),
+                    fresh.sample_count(),
+                    "R {radius} {kind}"
+                );
+                let (a, b) = (
+                    fresh.image(&DirectionalDipole, &other),
+                    moved.image(&DirectionalDipole, &other),
+                );
+                let max = a.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let worst = a
+                    .values
+                    .iter()
+                    .zip(&b.values)
+                    .map(|(x, y)| (x - y).abs() / max)
+                    .fold(0.0, f64::max);
+                assert!(worst <= 1e-13, "R {radius} {kind}: {worst:e}");
+                if kind == IntegratorKind::Mc {
+                    assert_eq!(a, b);
+                }
+            }
+        }
+    }
 
     /// Every lane width on every instruction set this CPU has (8 lanes is what AVX-512 uses: its code
     /// runs here on narrower registers), against the scalar kernel.
