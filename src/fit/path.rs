@@ -448,7 +448,10 @@ fn solve_and_record(
 }
 
 /// The distance of the estimate `p` from the record's reference in its standard errors (the larger of
-/// the two coefficients; infinite where there are none).
+/// the two coefficients). Undefined standard errors make it infinite; infinite ones (the record's noise
+/// hides the curvature) make it 0, so that the record counts as settled and the next one has more
+/// samples: re-recording with as few would only let the estimate wander along the valley (measured: an
+/// RGB fit's G channel went to 2.7 times its truth).
 fn step_in_stderr(
     problem: &FitProblem,
     model: &PathModel,
