@@ -91,10 +91,17 @@ struct Groups<'a, M, S: Widen, const W: usize> {
 
 impl<M: BssrdfModel, S: Widen, const W: usize> Task for Groups<'_, M, S, W> {
     type Output = ();
+    /// Two passes over the slice, as the forward model does with its kept geometry: first the
+    /// geometry and the transmittance of every group (gathered from the cases into lanes), then `S_d`
+    /// of every group from its stored geometry. Evaluated in one pass, the gathers and the model's
+    /// arithmetic were compiled together into 2-wide code with many shuffles (measured: no faster
+    /// than one query at a time); from stored lanes the arithmetic is compiled to full-width vectors.
     #[inline(always)]
     fn run(self) {
-        let mut current: Option<([Material; W], Coefficients<S::Wide<W>>)> = None;
-        for (group, out) in self.cases.chunks(W).zip(self.out.chunks_mut(W)) {
+        // 1. The geometry of every group whose queries share `g` and `eta` (constants of a material,
+        //    not lanes); the others are evaluated one query at a time.
+        let mut groups = Vec::with_capacity(self.cases.len().div_ceil(W));
+        for (k, (group, out)) in self.cases.chunks(W).zip(self.out.chunks_mut(W)).enumerate() {
             let (g, eta) = (group[0].0.g, group[0].0.eta);
             if group.iter().any(|(m, _)| m.g != g || m.eta != eta) {
                 for (o, (m, q)) in out.iter_mut().zip(group) {
@@ -104,18 +111,29 @@ impl<M: BssrdfModel, S: Widen, const W: usize> Task for Groups<'_, M, S, W> {
             }
             // Padding (the last group): the group's first case again.
             let at = |i: usize| group.get(i).unwrap_or(&group[0]);
-            let materials: [Material; W] = std::array::from_fn(|i| at(i).0);
-            let c = match current.take() {
-                Some((m, c)) if m == materials => c,
-                _ => coefficients(&materials, self.seed),
-            };
             let q = Query::<Lanes<W>>::from_fn(|i| at(i).1);
-            let sd = self.model.sd(&c, &q);
-            let s = sd * self.model.transmittance(eta, &q);
-            for (i, o) in out.iter_mut().enumerate() {
+            let geometry = self.model.geometry(eta, &q);
+            let transmittance = self.model.transmittance(eta, &q);
+            groups.push((k, geometry, transmittance));
+        }
+        // 2. S_d and S of every group, the coefficients derived again only where the materials change.
+        let mut current: Option<([Material; W], Coefficients<S::Wide<W>>)> = None;
+        for (k, geometry, transmittance) in &groups {
+            let group = &self.cases[k * W..(k * W + W).min(self.cases.len())];
+            let materials: [Material; W] =
+                std::array::from_fn(|i| group.get(i).unwrap_or(&group[0]).0);
+            if current.as_ref().is_none_or(|(m, _)| *m != materials) {
+                current = Some((materials, coefficients(&materials, self.seed)));
+            }
+            let c = &current.as_ref().expect("set above").1;
+            let sd = self.model.sd_at(c, geometry);
+            let s = sd * *transmittance;
+            for (i, o) in self.out[k * W..(k * W + group.len())]
+                .iter_mut()
+                .enumerate()
+            {
                 *o = [S::lane(&sd, i), S::lane(&s, i)];
             }
-            current = Some((materials, c));
         }
     }
 }
