@@ -1,7 +1,7 @@
 //! Lane-parallel evaluation: lane vectors of f64, dual numbers over lanes, a vectorisable `exp`, and
 //! the choice of instruction set at run time.
 //!
-//! The models are written once over [`Scalar`](crate::scalar::Scalar); evaluated over [`Lanes<W>`]
+//! The models are written once over [`Scalar`]; evaluated over [`Lanes<W>`]
 //! (values) or [`DualLanes<W>`] (values and two derivatives) they compute `W` queries at once, every
 //! branch a lane select. The lane types are plain arrays whose operations are loops marked
 //! `#[inline(always)]`: they are compiled for the instruction set of the function they are inlined
