@@ -124,6 +124,8 @@ pub trait Real: Scalar<Real = Self> {
     type Mask: Mask;
     /// A 3-vector of this type.
     type Vec3: Vector<Real = Self>;
+    /// How many values it holds (1 for `f64`, `W` for [`crate::lanes::Lanes<W>`]).
+    const LANES: usize;
 
     /// `self > other`.
     fn gt(self, other: impl Into<Self>) -> Self::Mask;
@@ -241,6 +243,7 @@ impl<T: DualNum<Primitive = f64> + DualNumCopy> Single for T {}
 impl Real for f64 {
     type Mask = bool;
     type Vec3 = DVec3;
+    const LANES: usize = 1;
 
     #[inline(always)]
     fn gt(self, other: impl Into<f64>) -> bool {

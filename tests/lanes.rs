@@ -27,6 +27,7 @@ struct ExpTask<'a, const W: usize>(&'a [f64]);
 
 impl<const W: usize> Task for ExpTask<'_, W> {
     type Output = Vec<f64>;
+    const WIDTH: usize = W;
     #[inline(always)]
     fn run(self) -> Vec<f64> {
         let mut out = Vec::with_capacity(self.0.len());

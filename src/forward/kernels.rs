@@ -14,7 +14,7 @@ use super::integrators::{PixelGeometry, Sample, SamplingContext};
 use crate::lanes::{Lanes, Task};
 use crate::material::Coefficients;
 use crate::models::{BssrdfModel, Query};
-use crate::scalar::Scalar;
+use crate::scalar::{Real, Scalar};
 use std::any::{Any, TypeId};
 use std::sync::{Arc, Mutex};
 
@@ -136,6 +136,7 @@ pub(super) struct BuildGeometry<'a, M: BssrdfModel, const W: usize> {
 
 impl<M: BssrdfModel, const W: usize> Task for BuildGeometry<'_, M, W> {
     type Output = Vec<GeometryChunk<M, W>>;
+    const WIDTH: usize = W;
     #[inline(always)]
     fn run(self) -> Self::Output {
         self.samples
@@ -163,6 +164,7 @@ pub(super) struct KeptSum<'a, M: BssrdfModel, T: Scalar> {
 
 impl<M: BssrdfModel, T: Scalar> Task for KeptSum<'_, M, T> {
     type Output = T;
+    const WIDTH: usize = <T::Real as Real>::LANES;
     #[inline(always)]
     fn run(self) -> T {
         let mut sum = T::from(0.0);
@@ -184,6 +186,7 @@ pub(super) struct SampleSum<'a, M: BssrdfModel, T: Scalar, const W: usize> {
 
 impl<M: BssrdfModel, T: Scalar<Real = Lanes<W>>, const W: usize> Task for SampleSum<'_, M, T, W> {
     type Output = T;
+    const WIDTH: usize = W;
     #[inline(always)]
     fn run(self) -> T {
         let mut sum = T::from(0.0);
@@ -206,6 +209,7 @@ pub(super) struct SampleTerms<'a, M: BssrdfModel, const W: usize> {
 
 impl<M: BssrdfModel, const W: usize> Task for SampleTerms<'_, M, W> {
     type Output = Vec<f64>;
+    const WIDTH: usize = W;
     #[inline(always)]
     fn run(self) -> Vec<f64> {
         let mut out = Vec::with_capacity(self.samples.len() + W);

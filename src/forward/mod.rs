@@ -533,10 +533,10 @@ impl ForwardModel {
         if let Kernel::Lanes(isa) = self.config.kernel {
             let any: &dyn Any = c;
             if let Some(c) = any.downcast_ref::<Coefficients<f64>>() {
-                return same_type(self.evaluate_lanes(model, c, isa));
+                return same_type(model.lane_kernels().evaluate_f64(self, c, isa));
             }
             if let Some(c) = any.downcast_ref::<Coefficients<Grad2>>() {
-                return same_type(self.evaluate_lanes(model, c, isa));
+                return same_type(model.lane_kernels().evaluate_grad2(self, c, isa));
             }
         }
         self.progress.restart(self.pixels.len() as u64, "pixels");
@@ -553,8 +553,9 @@ impl ForwardModel {
         self.expand(computed)
     }
 
-    /// [`ForwardModel::evaluate`] in lanes on `isa`.
-    fn evaluate_lanes<S: Widen, M: BssrdfModel>(
+    /// [`ForwardModel::evaluate`] in lanes on `isa` (the body of
+    /// [`crate::models::LaneKernels::evaluate_f64`] and its [`Grad2`] twin).
+    pub(crate) fn evaluate_lanes<S: Widen, M: BssrdfModel>(
         &self,
         model: &M,
         c: &Coefficients<S>,
@@ -652,36 +653,39 @@ impl ForwardModel {
         px: &PixelGeometry,
         samples: &[Sample],
     ) -> T {
-        fn lanes_of<S: Widen, M: BssrdfModel>(
-            fm: &ForwardModel,
-            model: &M,
-            c: &Coefficients<S>,
-            px: &PixelGeometry,
-            samples: &[Sample],
-            isa: Isa,
-        ) -> S {
-            crate::with_width!(isa.width(), W => {
-                let wide = c.map(|x| x.widen::<W>());
-                let task = SampleSum::<M, S::Wide<W>, W> {
-                    model,
-                    c: &wide,
-                    ctx: &fm.context,
-                    px,
-                    samples,
-                };
-                S::sum_lanes(lanes::enter(isa, task)) * px.t21
-            })
-        }
         if let Kernel::Lanes(isa) = self.config.kernel {
             let any: &dyn Any = c;
             if let Some(c) = any.downcast_ref::<Coefficients<f64>>() {
-                return same_type(lanes_of(self, model, c, px, samples, isa));
+                return same_type(model.lane_kernels().pixel_f64(self, c, px, samples, isa));
             }
             if let Some(c) = any.downcast_ref::<Coefficients<Grad2>>() {
-                return same_type(lanes_of(self, model, c, px, samples, isa));
+                return same_type(model.lane_kernels().pixel_grad2(self, c, px, samples, isa));
             }
         }
         self.pixel_sum(model, c, px, samples)
+    }
+
+    /// One pixel's `T21 sum_k weight_k S_d,k` in lanes on `isa` (the body of
+    /// [`crate::models::LaneKernels::pixel_f64`] and its [`Grad2`] twin).
+    pub(crate) fn pixel_lanes<S: Widen, M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<S>,
+        px: &PixelGeometry,
+        samples: &[Sample],
+        isa: Isa,
+    ) -> S {
+        crate::with_width!(isa.width(), W => {
+            let wide = c.map(|x| x.widen::<W>());
+            let task = SampleSum::<M, S::Wide<W>, W> {
+                model,
+                c: &wide,
+                ctx: &self.context,
+                px,
+                samples,
+            };
+            S::sum_lanes(lanes::enter(isa, task)) * px.t21
+        })
     }
 
     /// `weight_k S_d,k` of every sample of one pixel, in order, with this model's kernel.
@@ -693,24 +697,37 @@ impl ForwardModel {
         samples: &[Sample],
     ) -> Vec<f64> {
         match self.config.kernel {
-            Kernel::Lanes(isa) => crate::with_width!(isa.width(), W => {
-                let wide = c.map(Lanes::<W>::splat);
-                lanes::enter(
-                    isa,
-                    SampleTerms::<M, W> {
-                        model,
-                        c: &wide,
-                        ctx: &self.context,
-                        px,
-                        samples,
-                    },
-                )
-            }),
+            Kernel::Lanes(isa) => model.lane_kernels().sample_terms(self, c, px, samples, isa),
             Kernel::Scalar => samples
                 .iter()
                 .map(|s| model.sd(c, &query(&self.context, px, s)) * s.weight)
                 .collect(),
         }
+    }
+
+    /// [`ForwardModel::sample_terms`] in lanes on `isa` (the body of
+    /// [`crate::models::LaneKernels::sample_terms`]).
+    pub(crate) fn sample_terms_lanes<M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients,
+        px: &PixelGeometry,
+        samples: &[Sample],
+        isa: Isa,
+    ) -> Vec<f64> {
+        crate::with_width!(isa.width(), W => {
+            let wide = c.map(Lanes::<W>::splat);
+            lanes::enter(
+                isa,
+                SampleTerms::<M, W> {
+                    model,
+                    c: &wide,
+                    ctx: &self.context,
+                    px,
+                    samples,
+                },
+            )
+        })
     }
 
     fn image_of(&self, values: Vec<f64>) -> Image {
@@ -901,8 +918,8 @@ mod tests {
         }
     }
 
-    /// Every lane width on every instruction set this CPU has (8 lanes is what AVX-512 uses: its code
-    /// runs here on narrower registers), against the scalar kernel.
+    /// Every instruction set this CPU has at its own width, and every lane width on the baseline (the
+    /// 8-lane code of AVX-512 runs there on narrower registers), against the scalar kernel.
     #[test]
     fn every_lane_width_matches_the_scalar_kernel() {
         let mut scene = Scene::paper_default(10.0).unwrap();
@@ -925,15 +942,15 @@ mod tests {
             })
         };
         for isa in Isa::all_available() {
-            let d1 = fm.evaluate_width::<Grad2, _, 1>(&DirectionalDipole, &c, isa);
-            let d4 = fm.evaluate_width::<Grad2, _, 4>(&DirectionalDipole, &c, isa);
-            let d8 = fm.evaluate_width::<Grad2, _, 8>(&DirectionalDipole, &c, isa);
-            let c8 = fm.evaluate_width::<Grad2, _, 8>(&ClassicDipole, &c, isa);
-            assert!(
-                close(&d1, &want_d) && close(&d4, &want_d) && close(&d8, &want_d),
-                "{isa}"
-            );
-            assert!(close(&c8, &want_c), "{isa}");
+            let d = fm.evaluate_lanes(&DirectionalDipole, &c, isa);
+            let c = fm.evaluate_lanes(&ClassicDipole, &c, isa);
+            assert!(close(&d, &want_d) && close(&c, &want_c), "{isa}");
         }
+        let d1 = fm.evaluate_width::<Grad2, _, 1>(&DirectionalDipole, &c, Isa::Baseline);
+        let d4 = fm.evaluate_width::<Grad2, _, 4>(&DirectionalDipole, &c, Isa::Baseline);
+        let d8 = fm.evaluate_width::<Grad2, _, 8>(&DirectionalDipole, &c, Isa::Baseline);
+        let c8 = fm.evaluate_width::<Grad2, _, 8>(&ClassicDipole, &c, Isa::Baseline);
+        assert!(close(&d1, &want_d) && close(&d4, &want_d) && close(&d8, &want_d));
+        assert!(close(&c8, &want_c));
     }
 }

@@ -178,28 +178,38 @@ impl std::str::FromStr for Kernel {
 pub trait Task {
     /// The result.
     type Output;
+    /// The lane width it computes in; [`enter`] compiles it only for the instruction set of that
+    /// width.
+    const WIDTH: usize;
     /// Do the work.
     fn run(self) -> Self::Output;
 }
 
 /// Run `task` compiled for `isa`.
 ///
+/// Each lane width is compiled for the one instruction set whose vector register it fills (2 lanes:
+/// the baseline, 4: AVX2, 8: AVX-512; narrower tasks on the baseline), the pairing [`Isa::width`]
+/// gives: the other pairings are never taken, and compiling them would triple the size (and the build
+/// time) of every kernel. The crate's own unit tests also run every width on the baseline, to run the
+/// 8-lane code on a machine without AVX-512.
+///
 /// # Panics
 /// If this CPU does not have `isa` (a programming error: callers check [`Isa::available`] when they
-/// accept a setting).
+/// accept a setting), or if `isa` is not the instruction set of the task's width (the baseline takes
+/// any width in the unit tests).
 #[inline]
 pub fn enter<K: Task>(isa: Isa, task: K) -> K::Output {
     assert!(isa.available(), "this CPU does not support {isa}");
+    // The conditions are constants of the task's type: the branches they rule out are not compiled.
     match isa {
-        Isa::Baseline => task.run(),
+        Isa::Baseline if const { K::WIDTH <= 2 || cfg!(test) } => task.run(),
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX2 and FMA (asserted above).
-        Isa::Avx2 => unsafe { enter_avx2(task) },
+        Isa::Avx2 if const { K::WIDTH == 4 } => unsafe { enter_avx2(task) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX-512 F, DQ, VL, AVX2 and FMA (asserted above).
-        Isa::Avx512 => unsafe { enter_avx512(task) },
-        #[cfg(not(target_arch = "x86_64"))]
-        _ => unreachable!("only the baseline is available here"),
+        Isa::Avx512 if const { K::WIDTH == 8 } => unsafe { enter_avx512(task) },
+        _ => panic!("the {}-lane kernels are not compiled for {isa}", K::WIDTH),
     }
 }
 

@@ -270,6 +270,7 @@ impl<const W: usize> Scalar for Lanes<W> {
 impl<const W: usize> Real for Lanes<W> {
     type Mask = LaneMask<W>;
     type Vec3 = Vec3<W>;
+    const LANES: usize = W;
 
     #[inline(always)]
     fn gt(self, other: impl Into<Self>) -> LaneMask<W> {

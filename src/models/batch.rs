@@ -23,7 +23,14 @@ pub fn sd_and_s_many<M: BssrdfModel>(
     cases: &[(Material, Query)],
     kernel: Kernel,
 ) -> Vec<[f64; 2]> {
-    many::<f64, M>(model, cases, kernel, |m| *m)
+    let lanes = model.lane_kernels();
+    many::<f64, M>(
+        model,
+        cases,
+        kernel,
+        |m| *m,
+        |cases, out, isa| lanes.batch_f64(cases, out, isa),
+    )
 }
 
 /// `S_d` and `S` of `model` at every `(material, query)`, each with its derivatives with respect to
@@ -33,18 +40,23 @@ pub fn bssrdf_wrt_sigma_many<M: BssrdfModel>(
     cases: &[(Material, Query)],
     kernel: Kernel,
 ) -> Vec<(ValueAndGradient, ValueAndGradient)> {
-    many::<Grad2, M>(model, cases, kernel, seed_sigma)
-        .into_iter()
-        .map(|[sd, s]| (sd.into(), s.into()))
-        .collect()
+    let lanes = model.lane_kernels();
+    many::<Grad2, M>(model, cases, kernel, seed_sigma, |cases, out, isa| {
+        lanes.batch_grad2(cases, out, isa)
+    })
+    .into_iter()
+    .map(|[sd, s]| (sd.into(), s.into()))
+    .collect()
 }
 
-/// `[S_d, S]` at every case over the scalar `S`, the material of each case seeded by `seed`.
+/// `[S_d, S]` at every case over the scalar `S`, the material of each case seeded by `seed`; a lane
+/// kernel through `in_lanes` (the model's [`super::LaneKernels`], compiled in the model's crate).
 fn many<S: Widen, M: BssrdfModel>(
     model: &M,
     cases: &[(Material, Query)],
     kernel: Kernel,
     seed: fn(&Material) -> Material<S>,
+    in_lanes: impl Fn(&[(Material, Query)], &mut [[S; 2]], Isa) + Sync,
 ) -> Vec<[S; 2]> {
     assert!(
         kernel.available(),
@@ -59,7 +71,7 @@ fn many<S: Widen, M: BssrdfModel>(
                     *o = scalar(model, &seed(m), q);
                 }
             }
-            Kernel::Lanes(isa) => lanes_of(model, cases, out, isa, seed),
+            Kernel::Lanes(isa) => in_lanes(cases, out, isa),
         });
     out
 }
@@ -71,7 +83,9 @@ fn scalar<S: Widen, M: BssrdfModel>(model: &M, m: &Material<S>, q: &Query) -> [S
     [sd, sd * model.transmittance(m.eta, q)]
 }
 
-fn lanes_of<S: Widen, M: BssrdfModel>(
+/// `[S_d, S]` of a slice of cases in lanes on `isa` (the body of [`super::LaneKernels::batch_f64`]
+/// and [`super::LaneKernels::batch_grad2`]).
+pub(super) fn lanes_of<S: Widen, M: BssrdfModel>(
     model: &M,
     cases: &[(Material, Query)],
     out: &mut [[S; 2]],
@@ -91,6 +105,7 @@ struct Groups<'a, M, S: Widen, const W: usize> {
 
 impl<M: BssrdfModel, S: Widen, const W: usize> Task for Groups<'_, M, S, W> {
     type Output = ();
+    const WIDTH: usize = W;
     /// Two passes over the slice, as the forward model does with its kept geometry: first the
     /// geometry and the transmittance of every group (gathered from the cases into lanes), then `S_d`
     /// of every group from its stored geometry. Evaluated in one pass, the gathers and the model's

@@ -66,6 +66,8 @@ impl BssrdfModel for ClassicDipole {
     /// The distance `r = |x_o - x_i|` (mm).
     type Geometry<R: Real> = R;
 
+    super::own_lane_kernels!();
+
     fn name(&self) -> &'static str {
         "dipole"
     }

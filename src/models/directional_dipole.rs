@@ -130,6 +130,8 @@ impl DirectionalDipole {
 impl BssrdfModel for DirectionalDipole {
     type Geometry<R: Real> = DipoleGeometry<R>;
 
+    super::own_lane_kernels!();
+
     fn name(&self) -> &'static str {
         "directional"
     }

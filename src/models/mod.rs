@@ -13,12 +13,15 @@
 mod batch;
 mod classic_dipole;
 mod directional_dipole;
+mod lane_kernels;
 
 pub use batch::{bssrdf_wrt_sigma_many, sd_and_s_many};
 pub use classic_dipole::ClassicDipole;
 pub use directional_dipole::{
     ANTIPODE_SINE, DipoleGeometry, DipoleTerms, DirectionalDipole, refracted_direction,
 };
+pub use lane_kernels::LaneKernels;
+pub(crate) use lane_kernels::own_lane_kernels;
 
 use crate::fresnel;
 use crate::lanes::{Lanes, Vec3};
@@ -122,6 +125,17 @@ pub trait BssrdfModel: Send + Sync + 'static {
     #[inline(always)]
     fn s<T: Scalar>(&self, c: &Coefficients<T>, q: &Query<T::Real>) -> T {
         self.sd(c, q) * self.transmittance(c.eta(), q)
+    }
+
+    /// The lane kernels of this model, which the forward model and the batch functions call. The
+    /// provided method compiles them wherever the model is used; the models of this crate override it
+    /// so that theirs are compiled once, here (module `lane_kernels`). A model defined elsewhere need
+    /// not implement it.
+    fn lane_kernels(&self) -> &dyn LaneKernels
+    where
+        Self: Sized,
+    {
+        self
     }
 }
 
