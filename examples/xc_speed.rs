@@ -14,8 +14,9 @@
 //! instruction set of the CPU) and with the scalar kernel (one sample at a time, the reference); and
 //! the bare BSSRDF `S = T12 S_d T21` over the first `--queries` samples of the export as queries (x_i,
 //! n_i of the sample; x_o, n_o, w_o of its pixel; w_i the light), in f64 and with its two derivatives,
-//! with the batch functions (`sd_and_s_many`, `bssrdf_wrt_sigma_many`: lanes) on the pool and on one
-//! thread, and one query at a time with the scalar kernel. It prints one JSON object on stdout;
+//! with the array batch functions (`sd_and_s_many`, `bssrdf_wrt_sigma_many`: lanes, each query with its
+//! material) and the column batch (`s_columns`, `s_wrt_sigma_columns`: one material, queries as
+//! columns) on the pool and on one thread, and one query at a time with the scalar kernel. It prints one JSON object on stdout;
 //! `--write-bssrdf` writes the lane values as `.npy` (Q x 4: the f64 S, then the S of the dual
 //! evaluation and its two derivatives) for the Python side to check that it computes the same numbers.
 //! `--only` runs just one evaluation `--runs` times, without the checks (for a profiler);
@@ -27,7 +28,8 @@ use sssfit::export::npy_f64;
 use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind, Kernel};
 use sssfit::material::Material;
 use sssfit::models::{
-    BssrdfModel, ClassicDipole, DirectionalDipole, Query, bssrdf_wrt_sigma_many, sd_and_s_many,
+    BssrdfModel, ClassicDipole, DirectionalDipole, OwnedQueryColumns, Query, bssrdf_wrt_sigma_many,
+    s_columns, s_wrt_sigma_columns, sd_and_s_many,
 };
 use sssfit::scalar::{Grad2, grad2_parts};
 use sssfit::scene::Scene;
@@ -264,6 +266,36 @@ fn run<M: BssrdfModel>(
     let (t_qd_1, _) = time(args.runs, || {
         one_thread.install(|| bssrdf_wrt_sigma_many(model, &cases, kernel))
     });
+    //    The column batch (one material, the queries as 18 columns; lanes).
+    let owned = OwnedQueryColumns::from_queries(&queries);
+    let columns = owned.view();
+    let mut col_f64 = Vec::new();
+    let mut col_dual = Default::default();
+    let (t_c64, _) = time(args.runs, || {
+        col_f64 = s_columns(model, &material, &columns, kernel).unwrap()
+    });
+    let (t_cd, _) = time(args.runs, || {
+        col_dual = s_wrt_sigma_columns(model, &material, &columns, kernel).unwrap()
+    });
+    let (t_c64_1, _) = time(args.runs, || {
+        one_thread.install(|| s_columns(model, &material, &columns, kernel).unwrap())
+    });
+    let (t_cd_1, _) = time(args.runs, || {
+        one_thread.install(|| s_wrt_sigma_columns(model, &material, &columns, kernel).unwrap())
+    });
+    // The column batch against the array batch (the same lane arithmetic: identical values).
+    let columns_vs_array = out_dual
+        .iter()
+        .zip(&out_f64)
+        .enumerate()
+        .map(|(k, ((_, d), v))| {
+            (d.value - col_dual.s[k])
+                .abs()
+                .max((d.gradient[0] - col_dual.ds_dsigma_a[k]).abs())
+                .max((d.gradient[1] - col_dual.ds_dsigma_s[k]).abs())
+                .max((v[1] - col_f64[k]).abs())
+        })
+        .fold(0.0f64, f64::max);
     //    The scalar kernel: `S` one query at a time, over f64 and Grad2.
     let c = material.coefficients();
     let cd = seed_sigma(&material).coefficients();
@@ -326,6 +358,11 @@ fn run<M: BssrdfModel>(
         "bssrdf_f64_scalar_s": t_q64_scalar,
         "bssrdf_grad2_scalar_s": t_qd_scalar,
         "bssrdf_lanes_vs_scalar_max_rel": lanes_vs_scalar,
+        "bssrdf_columns_f64_s": t_c64,
+        "bssrdf_columns_grad2_s": t_cd,
+        "bssrdf_columns_f64_1thread_s": t_c64_1,
+        "bssrdf_columns_grad2_1thread_s": t_cd_1,
+        "bssrdf_columns_vs_array_max_abs": columns_vs_array,
     });
     println!("{result}");
 }

@@ -12,8 +12,8 @@ use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
 use sssfit::lanes::{self, Isa, Kernel, Lanes, Task, exp_lanes};
 use sssfit::material::Material;
 use sssfit::models::{
-    BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind, Query, bssrdf_wrt_sigma_many,
-    sd_and_s_many,
+    BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind, OwnedQueryColumns, Query,
+    SWithGradient, bssrdf_wrt_sigma_many, s_columns, s_wrt_sigma_columns, sd_and_s_many,
 };
 use sssfit::scalar::{Grad2, Scalar, grad2_parts};
 use sssfit::scene::Scene;
@@ -349,6 +349,95 @@ fn the_bare_bssrdf_in_lanes_matches_the_scalar_path_over_the_stress_grid() {
             );
         }
     }
+}
+
+/// The column batch (one material, queries as columns) against the scalar path, for every material
+/// of the stress grid with all its queries: the scalar kernel gives the scalar values exactly, the
+/// lanes agree to 1e-13 of the sources' scale, as the array batch does.
+#[test]
+fn the_column_batch_matches_the_scalar_path_over_the_stress_grid() {
+    let cases = stress_cases();
+    let mut runs: Vec<(Material, Vec<Query>)> = Vec::new();
+    for (m, q) in &cases {
+        match runs.last_mut() {
+            Some((last, qs)) if last == m => qs.push(*q),
+            _ => runs.push((*m, vec![*q])),
+        }
+    }
+    let (mut worst, mut compared) = (0.0f64, 0usize);
+    for model in ModelKind::ALL {
+        for (m, qs) in &runs {
+            let owned = OwnedQueryColumns::from_queries(qs);
+            let columns = owned.view();
+            let run = |kernel| match model {
+                ModelKind::Directional => {
+                    s_wrt_sigma_columns(&DirectionalDipole, m, &columns, kernel).unwrap()
+                }
+                ModelKind::Dipole => {
+                    s_wrt_sigma_columns(&ClassicDipole, m, &columns, kernel).unwrap()
+                }
+            };
+            let values = |kernel| match model {
+                ModelKind::Directional => {
+                    s_columns(&DirectionalDipole, m, &columns, kernel).unwrap()
+                }
+                ModelKind::Dipole => s_columns(&ClassicDipole, m, &columns, kernel).unwrap(),
+            };
+            let scalar: Vec<ValueAndGradient> = qs
+                .iter()
+                .map(|q| match model {
+                    ModelKind::Directional => bssrdf_wrt_sigma(&DirectionalDipole, m, q).1,
+                    ModelKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, m, q).1,
+                })
+                .collect();
+            let as_values = |g: &SWithGradient| -> Vec<ValueAndGradient> {
+                (0..g.s.len())
+                    .map(|k| ValueAndGradient {
+                        value: g.s[k],
+                        gradient: [g.ds_dsigma_a[k], g.ds_dsigma_s[k]],
+                    })
+                    .collect()
+            };
+            assert_eq!(as_values(&run(Kernel::Scalar)), scalar, "{model} {m:?}");
+            let c = m.coefficients();
+            let want: Vec<f64> = qs.iter().map(|q| model.s(&c, q)).collect();
+            assert_eq!(values(Kernel::Scalar), want, "{model} {m:?}");
+            for isa in Isa::all_available() {
+                let lanes = as_values(&run(Kernel::Lanes(isa)));
+                let f64_lanes = values(Kernel::Lanes(isa));
+                for (k, q) in qs.iter().enumerate() {
+                    let t = model_transmittance(&(*m, *q));
+                    let scale = scale_of(model, m, q).map(|x| x * t);
+                    let d = disagreement(&lanes[k], &scalar[k], scale);
+                    let e = (f64_lanes[k] - want[k]).abs();
+                    let e = if e == 0.0 { 0.0 } else { e / scale[0] };
+                    assert!(
+                        d.max(e) <= AGREEMENT,
+                        "{model} {isa} {m:?} query {k}: {:?} vs {:?}",
+                        lanes[k],
+                        scalar[k]
+                    );
+                    worst = worst.max(d).max(e);
+                    compared += 1;
+                }
+            }
+        }
+    }
+    println!("column batch: {compared} comparisons, worst disagreement {worst:.2e}");
+}
+
+/// A column of another length is refused, by name.
+#[test]
+fn a_query_column_of_another_length_is_refused() {
+    let q = Query::plane_normal_incidence(DVec3::new(0.5, 0.0, 0.0));
+    let mut owned = OwnedQueryColumns::from_queries(&[q, q, q]);
+    owned.columns[4][2].pop();
+    let m = Material::new(0.01, 1.0, 0.0, 1.3).unwrap();
+    let e = s_columns(&DirectionalDipole, &m, &owned.view(), Kernel::best()).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "query column `no.z` has 2 values, the others 3"
+    );
 }
 
 fn model_transmittance((m, q): &(Material, Query)) -> f64 {

@@ -269,7 +269,8 @@ def main(argv=None):
     if not np.array_equal(want_q[:, 0], want_q[:, 1]):
         print("bench: note: Rust's f64 and Grad2 values of S differ in the last bits")
     print(f"bench: Rust kernel {first['kernel']}; its bare BSSRDF against the scalar kernel: "
-          f"{first['bssrdf_lanes_vs_scalar_max_rel']:.1e} of the largest value")
+          f"{first['bssrdf_lanes_vs_scalar_max_rel']:.1e} of the largest value; column batch against "
+          f"the array batch: {first['bssrdf_columns_vs_array_max_abs']:.1e} (absolute)")
     failures = []
     rounds = []
     for k in range(a.rounds):
@@ -280,7 +281,8 @@ def main(argv=None):
     load1 = load()
     keys = ("image_s", "image_and_jacobian_s", "bssrdf_f64_s", "bssrdf_grad2_s", "bssrdf_f64_1thread_s",
             "bssrdf_grad2_1thread_s", "image_scalar_s", "image_and_jacobian_scalar_s", "bssrdf_f64_scalar_s",
-            "bssrdf_grad2_scalar_s")
+            "bssrdf_grad2_scalar_s", "bssrdf_columns_f64_s", "bssrdf_columns_grad2_s",
+            "bssrdf_columns_f64_1thread_s", "bssrdf_columns_grad2_1thread_s")
     med = {k: float(np.median([r["rust"][k] for r in rounds])) for k in keys}
     best = {k: float(np.min([r["rust"][k] for r in rounds])) for k in keys}
     for k in rounds[0]["python"]:
@@ -310,15 +312,20 @@ def main(argv=None):
               "drjit f64 image (loop)"):
         if k in med:
             row(img, k, k, ri, n_s)
-    bj, rb = "BSSRDF + 2 derivatives", "bssrdf_grad2_s"
-    row(bj, f"Rust `bssrdf_wrt_sigma_many`, lanes ({kernel}), 2 threads", rb, rb, n_q)
+    bj, rb = "BSSRDF + 2 derivatives", "bssrdf_columns_grad2_s"
+    row(bj, f"Rust `s_wrt_sigma_columns` (columns), lanes ({kernel}), 2 threads", rb, rb, n_q)
+    row(bj, f"Rust `s_wrt_sigma_columns` (columns), lanes ({kernel}), 1 thread",
+        "bssrdf_columns_grad2_1thread_s", rb, n_q)
+    row(bj, f"Rust `bssrdf_wrt_sigma_many` (array), lanes ({kernel}), 2 threads", "bssrdf_grad2_s", rb, n_q)
     row(bj, f"Rust `bssrdf_wrt_sigma_many`, lanes ({kernel}), 1 thread", "bssrdf_grad2_1thread_s", rb, n_q)
     row(bj, "Rust `s` over Grad2 (scalar kernel), 2 threads", "bssrdf_grad2_scalar_s", rb, n_q)
     for k in ("jax soa bssrdf jacfwd", "jax ref bssrdf jacfwd", "drjit bssrdf ad_fwd", "drjit bssrdf ad_rev",
               "drjit bssrdf dual"):
         row(bj, k, k, rb, n_q)
-    bf, rf = "BSSRDF f64", "bssrdf_f64_s"
-    row(bf, f"Rust `sd_and_s_many`, lanes ({kernel}), 2 threads", rf, rf, n_q)
+    bf, rf = "BSSRDF f64", "bssrdf_columns_f64_s"
+    row(bf, f"Rust `s_columns` (columns), lanes ({kernel}), 2 threads", rf, rf, n_q)
+    row(bf, f"Rust `s_columns` (columns), lanes ({kernel}), 1 thread", "bssrdf_columns_f64_1thread_s", rf, n_q)
+    row(bf, f"Rust `sd_and_s_many` (array), lanes ({kernel}), 2 threads", "bssrdf_f64_s", rf, n_q)
     row(bf, f"Rust `sd_and_s_many`, lanes ({kernel}), 1 thread", "bssrdf_f64_1thread_s", rf, n_q)
     row(bf, "Rust `s` (f64, scalar kernel), 2 threads", "bssrdf_f64_scalar_s", rf, n_q)
     for k in ("jax soa bssrdf f64", "jax ref bssrdf f64", "drjit bssrdf f64"):

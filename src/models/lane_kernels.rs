@@ -13,9 +13,10 @@
 //! them. A model defined elsewhere keeps the provided method and gets its kernels compiled where it is
 //! used, as any generic code; the results are the same either way.
 
+use super::columns::{ColumnsTask, QueryColumns, put_grad2};
 use super::{BssrdfModel, Query, batch};
 use crate::forward::{ForwardModel, PixelGeometry, Sample};
-use crate::lanes::Isa;
+use crate::lanes::{self, Isa, Widen};
 use crate::material::{Coefficients, Material};
 use crate::scalar::Grad2;
 
@@ -27,6 +28,16 @@ pub trait LaneKernels: Sync {
     fn batch_f64(&self, cases: &[(Material, Query)], out: &mut [[f64; 2]], isa: Isa);
     /// `[S_d, S]` with their derivatives with respect to `(sigma_a, sigma_s)`, into `out`.
     fn batch_grad2(&self, cases: &[(Material, Query)], out: &mut [[Grad2; 2]], isa: Isa);
+    /// `S` at every query of `queries`, into `out` (the column batch's lane path).
+    fn columns_f64(&self, c: &Coefficients<f64>, queries: &QueryColumns, out: &mut [f64], isa: Isa);
+    /// `S` and its two derivatives at every query, into the three columns of `out`.
+    fn columns_grad2(
+        &self,
+        c: &Coefficients<Grad2>,
+        queries: &QueryColumns,
+        out: [&mut [f64]; 3],
+        isa: Isa,
+    );
     /// Every image pixel's value ([`ForwardModel::evaluate`] in lanes).
     fn evaluate_f64(&self, fm: &ForwardModel, c: &Coefficients<f64>, isa: Isa) -> Vec<f64>;
     /// Every image pixel's value and derivatives.
@@ -66,6 +77,34 @@ impl<M: BssrdfModel> LaneKernels for M {
     }
     fn batch_grad2(&self, cases: &[(Material, Query)], out: &mut [[Grad2; 2]], isa: Isa) {
         batch::lanes_of(self, cases, out, isa, crate::derivatives::seed_sigma);
+    }
+    fn columns_f64(
+        &self,
+        c: &Coefficients<f64>,
+        queries: &QueryColumns,
+        out: &mut [f64],
+        isa: Isa,
+    ) {
+        crate::with_width!(isa.width(), W => lanes::enter(isa, ColumnsTask::<M, f64, _, W> {
+            model: self,
+            c: c.map(|x| x.widen::<W>()),
+            queries,
+            emit: |k, v| out[k] = v,
+        }))
+    }
+    fn columns_grad2(
+        &self,
+        c: &Coefficients<Grad2>,
+        queries: &QueryColumns,
+        mut out: [&mut [f64]; 3],
+        isa: Isa,
+    ) {
+        crate::with_width!(isa.width(), W => lanes::enter(isa, ColumnsTask::<M, Grad2, _, W> {
+            model: self,
+            c: c.map(|x| x.widen::<W>()),
+            queries,
+            emit: |k, v| put_grad2(&mut out, k, v),
+        }))
     }
     fn evaluate_f64(&self, fm: &ForwardModel, c: &Coefficients<f64>, isa: Isa) -> Vec<f64> {
         fm.evaluate_lanes(self, c, isa)

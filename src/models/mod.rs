@@ -12,11 +12,16 @@
 
 mod batch;
 mod classic_dipole;
+mod columns;
 mod directional_dipole;
 mod lane_kernels;
 
 pub use batch::{bssrdf_wrt_sigma_many, sd_and_s_many};
 pub use classic_dipole::ClassicDipole;
+pub use columns::{
+    ColumnLengthError, OwnedQueryColumns, QueryColumns, SWithGradient, s_columns,
+    s_wrt_sigma_columns,
+};
 pub use directional_dipole::{
     ANTIPODE_SINE, DipoleGeometry, DipoleTerms, DirectionalDipole, refracted_direction,
 };

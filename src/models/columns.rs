@@ -1,0 +1,283 @@
+//! The bare BSSRDF over queries stored as columns (structure of arrays): `S` of one material at many
+//! queries, with or without its derivatives with respect to `(sigma_a, sigma_s)`.
+//!
+//! Each coordinate of each query field is its own column (`x_i.x`, `x_i.y`, ..., `w_o.z`: 18 columns
+//! of `f64`), as NumPy, JAX or Dr.Jit hold them, and as the lanes want them: `W` consecutive queries
+//! are `W` consecutive values of each column, loaded straight into lanes, with no gather. The results
+//! are columns as well. The material is one for the whole batch, so its coefficients are derived
+//! once. For queries that each carry their own material, [`super::bssrdf_wrt_sigma_many`] takes an
+//! array of `(Material, Query)`.
+//!
+//! Work is spread over the rayon pool in fixed slices, so that the results do not depend on the thread
+//! count; the lane kernel gives the scalar path's values to 1e-13 (tests/lanes.rs).
+
+use super::{BssrdfModel, Query};
+use crate::derivatives::seed_sigma;
+use crate::lanes::{Kernel, Lanes, Task, Vec3, Widen};
+use crate::material::{Coefficients, Material};
+use crate::scalar::{Grad2, grad2_parts};
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Queries per parallel slice (a multiple of every lane width).
+const SLICE: usize = 4096;
+
+/// A column of a [`QueryColumns`] whose length differs from the others.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("query column `{column}` has {len} values, the others {expected}")]
+pub struct ColumnLengthError {
+    /// The column's name (`xi.x`, ..., `wo.z`).
+    pub column: &'static str,
+    /// Its length.
+    pub len: usize,
+    /// The length of the first column, `xi.x`.
+    pub expected: usize,
+}
+
+/// Queries as columns: `xi[0][k]` is the x coordinate of `x_i` of query `k`, and so on (the fields and
+/// units of [`Query`]). Every column has the same length.
+#[derive(Debug, Clone, Copy)]
+pub struct QueryColumns<'a> {
+    /// Point of incidence `x_i` (mm), x, y and z.
+    pub xi: [&'a [f64]; 3],
+    /// Outward unit normal `n_i`.
+    pub ni: [&'a [f64]; 3],
+    /// Unit vector from `x_i` toward the light, `w_i`.
+    pub wi: [&'a [f64]; 3],
+    /// Point of emergence `x_o` (mm).
+    pub xo: [&'a [f64]; 3],
+    /// Outward unit normal `n_o`.
+    pub no: [&'a [f64]; 3],
+    /// Unit vector from `x_o` toward the camera, `w_o`.
+    pub wo: [&'a [f64]; 3],
+}
+
+const NAMES: [[&str; 3]; 6] = [
+    ["xi.x", "xi.y", "xi.z"],
+    ["ni.x", "ni.y", "ni.z"],
+    ["wi.x", "wi.y", "wi.z"],
+    ["xo.x", "xo.y", "xo.z"],
+    ["no.x", "no.y", "no.z"],
+    ["wo.x", "wo.y", "wo.z"],
+];
+
+impl<'a> QueryColumns<'a> {
+    fn fields(&self) -> [[&'a [f64]; 3]; 6] {
+        [self.xi, self.ni, self.wi, self.xo, self.no, self.wo]
+    }
+
+    /// The number of queries, after checking that every column has it.
+    pub fn len(&self) -> Result<usize, ColumnLengthError> {
+        let expected = self.xi[0].len();
+        for (field, names) in self.fields().iter().zip(NAMES) {
+            for (column, name) in field.iter().zip(names) {
+                if column.len() != expected {
+                    return Err(ColumnLengthError {
+                        column: name,
+                        len: column.len(),
+                        expected,
+                    });
+                }
+            }
+        }
+        Ok(expected)
+    }
+
+    /// Queries `range` of every column.
+    fn slice(&self, range: std::ops::Range<usize>) -> QueryColumns<'a> {
+        let cut = |f: [&'a [f64]; 3]| f.map(|c| &c[range.clone()]);
+        QueryColumns {
+            xi: cut(self.xi),
+            ni: cut(self.ni),
+            wi: cut(self.wi),
+            xo: cut(self.xo),
+            no: cut(self.no),
+            wo: cut(self.wo),
+        }
+    }
+
+    /// Query `k` alone.
+    pub fn query(&self, k: usize) -> Query {
+        let v = |f: [&[f64]; 3]| DVec3::new(f[0][k], f[1][k], f[2][k]);
+        Query {
+            xi: v(self.xi),
+            ni: v(self.ni),
+            wi: v(self.wi),
+            xo: v(self.xo),
+            no: v(self.no),
+            wo: v(self.wo),
+        }
+    }
+
+    /// Queries `k .. k + W` in lanes; past the end, the last query again (padding).
+    #[inline(always)]
+    fn lanes<const W: usize>(&self, k: usize) -> Query<Lanes<W>> {
+        let n = self.xi[0].len();
+        let v = |f: [&[f64]; 3]| {
+            let column = |c: &[f64]| {
+                Lanes(match c.get(k..k + W) {
+                    Some(full) => full.try_into().expect("W values"),
+                    None => std::array::from_fn(|i| c[(k + i).min(n - 1)]),
+                })
+            };
+            Vec3 {
+                x: column(f[0]),
+                y: column(f[1]),
+                z: column(f[2]),
+            }
+        };
+        Query {
+            xi: v(self.xi),
+            ni: v(self.ni),
+            wi: v(self.wi),
+            xo: v(self.xo),
+            no: v(self.no),
+            wo: v(self.wo),
+        }
+    }
+}
+
+/// Owned columns, for building a batch from [`Query`] values; [`OwnedQueryColumns::view`] lends them.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct OwnedQueryColumns {
+    /// The 18 columns, in the order of [`QueryColumns`]: `x_i` x, y, z, then `n_i`, ..., `w_o`.
+    pub columns: Vec<[Vec<f64>; 3]>,
+}
+
+impl OwnedQueryColumns {
+    /// The columns of `queries`.
+    pub fn from_queries(queries: &[Query]) -> Self {
+        let fields: [fn(&Query) -> DVec3; 6] =
+            [|q| q.xi, |q| q.ni, |q| q.wi, |q| q.xo, |q| q.no, |q| q.wo];
+        Self {
+            columns: fields
+                .iter()
+                .map(|f| {
+                    [0, 1, 2].map(|axis| queries.iter().map(|q| f(q)[axis]).collect::<Vec<f64>>())
+                })
+                .collect(),
+        }
+    }
+
+    /// The columns as a [`QueryColumns`].
+    pub fn view(&self) -> QueryColumns<'_> {
+        let f = |i: usize| {
+            let c: &[Vec<f64>; 3] = &self.columns[i];
+            [c[0].as_slice(), c[1].as_slice(), c[2].as_slice()]
+        };
+        QueryColumns {
+            xi: f(0),
+            ni: f(1),
+            wi: f(2),
+            xo: f(3),
+            no: f(4),
+            wo: f(5),
+        }
+    }
+}
+
+/// `S` with its derivatives with respect to `sigma_a` and `sigma_s`, one value per query.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SWithGradient {
+    /// `S = T12 S_d T21` (mm^-2 sr^-1).
+    pub s: Vec<f64>,
+    /// `dS/dsigma_a` (mm^-1 sr^-1).
+    pub ds_dsigma_a: Vec<f64>,
+    /// `dS/dsigma_s` (mm^-1 sr^-1).
+    pub ds_dsigma_s: Vec<f64>,
+}
+
+/// `S` of `model` and `material` at every query of `queries`, with `kernel`.
+pub fn s_columns<M: BssrdfModel>(
+    model: &M,
+    material: &Material,
+    queries: &QueryColumns,
+    kernel: Kernel,
+) -> Result<Vec<f64>, ColumnLengthError> {
+    let n = queries.len()?;
+    let c = material.coefficients();
+    let mut s = vec![0.0; n];
+    s.par_chunks_mut(SLICE).enumerate().for_each(|(k, s)| {
+        let q = queries.slice(k * SLICE..k * SLICE + s.len());
+        match kernel {
+            Kernel::Scalar => s.iter_mut().enumerate().for_each(|(i, s)| {
+                *s = model.s(&c, &q.query(i));
+            }),
+            Kernel::Lanes(isa) => model.lane_kernels().columns_f64(&c, &q, s, isa),
+        }
+    });
+    Ok(s)
+}
+
+/// `S` of `model` and `material` at every query of `queries`, with its derivatives with respect to
+/// `(sigma_a, sigma_s)`, with `kernel`.
+pub fn s_wrt_sigma_columns<M: BssrdfModel>(
+    model: &M,
+    material: &Material,
+    queries: &QueryColumns,
+    kernel: Kernel,
+) -> Result<SWithGradient, ColumnLengthError> {
+    let n = queries.len()?;
+    let c = seed_sigma(material).coefficients();
+    let mut out = SWithGradient {
+        s: vec![0.0; n],
+        ds_dsigma_a: vec![0.0; n],
+        ds_dsigma_s: vec![0.0; n],
+    };
+    out.s
+        .par_chunks_mut(SLICE)
+        .zip(out.ds_dsigma_a.par_chunks_mut(SLICE))
+        .zip(out.ds_dsigma_s.par_chunks_mut(SLICE))
+        .enumerate()
+        .for_each(|(k, ((s, da), ds))| {
+            let q = queries.slice(k * SLICE..k * SLICE + s.len());
+            match kernel {
+                Kernel::Scalar => {
+                    for i in 0..s.len() {
+                        let v = model.s(&c, &q.query(i));
+                        let [a, b] = grad2_parts(&v);
+                        (s[i], da[i], ds[i]) = (v.re, a, b);
+                    }
+                }
+                Kernel::Lanes(isa) => model.lane_kernels().columns_grad2(&c, &q, [s, da, ds], isa),
+            }
+        });
+    Ok(out)
+}
+
+/// `S` over the scalar `S` at every query of a slice of columns, in `W` lanes, each result handed to
+/// `emit(index, value)` (the body of [`super::LaneKernels::columns_f64`] and its twin).
+pub(super) struct ColumnsTask<'a, M, S: Widen, F, const W: usize> {
+    pub model: &'a M,
+    pub c: Coefficients<S::Wide<W>>,
+    pub queries: &'a QueryColumns<'a>,
+    pub emit: F,
+}
+
+impl<M: BssrdfModel, S: Widen, F: FnMut(usize, S), const W: usize> Task
+    for ColumnsTask<'_, M, S, F, W>
+{
+    type Output = ();
+    const WIDTH: usize = W;
+    #[inline(always)]
+    fn run(mut self) {
+        let n = self.queries.xi[0].len();
+        let eta = self.c.eta();
+        for k in (0..n).step_by(W) {
+            let q = self.queries.lanes::<W>(k);
+            let s = self.model.sd(&self.c, &q) * self.model.transmittance(eta, &q);
+            for i in 0..W.min(n - k) {
+                (self.emit)(k + i, S::lane(&s, i));
+            }
+        }
+    }
+}
+
+/// Write a [`Grad2`] into three columns.
+#[inline(always)]
+pub(super) fn put_grad2(out: &mut [&mut [f64]; 3], k: usize, v: Grad2) {
+    let [a, b] = grad2_parts(&v);
+    out[0][k] = v.re;
+    out[1][k] = a;
+    out[2][k] = b;
+}
