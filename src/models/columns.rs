@@ -67,7 +67,7 @@ impl<'a> QueryColumns<'a> {
     }
 
     /// The number of queries, after checking that every column has it.
-    pub fn len(&self) -> Result<usize, ColumnLengthError> {
+    pub fn checked_len(&self) -> Result<usize, ColumnLengthError> {
         let expected = self.xi[0].len();
         for (field, names) in self.fields().iter().zip(NAMES) {
             for (column, name) in field.iter().zip(names) {
@@ -194,7 +194,7 @@ pub fn s_columns<M: BssrdfModel>(
     queries: &QueryColumns,
     kernel: Kernel,
 ) -> Result<Vec<f64>, ColumnLengthError> {
-    let n = queries.len()?;
+    let n = queries.checked_len()?;
     let c = material.coefficients();
     let mut s = vec![0.0; n];
     s.par_chunks_mut(SLICE).enumerate().for_each(|(k, s)| {
@@ -217,7 +217,7 @@ pub fn s_wrt_sigma_columns<M: BssrdfModel>(
     queries: &QueryColumns,
     kernel: Kernel,
 ) -> Result<SWithGradient, ColumnLengthError> {
-    let n = queries.len()?;
+    let n = queries.checked_len()?;
     let c = seed_sigma(material).coefficients();
     let mut out = SWithGradient {
         s: vec![0.0; n],
