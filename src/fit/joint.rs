@@ -22,7 +22,7 @@ use super::{
 use crate::forward::{BssrdfImage, ImageModel};
 use crate::material::Material;
 use crate::models::ModelKind;
-use crate::scalar::Scalar;
+use crate::scalar::Single;
 use crate::scene::Scene;
 use nalgebra::Matrix2;
 use std::time::Instant;
@@ -90,7 +90,7 @@ impl<M: ImageModel> JointProblem<M> {
     }
 
     /// The material with the coefficients `(sigma_a, sigma_s)` (the members share `eta` and `g`).
-    pub fn material<T: Scalar>(&self, sigma_a: T, sigma_s: T) -> Material<T> {
+    pub fn material<T: Single>(&self, sigma_a: T, sigma_s: T) -> Material<T> {
         self.members[0].material(sigma_a, sigma_s)
     }
 
@@ -100,7 +100,7 @@ impl<M: ImageModel> JointProblem<M> {
     }
 
     /// The stacked residuals for any material over any scalar (members in order).
-    pub fn residuals_of<T: Scalar>(&self, material: &Material<T>) -> Vec<T> {
+    pub fn residuals_of<T: Single>(&self, material: &Material<T>) -> Vec<T> {
         self.members
             .iter()
             .flat_map(|m| m.residuals_of(material))

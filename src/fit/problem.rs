@@ -5,7 +5,7 @@ use crate::image::Image;
 use crate::material::Material;
 use crate::models::ModelKind;
 use crate::path_model::PathModel;
-use crate::scalar::Scalar;
+use crate::scalar::Single;
 use crate::scene::Scene;
 use nalgebra::Matrix2;
 
@@ -38,7 +38,7 @@ impl ImageModel for AnyModel {
         each_model!(self, m => m.name())
     }
 
-    fn evaluate<T: Scalar>(&self, material: &Material<T>) -> Vec<T> {
+    fn evaluate<T: Single>(&self, material: &Material<T>) -> Vec<T> {
         each_model!(self, m => m.evaluate(material))
     }
 
@@ -204,7 +204,7 @@ impl<M: ImageModel> FitProblem<M> {
 
     /// The residuals for any material over any scalar: the generic core, through which a caller's own
     /// parameterisation (and its derivatives) flows.
-    pub fn residuals_of<T: Scalar>(&self, material: &Material<T>) -> Vec<T> {
+    pub fn residuals_of<T: Single>(&self, material: &Material<T>) -> Vec<T> {
         let image = self.model.evaluate(material);
         self.pixels
             .iter()
@@ -215,7 +215,7 @@ impl<M: ImageModel> FitProblem<M> {
     }
 
     /// The material of the scene with the coefficients `(sigma_a, sigma_s)`.
-    pub fn material<T: Scalar>(&self, sigma_a: T, sigma_s: T) -> Material<T> {
+    pub fn material<T: Single>(&self, sigma_a: T, sigma_s: T) -> Material<T> {
         Material {
             sigma_a,
             sigma_s,

@@ -13,7 +13,7 @@
 use super::{ForwardError, ForwardModel, IntegratorConfig};
 use crate::material::Material;
 use crate::models::{ClassicDipole, DirectionalDipole, ModelKind};
-use crate::scalar::{Grad2, Scalar, grad2_parts};
+use crate::scalar::{Grad2, Single, grad2_parts};
 use crate::scene::Scene;
 
 /// The Monte Carlo noise of one pixel of a forward model's estimate: its variance, and its covariance
@@ -50,7 +50,7 @@ pub trait ImageModel: Send + Sync {
 
     /// The value of every image pixel (row-major; background pixels 0) for `material`, over any scalar:
     /// `f64` for values, a dual number for derivatives with respect to whatever the caller seeded.
-    fn evaluate<T: Scalar>(&self, material: &Material<T>) -> Vec<T>;
+    fn evaluate<T: Single>(&self, material: &Material<T>) -> Vec<T>;
 
     /// The value of every pixel and its derivatives with respect to `(sigma_a, sigma_s)`. The default is
     /// one evaluation over a 2-gradient dual number; a model with a faster exact form overrides it.
@@ -151,9 +151,10 @@ impl BssrdfImage {
         self.kind
     }
 
-    /// Rebuild the sample set around a new reference material (same scene and integrator settings).
+    /// Rebuild the sample set around a new reference material (same scene and integrator settings;
+    /// the quadrature keeps what does not depend on the material, [`ForwardModel::recentred`]).
     pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
-        self.forward = ForwardModel::new(self.forward.scene(), *self.forward.config(), reference)?;
+        self.forward = self.forward.recentred(reference)?;
         self.reference = *reference;
         Ok(())
     }
@@ -168,7 +169,7 @@ impl ImageModel for BssrdfImage {
         self.kind.name()
     }
 
-    fn evaluate<T: Scalar>(&self, material: &Material<T>) -> Vec<T> {
+    fn evaluate<T: Single>(&self, material: &Material<T>) -> Vec<T> {
         let c = material.coefficients();
         match self.kind {
             ModelKind::Directional => self.forward.evaluate(&DirectionalDipole, &c),

@@ -18,19 +18,27 @@
 
 mod image_model;
 mod integrators;
+mod kernels;
 
+pub use crate::lanes::{Isa, Kernel};
 pub use image_model::{BSSRDF_TRUST, BssrdfImage, Evaluation, ImageModel, PixelNoise};
 pub use integrators::{
-    GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
+    Azimuth, GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
 };
 
 use crate::image::Image;
+use crate::lanes::{self, Lanes, Widen};
 use crate::material::{Coefficients, Material};
 use crate::models::{BssrdfModel, Query};
 use crate::progress::Progress;
-use crate::scalar::{Grad2, Scalar, grad2_parts};
+use crate::scalar::{Grad2, Scalar, Vector, grad2_parts};
 use crate::scene::{Mirror, Scene};
+use kernels::{
+    BuildGeometry, ChunkedGeometry, GeometryCache, KeptSum, SampleSum, SampleTerms, query,
+};
 use rayon::prelude::*;
+use std::any::Any;
+use std::sync::Arc;
 
 /// A forward model that cannot be built for a scene or a setting.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -62,8 +70,14 @@ pub struct IntegratorConfig {
     /// Compute only half of the pixels where the scene has a mirror plane (default `true`).
     pub use_mirror: bool,
     /// Keep the sample set in memory when it needs at most this many bytes (default 1 GiB); otherwise
-    /// it is regenerated, identically, at every evaluation.
+    /// it is regenerated, identically, at every evaluation. The same budget applies, separately, to the
+    /// geometry the lane kernels keep per model (about 88 bytes per sample for the directional dipole,
+    /// 16 for the classic one); over it, the geometry is computed at every evaluation.
     pub cache_bytes: usize,
+    /// How the sums are evaluated (default: in lanes on the best instruction set of this CPU,
+    /// [`Kernel::best`]). `f64` and [`Grad2`] evaluations take the lane path; other scalar types
+    /// (other dual numbers) always take the scalar one.
+    pub kernel: Kernel,
 }
 
 impl Default for IntegratorConfig {
@@ -77,6 +91,7 @@ impl Default for IntegratorConfig {
             lit_cap_only: true,
             use_mirror: true,
             cache_bytes: 1 << 30,
+            kernel: Kernel::best(),
         }
     }
 }
@@ -109,6 +124,17 @@ impl IntegratorConfig {
             return Err(ForwardError::Setting(
                 "qmc needs at least 2 batches for its standard error".into(),
             ));
+        }
+        if !self.kernel.available() {
+            return Err(ForwardError::Setting(format!(
+                "the {} kernel needs an instruction set this CPU does not have (available: {})",
+                self.kernel,
+                Kernel::all_available()
+                    .iter()
+                    .map(|k| k.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
         }
         Ok(())
     }
@@ -158,8 +184,13 @@ pub struct ForwardModel {
     progress: Progress,
     /// `sigma_t' R` of the reference material.
     optical_radius: f64,
+    /// The geometry of the sample sets in lanes, per model type, built on first use.
+    geometry: GeometryCache,
     /// The reference material the sample set was built for.
     reference: Material,
+    /// The quadrature's azimuths of every computed pixel, with the switch points of their lit intervals
+    /// (kept with the sample sets, for [`ForwardModel::recentred`]).
+    azimuths: Option<Arc<Vec<Vec<Azimuth>>>>,
 }
 
 impl std::fmt::Debug for ForwardModel {
@@ -247,30 +278,109 @@ impl ForwardModel {
             cache: None,
             progress,
             optical_radius,
+            geometry: GeometryCache::default(),
             reference: *reference,
+            azimuths: None,
         };
         let bytes = model.pixels.len() * config.samples * std::mem::size_of::<Sample>();
         if bytes <= config.cache_bytes {
-            model.progress.restart(model.pixels.len() as u64, "samples");
-            let sets: Vec<Vec<Sample>> = model
-                .pixels
-                .par_iter()
-                .map(|px| {
-                    model.progress.inc(1);
-                    model.samples_of(px)
-                })
-                .collect();
-            model.progress.finish();
-            let mut offsets = Vec::with_capacity(sets.len() + 1);
-            offsets.push(0);
-            let mut flat = Vec::with_capacity(sets.iter().map(Vec::len).sum());
-            for set in sets {
-                flat.extend_from_slice(&set);
-                offsets.push(flat.len());
+            if config.kind == IntegratorKind::Quadrature {
+                let (n_phi, _) = config.quadrature_split(optical_radius);
+                let azimuths: Vec<Vec<Azimuth>> = model
+                    .pixels
+                    .par_iter()
+                    .map(|px| model.context.azimuths(px, n_phi, &model.rules))
+                    .collect();
+                model.azimuths = Some(Arc::new(azimuths));
             }
-            model.cache = Some((flat, offsets));
+            model.keep_samples();
         }
         Ok(model)
+    }
+
+    /// The same forward model with its sample sets built around another reference material.
+    ///
+    /// With the quadrature, the azimuths and the pieces of their lit intervals do not depend on the
+    /// material, and finding the pieces' switch points is most of the cost of a build: they are kept,
+    /// and only the radial nodes are placed again by the new reference's radial map (unless the new
+    /// reference changes the split into azimuths and radial nodes). The switch points were found on the
+    /// grid of the first reference's map; a build from scratch finds the same points (to rounding)
+    /// except where two of them share a cell of one grid and not of the other. Otherwise (Monte Carlo,
+    /// QMC, sample sets not kept) it is [`ForwardModel::new`].
+    pub fn recentred(&self, reference: &Material) -> Result<Self, ForwardError> {
+        let optical_radius = reference.coefficients().sigma_t_p * self.scene.sphere.radius;
+        let same_split = self.config.quadrature_split(optical_radius)
+            == self.config.quadrature_split(self.optical_radius);
+        let Some(azimuths) = self.azimuths.as_ref().filter(|_| same_split) else {
+            return Self::build(&self.scene, self.config, reference, self.progress.clone());
+        };
+        let mut model = self.clone_without_samples();
+        model.context.map =
+            RadialMap::for_profile(&reference.coefficients(), self.scene.sphere.radius);
+        model.optical_radius = optical_radius;
+        model.reference = *reference;
+        model.azimuths = Some(Arc::clone(azimuths));
+        model.keep_samples();
+        Ok(model)
+    }
+
+    /// A copy that shares nothing of the sample sets (for [`ForwardModel::recentred`]).
+    fn clone_without_samples(&self) -> Self {
+        Self {
+            scene: self.scene,
+            config: self.config,
+            context: self.context.clone(),
+            mask: self.mask.clone(),
+            pixels: self.pixels.clone(),
+            source: self.source.clone(),
+            rules: self.rules.clone(),
+            cache: None,
+            progress: self.progress.clone(),
+            optical_radius: self.optical_radius,
+            geometry: GeometryCache::default(),
+            reference: self.reference,
+            azimuths: None,
+        }
+    }
+
+    /// Generate and keep the sample set of every computed pixel (the quadrature's from the kept
+    /// azimuths, when there are).
+    fn keep_samples(&mut self) {
+        self.progress.restart(self.pixels.len() as u64, "samples");
+        let sets: Vec<Vec<Sample>> = self
+            .pixels
+            .par_iter()
+            .enumerate()
+            .map(|(k, px)| {
+                self.progress.inc(1);
+                match &self.azimuths {
+                    Some(azimuths) => {
+                        let (_, n_theta) = self.config.quadrature_split(self.optical_radius);
+                        let mut out = Vec::with_capacity(self.config.samples + 16);
+                        for azimuth in &azimuths[k] {
+                            self.context.radial_quadrature(
+                                px,
+                                azimuth,
+                                n_theta,
+                                &self.rules,
+                                &mut out,
+                            );
+                        }
+                        out
+                    }
+                    None => self.samples_of(px),
+                }
+            })
+            .collect();
+        self.progress.finish();
+        let mut offsets = Vec::with_capacity(sets.len() + 1);
+        offsets.push(0);
+        let mut flat = Vec::with_capacity(sets.iter().map(Vec::len).sum());
+        for set in sets {
+            flat.extend_from_slice(&set);
+            offsets.push(flat.len());
+        }
+        self.cache = Some((flat, offsets));
     }
 
     /// The scene.
@@ -366,7 +476,7 @@ impl ForwardModel {
         index: usize,
     ) -> T {
         let px = PixelGeometry::new(index, view, self.scene.eta);
-        self.pixel_sum(model, c, &px, &self.samples_of(&px))
+        self.pixel_value(model, c, &px, &self.samples_of(&px))
     }
 
     /// The number of batches the samples of a pixel are split into for the standard error.
@@ -378,7 +488,8 @@ impl ForwardModel {
         }
     }
 
-    /// `T21 sum_k weight_k S_d(x_i,k; x_o)` over a sample set, summed in order.
+    /// `T21 sum_k weight_k S_d(x_i,k; x_o)` over a sample set, summed in order, one sample at a time
+    /// (the scalar kernel: the reference). A lane scalar type gets the same value in every lane.
     #[inline]
     fn pixel_sum<T: Scalar, M: BssrdfModel>(
         &self,
@@ -387,26 +498,47 @@ impl ForwardModel {
         px: &PixelGeometry,
         samples: &[Sample],
     ) -> T {
-        let (center, radius, w_l) = (self.context.center, self.context.radius, self.context.w_l);
         let mut sum = T::from(0.0);
         for s in samples {
+            let q = query(&self.context, px, s);
             let q = Query {
-                xi: center + radius * s.ni,
-                ni: s.ni,
-                wi: w_l,
-                xo: px.view.xo,
-                no: px.view.no,
-                wo: px.view.wo,
+                xi: Vector::splat(q.xi),
+                ni: Vector::splat(q.ni),
+                wi: Vector::splat(q.wi),
+                xo: Vector::splat(q.xo),
+                no: Vector::splat(q.no),
+                wo: Vector::splat(q.wo),
             };
             sum += model.sd(c, &q) * s.weight;
         }
         sum * px.t21
     }
 
+    /// `f` of the sample set of computed pixel `k` (kept, or generated again).
+    fn with_samples<R>(&self, k: usize, px: &PixelGeometry, f: impl FnOnce(&[Sample]) -> R) -> R {
+        match self.cached(k) {
+            Some(samples) => f(samples),
+            None => f(&self.samples_of(px)),
+        }
+    }
+
     /// The value of every computed pixel, over any scalar type: the generic core of the forward model.
     /// Returns one value per image pixel (background pixels 0), computed in parallel over pixels and
     /// identical whatever the thread count.
+    ///
+    /// With a lane [`Kernel`] (the default), `f64` and [`Grad2`] are evaluated in lanes
+    /// (module `kernels`); every other scalar type, and the [`Kernel::Scalar`] setting, one sample at a
+    /// time.
     pub fn evaluate<T: Scalar, M: BssrdfModel>(&self, model: &M, c: &Coefficients<T>) -> Vec<T> {
+        if let Kernel::Lanes(isa) = self.config.kernel {
+            let any: &dyn Any = c;
+            if let Some(c) = any.downcast_ref::<Coefficients<f64>>() {
+                return same_type(model.lane_kernels().evaluate_f64(self, c, isa));
+            }
+            if let Some(c) = any.downcast_ref::<Coefficients<Grad2>>() {
+                return same_type(model.lane_kernels().evaluate_grad2(self, c, isa));
+            }
+        }
         self.progress.restart(self.pixels.len() as u64, "pixels");
         let computed: Vec<T> = self
             .pixels
@@ -414,14 +546,188 @@ impl ForwardModel {
             .enumerate()
             .map(|(k, px)| {
                 self.progress.inc(1);
-                match self.cached(k) {
-                    Some(samples) => self.pixel_sum(model, c, px, samples),
-                    None => self.pixel_sum(model, c, px, &self.samples_of(px)),
-                }
+                self.with_samples(k, px, |samples| self.pixel_sum(model, c, px, samples))
             })
             .collect();
         self.progress.finish();
         self.expand(computed)
+    }
+
+    /// [`ForwardModel::evaluate`] in lanes on `isa` (the body of
+    /// [`crate::models::LaneKernels::evaluate_f64`] and its [`Grad2`] twin).
+    pub(crate) fn evaluate_lanes<S: Widen, M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<S>,
+        isa: Isa,
+    ) -> Vec<S> {
+        crate::with_width!(isa.width(), W => self.evaluate_width::<S, M, W>(model, c, isa))
+    }
+
+    /// [`ForwardModel::evaluate`] in `W` lanes on `isa`: from the kept geometry where there is one.
+    fn evaluate_width<S: Widen, M: BssrdfModel, const W: usize>(
+        &self,
+        model: &M,
+        c: &Coefficients<S>,
+        isa: Isa,
+    ) -> Vec<S> {
+        let wide = c.map(|x| x.widen::<W>());
+        let kept = self.kept_geometry::<M, W>(model, c.eta(), isa);
+        self.progress.restart(self.pixels.len() as u64, "pixels");
+        let computed: Vec<S> = self
+            .pixels
+            .par_iter()
+            .enumerate()
+            .map(|(k, px)| {
+                self.progress.inc(1);
+                let sum = match &kept {
+                    Some(g) => lanes::enter(
+                        isa,
+                        KeptSum {
+                            model,
+                            c: &wide,
+                            chunks: g.pixel(k),
+                        },
+                    ),
+                    None => self.with_samples(k, px, |samples| {
+                        lanes::enter(
+                            isa,
+                            SampleSum::<M, S::Wide<W>, W> {
+                                model,
+                                c: &wide,
+                                ctx: &self.context,
+                                px,
+                                samples,
+                            },
+                        )
+                    }),
+                };
+                S::sum_lanes(sum) * px.t21
+            })
+            .collect();
+        self.progress.finish();
+        self.expand(computed)
+    }
+
+    /// The geometry of model `M` on every kept sample set, in chunks of `W` (built on first use); `None`
+    /// when the sample sets are not kept or the geometry would exceed the memory budget.
+    fn kept_geometry<M: BssrdfModel, const W: usize>(
+        &self,
+        model: &M,
+        eta: f64,
+        isa: Isa,
+    ) -> Option<Arc<ChunkedGeometry<M, W>>> {
+        let (flat, offsets) = self.cache.as_ref()?;
+        self.geometry.get_or_build::<M, W>(eta, || {
+            let n_chunks: usize = offsets.windows(2).map(|o| (o[1] - o[0]).div_ceil(W)).sum();
+            if ChunkedGeometry::<M, W>::bytes(n_chunks) > self.config.cache_bytes {
+                return None;
+            }
+            let per_pixel = self
+                .pixels
+                .par_iter()
+                .enumerate()
+                .map(|(k, px)| {
+                    lanes::enter(
+                        isa,
+                        BuildGeometry::<M, W> {
+                            model,
+                            eta,
+                            ctx: &self.context,
+                            px,
+                            samples: &flat[offsets[k]..offsets[k + 1]],
+                        },
+                    )
+                })
+                .collect();
+            Some(ChunkedGeometry::new(per_pixel))
+        })
+    }
+
+    /// `T21 sum_k weight_k S_d,k` of one pixel with this model's kernel (no kept geometry: for the
+    /// odd pixel).
+    fn pixel_value<T: Scalar, M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<T>,
+        px: &PixelGeometry,
+        samples: &[Sample],
+    ) -> T {
+        if let Kernel::Lanes(isa) = self.config.kernel {
+            let any: &dyn Any = c;
+            if let Some(c) = any.downcast_ref::<Coefficients<f64>>() {
+                return same_type(model.lane_kernels().pixel_f64(self, c, px, samples, isa));
+            }
+            if let Some(c) = any.downcast_ref::<Coefficients<Grad2>>() {
+                return same_type(model.lane_kernels().pixel_grad2(self, c, px, samples, isa));
+            }
+        }
+        self.pixel_sum(model, c, px, samples)
+    }
+
+    /// One pixel's `T21 sum_k weight_k S_d,k` in lanes on `isa` (the body of
+    /// [`crate::models::LaneKernels::pixel_f64`] and its [`Grad2`] twin).
+    pub(crate) fn pixel_lanes<S: Widen, M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<S>,
+        px: &PixelGeometry,
+        samples: &[Sample],
+        isa: Isa,
+    ) -> S {
+        crate::with_width!(isa.width(), W => {
+            let wide = c.map(|x| x.widen::<W>());
+            let task = SampleSum::<M, S::Wide<W>, W> {
+                model,
+                c: &wide,
+                ctx: &self.context,
+                px,
+                samples,
+            };
+            S::sum_lanes(lanes::enter(isa, task)) * px.t21
+        })
+    }
+
+    /// `weight_k S_d,k` of every sample of one pixel, in order, with this model's kernel.
+    fn sample_terms<M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients,
+        px: &PixelGeometry,
+        samples: &[Sample],
+    ) -> Vec<f64> {
+        match self.config.kernel {
+            Kernel::Lanes(isa) => model.lane_kernels().sample_terms(self, c, px, samples, isa),
+            Kernel::Scalar => samples
+                .iter()
+                .map(|s| model.sd(c, &query(&self.context, px, s)) * s.weight)
+                .collect(),
+        }
+    }
+
+    /// [`ForwardModel::sample_terms`] in lanes on `isa` (the body of
+    /// [`crate::models::LaneKernels::sample_terms`]).
+    pub(crate) fn sample_terms_lanes<M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients,
+        px: &PixelGeometry,
+        samples: &[Sample],
+        isa: Isa,
+    ) -> Vec<f64> {
+        crate::with_width!(isa.width(), W => {
+            let wide = c.map(Lanes::<W>::splat);
+            lanes::enter(
+                isa,
+                SampleTerms::<M, W> {
+                    model,
+                    c: &wide,
+                    ctx: &self.context,
+                    px,
+                    samples,
+                },
+            )
+        })
     }
 
     fn image_of(&self, values: Vec<f64>) -> Image {
@@ -468,12 +774,14 @@ impl ForwardModel {
     ) -> (f64, Option<f64>) {
         let batches = self.batches(samples.len());
         if batches < 2 {
-            return (self.pixel_sum(model, c, px, samples), None);
+            return (self.pixel_value(model, c, px, samples), None);
         }
         let per = samples.len() / batches;
-        let means: Vec<f64> = samples
+        // The batch sums in sample order, as `pixel_sum` would add them.
+        let terms = self.sample_terms(model, c, px, samples);
+        let means: Vec<f64> = terms
             .chunks(per)
-            .map(|chunk| self.pixel_sum(model, c, px, chunk) * batches as f64)
+            .map(|chunk| chunk.iter().sum::<f64>() * px.t21 * batches as f64)
             .collect();
         let b = means.len() as f64;
         let mean = means.iter().sum::<f64>() / b;
@@ -509,9 +817,10 @@ impl ForwardModel {
             .pixels
             .par_iter()
             .enumerate()
-            .map(|(k, px)| match self.cached(k) {
-                Some(samples) => self.pixel_statistics(model, &c, px, samples),
-                None => self.pixel_statistics(model, &c, px, &self.samples_of(px)),
+            .map(|(k, px)| {
+                self.with_samples(k, px, |samples| {
+                    self.pixel_statistics(model, &c, px, samples)
+                })
             })
             .collect();
         let values = self.expand(computed.iter().map(|p| p.0).collect());
@@ -550,5 +859,98 @@ impl ForwardModel {
                 stderr,
             }
         }
+    }
+}
+
+/// `a` as the type `B`, which it is (checked at run time: the lane paths are taken for `f64` and
+/// [`Grad2`] only, found by their type ids).
+fn same_type<A: 'static, B: 'static>(a: A) -> B {
+    *(Box::new(a) as Box<dyn Any>)
+        .downcast::<B>()
+        .unwrap_or_else(|_| unreachable!("the lane path returns the caller's scalar type"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::models::{ClassicDipole, DirectionalDipole};
+
+    /// A model re-centred on a material (the quadrature's azimuths and switch points kept) against one
+    /// built at that material from scratch: the same pixels and sample counts, and images that agree
+    /// to rounding; Monte Carlo is rebuilt, identically.
+    #[test]
+    fn a_recentred_model_matches_one_built_at_its_reference() {
+        let first = Material::new(0.01, 0.5, 0.0, 1.33).unwrap();
+        let other = Material::new(0.03, 0.25, 0.0, 1.33).unwrap();
+        for radius in [1.0, 10.0, 100.0] {
+            let mut scene = Scene::paper_default(radius).unwrap();
+            scene.camera.width = 24;
+            scene.camera.height = 24;
+            for kind in [IntegratorKind::Quadrature, IntegratorKind::Mc] {
+                let config = IntegratorConfig::of(kind, 128);
+                let fresh = ForwardModel::new(&scene, config, &other).unwrap();
+                let moved = ForwardModel::new(&scene, config, &first)
+                    .unwrap()
+                    .recentred(&other)
+                    .unwrap();
+                assert_eq!(moved.reference(), &other);
+                assert_eq!(
+                    moved.sample_count(),
+                    fresh.sample_count(),
+                    "R {radius} {kind}"
+                );
+                let (a, b) = (
+                    fresh.image(&DirectionalDipole, &other),
+                    moved.image(&DirectionalDipole, &other),
+                );
+                let max = a.values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let worst = a
+                    .values
+                    .iter()
+                    .zip(&b.values)
+                    .map(|(x, y)| (x - y).abs() / max)
+                    .fold(0.0, f64::max);
+                assert!(worst <= 1e-13, "R {radius} {kind}: {worst:e}");
+                if kind == IntegratorKind::Mc {
+                    assert_eq!(a, b);
+                }
+            }
+        }
+    }
+
+    /// Every instruction set this CPU has at its own width, and every lane width on the baseline (the
+    /// 8-lane code of AVX-512 runs there on narrower registers), against the scalar kernel.
+    #[test]
+    fn every_lane_width_matches_the_scalar_kernel() {
+        let mut scene = Scene::paper_default(10.0).unwrap();
+        scene.camera.width = 16;
+        scene.camera.height = 16;
+        let m = Material::new(0.01, 0.3, scene.g, scene.eta).unwrap();
+        let config = IntegratorConfig {
+            kernel: Kernel::Scalar,
+            ..IntegratorConfig::of(IntegratorKind::Quadrature, 64)
+        };
+        let fm = ForwardModel::new(&scene, config, &m).unwrap();
+        let c = crate::derivatives::seed_sigma(&m).coefficients();
+        let want_d: Vec<Grad2> = fm.evaluate(&DirectionalDipole, &c);
+        let want_c: Vec<Grad2> = fm.evaluate(&ClassicDipole, &c);
+        let close = |a: &[Grad2], b: &[Grad2]| {
+            a.iter().zip(b).all(|(x, y)| {
+                let (gx, gy) = (grad2_parts(x), grad2_parts(y));
+                (x.re - y.re).abs() <= 1e-13 * y.re.abs()
+                    && (0..2).all(|j| (gx[j] - gy[j]).abs() <= 1e-11 * gy[j].abs().max(1e-3 * y.re))
+            })
+        };
+        for isa in Isa::all_available() {
+            let d = fm.evaluate_lanes(&DirectionalDipole, &c, isa);
+            let c = fm.evaluate_lanes(&ClassicDipole, &c, isa);
+            assert!(close(&d, &want_d) && close(&c, &want_c), "{isa}");
+        }
+        let d1 = fm.evaluate_width::<Grad2, _, 1>(&DirectionalDipole, &c, Isa::Baseline);
+        let d4 = fm.evaluate_width::<Grad2, _, 4>(&DirectionalDipole, &c, Isa::Baseline);
+        let d8 = fm.evaluate_width::<Grad2, _, 8>(&DirectionalDipole, &c, Isa::Baseline);
+        let c8 = fm.evaluate_width::<Grad2, _, 8>(&ClassicDipole, &c, Isa::Baseline);
+        assert!(close(&d1, &want_d) && close(&d4, &want_d) && close(&d8, &want_d));
+        assert!(close(&c8, &want_c));
     }
 }

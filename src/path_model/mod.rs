@@ -25,7 +25,7 @@ use crate::forward::{Evaluation, ImageModel, PixelNoise};
 use crate::material::Material;
 use crate::progress::Progress;
 use crate::render::{RenderError, Renderer};
-use crate::scalar::Scalar;
+use crate::scalar::Single;
 use crate::scene::{Mirror, Scene};
 use rayon::prelude::*;
 use record::{PixelRecord, RecordError, RecordSettings, RecordStatistics, record_pixels};
@@ -264,7 +264,7 @@ impl ImageModel for PathModel {
         "path"
     }
 
-    fn evaluate<T: Scalar>(&self, material: &Material<T>) -> Vec<T> {
+    fn evaluate<T: Single>(&self, material: &Material<T>) -> Vec<T> {
         let r = &self.reference;
         let ln_ratio = (material.sigma_s / r.sigma_s).ln();
         let delta = material.sigma_a + material.sigma_s - (r.sigma_a + r.sigma_s);

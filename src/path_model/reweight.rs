@@ -14,7 +14,7 @@
 //! pixel's sums are scaled back by `exp(x_max)` at the end.
 
 use super::record::PixelRecord;
-use crate::scalar::Scalar;
+use crate::scalar::Single;
 
 /// The shift of the reweighting exponent from the reference: `x = n ln_ratio - delta_sigma_t l`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -145,7 +145,7 @@ pub fn reweight(
 
 /// One pixel's reweighted value over any scalar (for derivatives of any order, or with respect to a
 /// caller's own parameters): the same sum as [`reweight`], with the exponent in `T`.
-pub fn reweight_scalar<T: Scalar>(
+pub fn reweight_scalar<T: Single>(
     record: &PixelRecord,
     ln_ratio: T,
     delta_sigma_t: T,
