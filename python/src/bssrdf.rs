@@ -5,11 +5,12 @@ use crate::errors::{self, parse};
 use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use rayon::prelude::*;
 use serde_json::Value;
 use sssfit::cli::{QueryError, parse_queries};
-use sssfit::derivatives::{ValueAndGradient, bssrdf_wrt_sigma};
-use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::derivatives::ValueAndGradient;
+use sssfit::lanes::Kernel;
+use sssfit::material::Material;
+use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind, Query, bssrdf_wrt_sigma_many};
 
 /// One query as JSON; a value with no JSON form is reported as the queries parser reports a bad
 /// field (`query 3: field `sigma_a`: NaN is not a finite number`).
@@ -66,16 +67,16 @@ pub fn bssrdf<'py>(
     };
     let queries = parse_queries(&json.to_string()).map_err(errors::input)?;
     // 2. The evaluation, in parallel without the GIL.
+    //    The command line's batch, in lanes on the best instruction set: the same bytes as `sssfit bssrdf`.
     let results: Vec<(ValueAndGradient, ValueAndGradient)> = py.detach(|| {
-        queries
-            .par_iter()
-            .map(|mq| match model {
-                ModelKind::Directional => {
-                    bssrdf_wrt_sigma(&DirectionalDipole, &mq.material, &mq.query)
-                }
-                ModelKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, &mq.material, &mq.query),
-            })
-            .collect()
+        let cases: Vec<(Material, Query)> =
+            queries.iter().map(|mq| (mq.material, mq.query)).collect();
+        match model {
+            ModelKind::Directional => {
+                bssrdf_wrt_sigma_many(&DirectionalDipole, &cases, Kernel::best())
+            }
+            ModelKind::Dipole => bssrdf_wrt_sigma_many(&ClassicDipole, &cases, Kernel::best()),
+        }
     });
     // 3. One array per output field.
     let column =

@@ -222,7 +222,8 @@ fn read_observations(args: &FitArgs, quiet: bool) -> Result<Vec<JointObservation
         .map_err(|e| label(&e))?;
         let observation =
             Observation::read(&s.observed, &scene, args.ignore_nonfinite).map_err(|e| match e {
-                FitError::Observation(m) => label(&m),
+                // Named by the label; one observation alone keeps the library's `observation: ...`.
+                FitError::Observation(m) if several || args.manifest.is_some() => label(&m),
                 other => label(&other),
             })?;
         if observation.skipped > 0 && !quiet {
