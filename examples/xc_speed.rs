@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! cargo run --release --example xc_speed -- --export DIR [--runs N] [--queries N] [--write-bssrdf FILE]
-//!     [--only image|jacobian] [--kernel scalar|baseline|avx2|avx512]
+//!     [--only image|jacobian|bare|bare-f64] [--kernel scalar|baseline|avx2|avx512]
 //! ```
 //!
 //! `DIR` is a folder written by `sssfit export-samples` (the default quadrature, with the mirror). The
@@ -19,7 +19,8 @@
 //! columns) on the pool and on one thread, and one query at a time with the scalar kernel. It prints one JSON object on stdout;
 //! `--write-bssrdf` writes the lane values as `.npy` (Q x 4: the f64 S, then the S of the dual
 //! evaluation and its two derivatives) for the Python side to check that it computes the same numbers.
-//! `--only` runs just one evaluation `--runs` times, without the checks (for a profiler);
+//! `--only` runs just one evaluation `--runs` times, without the checks (for a profiler; `bare` and
+//! `bare-f64` are the column batch with and without the gradient);
 //! `--kernel scalar|baseline|avx2|avx512` chooses the kernel of the forward model.
 
 use rayon::prelude::*;
@@ -127,7 +128,7 @@ fn parse_args() -> Args {
     }
     assert!(
         !args.export.as_os_str().is_empty(),
-        "usage: xc_speed --export DIR [--runs N] [--queries N] [--write-bssrdf FILE] [--only image|jacobian]"
+        "usage: xc_speed --export DIR [--runs N] [--queries N] [--write-bssrdf FILE] [--only image|jacobian|bare|bare-f64]"
     );
     args
 }
@@ -161,6 +162,12 @@ fn run<M: BssrdfModel>(
     let forward = ForwardModel::new(&scene, config, &material).unwrap();
     if let Some(only) = &args.only {
         // For profilers: only the one evaluation, `runs` times, no checks.
+        let (n_px, _, pixels) = read_npy(&args.export.join("pixels.npy"));
+        let (n_s, _, samples) = read_npy(&args.export.join("samples.npy"));
+        let w_l = scene.directional_light().unwrap().0;
+        let queries = bare_queries(&pixels[..12 * n_px], &samples, w_l, args.queries.min(n_s));
+        let owned = OwnedQueryColumns::from_queries(&queries);
+        let columns = owned.view();
         let t = Instant::now();
         for _ in 0..args.runs {
             match only.as_str() {
@@ -168,7 +175,13 @@ fn run<M: BssrdfModel>(
                 "jacobian" => drop(std::hint::black_box(
                     forward.image_and_jacobian(model, &material),
                 )),
-                other => panic!("--only {other}: expected image or jacobian"),
+                "bare" => drop(std::hint::black_box(
+                    s_wrt_sigma_columns(model, &material, &columns, args.kernel).unwrap(),
+                )),
+                "bare-f64" => drop(std::hint::black_box(
+                    s_columns(model, &material, &columns, args.kernel).unwrap(),
+                )),
+                other => panic!("--only {other}: expected image, jacobian, bare or bare-f64"),
             }
         }
         println!(
@@ -227,26 +240,7 @@ fn run<M: BssrdfModel>(
     // 3. The bare BSSRDF over the first `queries` samples as queries.
     let w_l = scene.directional_light().unwrap().0;
     let n_q = args.queries.min(n_s);
-    let queries: Vec<Query> = {
-        let first: Vec<usize> = (0..n_px).map(|p| pixels[12 * p + 11] as usize).collect();
-        let mut out = Vec::with_capacity(n_q);
-        let mut p = 0;
-        for k in 0..n_q {
-            while p + 1 < n_px && first[p + 1] <= k {
-                p += 1;
-            }
-            let v3 = |a: &[f64], i: usize| glam::DVec3::new(a[i], a[i + 1], a[i + 2]);
-            out.push(Query {
-                xi: v3(&samples, 7 * k),
-                ni: v3(&samples, 7 * k + 3),
-                wi: w_l,
-                xo: v3(&pixels, 12 * p + 1),
-                no: v3(&pixels, 12 * p + 4),
-                wo: v3(&pixels, 12 * p + 7),
-            });
-        }
-        out
-    };
+    let queries = bare_queries(&pixels, &samples, w_l, n_q);
     let cases: Vec<(Material, Query)> = queries.iter().map(|q| (material, *q)).collect();
     let kernel = forward.config().kernel;
     let one_thread = rayon::ThreadPoolBuilder::new()
@@ -365,4 +359,28 @@ fn run<M: BssrdfModel>(
         "bssrdf_columns_vs_array_max_abs": columns_vs_array,
     });
     println!("{result}");
+}
+
+/// The bare-BSSRDF queries of the export: the first `n_q` samples (x_i, n_i) with their pixel's x_o,
+/// n_o, w_o, and the light's direction as w_i.
+fn bare_queries(pixels: &[f64], samples: &[f64], w_l: glam::DVec3, n_q: usize) -> Vec<Query> {
+    let n_px = pixels.len() / 12;
+    let first: Vec<usize> = (0..n_px).map(|p| pixels[12 * p + 11] as usize).collect();
+    let mut out = Vec::with_capacity(n_q);
+    let mut p = 0;
+    for k in 0..n_q {
+        while p + 1 < n_px && first[p + 1] <= k {
+            p += 1;
+        }
+        let v3 = |a: &[f64], i: usize| glam::DVec3::new(a[i], a[i + 1], a[i + 2]);
+        out.push(Query {
+            xi: v3(&samples, 7 * k),
+            ni: v3(&samples, 7 * k + 3),
+            wi: w_l,
+            xo: v3(&pixels, 12 * p + 1),
+            no: v3(&pixels, 12 * p + 4),
+            wo: v3(&pixels, 12 * p + 7),
+        });
+    }
+    out
 }

@@ -426,6 +426,31 @@ fn the_column_batch_matches_the_scalar_path_over_the_stress_grid() {
     println!("column batch: {compared} comparisons, worst disagreement {worst:.2e}");
 }
 
+/// A batch of any length gives, query by query, exactly the values of a longer batch: the partial last
+/// chunk (padded) and the parallel slices (4096 queries) change nothing. Lengths 1 to 17 and around
+/// the slice size.
+#[test]
+fn the_column_batch_is_the_same_at_every_length() {
+    let cases = stress_cases();
+    let m = cases[0].0;
+    let qs: Vec<Query> = cases.iter().map(|(_, q)| *q).cycle().take(4100).collect();
+    for isa in Isa::all_available() {
+        let kernel = Kernel::Lanes(isa);
+        let all = OwnedQueryColumns::from_queries(&qs);
+        let full = s_wrt_sigma_columns(&DirectionalDipole, &m, &all.view(), kernel).unwrap();
+        let full_f64 = s_columns(&DirectionalDipole, &m, &all.view(), kernel).unwrap();
+        for n in (1..=17).chain(4093..=4100) {
+            let part = OwnedQueryColumns::from_queries(&qs[..n]);
+            let got = s_wrt_sigma_columns(&DirectionalDipole, &m, &part.view(), kernel).unwrap();
+            assert_eq!(got.s, full.s[..n], "{isa} n = {n}");
+            assert_eq!(got.ds_dsigma_a, full.ds_dsigma_a[..n], "{isa} n = {n}");
+            assert_eq!(got.ds_dsigma_s, full.ds_dsigma_s[..n], "{isa} n = {n}");
+            let got = s_columns(&DirectionalDipole, &m, &part.view(), kernel).unwrap();
+            assert_eq!(got, full_f64[..n], "{isa} n = {n}");
+        }
+    }
+}
+
 /// A column of another length is refused, by name.
 #[test]
 fn a_query_column_of_another_length_is_refused() {

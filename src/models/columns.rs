@@ -13,9 +13,9 @@
 
 use super::{BssrdfModel, Query};
 use crate::derivatives::seed_sigma;
-use crate::lanes::{Kernel, Lanes, Task, Vec3, Widen};
+use crate::lanes::{DualLanes, Kernel, Lanes, Task, Vec3, Widen};
 use crate::material::{Coefficients, Material};
-use crate::scalar::{Grad2, grad2_parts};
+use crate::scalar::grad2_parts;
 use glam::DVec3;
 use rayon::prelude::*;
 
@@ -109,23 +109,10 @@ impl<'a> QueryColumns<'a> {
         }
     }
 
-    /// Queries `k .. k + W` in lanes; past the end, the last query again (padding).
+    /// Queries `k .. k + W` in lanes (all of them in range).
     #[inline(always)]
     fn lanes<const W: usize>(&self, k: usize) -> Query<Lanes<W>> {
-        let n = self.xi[0].len();
-        let v = |f: [&[f64]; 3]| {
-            let column = |c: &[f64]| {
-                Lanes(match c.get(k..k + W) {
-                    Some(full) => full.try_into().expect("W values"),
-                    None => std::array::from_fn(|i| c[(k + i).min(n - 1)]),
-                })
-            };
-            Vec3 {
-                x: column(f[0]),
-                y: column(f[1]),
-                z: column(f[2]),
-            }
-        };
+        let v = |f: [&[f64]; 3]| load3::<W>(f, k);
         Query {
             xi: v(self.xi),
             ni: v(self.ni),
@@ -134,6 +121,29 @@ impl<'a> QueryColumns<'a> {
             no: v(self.no),
             wo: v(self.wo),
         }
+    }
+
+    /// Queries `k ..` to the end, fewer than `W`, in lanes, padded with the last query.
+    fn tail<const W: usize>(&self, k: usize) -> Query<Lanes<W>> {
+        let n = self.xi[0].len();
+        Query::from_fn(|i| self.query((k + i).min(n - 1)))
+    }
+}
+
+/// Values `k .. k + W` of a column in lanes. A function, not a closure, so that it is always inlined
+/// into the lane kernel (compiled for its instruction set) and the load is one vector load.
+#[inline(always)]
+fn load<const W: usize>(column: &[f64], k: usize) -> Lanes<W> {
+    Lanes(column[k..k + W].try_into().expect("k + W values"))
+}
+
+/// Values `k .. k + W` of three columns (a vector field) in lanes.
+#[inline(always)]
+fn load3<const W: usize>(f: [&[f64]; 3], k: usize) -> Vec3<W> {
+    Vec3 {
+        x: load(f[0], k),
+        y: load(f[1], k),
+        z: load(f[2], k),
     }
 }
 
@@ -245,8 +255,13 @@ pub fn s_wrt_sigma_columns<M: BssrdfModel>(
     Ok(out)
 }
 
-/// `S` over the scalar `S` at every query of a slice of columns, in `W` lanes, each result handed to
-/// `emit(index, value)` (the body of [`super::LaneKernels::columns_f64`] and its twin).
+/// `S` at every query of a slice of columns, in `W` lanes, each chunk of results handed to
+/// `emit(first index, values, count)` (the body of [`super::LaneKernels::columns_f64`] and its twin).
+///
+/// The full chunks are loaded straight from the columns; the last, partial one is padded with the last
+/// query. Keeping the padding out of the main loop keeps its loads plain vector loads: with a branch
+/// per column in the loop the compiler gave up vectorising the model (measured: 2761 of 3238
+/// instructions of the dual kernel on 128-bit registers, against 193 on 256-bit ones).
 pub(super) struct ColumnsTask<'a, M, S: Widen, F, const W: usize> {
     pub model: &'a M,
     pub c: Coefficients<S::Wide<W>>,
@@ -254,7 +269,7 @@ pub(super) struct ColumnsTask<'a, M, S: Widen, F, const W: usize> {
     pub emit: F,
 }
 
-impl<M: BssrdfModel, S: Widen, F: FnMut(usize, S), const W: usize> Task
+impl<M: BssrdfModel, S: Widen, F: FnMut(usize, &S::Wide<W>, usize), const W: usize> Task
     for ColumnsTask<'_, M, S, F, W>
 {
     type Output = ();
@@ -262,22 +277,42 @@ impl<M: BssrdfModel, S: Widen, F: FnMut(usize, S), const W: usize> Task
     #[inline(always)]
     fn run(mut self) {
         let n = self.queries.xi[0].len();
-        let eta = self.c.eta();
-        for k in (0..n).step_by(W) {
-            let q = self.queries.lanes::<W>(k);
-            let s = self.model.sd(&self.c, &q) * self.model.transmittance(eta, &q);
-            for i in 0..W.min(n - k) {
-                (self.emit)(k + i, S::lane(&s, i));
-            }
+        let full = n - n % W;
+        for k in (0..full).step_by(W) {
+            let s = self.s(&self.queries.lanes::<W>(k));
+            (self.emit)(k, &s, W);
+        }
+        if full < n {
+            let s = self.s(&self.queries.tail::<W>(full));
+            (self.emit)(full, &s, n - full);
         }
     }
 }
 
-/// Write a [`Grad2`] into three columns.
+impl<M: BssrdfModel, S: Widen, F, const W: usize> ColumnsTask<'_, M, S, F, W> {
+    /// `S = S_d T12 T21` of `W` queries.
+    #[inline(always)]
+    fn s(&self, q: &Query<Lanes<W>>) -> S::Wide<W> {
+        let eta = self.c.eta();
+        self.model.sd(&self.c, q) * self.model.transmittance(eta, q)
+    }
+}
+
+/// Write `count` lanes of `S` into a column, from index `k`.
 #[inline(always)]
-pub(super) fn put_grad2(out: &mut [&mut [f64]; 3], k: usize, v: Grad2) {
-    let [a, b] = grad2_parts(&v);
-    out[0][k] = v.re;
-    out[1][k] = a;
-    out[2][k] = b;
+pub(super) fn put_f64<const W: usize>(out: &mut [f64], k: usize, v: &Lanes<W>, count: usize) {
+    out[k..k + count].copy_from_slice(&v.0[..count]);
+}
+
+/// Write `count` lanes of `S` and its two derivatives into three columns, from index `k`.
+#[inline(always)]
+pub(super) fn put_grad2<const W: usize>(
+    out: &mut [&mut [f64]; 3],
+    k: usize,
+    v: &DualLanes<W>,
+    count: usize,
+) {
+    for (column, lanes) in out.iter_mut().zip([&v.re, &v.eps[0], &v.eps[1]]) {
+        column[k..k + count].copy_from_slice(&lanes.0[..count]);
+    }
 }

@@ -13,7 +13,7 @@
 //! them. A model defined elsewhere keeps the provided method and gets its kernels compiled where it is
 //! used, as any generic code; the results are the same either way.
 
-use super::columns::{ColumnsTask, QueryColumns, put_grad2};
+use super::columns::{ColumnsTask, QueryColumns, put_f64, put_grad2};
 use super::{BssrdfModel, Query, batch};
 use crate::forward::{ForwardModel, PixelGeometry, Sample};
 use crate::lanes::{self, Isa, Widen};
@@ -89,7 +89,7 @@ impl<M: BssrdfModel> LaneKernels for M {
             model: self,
             c: c.map(|x| x.widen::<W>()),
             queries,
-            emit: |k, v| out[k] = v,
+            emit: |k, v: &crate::lanes::Lanes<W>, count| put_f64(out, k, v, count),
         }))
     }
     fn columns_grad2(
@@ -103,7 +103,7 @@ impl<M: BssrdfModel> LaneKernels for M {
             model: self,
             c: c.map(|x| x.widen::<W>()),
             queries,
-            emit: |k, v| put_grad2(&mut out, k, v),
+            emit: |k, v: &crate::lanes::DualLanes<W>, count| put_grad2(&mut out, k, v, count),
         }))
     }
     fn evaluate_f64(&self, fm: &ForwardModel, c: &Coefficients<f64>, isa: Isa) -> Vec<f64> {
