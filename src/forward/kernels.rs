@@ -51,11 +51,11 @@ fn chunk<const W: usize>(
 pub(super) type GeometryChunk<M, const W: usize> =
     (<M as BssrdfModel>::Geometry<Lanes<W>>, Lanes<W>);
 
-/// The geometry of every computed pixel's samples, chunk by chunk (`offsets[k]..offsets[k + 1]` for
-/// pixel `k`).
+/// The geometry of every computed pixel's samples, chunk by chunk, one vector per pixel (as the pixels'
+/// geometry is built in parallel; copied into one array it was a serial copy of about 120 MB and its
+/// page faults at every re-centring of a fit on a 1.4 M-sample set).
 pub(super) struct ChunkedGeometry<M: BssrdfModel, const W: usize> {
-    chunks: Vec<GeometryChunk<M, W>>,
-    offsets: Vec<usize>,
+    per_pixel: Vec<Vec<GeometryChunk<M, W>>>,
 }
 
 impl<M: BssrdfModel, const W: usize> ChunkedGeometry<M, W> {
@@ -66,19 +66,12 @@ impl<M: BssrdfModel, const W: usize> ChunkedGeometry<M, W> {
 
     /// From the chunks of every pixel, in order.
     pub(super) fn new(per_pixel: Vec<Vec<GeometryChunk<M, W>>>) -> Self {
-        let mut offsets = Vec::with_capacity(per_pixel.len() + 1);
-        offsets.push(0);
-        let mut chunks = Vec::with_capacity(per_pixel.iter().map(Vec::len).sum());
-        for p in per_pixel {
-            chunks.extend(p);
-            offsets.push(chunks.len());
-        }
-        Self { chunks, offsets }
+        Self { per_pixel }
     }
 
     /// The chunks of pixel `k`.
     pub(super) fn pixel(&self, k: usize) -> &[GeometryChunk<M, W>] {
-        &self.chunks[self.offsets[k]..self.offsets[k + 1]]
+        &self.per_pixel[k]
     }
 }
 

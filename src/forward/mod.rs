@@ -178,8 +178,10 @@ pub struct ForwardModel {
     /// For every pixel of the image, the index into `pixels` of the pixel whose value it takes.
     source: Vec<Option<usize>>,
     rules: GaussRules,
-    /// The sample sets of `pixels`, when they fit the memory budget: `offsets[k]..offsets[k + 1]`.
-    cache: Option<(Vec<Sample>, Vec<usize>)>,
+    /// The sample sets of `pixels`, when they fit the memory budget, one per pixel (as they are built,
+    /// in parallel: not copied into one array, which on a 2-core machine was a serial copy of 44 MB
+    /// and its page faults at every re-centring of a fit).
+    cache: Option<Vec<Vec<Sample>>>,
     /// Where the evaluations report their progress (hidden by default).
     progress: Progress,
     /// `sigma_t' R` of the reference material.
@@ -203,7 +205,10 @@ impl std::fmt::Debug for ForwardModel {
             .field("computed_pixels", &self.pixels.len())
             .field(
                 "cached_samples",
-                &self.cache.as_ref().map(|(flat, _)| flat.len()),
+                &self
+                    .cache
+                    .as_ref()
+                    .map(|sets| sets.iter().map(Vec::len).sum::<usize>()),
             )
             .finish_non_exhaustive()
     }
@@ -373,14 +378,7 @@ impl ForwardModel {
             })
             .collect();
         self.progress.finish();
-        let mut offsets = Vec::with_capacity(sets.len() + 1);
-        offsets.push(0);
-        let mut flat = Vec::with_capacity(sets.iter().map(Vec::len).sum());
-        for set in sets {
-            flat.extend_from_slice(&set);
-            offsets.push(flat.len());
-        }
-        self.cache = Some((flat, offsets));
+        self.cache = Some(sets);
     }
 
     /// The scene.
@@ -411,7 +409,7 @@ impl ForwardModel {
     /// The total number of points of incidence over the computed pixels.
     pub fn sample_count(&self) -> usize {
         match &self.cache {
-            Some((flat, _)) => flat.len(),
+            Some(sets) => sets.iter().map(Vec::len).sum(),
             None => self.pixels.iter().map(|px| self.samples_of(px).len()).sum(),
         }
     }
@@ -437,9 +435,7 @@ impl ForwardModel {
     }
 
     fn cached(&self, k: usize) -> Option<&[Sample]> {
-        self.cache
-            .as_ref()
-            .map(|(flat, offsets)| &flat[offsets[k]..offsets[k + 1]])
+        self.cache.as_ref().map(|sets| sets[k].as_slice())
     }
 
     /// Generate the sample set of one pixel (deterministic: the same every time).
@@ -617,9 +613,9 @@ impl ForwardModel {
         eta: f64,
         isa: Isa,
     ) -> Option<Arc<ChunkedGeometry<M, W>>> {
-        let (flat, offsets) = self.cache.as_ref()?;
+        let sets = self.cache.as_ref()?;
         self.geometry.get_or_build::<M, W>(eta, || {
-            let n_chunks: usize = offsets.windows(2).map(|o| (o[1] - o[0]).div_ceil(W)).sum();
+            let n_chunks: usize = sets.iter().map(|set| set.len().div_ceil(W)).sum();
             if ChunkedGeometry::<M, W>::bytes(n_chunks) > self.config.cache_bytes {
                 return None;
             }
@@ -635,7 +631,7 @@ impl ForwardModel {
                             eta,
                             ctx: &self.context,
                             px,
-                            samples: &flat[offsets[k]..offsets[k + 1]],
+                            samples: &sets[k],
                         },
                     )
                 })
