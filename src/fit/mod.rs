@@ -17,7 +17,8 @@
 //! material (docs/forward-model.md), so that within one solve the objective is a smooth deterministic
 //! function. A fit starts with the initial guess as the reference; when the solver stops, the forward
 //! model is rebuilt around the estimate and the solver is run again from it, until the estimate no
-//! longer moves (relative 1e-9, at most [`FitOptions::max_phases`] phases). Each solve is confined to a
+//! longer moves (relative 1e-9, or 1e-8 predicted from the rate at which the moves shrink; at most
+//! [`FitOptions::max_phases`] phases). Each solve is confined to a
 //! box of a factor 4.5 around its reference, within which the sample set stays accurate; a solve that
 //! ends on a face of the box is re-centred there and continued. The final estimate is then
 //! the optimum of an objective whose sample set is matched to it. Every evaluation of every phase is
@@ -507,6 +508,20 @@ impl Recentre for JointProblem {
     }
 }
 
+/// Whether the re-centrings have settled after one that moved the estimate by `moved` (in `ln sigma`),
+/// the one before by `previous` (infinite after the first re-centring).
+///
+/// Settled when the move is below 1e-9, or when the re-centrings contract (each move at most a tenth of
+/// the one before, the rate `c = moved / previous`) and the distance to their fixed point that the rate
+/// predicts, `moved c / (1 - c)`, is below 1e-8, a hundredth of the accuracy of a self-fit. Measured on
+/// the fit benchmark (2026-12-17): the moves fall by about 1e-3 per re-centring (5e-1, 2e-3, 2e-6 at
+/// R = 1 mm), so the second rule saves the last re-centring, whose solve did not move the estimate at all
+/// (0.2 of 1.4 s at R = 1 mm).
+fn settles(moved: f64, previous: f64) -> bool {
+    let c = moved / previous;
+    moved < 1e-9 || (previous.is_finite() && c <= 0.1 && moved * c / (1.0 - c) < 1e-8)
+}
+
 /// The re-centring phases of a BSSRDF fit from `p` (log space): solve within the trust box of the
 /// current sample set; when the solve ends on a face of the box, or (after the first phase) the
 /// re-centred sample set still moves the estimate, rebuild the sample set at the estimate and go on.
@@ -525,6 +540,8 @@ fn bssrdf_phases<P: Recentre>(
     };
     let mut last: Option<Solve> = None;
     let (mut still_moving, mut settled, mut last_move) = (false, false, 0.0);
+    // The move of the phase before the last (for the contraction of the re-centrings).
+    let mut previous_move = f64::INFINITY;
     for phase in 0..options.max_phases.max(1) {
         if phase > 0 {
             let m = problem.material_of(p);
@@ -553,9 +570,12 @@ fn bssrdf_phases<P: Recentre>(
         last = Some(s);
         still_moving = on_face || moved > 1e-6;
         last_move = moved;
-        if !on_face && phase > 0 && moved < 1e-9 {
+        if !on_face && phase > 0 && settles(moved, previous_move) {
             settled = true;
             break;
+        }
+        if phase > 0 {
+            previous_move = moved;
         }
         if p[1] >= hi - 1e-12 || p[0] >= hi - 1e-12 {
             break;
@@ -746,4 +766,24 @@ pub fn fit(
         },
         problems,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::settles;
+
+    #[test]
+    fn re_centrings_settle_on_a_small_move_or_a_fast_contraction() {
+        // A move below 1e-9 settles at once.
+        assert!(settles(5e-10, f64::INFINITY));
+        assert!(!settles(2e-9, f64::INFINITY));
+        // R = 1 mm of the fit benchmark: 1.9e-3 then 2.0e-6, a rate of 1e-3: 2e-9 left.
+        assert!(settles(2.043e-6, 1.925e-3));
+        // A slow contraction (0.5) is not extrapolated, however small the move.
+        assert!(!settles(2e-8, 4e-8));
+        // A fast one with too much left (1e-6 predicted) goes on.
+        assert!(!settles(1e-4, 1e-2));
+        // A move that grew is never settled by the rate.
+        assert!(!settles(1e-7, 1e-8));
+    }
 }
