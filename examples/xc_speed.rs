@@ -374,12 +374,12 @@ fn bare_queries(pixels: &[f64], samples: &[f64], w_l: glam::DVec3, n_q: usize) -
         }
         let v3 = |a: &[f64], i: usize| glam::DVec3::new(a[i], a[i + 1], a[i + 2]);
         out.push(Query {
-            xi: v3(&samples, 7 * k),
-            ni: v3(&samples, 7 * k + 3),
+            xi: v3(samples, 7 * k),
+            ni: v3(samples, 7 * k + 3),
             wi: w_l,
-            xo: v3(&pixels, 12 * p + 1),
-            no: v3(&pixels, 12 * p + 4),
-            wo: v3(&pixels, 12 * p + 7),
+            xo: v3(pixels, 12 * p + 1),
+            no: v3(pixels, 12 * p + 4),
+            wo: v3(pixels, 12 * p + 7),
         });
     }
     out
