@@ -51,7 +51,10 @@ fn a_render_writes_the_image_its_standard_errors_and_a_preview() {
         stdout.contains("K = 3") && stdout.contains("D_K = "),
         "{stdout}"
     );
-    assert!(stdout.contains("4 of 4 batches"), "{stdout}");
+    assert!(
+        stdout.contains("done: 32 samples per pixel (8 in each of 4 batches),"),
+        "{stdout}"
+    );
     let exr = read_exr(&out).unwrap();
     assert_eq!((exr.width, exr.height), (10, 8));
     let names: Vec<&str> = exr.channels.iter().map(|(n, _)| n.as_str()).collect();
@@ -68,11 +71,81 @@ fn a_render_writes_the_image_its_standard_errors_and_a_preview() {
     assert!(dir.path().join("obs.png").is_file());
 }
 
+/// The samples per pixel that a render's report says it made.
+fn reported_spp(stdout: &str) -> u64 {
+    let line = stdout.lines().find(|l| l.starts_with("done: ")).unwrap();
+    line["done: ".len()..]
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
+/// The render time in seconds that a render's report gives.
+fn reported_seconds(stdout: &str) -> f64 {
+    let line = stdout.lines().find(|l| l.starts_with("done: ")).unwrap();
+    let before = line.split(" s (").next().unwrap();
+    before.rsplit(' ').next().unwrap().parse().unwrap()
+}
+
 #[test]
-fn the_paper_scene_by_radius_the_time_limit_and_the_thread_count() {
+fn the_time_limit_holds_whatever_the_samples_asked_for() {
     let dir = tempfile::tempdir().unwrap();
     let path = |name: &str| dir.path().join(name).display().to_string();
-    // --radius: the paper's 128 x 128 scene; a time limit far below one batch stops after two batches.
+    // 16 billion samples per pixel, days of work: the limit stops it within a round of the samples.
+    let scene = write_scene(dir.path(), "s.toml", SMALL);
+    let limit = 2.0;
+    let render = |spp: &str, extra: &[&str], out: &str| {
+        let mut args = vec![
+            "render",
+            "--scene",
+            &scene,
+            "--sigma-a",
+            "0.05",
+            "--sigma-s",
+            "1",
+            "--spp",
+            spp,
+            "--out",
+            out,
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        let clock = std::time::Instant::now();
+        let o = sssfit(&args);
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        (text(&o.stdout), clock.elapsed().as_secs_f64())
+    };
+    let (stdout, wall) = render("16000000000", &["--time-limit", "2"], &path("limited.exr"));
+    // Within 10% of the limit, with 1 s for the start-up (scene, beam, process) on a loaded machine;
+    // the old batch-wise check ran for a whole batch of a billion samples per pixel.
+    assert!(wall < 1.1 * limit + 1.0, "{wall} s\n{stdout}");
+    let seconds = reported_seconds(&stdout);
+    assert!((0.9 * limit..=1.1 * limit).contains(&seconds), "{stdout}");
+    let spp = reported_spp(&stdout);
+    assert!(spp >= 16 && spp.is_multiple_of(16), "{stdout}");
+    assert!(
+        stdout.contains(&format!(
+            "done: {spp} samples per pixel ({} in each of 16 batches) of 16000000000 asked: time limit reached",
+            spp / 16
+        )),
+        "{stdout}"
+    );
+    // The samples reported are those made: the render without a limit at that spp gives the same bytes.
+    let (full, _) = render(&spp.to_string(), &[], &path("full.exr"));
+    assert!(!full.contains("time limit"), "{full}");
+    let bytes = |name: &str| std::fs::read(dir.path().join(name)).unwrap();
+    assert_eq!(bytes("limited.exr"), bytes("full.exr"));
+    let exr = read_exr(Path::new(&path("limited.exr"))).unwrap();
+    assert!(exr.channel("stderr").unwrap().iter().any(|s| *s > 0.0));
+}
+
+#[test]
+fn the_paper_scene_by_radius_and_the_thread_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).display().to_string();
+    // --radius: the paper's 128 x 128 scene; a limit far below one sample per batch still makes one.
     let o = sssfit(&[
         "render",
         "--radius",
@@ -82,7 +155,7 @@ fn the_paper_scene_by_radius_the_time_limit_and_the_thread_count() {
         "--sigma-s",
         "0.3",
         "--spp",
-        "64",
+        "128",
         "--batches",
         "64",
         "--time-limit",
@@ -93,7 +166,9 @@ fn the_paper_scene_by_radius_the_time_limit_and_the_thread_count() {
     ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     assert!(
-        text(&o.stdout).contains("done: 2 of 64 batches, 2 samples per pixel"),
+        text(&o.stdout).contains(
+            "done: 64 samples per pixel (1 in each of 64 batches) of 128 asked: time limit reached"
+        ),
         "{}",
         text(&o.stdout)
     );

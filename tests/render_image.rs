@@ -208,6 +208,53 @@ fn the_image_does_not_depend_on_the_thread_count() {
     assert_ne!(one.radiance.values, other_seed.radiance.values);
 }
 
+/// The image and standard errors of the batch-major layout that the renderer had before its rounds:
+/// batch after batch, every pixel's `spp / batches` samples from the stream `(seed, pixel, batch)`
+/// summed in order, the batch means folded by Welford's update in batch order.
+fn batch_major(r: &Renderer, s: &RenderSettings) -> (Vec<f64>, Vec<f64>) {
+    let camera = &r.scene().camera;
+    let n = camera.width * camera.height;
+    let per_batch = s.spp / s.batches;
+    let (mut mean, mut m2) = (vec![0.0f64; n], vec![0.0f64; n]);
+    for batch in 0..s.batches {
+        let count = (batch + 1) as f64;
+        for p in 0..n {
+            let mut rng = sssfit::rng::stream2(s.seed, p as u64, batch);
+            let mut sum = 0.0;
+            for _ in 0..per_batch {
+                let (row, column) = (p / camera.width, p % camera.width);
+                sum += r.sample_pixel(row, column, s.jitter, &mut rng).0.value;
+            }
+            let x = sum / per_batch as f64;
+            let delta = x - mean[p];
+            mean[p] += delta / count;
+            m2[p] += delta * (x - mean[p]);
+        }
+    }
+    let b = s.batches as f64;
+    let se = m2.iter().map(|m| (m.max(0.0) / (b * (b - 1.0))).sqrt());
+    (mean, se.collect())
+}
+
+#[test]
+fn rounds_give_the_bits_of_the_batch_major_layout() {
+    let toml = "[sphere]\nradius = 3.0\n[camera]\nwidth = 12\nheight = 10\n";
+    let r = renderer(toml, 0.05, 1.0);
+    let s = RenderSettings {
+        spp: 48,
+        batches: 4,
+        seed: 5,
+        ..RenderSettings::default()
+    };
+    let out = r.render(&s, true).unwrap();
+    let (mean, se) = batch_major(&r, &s);
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&out.radiance.values), bits(&mean));
+    assert_eq!(bits(&out.stderr), bits(&se));
+    assert!(mean.iter().any(|v| *v > 0.0));
+    assert_eq!((out.spp, out.batches, out.time_limited), (48, 4, false));
+}
+
 #[test]
 fn the_white_furnace_holds_for_any_eta_radius_and_scattering() {
     // sigma_a = 0 under a uniform environment: scattered + glint + straight-through = L_env on every ray

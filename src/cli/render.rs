@@ -29,8 +29,8 @@ pub struct RenderArgs {
     /// Seed of the random streams (the image depends on it, not on the number of threads).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Stop at the end of the first batch that ends after this many seconds (at least 2 batches), and
-    /// write what has been rendered.
+    /// Stop making samples by this many seconds and write what has been rendered: every batch then
+    /// holds the same, smaller number of samples (at least one), and the report says how many.
     #[arg(long, allow_negative_numbers = true)]
     pub time_limit: Option<f64>,
     /// Average each pixel over its square instead of taking the radiance along its centre ray.
@@ -198,10 +198,15 @@ pub(super) fn run(args: &RenderArgs, quiet: bool) -> Result<(), CliError> {
 fn report(r: &Rendered, settings: &RenderSettings) {
     let secs = r.elapsed.as_secs_f64();
     println!(
-        "done: {} of {} batches, {} samples per pixel, {:.1} s ({:.3e} paths/s, {:.1} scattering vertices per path)",
-        r.batches,
-        settings.batches,
+        "done: {} samples per pixel ({} in each of {} batches){}, {:.1} s ({:.3e} paths/s, {:.1} scattering vertices per path)",
         r.spp,
+        r.spp / r.batches,
+        r.batches,
+        if r.time_limited {
+            format!(" of {} asked: time limit reached", settings.spp)
+        } else {
+            String::new()
+        },
         secs,
         r.paths as f64 / secs.max(1e-9),
         r.vertices as f64 / (r.paths as f64).max(1.0)

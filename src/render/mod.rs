@@ -73,7 +73,8 @@ pub struct RenderSettings {
     pub seed: u64,
     /// Average over the pixel square instead of the centre ray.
     pub jitter: bool,
-    /// Stop at the end of the first batch that ends after this much time (at least 2 batches are made).
+    /// Stop making samples by this much time: every batch then holds the same, smaller number of
+    /// samples (at least one; [`Renderer::render`]).
     pub time_limit: Option<Duration>,
     /// Score only light scattered at most this many times (`None`: all orders).
     pub max_order: Option<u32>,
@@ -152,10 +153,12 @@ pub struct Rendered {
     /// Per pixel, the largest single sample as a share of the sum of all its samples (a firefly detector;
     /// 0 where the sum is 0).
     pub max_share: Vec<f64>,
-    /// The batches completed.
+    /// The batches (all of them hold `spp / batches` samples).
     pub batches: u64,
-    /// The samples per pixel completed.
+    /// The samples per pixel made (fewer than asked if the time limit was reached).
     pub spp: u64,
+    /// Whether the time limit stopped the render before `spp` reached the samples asked for.
+    pub time_limited: bool,
     /// The camera paths traced (pixels with samples times samples).
     pub paths: u64,
     /// The scattering vertices of all paths.
@@ -182,6 +185,60 @@ struct PixelBatch {
     unscattered: f64,
     vertices: u64,
     d_sigma: [f64; 2],
+}
+
+/// One (pixel, batch): its stream, continued from round to round, and its running sums.
+#[derive(Debug, Clone)]
+struct Cell {
+    pixel: usize,
+    rng: crate::rng::Rng,
+    acc: PixelBatch,
+}
+
+/// The share of the time limit that one round takes at most (unless one sample per batch takes
+/// longer): the render ends within about this share of the limit.
+const ROUND_SHARE: f64 = 1.0 / 50.0;
+
+/// The sizes of the rounds of a render: how many samples each adds to every (pixel, batch).
+#[derive(Debug, Clone, Copy)]
+struct Rounds {
+    limit: Option<Duration>,
+    per_batch: u64,
+    /// When the first round started (its speed is measured from there).
+    first: Duration,
+}
+
+impl Rounds {
+    fn new(limit: Option<Duration>, per_batch: u64) -> Self {
+        Self {
+            limit,
+            per_batch,
+            first: Duration::ZERO,
+        }
+    }
+
+    /// The size of the next round after `done` samples per batch at `elapsed`, or `None` to stop: all
+    /// that is left without a limit; with one, a first round of 1 sample to measure the speed, then
+    /// rounds of at most [`ROUND_SHARE`] of the limit, the last one ending at it.
+    fn next(&mut self, done: u64, elapsed: Duration) -> Option<u64> {
+        let left = self.per_batch - done;
+        let limit = match self.limit {
+            _ if left == 0 => return None,
+            None => return Some(left),
+            Some(limit) => limit.as_secs_f64(),
+        };
+        if done == 0 {
+            self.first = elapsed;
+            return Some(1);
+        }
+        // Seconds per sample in every (pixel, batch); the floor only guards a clock that did not move.
+        let rate = ((elapsed - self.first).as_secs_f64() / done as f64).max(1e-9);
+        let remaining = limit - elapsed.as_secs_f64();
+        let budget = remaining.min((ROUND_SHARE * limit).max(rate));
+        // To the nearest: the last round ends within half a round of one sample of the limit.
+        let m = (budget / rate).round();
+        (m >= 1.0).then(|| (m as u64).min(left))
+    }
 }
 
 /// A sample's value and its derivatives with respect to the coefficients: the sums of `c`, `n c` and
@@ -414,20 +471,96 @@ impl Renderer {
     }
 
     /// Render the image with `settings`, with a progress bar on stderr unless `quiet`.
+    ///
+    /// The samples are made in rounds: a round adds the same number of samples to every batch of every
+    /// pixel, each (pixel, batch) continuing its own stream. Without a time limit there is one round of
+    /// `spp / batches` samples. With one, the rounds are sized from the measured speed so that each takes
+    /// a small share of the limit and the last one ends at it; the render stops at a round boundary with
+    /// every batch holding the same number of samples. Since a (pixel, batch) sums its samples in stream
+    /// order whatever the rounds, a limited render is bit-identical to an unlimited one with the
+    /// `spp` it reports.
     pub fn render(&self, settings: &RenderSettings, quiet: bool) -> Result<Rendered, RenderError> {
         settings.validate()?;
         let start = Instant::now();
         let camera = &self.scene.camera;
-        let (width, height) = (camera.width, camera.height);
-        let mask = self.scene.sphere_mask();
-        let work: Vec<usize> = (0..width * height)
+        let width = camera.width;
+        let work: Vec<usize> = (0..width * camera.height)
             .filter(|&p| self.pixel_needs_samples(p / width, p % width, settings.jitter))
             .collect();
-        let progress = Progress::new(work.len() as u64 * settings.batches, "render", quiet);
-        let per_batch = settings.spp / settings.batches;
+        let progress = Progress::new(work.len() as u64 * settings.spp, "render", quiet);
         let mut renderer = self.clone();
         renderer.tracer.max_order = settings.max_order.unwrap_or(u32::MAX);
+        // 1. One stream and one running sum per (pixel, batch), pixel-major.
+        let mut cells: Vec<Cell> = work
+            .iter()
+            .flat_map(|&p| {
+                (0..settings.batches).map(move |batch| Cell {
+                    pixel: p,
+                    rng: stream2(settings.seed, p as u64, batch),
+                    acc: PixelBatch::default(),
+                })
+            })
+            .collect();
+        // 2. Rounds until every batch is full or the next round would end past the time limit.
+        let per_batch = settings.spp / settings.batches;
+        let mut done = 0u64;
+        let mut round = Rounds::new(settings.time_limit, per_batch);
+        while let Some(m) = round.next(done, start.elapsed()) {
+            cells
+                .par_iter_mut()
+                .with_min_len(4)
+                .for_each(|cell| renderer.advance(cell, m, settings, &progress));
+            done += m;
+        }
+        if done < per_batch {
+            progress.println(&format!(
+                "time limit reached: stopping after {done} of {per_batch} samples in each of {} batches",
+                settings.batches
+            ));
+        }
+        progress.finish();
+        Ok(self.fold(&work, &cells, settings, done, start))
+    }
 
+    /// Add `m` samples to the batch of `cell`, continuing its stream.
+    fn advance(&self, cell: &mut Cell, m: u64, settings: &RenderSettings, progress: &Progress) {
+        let width = self.scene.camera.width;
+        let (row, column) = (cell.pixel / width, cell.pixel % width);
+        let acc = &mut cell.acc;
+        for _ in 0..m {
+            let mut sample = GradientSample::default();
+            let (vertices, direct) = if settings.gradients {
+                self.trace_pixel(row, column, settings.jitter, &mut cell.rng, &mut sample)
+            } else {
+                // Values only: the sink that keeps no n or l.
+                let mut value = PathSample::default();
+                let out = self.trace_pixel(row, column, settings.jitter, &mut cell.rng, &mut value);
+                sample.value = value.value;
+                out
+            };
+            let d = sample.derivatives(self.sigma_s);
+            acc.sum += sample.value;
+            acc.max = acc.max.max(sample.value);
+            acc.unscattered += direct;
+            acc.vertices += u64::from(vertices);
+            acc.d_sigma[0] += d[0];
+            acc.d_sigma[1] += d[1];
+        }
+        progress.inc(m);
+    }
+
+    /// Fold the batch means of every pixel (`done` samples per batch) into the image and its standard
+    /// errors, in pixel order and batch order.
+    fn fold(
+        &self,
+        work: &[usize],
+        cells: &[Cell],
+        settings: &RenderSettings,
+        done: u64,
+        start: Instant,
+    ) -> Rendered {
+        let camera = &self.scene.camera;
+        let (width, height) = (camera.width, camera.height);
         let n = width * height;
         let mut scattered = vec![Welford::default(); n];
         let mut unscattered = vec![Welford::default(); n];
@@ -435,81 +568,25 @@ impl Renderer {
         let mut sums = vec![0.0; n];
         let mut maxima = vec![0.0f64; n];
         let mut vertices = 0u64;
-        let mut batches = 0u64;
-        for batch in 0..settings.batches {
-            // 1. One batch: every pixel, on its own stream (pixel, batch); collected in pixel order.
-            let results: Vec<PixelBatch> = work
-                .par_iter()
-                .with_min_len(4)
-                .map(|&p| {
-                    let mut rng = stream2(settings.seed, p as u64, batch);
-                    let mut acc = PixelBatch::default();
-                    for _ in 0..per_batch {
-                        let mut sample = GradientSample::default();
-                        let (vertices, direct) = if settings.gradients {
-                            renderer.trace_pixel(
-                                p / width,
-                                p % width,
-                                settings.jitter,
-                                &mut rng,
-                                &mut sample,
-                            )
-                        } else {
-                            // Values only: the sink that keeps no n or l.
-                            let mut value = PathSample::default();
-                            let out = renderer.trace_pixel(
-                                p / width,
-                                p % width,
-                                settings.jitter,
-                                &mut rng,
-                                &mut value,
-                            );
-                            sample.value = value.value;
-                            out
-                        };
-                        let d = sample.derivatives(renderer.sigma_s);
-                        acc.sum += sample.value;
-                        acc.max = acc.max.max(sample.value);
-                        acc.unscattered += direct;
-                        acc.vertices += u64::from(vertices);
-                        acc.d_sigma[0] += d[0];
-                        acc.d_sigma[1] += d[1];
-                    }
-                    progress.inc(1);
-                    acc
-                })
-                .collect();
-            // 2. Fold the batch means into the running statistics, in pixel order.
-            batches += 1;
-            let count = batches as f64;
-            for (&p, r) in work.iter().zip(&results) {
-                scattered[p].push(count, r.sum / per_batch as f64);
-                unscattered[p].push(count, r.unscattered / per_batch as f64);
+        let batches = settings.batches as usize;
+        for (&p, pixel) in work.iter().zip(cells.chunks(batches)) {
+            for (b, cell) in pixel.iter().enumerate() {
+                let (count, r) = ((b + 1) as f64, &cell.acc);
+                scattered[p].push(count, r.sum / done as f64);
+                unscattered[p].push(count, r.unscattered / done as f64);
                 for (d, sum) in derivatives.iter_mut().zip(r.d_sigma) {
-                    d[p].push(count, sum / per_batch as f64);
+                    d[p].push(count, sum / done as f64);
                 }
                 sums[p] += r.sum;
                 maxima[p] = maxima[p].max(r.max);
                 vertices += r.vertices;
             }
-            // 3. Stop at the end of the batch that reaches the time limit (never before 2 batches).
-            if let Some(limit) = settings.time_limit
-                && batches >= 2
-                && batches < settings.batches
-                && start.elapsed() >= limit
-            {
-                progress.println(&format!(
-                    "time limit reached: stopping after {batches} of {} batches",
-                    settings.batches
-                ));
-                break;
-            }
         }
-        progress.finish();
-        let count = batches as f64;
+        let count = settings.batches as f64;
+        let mask = self.scene.sphere_mask();
         let image = |stats: &[Welford]| {
             let mut img = Image::zeros(width, height, mask.clone());
-            for &p in &work {
+            for &p in work {
                 img.values[p] = stats[p].mean;
             }
             let se = stats.iter().map(|s| s.stderr(count)).collect::<Vec<f64>>();
@@ -525,7 +602,7 @@ impl Renderer {
                 }
             })
             .collect();
-        Ok(Rendered {
+        Rendered {
             radiance,
             stderr,
             unscattered: settings.unscattered.then(|| image(&unscattered)),
@@ -533,11 +610,12 @@ impl Renderer {
                 .gradients
                 .then(|| [image(&derivatives[0]), image(&derivatives[1])]),
             max_share,
-            batches,
-            spp: batches * per_batch,
-            paths: work.len() as u64 * batches * per_batch,
+            batches: settings.batches,
+            spp: settings.batches * done,
+            time_limited: done < settings.spp / settings.batches,
+            paths: work.len() as u64 * settings.batches * done,
             vertices,
             elapsed: start.elapsed(),
-        })
+        }
     }
 }
