@@ -297,7 +297,8 @@ fn paper_value(model: usize, truth: [f64; 2], radius: f64) -> Option<(f64, f64)>
 }
 
 /// The Markdown table of one model's fits (the paper's Table 2 for the directional dipole, Table 3 for
-/// the classic dipole, and the path model's), both ground truths.
+/// the classic dipole, and the path model's), both ground truths. A coefficient at its lower limit is
+/// said in words, with the other's standard error conditional on it ([`crate::fit::describe`]).
 pub fn table(cases: &[Case], model: usize) -> String {
     let name = MODELS[model];
     let weighting = if cases.iter().any(|c| c.weighted) {
@@ -321,15 +322,13 @@ pub fn table(cases: &[Case], model: usize) -> String {
             });
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.4e} +- {:.1e} | {:+.2e} | {:.4e} +- {:.1e} | {:+.2e} | {} | {} | {:.2e} | {} | {:.1} | {}{} |",
+            "| {} | {} | {} | {} | {:+.2e} | {} | {:+.2e} | {} | {} | {:.2e} | {} | {:.1} | {}{} |",
             c.truth[0],
             c.truth[1],
             c.radius,
-            f.sigma_a,
-            f.stderr_sigma_a,
+            f.estimate_text(0, 4, 1),
             f.sigma_a / c.truth[0] - 1.0,
-            f.sigma_s,
-            f.stderr_sigma_s,
+            f.estimate_text(1, 4, 1),
             f.sigma_s / c.truth[1] - 1.0,
             paper.0,
             paper.1,
@@ -343,6 +342,16 @@ pub fn table(cases: &[Case], model: usize) -> String {
     s
 }
 
+/// A number of a CSV row, or an empty field where it is undefined (as the paper's missing values).
+fn finite_or_empty(x: f64) -> String {
+    if x.is_finite() {
+        x.to_string()
+    } else {
+        String::new()
+    }
+}
+
+/// The rows of a table as CSV; undefined standard errors and correlations are empty fields.
 fn csv(cases: &[Case], model: usize) -> String {
     let mut s = String::from(
         "truth_sigma_a,truth_sigma_s,radius_mm,sigma_a,stderr_sigma_a,sigma_s,stderr_sigma_s,correlation,relative_error_sigma_a,relative_error_sigma_s,paper_sigma_a,paper_sigma_s,e_prime,cost,iterations,residual_evaluations,jacobian_evaluations,wall_seconds,converged\n",
@@ -360,10 +369,10 @@ fn csv(cases: &[Case], model: usize) -> String {
             c.truth[1],
             c.radius,
             f.sigma_a,
-            f.stderr_sigma_a,
+            finite_or_empty(f.stderr_sigma_a),
             f.sigma_s,
-            f.stderr_sigma_s,
-            f.correlation,
+            finite_or_empty(f.stderr_sigma_s),
+            finite_or_empty(f.correlation),
             f.sigma_a / c.truth[0] - 1.0,
             f.sigma_s / c.truth[1] - 1.0,
             paper.0,

@@ -466,3 +466,106 @@ fn a_grey_observation_joins_an_rgb_one_in_every_channel() {
         assert!(((c.sigma_s - truth[1]) / truth[1]).abs() < 1e-6, "{c:?}");
     }
 }
+
+/// An observation brighter than any absorbing sphere of the model can be (the prediction at
+/// `(0.001, 0.3)` times 1.3): the fit ends with `sigma_a` at its lower limit.
+fn boundary_fit() -> (sssfit::fit::FitReport, Vec<sssfit::fit::FitProblem>) {
+    let scene = small_scene(5.0, 20);
+    let exr = predicted(&scene, ModelKind::Dipole, [0.001, 0.3], None);
+    let bright: Vec<f32> = exr
+        .channel(channel::R)
+        .unwrap()
+        .iter()
+        .map(|v| 1.3 * v)
+        .collect();
+    let exr = sssfit::image::ExrImage::grey(exr.width, exr.height, bright, None);
+    let obs = Observation::from_exr(&exr, "bright", &scene, false).unwrap();
+    let options = FitOptions {
+        init: [0.01, 0.3],
+        integrator: integrator(),
+        ..FitOptions::default()
+    };
+    fit(&scene, ModelKind::Dipole, &obs, &options).unwrap()
+}
+
+#[test]
+fn a_boundary_solution_has_the_free_coefficients_conditional_standard_error() {
+    let (report, problems) = boundary_fit();
+    let c = &report.channels[0];
+    assert_eq!(c.at_lower_limit, [true, false], "{c:?}");
+    assert!(
+        (c.sigma_a / sssfit::fit::SIGMA_RANGE.0 - 1.0).abs() < 1e-12,
+        "{c:?}"
+    );
+    assert!(c.converged, "{c:?}");
+    // No standard error for sigma_a, no correlation; sigma_s's conditional on sigma_a at its limit.
+    let [se_a, se_s] = c.stderr();
+    assert_eq!((se_a, c.correlation()), (None, None), "{c:?}");
+    // Independently: central differences of the residuals in ln sigma_s give J_s; the conditional
+    // variance of ln sigma_s is s^2 / (J_s^T J_s) with s^2 = cost / (N - 2), and sigma_s's standard
+    // error is sigma_s times its square root (the delta method).
+    let problem = &problems[0];
+    let p = [c.sigma_a.ln(), c.sigma_s.ln()];
+    let h = 1e-5;
+    let (up, down) = (
+        problem.residuals([p[0], p[1] + h]),
+        problem.residuals([p[0], p[1] - h]),
+    );
+    let jtj: f64 = up
+        .iter()
+        .zip(&down)
+        .map(|(u, d)| ((u - d) / (2.0 * h)).powi(2))
+        .sum();
+    let r = problem.residuals(p);
+    let s2 = r.iter().map(|x| x * x).sum::<f64>() / (r.len() as f64 - 2.0);
+    let expected = c.sigma_s * (s2 / jtj).sqrt();
+    let se_s = se_s.expect("sigma_s is free");
+    assert!((se_s / expected - 1.0).abs() < 1e-5, "{se_s} vs {expected}");
+    // The words, and the JSON's nulls.
+    assert_eq!(
+        c.estimate_text(0, 4, 1),
+        format!("{:.4e} (at the lower limit; no standard error)", c.sigma_a)
+    );
+    assert_eq!(
+        c.estimate_text(1, 4, 1),
+        format!(
+            "{:.4e} +- {se_s:.1e} (conditional on sigma_a at its limit)",
+            c.sigma_s
+        )
+    );
+    assert_eq!(
+        c.correlation_text(3),
+        "no correlation: sigma_a at its lower limit"
+    );
+    let json: serde_json::Value = serde_json::to_value(c).unwrap();
+    assert!(
+        json["stderr_sigma_a"].is_null() && json["correlation"].is_null(),
+        "{json}"
+    );
+    assert_eq!(json["stderr_sigma_s"].as_f64(), Some(se_s));
+    assert_eq!(json["at_lower_limit"], serde_json::json!([true, false]));
+    // The reproduction's table of such a fit: words and numbers, no inf or NaN.
+    let case = sssfit::reproduce::Case {
+        truth: [0.001, 0.3],
+        radius: 5.0,
+        observed: problem.prediction([c.sigma_a, c.sigma_s]),
+        stderr: Vec::new(),
+        cached: false,
+        render_seconds: 0.0,
+        fits: [c.clone(), c.clone(), c.clone()],
+        predictions: std::array::from_fn(|_| problem.prediction([c.sigma_a, c.sigma_s])),
+        weighted: false,
+    };
+    let table = sssfit::reproduce::table(&[case], 0);
+    assert!(
+        table.contains("(at the lower limit; no standard error)"),
+        "{table}"
+    );
+    assert!(
+        table.contains(&format!(
+            "+- {se_s:.1e} (conditional on sigma_a at its limit)"
+        )),
+        "{table}"
+    );
+    assert!(!table.contains("inf") && !table.contains("NaN"), "{table}");
+}

@@ -3,6 +3,8 @@
 //! relative Cramer-Rao bound over a range of materials, at a stated pixel noise.
 
 use super::CliError;
+use super::sensitivity::csv_number;
+use crate::fit::describe::finite_or;
 use crate::forward::{IntegratorConfig, IntegratorKind};
 use crate::models::ModelKind;
 use crate::plot::{LinePlot, Series, write_line_plot};
@@ -164,11 +166,7 @@ pub(super) fn run(args: &DesignArgs, quiet: bool) -> Result<(), CliError> {
 }
 
 fn percent(x: f64) -> String {
-    if x.is_finite() {
-        format!("{:.3}%", 100.0 * x)
-    } else {
-        "inf".into()
-    }
+    finite_or(x, "unbounded", |x| format!("{:.3}%", 100.0 * x))
 }
 
 /// The Markdown table: the best design of each size, then the `top` best of each size with their
@@ -205,10 +203,10 @@ pub fn table(search: &DesignSearch, designs: &[Design], top: usize) -> String {
             for m in &d.materials {
                 let _ = write!(
                     s,
-                    " {} | {} | {:+.3} |",
+                    " {} | {} | {} |",
                     percent(m.relative_crb[0]),
                     percent(m.relative_crb[1]),
-                    m.correlation
+                    finite_or(m.correlation, "undefined", |x| format!("{x:+.3}"))
                 );
             }
             s += "\n";
@@ -243,7 +241,7 @@ fn write_outputs(
             "{},{},{},{},{}",
             d.members.len(),
             d.labels.join("+"),
-            d.worst_relative_crb,
+            csv_number(d.worst_relative_crb),
             d.worst_material[0],
             d.worst_material[1]
         );
@@ -251,7 +249,9 @@ fn write_outputs(
             let _ = write!(
                 csv,
                 ",{},{},{}",
-                m.relative_crb[0], m.relative_crb[1], m.correlation
+                csv_number(m.relative_crb[0]),
+                csv_number(m.relative_crb[1]),
+                csv_number(m.correlation)
             );
         }
         csv += "\n";

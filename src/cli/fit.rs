@@ -2,6 +2,7 @@
 //! material at once (a joint fit: repeated `--scene S --observed O` pairs, or a manifest).
 
 use super::CliError;
+use crate::fit::describe::{fixed_or_none, sci_or_none};
 use crate::fit::{
     FitError, FitModel, FitOptions, FitProblem, FitReport, JointObservation, Method, Observation,
     PathFitOptions, PathStart, fit, fit_joint,
@@ -434,7 +435,8 @@ fn write_prediction(path: &Path, images: &[Image]) -> Result<(), CliError> {
     write_png_preview(&preview_path(path), r).map_err(|e| CliError::Failure(e.to_string()))
 }
 
-/// The human-readable summary of a report.
+/// The human-readable summary of a report (no `inf` or `NaN`: undefined numbers are said in words,
+/// [`crate::fit::describe`]).
 pub fn summary(report: &FitReport) -> String {
     let joint = if report.observations.is_empty() {
         String::new()
@@ -456,13 +458,11 @@ pub fn summary(report: &FitReport) -> String {
     );
     for c in &report.channels {
         s += &format!(
-            "  {:>6}: sigma_a = {:.6e} +- {:.2e}, sigma_s = {:.6e} +- {:.2e} mm^-1 (correlation {:+.3})\n          E' = {:.3e}, cost {:.4e}, {} iterations ({} residual, {} Jacobian evaluations, {} phases), {}{}\n",
+            "  {:>6}: sigma_a = {}, sigma_s = {} mm^-1 ({})\n          E' = {:.3e}, cost {:.4e}, {} iterations ({} residual, {} Jacobian evaluations, {} phases), {}{}\n",
             c.name,
-            c.sigma_a,
-            c.stderr_sigma_a,
-            c.sigma_s,
-            c.stderr_sigma_s,
-            c.correlation,
+            c.estimate_text(0, 6, 2),
+            c.estimate_text(1, 6, 2),
+            c.correlation_text(3),
             c.e_prime,
             c.cost,
             c.iterations,
@@ -487,7 +487,7 @@ pub fn summary(report: &FitReport) -> String {
         if let Some(p) = &c.path {
             s += &format!(
                 "          path model: start ({:.4e}, {:.4e}) from the {} ({:.1} s); records of {} spp, {:.3e} paths in {:.1} s ({} contributions, {:.1} MB in the last)
-          standard errors from the model's own noise +- ({:.2e}, {:.2e}), from the observation's +- ({:.2e}, {:.2e}); relative ESS {:.3} at the estimate, {:.2} standard errors from the last record's reference
+          standard errors from the model's own noise +- ({}, {}), from the observation's +- ({}, {}); relative ESS {:.3} at the estimate, {} standard errors from the last record's reference
 ",
                 p.start[0],
                 p.start[1],
@@ -502,12 +502,12 @@ pub fn summary(report: &FitReport) -> String {
                 p.record_seconds,
                 p.contributions,
                 p.record_bytes as f64 / 1e6,
-                p.model_stderr[0],
-                p.model_stderr[1],
-                p.observation_stderr[0],
-                p.observation_stderr[1],
+                sci_or_none(p.model_stderr[0], 2),
+                sci_or_none(p.model_stderr[1], 2),
+                sci_or_none(p.observation_stderr[0], 2),
+                sci_or_none(p.observation_stderr[1], 2),
                 p.relative_ess,
-                p.last_step_in_stderr,
+                fixed_or_none(p.last_step_in_stderr, 2),
             );
         }
     }

@@ -1,6 +1,7 @@
 //! `sssfit sensitivity`: Cramer-Rao bounds of the coefficients against the sphere's curvature.
 
 use super::CliError;
+use crate::fit::describe::finite_or;
 use crate::forward::IntegratorConfig;
 use crate::models::ModelKind;
 use crate::plot::{LinePlot, Series, write_line_plot};
@@ -110,6 +111,17 @@ fn joint_sets(rows: &[Sensitivity], noise: f64) -> Result<Vec<SetSensitivity>, C
         .collect()
 }
 
+/// A bound in scientific notation with `digits` decimals, or `unbounded` where the Fisher information
+/// is singular (the data do not determine the coefficients).
+fn unbounded(x: f64, digits: usize) -> String {
+    finite_or(x, "unbounded", |x| format!("{x:.digits$e}"))
+}
+
+/// A number of a CSV row, or an empty field where it is undefined.
+pub(super) fn csv_number(x: f64) -> String {
+    finite_or(x, "", |x| x.to_string())
+}
+
 /// The Markdown table of the joint sets.
 fn joint_table(sets: &[SetSensitivity]) -> String {
     let mut s = String::from(
@@ -118,15 +130,15 @@ fn joint_table(sets: &[SetSensitivity]) -> String {
     for r in sets {
         let _ = writeln!(
             s,
-            "| {} | {} | {:.3e} | {:.2e} | {:.3e} | {:.2e} | {:+.4} | {:.3e} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
             r.model,
             r.members.join(" + "),
-            r.crb_sigma_a,
-            r.relative_crb[0],
-            r.crb_sigma_s,
-            r.relative_crb[1],
-            r.correlation,
-            r.condition_number
+            unbounded(r.crb_sigma_a, 3),
+            unbounded(r.relative_crb[0], 2),
+            unbounded(r.crb_sigma_s, 3),
+            unbounded(r.relative_crb[1], 2),
+            finite_or(r.correlation, "undefined", |x| format!("{x:+.4}")),
+            finite_or(r.condition_number, "singular", |x| format!("{x:.3e}"))
         );
     }
     s
@@ -144,17 +156,17 @@ pub fn table(rows: &[Sensitivity], noise: f64) -> String {
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {:.4} | {} | {} | {:.3e} | {:.2e} | {:.3e} | {:.2e} | {:+.4} | {:.3e} |",
+            "| {} | {:.4} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.radius,
             r.curvature,
             r.model,
             r.pixels,
-            r.crb_sigma_a,
-            r.relative_crb[0],
-            r.crb_sigma_s,
-            r.relative_crb[1],
-            r.correlation,
-            r.condition_number
+            unbounded(r.crb_sigma_a, 3),
+            unbounded(r.relative_crb[0], 2),
+            unbounded(r.crb_sigma_s, 3),
+            unbounded(r.relative_crb[1], 2),
+            finite_or(r.correlation, "undefined", |x| format!("{x:+.4}")),
+            finite_or(r.condition_number, "singular", |x| format!("{x:.3e}"))
         );
     }
     s
@@ -179,12 +191,12 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
             r.sigma_a,
             r.sigma_s,
             r.noise,
-            r.crb_sigma_a,
-            r.crb_sigma_s,
-            r.relative_crb[0],
-            r.relative_crb[1],
-            r.correlation,
-            r.condition_number
+            csv_number(r.crb_sigma_a),
+            csv_number(r.crb_sigma_s),
+            csv_number(r.relative_crb[0]),
+            csv_number(r.relative_crb[1]),
+            csv_number(r.correlation),
+            csv_number(r.condition_number)
         );
     }
     write("sensitivity.csv", &csv)?;

@@ -30,6 +30,7 @@
 //! solvers, re-centring (or, for the path model, re-recording of every image) and report, plus each
 //! observation's share.
 
+pub mod describe;
 mod joint;
 mod lm;
 mod observation;
@@ -248,12 +249,17 @@ pub struct ChannelFit {
     /// Estimated `sigma_s` (mm^-1).
     pub sigma_s: f64,
     /// Standard error of `sigma_a` (mm^-1), from `s^2 (J^T J)^-1` at the optimum (delta method from log
-    /// space).
+    /// space); with `sigma_s` at its lower limit, conditional on it (`sqrt(s^2 / (J_a^T J_a))`).
+    /// Infinite where undefined (at its lower limit, or `J^T J` singular): `null` in the JSON
+    /// ([`ChannelFit::stderr`] gives `None`).
     pub stderr_sigma_a: f64,
-    /// Standard error of `sigma_s` (mm^-1).
+    /// Standard error of `sigma_s` (mm^-1), as `stderr_sigma_a`.
     pub stderr_sigma_s: f64,
-    /// Correlation of the two estimates.
+    /// Correlation of the two estimates; NaN where undefined (a coefficient at its lower limit, or
+    /// `J^T J` singular): `null` in the JSON ([`ChannelFit::correlation()`] gives `None`).
     pub correlation: f64,
+    /// Whether `sigma_a`, `sigma_s` ended at the lower limit of their range ([`SIGMA_RANGE`]).
+    pub at_lower_limit: [bool; 2],
     /// Final cost `sum_k w_k (L_obs,k - L_pred,k)^2` (the paper's Eq. 6, weighted if the observation has
     /// standard errors).
     pub cost: f64,
@@ -634,6 +640,7 @@ pub(crate) fn channel_fit(
         stderr_sigma_a: sigma[0] * stats.se_log[0],
         stderr_sigma_s: sigma[1] * stats.se_log[1],
         correlation: stats.correlation,
+        at_lower_limit: stats.at_lower,
         cost: stats.cost,
         residual_variance: stats.residual_variance,
         e_prime: stats.e_prime,

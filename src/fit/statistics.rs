@@ -12,9 +12,11 @@ pub(crate) struct Statistics {
     pub cost: f64,
     /// `s^2 = cost / (N - 2)`.
     pub residual_variance: f64,
-    /// The standard errors of `ln sigma_a`, `ln sigma_s` (infinite where undefined).
+    /// The standard errors of `ln sigma_a`, `ln sigma_s` (infinite where undefined: at a lower limit, or
+    /// both where `J^T J` is singular). With one coefficient at its limit, the other's is conditional on
+    /// it ([`conditional_stderr`]).
     pub se_log: [f64; 2],
-    /// The correlation of the two estimates (NaN where undefined).
+    /// The correlation of the two estimates (NaN where undefined: at a limit, or `J^T J` singular).
     pub correlation: f64,
     /// Whether each coefficient is at its lower limit.
     pub at_lower: [bool; 2],
@@ -46,9 +48,20 @@ pub(crate) fn spread(cov: &Matrix2<f64>) -> ([f64; 2], f64) {
     ([va.sqrt(), vs.sqrt()], cov[(0, 1)] / (va * vs).sqrt())
 }
 
+/// The standard error of one free coefficient with the other held fixed (at its limit):
+/// `sqrt(s^2 / (J_f^T J_f))`, from the 1 x 1 block of `J^T J` of the free coefficient alone, in the units
+/// of `J` (log space here). Infinite where the residuals do not depend on it.
+pub(crate) fn conditional_stderr(jtj_free: f64, residual_variance: f64) -> f64 {
+    if jtj_free > 0.0 {
+        (residual_variance / jtj_free).sqrt()
+    } else {
+        f64::INFINITY
+    }
+}
+
 /// The statistics of `problem` at `p`, whose lower limit in `ln sigma` is `lower`: `s^2 (J^T J)^-1`
-/// in log space (no standard error at a boundary, where the cost has no curvature, or where `J^T J` is
-/// singular), and `E' = (1/N) sum_k |L_obs,k - L_pred,k| / max_k L_obs,k` (unweighted).
+/// in log space (no standard error for a coefficient at its lower limit, where the cost has no curvature
+/// across the limit; the other's conditional on it; none where `J^T J` is singular), and `E' = (1/N) sum_k |L_obs,k - L_pred,k| / max_k L_obs,k` (unweighted).
 pub(crate) fn at_optimum<M: ImageModel>(
     problem: &FitProblem<M>,
     p: [f64; 2],
@@ -82,9 +95,15 @@ pub(crate) fn covariance_at<P: LeastSquares>(problem: &P, p: [f64; 2], lower: f6
     let residual_variance = cost / (n as f64 - 2.0).max(1.0);
     let jtj = normal_matrix(&j);
     let at_lower = [p[0] <= lower + 1e-12, p[1] <= lower + 1e-12];
-    let (se_log, correlation) = match jtj.try_inverse() {
-        Some(cov) if !(at_lower[0] || at_lower[1]) => spread(&(cov * residual_variance)),
-        _ => ([f64::INFINITY; 2], f64::NAN),
+    let (se_log, correlation) = match (jtj.try_inverse(), at_lower) {
+        (Some(cov), [false, false]) => spread(&(cov * residual_variance)),
+        (_, [false, false] | [true, true]) => ([f64::INFINITY; 2], f64::NAN),
+        (_, [bound_a, _]) => {
+            let free = usize::from(bound_a);
+            let mut se = [f64::INFINITY; 2];
+            se[free] = conditional_stderr(jtj[(free, free)], residual_variance);
+            (se, f64::NAN)
+        }
     };
     Statistics {
         cost,

@@ -1,0 +1,75 @@
+//! A fit's estimates in words where a number is undefined: a coefficient at its lower limit has no
+//! standard error, the other's is conditional on it, and there is no correlation. No report or table
+//! prints `inf` or `NaN`; the JSON has `null` there.
+//!
+//! | case | estimate | correlation |
+//! |---|---|---|
+//! | inside | `1.234567e-2 +- 1.00e-4` | `correlation -0.123` |
+//! | at its lower limit | `1.000000e-9 (at the lower limit; no standard error)` | `no correlation: sigma_a at its lower limit` |
+//! | the other at its limit | `3.000000e-1 +- 2.00e-3 (conditional on sigma_a at its limit)` | (as above) |
+//! | `J^T J` singular | `1.234567e-2 (no standard error: the data do not determine it)` | `no correlation: the data do not determine it` |
+
+use super::ChannelFit;
+
+/// The coefficients' names, in the order of the fit's parameters.
+pub const NAMES: [&str; 2] = ["sigma_a", "sigma_s"];
+
+/// `text(x)`, or `words` where `x` is not finite (so that no report prints `inf` or `NaN`).
+pub fn finite_or(x: f64, words: &str, text: impl FnOnce(f64) -> String) -> String {
+    if x.is_finite() {
+        text(x)
+    } else {
+        words.to_string()
+    }
+}
+
+/// `x` in scientific notation with `digits` decimals, or `none` where it is not finite.
+pub fn sci_or_none(x: f64, digits: usize) -> String {
+    finite_or(x, "none", |x| format!("{x:.digits$e}"))
+}
+
+/// `x` with `digits` decimals, or `none` where it is not finite.
+pub fn fixed_or_none(x: f64, digits: usize) -> String {
+    finite_or(x, "none", |x| format!("{x:.digits$}"))
+}
+
+impl ChannelFit {
+    /// The standard errors of `(sigma_a, sigma_s)` (mm^-1), `None` where undefined.
+    pub fn stderr(&self) -> [Option<f64>; 2] {
+        [self.stderr_sigma_a, self.stderr_sigma_s].map(|se| se.is_finite().then_some(se))
+    }
+
+    /// The correlation of the estimates, `None` where undefined.
+    pub fn correlation(&self) -> Option<f64> {
+        self.correlation.is_finite().then_some(self.correlation)
+    }
+
+    /// Coefficient `k` (0: `sigma_a`, 1: `sigma_s`) with its standard error, `digits` and `se_digits`
+    /// decimals, or in words why there is none (the module's table).
+    pub fn estimate_text(&self, k: usize, digits: usize, se_digits: usize) -> String {
+        let value = [self.sigma_a, self.sigma_s][k];
+        let other = 1 - k;
+        match (self.stderr()[k], self.at_lower_limit[k]) {
+            (_, true) => format!("{value:.digits$e} (at the lower limit; no standard error)"),
+            (Some(se), false) if self.at_lower_limit[other] => format!(
+                "{value:.digits$e} +- {se:.se_digits$e} (conditional on {} at its limit)",
+                NAMES[other]
+            ),
+            (Some(se), false) => format!("{value:.digits$e} +- {se:.se_digits$e}"),
+            (None, false) => {
+                format!("{value:.digits$e} (no standard error: the data do not determine it)")
+            }
+        }
+    }
+
+    /// The correlation of the estimates with `digits` decimals, or in words why there is none.
+    pub fn correlation_text(&self, digits: usize) -> String {
+        match (self.correlation(), self.at_lower_limit) {
+            (_, [true, true]) => "no correlation: sigma_a and sigma_s at their lower limits".into(),
+            (_, [true, false]) => "no correlation: sigma_a at its lower limit".into(),
+            (_, [false, true]) => "no correlation: sigma_s at its lower limit".into(),
+            (Some(r), _) => format!("correlation {r:+.digits$}"),
+            (None, _) => "no correlation: the data do not determine it".into(),
+        }
+    }
+}
