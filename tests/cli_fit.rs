@@ -722,3 +722,92 @@ fn bad_manifests_name_the_observation_and_exit_with_code_2() {
         &report,
     );
 }
+
+/// Whether `text` has `inf` or `NaN` as a word (as `+- inf` or `correlation NaN` once were).
+fn has_inf_or_nan(text: &str) -> bool {
+    text.split(|c: char| !(c.is_alphanumeric() || c == '_'))
+        .any(|w| matches!(w.to_lowercase().as_str(), "inf" | "nan" | "infinity"))
+}
+
+#[test]
+fn a_boundary_solution_is_reported_in_words_with_the_conditional_standard_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = write_scene(dir.path(), 20);
+    let obs = dir.path().join("obs.exr");
+    let out = sssfit(&[
+        "-q",
+        "predict",
+        "--scene",
+        &scene,
+        "--model",
+        "dipole",
+        "--sigma-a",
+        "0.001",
+        "--sigma-s",
+        "0.3",
+        "--samples",
+        "128",
+        "--out",
+        obs.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // 1.3 times brighter than the prediction: brighter than any absorbing sphere, so sigma_a ends at its
+    // lower limit.
+    let exr = sssfit::image::read_exr(&obs).unwrap();
+    let bright: Vec<f64> = exr
+        .channel("R")
+        .unwrap()
+        .iter()
+        .map(|&v| 1.3 * f64::from(v))
+        .collect();
+    let channels = [("R", &bright[..]), ("G", &bright[..]), ("B", &bright[..])];
+    sssfit::image::write_exr(&obs, exr.width, exr.height, &channels).unwrap();
+    let report = dir.path().join("fit.json");
+    let out = sssfit(&[
+        "-q",
+        "fit",
+        "--scene",
+        &scene,
+        "--observed",
+        obs.to_str().unwrap(),
+        "--model",
+        "dipole",
+        "--samples",
+        "128",
+        "--init",
+        "0.01,0.3",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&report).unwrap();
+    let c = &serde_json::from_str::<Value>(&text).unwrap()["channels"][0];
+    // The JSON: null where undefined, the conditional standard error where it is defined.
+    assert!(
+        c["stderr_sigma_a"].is_null() && c["correlation"].is_null(),
+        "{c}"
+    );
+    let se_s = c["stderr_sigma_s"].as_f64().expect("a number");
+    assert!(se_s > 0.0 && se_s.is_finite(), "{c}");
+    assert_eq!(c["at_lower_limit"], serde_json::json!([true, false]), "{c}");
+    // stdout: the words and the number, never inf or NaN.
+    let sigma_s = c["sigma_s"].as_f64().unwrap();
+    for words in [
+        "(at the lower limit; no standard error)".to_string(),
+        format!("sigma_s = {sigma_s:.6e} +- {se_s:.2e} (conditional on sigma_a at its limit)"),
+        "no correlation: sigma_a at its lower limit".to_string(),
+    ] {
+        assert!(stdout.contains(&words), "`{words}` not in {stdout}");
+    }
+    assert!(!has_inf_or_nan(&stdout), "{stdout}");
+    assert!(!has_inf_or_nan(&text), "{text}");
+}
