@@ -811,3 +811,56 @@ fn a_boundary_solution_is_reported_in_words_with_the_conditional_standard_error(
     assert!(!has_inf_or_nan(&stdout), "{stdout}");
     assert!(!has_inf_or_nan(&text), "{text}");
 }
+
+#[test]
+fn a_path_fit_does_not_start_a_record_that_would_end_past_its_time_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("s.toml");
+    std::fs::write(
+        &scene,
+        "[sphere]\nradius = 3.0\n[camera]\nwidth = 8\nheight = 8\nextent = 6.6\n",
+    )
+    .unwrap();
+    let scene = scene.to_str().unwrap();
+    let obs = render_observation(dir.path(), scene, "obs.exr");
+    let report = dir.path().join("fit.json");
+    // Records of 5120, 20480 and 81920 spp: about 1, 4 and 16 s here. The old check, between records,
+    // let the 20480 spp record start after the first two and end far past the limit.
+    let limit = 4.0;
+    let clock = std::time::Instant::now();
+    let out = sssfit(&[
+        "-q",
+        "fit",
+        "--scene",
+        scene,
+        "--observed",
+        &obs,
+        "--model",
+        "path",
+        "--spp",
+        "81920",
+        "--time-limit",
+        "4",
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    let wall = clock.elapsed().as_secs_f64();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    // Within 10% of the limit, with 1.5 s for the start (process, directional-dipole start, statistics).
+    assert!(wall < 1.1 * limit + 1.5, "{wall} s\n{stdout}");
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let c = &r["channels"][0];
+    assert_eq!(c["path"]["time_limited"], true, "{c}");
+    assert!(
+        c["termination"]
+            .as_str()
+            .unwrap()
+            .contains("would end past it"),
+        "{c}"
+    );
+}

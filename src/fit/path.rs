@@ -418,6 +418,19 @@ fn solve_and_record(
         if settled {
             spp = (spp * 4).min(options.path.spp);
         }
+        let pixels = model.computed_pixels().len() as u64;
+        if !record_ends_in_time(
+            options.path.time_limit,
+            start.elapsed(),
+            [model.statistics()],
+            pixels * spp,
+        ) {
+            out.termination = describe(&format!(
+                "time limit reached (the next record, of {spp} spp, would end past it)"
+            ));
+            out.time_limited = true;
+            break;
+        }
         let next = options.path.record(spp);
         let needed = model.statistics().bytes as f64 / model.settings().spp as f64 * spp as f64;
         if needed > next.max_bytes as f64 {
@@ -449,6 +462,25 @@ fn solve_and_record(
     Ok(out)
 }
 
+/// Whether a record of `paths` paths, started at `elapsed`, ends within the time limit at the speed of
+/// the last records (`last`, one per image). A record cannot stop part-way (its batches are made pixel
+/// by pixel), so the limit is kept by not starting one that would end past it.
+pub(super) fn record_ends_in_time<'a>(
+    limit: Option<Duration>,
+    elapsed: Duration,
+    last: impl IntoIterator<Item = &'a crate::path_model::record::RecordStatistics>,
+    paths: u64,
+) -> bool {
+    let Some(limit) = limit else {
+        return true;
+    };
+    let (seconds, done) = last
+        .into_iter()
+        .fold((0.0, 0u64), |(s, n), r| (s + r.seconds, n + r.paths));
+    let predicted = seconds / done.max(1) as f64 * paths as f64;
+    elapsed.as_secs_f64() + predicted <= limit.as_secs_f64()
+}
+
 /// The distance of the estimate `p` from the record's reference in its standard errors (the larger of
 /// the two coefficients). Undefined standard errors make it infinite; infinite ones (the record's noise
 /// hides the curvature) make it 0, so that the record counts as settled and the next one has more
@@ -461,6 +493,11 @@ fn step_in_stderr(
     p: [f64; 2],
 ) -> f64 {
     let stats = at_optimum(problem, p, ln_bounds().0);
+    if stats.at_lower.contains(&true) {
+        // At a limit the record counts as settled (its step is 0): the free coefficient's conditional
+        // standard error is for the report, not for this rule.
+        return 0.0;
+    }
     let se = noise_covariance(problem, model, observation, p, &stats)
         .stats
         .se_log;
@@ -565,6 +602,36 @@ fn meats(
     (meat_observation, meat_model)
 }
 
+/// The sandwich of the free coefficient `free` alone, the other held at its lower limit:
+/// `(M_obs + M_model)_ff / E_ff^2` with `E` the expected normal matrix (the 1 x 1 blocks), and its two
+/// shares; none for the coefficient at the limit, and no correlation. None either where `E_ff` is not
+/// positive (the noise hides the curvature).
+fn conditional_sandwich(
+    stats: &Statistics,
+    free: usize,
+    expected: Matrix2<f64>,
+    [meat_observation, meat_model]: [Matrix2<f64>; 2],
+) -> Noise {
+    let e = expected[(free, free)];
+    let se = |meat: f64| {
+        let mut out = [f64::INFINITY; 2];
+        if e > 0.0 {
+            // A meat is a covariance: its diagonal is non-negative; the clamp only guards rounding.
+            out[free] = meat.max(0.0).sqrt() / e;
+        }
+        out
+    };
+    let (mo, mm) = (meat_observation[(free, free)], meat_model[(free, free)]);
+    let mut out = stats.clone();
+    out.se_log = se(mo + mm);
+    out.correlation = f64::NAN;
+    Noise {
+        stats: out,
+        model: se(mm),
+        observation: se(mo),
+    }
+}
+
 /// The covariance `A (M_obs + M_model) A` with `A` the inverse of the expected normal matrix, and its
 /// two shares. Where that matrix is not positive definite the data cannot separate the coefficients at
 /// this noise: no standard error.
@@ -574,6 +641,16 @@ fn sandwich(
     meat_observation: Matrix2<f64>,
     meat_model: Matrix2<f64>,
 ) -> Noise {
+    if let [bound_a, bound_s] = stats.at_lower
+        && bound_a != bound_s
+    {
+        return conditional_sandwich(
+            stats,
+            usize::from(bound_a),
+            expected,
+            [meat_observation, meat_model],
+        );
+    }
     let mut out = stats.clone();
     let definite = expected[(0, 0)] > 0.0 && expected.determinant() > 0.0;
     let Some(a) = expected

@@ -20,7 +20,7 @@ use super::super::statistics::{boundary_termination, covariance_at};
 use super::{
     AnyModel, ChannelFit, Counts, FitError, FitOptions, FitProblem, Noise, PathFitDetails,
     PathStart, SETTLED_ESS, SETTLED_STEP, START_SAMPLES, at_lower_limit, meats, path_error,
-    sandwich,
+    record_ends_in_time, sandwich,
 };
 use crate::fit::LeastSquares;
 use crate::fit::{channel_fit, check_range, ln_bounds, observation_weights, on_trust_face, solve};
@@ -66,7 +66,12 @@ fn joint_noise(problem: &JointProblem, observations: &[JointObservation], p: [f6
 /// The estimate's distance from the records' reference in joint standard errors (as the single fit's
 /// rule: undefined standard errors count as far, infinite ones as settled).
 fn step_in_stderr(problem: &JointProblem, observations: &[JointObservation], p: [f64; 2]) -> f64 {
-    let se = joint_noise(problem, observations, p).stats.se_log;
+    let stats = joint_noise(problem, observations, p).stats;
+    if stats.at_lower.contains(&true) {
+        // At a limit the records count as settled (as the single fit's rule).
+        return 0.0;
+    }
+    let se = stats.se_log;
     let r = problem.reference_at();
     let steps = [(p[0] - r[0]).abs() / se[0], (p[1] - r[1]).abs() / se[1]];
     if steps.iter().any(|s| s.is_nan()) {
@@ -211,6 +216,17 @@ pub(in crate::fit) fn fit_path_joint_from(
         }
         if settled {
             spp = (spp * 4).min(options.path.spp);
+        }
+        let paths: u64 = problem
+            .members()
+            .iter()
+            .map(|m| path_of(m).computed_pixels().len() as u64 * spp)
+            .sum();
+        let last = problem.members().iter().map(|m| path_of(m).statistics());
+        if !record_ends_in_time(options.path.time_limit, start.elapsed(), last, paths) {
+            let what =
+                format!("time limit reached (the next records, of {spp} spp, would end past it)");
+            break (describe(&what), false, true);
         }
         for (k, member) in problem.members_mut().iter_mut().enumerate() {
             let AnyModel::Path(model) = member.model_mut() else {
