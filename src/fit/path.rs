@@ -674,3 +674,60 @@ fn sandwich(
         observation: spread(&(a * meat_observation * a)).0,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The statistics of a made-up optimum with `sigma_a` at its lower limit.
+    fn at_limit() -> Statistics {
+        Statistics {
+            cost: 1.0,
+            residual_variance: 0.5,
+            se_log: [f64::INFINITY, 0.1],
+            correlation: f64::NAN,
+            at_lower: [true, false],
+            e_prime: 0.0,
+            jtj: Matrix2::new(4.0, 1.0, 1.0, 2.0),
+            pixels: 4,
+        }
+    }
+
+    #[test]
+    fn the_conditional_sandwich_is_that_of_the_free_coefficient_alone() {
+        // With E = [[4, 1], [1, 2]] the free sigma_s alone has curvature 2: its variance in log space
+        // is (M_obs + M_model)_ss / 2^2 = (0.3 + 0.1) / 4, whatever the sigma_a rows hold.
+        let expected = Matrix2::new(4.0, 1.0, 1.0, 2.0);
+        let obs = Matrix2::new(9.0, 5.0, 5.0, 0.3);
+        let model = Matrix2::new(7.0, 3.0, 3.0, 0.1);
+        let noise = sandwich(&at_limit(), expected, obs, model);
+        assert_eq!(noise.stats.se_log[0], f64::INFINITY);
+        assert!((noise.stats.se_log[1] - (0.4f64 / 4.0).sqrt()).abs() < 1e-15);
+        assert!((noise.observation[1] - 0.3f64.sqrt() / 2.0).abs() < 1e-15);
+        assert!((noise.model[1] - 0.1f64.sqrt() / 2.0).abs() < 1e-15);
+        assert!(noise.stats.correlation.is_nan());
+        // A curvature hidden by the noise: no standard error at all.
+        let flat = Matrix2::new(4.0, 1.0, 1.0, -0.5);
+        assert_eq!(
+            sandwich(&at_limit(), flat, obs, model).stats.se_log,
+            [f64::INFINITY; 2]
+        );
+    }
+
+    #[test]
+    fn a_record_is_started_only_if_it_ends_within_the_limit() {
+        let last = crate::path_model::record::RecordStatistics {
+            paths: 1000,
+            vertices: 0,
+            contributions: 0,
+            bytes: 0,
+            seconds: 2.0,
+        };
+        let limit = Some(Duration::from_secs(10));
+        let at = Duration::from_secs(3);
+        // 2 ms per path: 3000 paths take 6 s (ends at 9 s), 4000 take 8 s (ends at 11 s).
+        assert!(record_ends_in_time(limit, at, [&last], 3000));
+        assert!(!record_ends_in_time(limit, at, [&last], 4000));
+        assert!(record_ends_in_time(None, at, [&last], u64::MAX));
+    }
+}
