@@ -374,8 +374,12 @@ fn solve_and_record(
         let settled = (ess >= SETTLED_ESS || step <= SETTLED_STEP)
             && !on_trust_face(p, &bounds)
             && !s.left_trust;
+        let step_text =
+            crate::fit::describe::finite_or(step, "infinitely many (no standard error)", |x| {
+                format!("{x:.2}")
+            });
         progress.println(&format!(
-            "record {} ({spp} spp) at ({:.4e}, {:.4e}): estimate ({:.4e}, {:.4e}) after {} iterations, relative ESS {ess:.3}, {step:.2} standard errors away{}",
+            "record {} ({spp} spp) at ({:.4e}, {:.4e}): estimate ({:.4e}, {:.4e}) after {} iterations, relative ESS {ess:.3}, {step_text} standard errors away{}",
             out.spp.len(),
             reference.sigma_a,
             reference.sigma_s,

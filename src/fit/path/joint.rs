@@ -181,8 +181,12 @@ pub(in crate::fit) fn fit_path_joint_from(
         let settled = (ess >= SETTLED_ESS || step <= SETTLED_STEP)
             && !on_trust_face(p, &bounds)
             && !s.left_trust;
+        let step_text =
+            crate::fit::describe::finite_or(step, "infinitely many (no standard error)", |x| {
+                format!("{x:.2}")
+            });
         progress.println(&format!(
-            "records {} ({spp} spp): estimate ({:.4e}, {:.4e}) after {} iterations, smallest relative ESS {ess:.3}, {step:.2} standard errors away{}",
+            "records {} ({spp} spp): estimate ({:.4e}, {:.4e}) after {} iterations, smallest relative ESS {ess:.3}, {step_text} standard errors away{}",
             records.len(),
             p[0].exp(),
             p[1].exp(),
