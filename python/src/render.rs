@@ -11,7 +11,8 @@ use std::time::Duration;
 
 /// Render `scene` with the coefficients `(sigma_a, sigma_s)` (mm^-1): a dict with the radiance `value`,
 /// its `stderr`, the sphere `mask`, `max_share` (the largest single sample as a share of its pixel's
-/// sum), optionally `unscattered` and `unscattered_stderr`, and the statistics `batches`, `spp`,
+/// sum), optionally `unscattered` and `unscattered_stderr`, and the statistics `batches`, `spp` (the
+/// samples per pixel made: fewer than asked where `time_limit` stopped the render, `time_limited`),
 /// `paths`, `vertices`, `seconds` and `truncation` (`{"k", "dropped"}` of the beam, or None). With
 /// `gradients`, also the derivative images estimated from the same paths, `jacobian`
 /// (`(dL/dsigma_a, dL/dsigma_s)`), and their standard errors `jacobian_stderr`; the radiance is the same
@@ -119,6 +120,7 @@ pub fn render<'py>(
     }
     d.set_item("batches", rendered.batches)?;
     d.set_item("spp", rendered.spp)?;
+    d.set_item("time_limited", rendered.time_limited)?;
     d.set_item("paths", rendered.paths)?;
     d.set_item("vertices", rendered.vertices)?;
     d.set_item("seconds", rendered.elapsed.as_secs_f64())?;

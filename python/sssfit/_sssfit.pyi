@@ -51,6 +51,7 @@ class _Rendered(TypedDict, total=False):
     jacobian_stderr: tuple[_Image, _Image]
     batches: int
     spp: int
+    time_limited: bool
     paths: int
     vertices: int
     seconds: float
