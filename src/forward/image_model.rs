@@ -126,7 +126,13 @@ impl BssrdfImage {
         reference: &Material,
     ) -> Result<Self, ForwardError> {
         Ok(Self::from_forward(
-            ForwardModel::new(scene, config, reference)?,
+            ForwardModel::build_for(
+                scene,
+                config,
+                reference,
+                crate::progress::Progress::hidden(),
+                &[kind],
+            )?,
             kind,
             reference,
         ))

@@ -16,11 +16,13 @@
 //! the lit cap is sampled, the coefficients are derived once per evaluation, and where the scene has a
 //! mirror plane only half of the pixels are computed.
 
+mod error_control;
 mod image_model;
 mod integrators;
 mod kernels;
 
 pub use crate::lanes::{Isa, Kernel};
+pub use error_control::{DEFAULT_TOLERANCE, ErrorEstimate, relative_errors};
 pub use image_model::{BSSRDF_TRUST, BssrdfImage, Evaluation, ImageModel, PixelNoise};
 pub use integrators::{
     Azimuth, GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
@@ -29,7 +31,7 @@ pub use integrators::{
 use crate::image::Image;
 use crate::lanes::{self, Lanes, Widen};
 use crate::material::{Coefficients, Material};
-use crate::models::{BssrdfModel, Query};
+use crate::models::{BssrdfModel, ModelKind, Query};
 use crate::progress::Progress;
 use crate::scalar::{Grad2, Scalar, Vector, grad2_parts};
 use crate::scene::{Mirror, Scene};
@@ -58,8 +60,22 @@ pub enum ForwardError {
 pub struct IntegratorConfig {
     /// The integrator.
     pub kind: IntegratorKind,
-    /// Points of incidence per pixel (approximate for the quadrature, whose pieces are rounded).
+    /// Points of incidence per pixel (approximate for the quadrature, whose pieces are rounded): the
+    /// fixed rule of every pixel when `tolerance` is `None` (and always for mc and qmc).
     pub samples: usize,
+    /// The quadrature's error control: the relative tolerance per pixel on the value and on both
+    /// gradients (a gradient relative to `max(|dL/dsigma|, 1e-3 L / sigma)`). Every pixel gets the
+    /// smallest rule of the sequence 64, 128, 256, ... points whose difference from the rule of half as
+    /// many points is within it, for the reference material (docs/forward-model.md, "Error control").
+    /// `None`: the fixed rule of `samples` points. Ignored by mc and qmc.
+    pub tolerance: Option<f64>,
+    /// The tolerance of a gradient relative to that of the value (default 10: the goal of 1e-3
+    /// on the value and 1e-2 on the gradients at the default; a fit's gradient steers the solver but
+    /// does not enter its estimate, whose accuracy is the value's).
+    pub gradient_factor: f64,
+    /// The most points per pixel the error control may use (default 16384); a pixel that needs more
+    /// keeps the largest rule, and its estimate says by how much it misses the tolerance.
+    pub max_samples: usize,
     /// Seed of the random streams (mc and qmc).
     pub seed: u64,
     /// Independent batches per pixel for the standard error of qmc (mc uses every sample).
@@ -86,6 +102,9 @@ impl Default for IntegratorConfig {
         Self {
             kind: IntegratorKind::Quadrature,
             samples: 256,
+            tolerance: Some(DEFAULT_TOLERANCE),
+            max_samples: 1 << 14,
+            gradient_factor: 10.0,
             seed: 1,
             qmc_batches: 8,
             lit_cap_only: true,
@@ -97,12 +116,36 @@ impl Default for IntegratorConfig {
 }
 
 impl IntegratorConfig {
-    /// The default settings for an integrator.
+    /// The default settings for an integrator with the fixed rule of `samples` points per pixel (no
+    /// error control).
     pub fn of(kind: IntegratorKind, samples: usize) -> Self {
         Self {
             kind,
             samples,
+            tolerance: None,
             ..Self::default()
+        }
+    }
+
+    /// The quadrature with error control at the relative tolerance `tolerance`.
+    pub fn with_tolerance(tolerance: f64) -> Self {
+        Self {
+            tolerance: Some(tolerance),
+            ..Self::default()
+        }
+    }
+
+    /// The tolerance of the error control, where it applies (the quadrature with a tolerance).
+    pub fn adaptive_tolerance(&self) -> Option<f64> {
+        self.tolerance
+            .filter(|_| self.kind == IntegratorKind::Quadrature)
+    }
+
+    /// A one-line description: `quadrature, tolerance 1e-3` or `quadrature, 256 samples/pixel`.
+    pub fn describe(&self) -> String {
+        match self.adaptive_tolerance() {
+            Some(t) => format!("{}, tolerance {t:e}", self.kind),
+            None => format!("{}, {} samples/pixel", self.kind, self.samples),
         }
     }
 
@@ -119,6 +162,29 @@ impl IntegratorConfig {
                 1 << 24,
                 self.samples
             )));
+        }
+        if let Some(t) = self.adaptive_tolerance() {
+            // Below 1e-9 the rules' own rounding (about 1e-13 relative per sample, summed over up to
+            // 1e4 samples) and the differences of two rules are no longer meaningful.
+            if !(t.is_finite() && (1e-9..=0.5).contains(&t)) {
+                return Err(ForwardError::Setting(format!(
+                    "the tolerance must be between 1e-9 and 0.5, not {t}"
+                )));
+            }
+            if !(self.gradient_factor.is_finite() && self.gradient_factor >= 1.0) {
+                return Err(ForwardError::Setting(format!(
+                    "the gradients' tolerance factor must be at least 1, not {}",
+                    self.gradient_factor
+                )));
+            }
+            if self.max_samples < 2 * error_control::FIRST_LEVEL || self.max_samples > 1 << 20 {
+                return Err(ForwardError::Setting(format!(
+                    "the error control needs between {} and {} points per pixel at most, not {}",
+                    2 * error_control::FIRST_LEVEL,
+                    1 << 20,
+                    self.max_samples
+                )));
+            }
         }
         if self.kind == IntegratorKind::Qmc && self.qmc_batches < 2 {
             return Err(ForwardError::Setting(
@@ -149,10 +215,15 @@ impl IntegratorConfig {
     /// `n_theta / n_phi = clamp(sigma_t' R, 1, 2)` halves to quarters the worst error of either fixed
     /// ratio over radii 1 to 100 mm.
     fn quadrature_split(&self, optical_radius: f64) -> (usize, usize) {
-        let ratio = optical_radius.clamp(1.0, 2.0);
-        let n_phi = ((self.samples as f64 / ratio).sqrt().round() as usize).max(2);
-        (n_phi, (self.samples / n_phi).max(4))
+        quadrature_split(self.samples, optical_radius)
     }
+}
+
+/// [`IntegratorConfig::quadrature_split`] of `samples` points.
+fn quadrature_split(samples: usize, optical_radius: f64) -> (usize, usize) {
+    let ratio = optical_radius.clamp(1.0, 2.0);
+    let n_phi = ((samples as f64 / ratio).sqrt().round() as usize).max(2);
+    (n_phi, (samples / n_phi).max(4))
 }
 
 /// A predicted image and, where asked, its derivative images and standard errors.
@@ -164,6 +235,9 @@ pub struct Prediction {
     pub jacobian: Option<[Image; 2]>,
     /// The standard error of each pixel of a Monte Carlo estimate (None for the quadrature).
     pub stderr: Option<Image>,
+    /// The quadrature's estimate of its relative error per pixel, where asked
+    /// ([`ForwardModel::predict_with_error`]).
+    pub error: Option<ErrorEstimate>,
 }
 
 /// The forward model of one scene with one integrator and its fixed sample set.
@@ -191,6 +265,8 @@ pub struct ForwardModel {
     /// The quadrature's azimuths of every computed pixel, with the switch points of their lit intervals
     /// (kept with the sample sets, for [`ForwardModel::recentred`]).
     azimuths: Option<Arc<Vec<Vec<Azimuth>>>>,
+    /// The error control's choices, when the quadrature has a tolerance.
+    levels: Option<Arc<error_control::Levels>>,
 }
 
 impl std::fmt::Debug for ForwardModel {
@@ -229,7 +305,25 @@ impl ForwardModel {
         reference: &Material,
         progress: Progress,
     ) -> Result<Self, ForwardError> {
+        Self::build_for(scene, config, reference, progress, &ModelKind::ALL)
+    }
+
+    /// As [`ForwardModel::build`], with the error control (if the quadrature has a tolerance) for the
+    /// models `models` only (for example the one a fit uses: the other's rules may need more points).
+    /// Without error control the models do not matter.
+    pub fn build_for(
+        scene: &Scene,
+        config: IntegratorConfig,
+        reference: &Material,
+        progress: Progress,
+        models: &[ModelKind],
+    ) -> Result<Self, ForwardError> {
         config.validate()?;
+        if models.is_empty() {
+            return Err(ForwardError::Setting(
+                "the error control needs at least one model".into(),
+            ));
+        }
         let (w_l, irradiance) = scene
             .directional_light()
             .ok_or(ForwardError::UnsupportedLight("constant"))?;
@@ -266,7 +360,11 @@ impl ForwardModel {
             })
             .collect();
         let optical_radius = reference.coefficients().sigma_t_p * scene.sphere.radius;
-        let (_, n_theta) = config.quadrature_split(optical_radius);
+        let adaptive = config.adaptive_tolerance();
+        let (_, n_theta) = match adaptive {
+            Some(_) => quadrature_split(config.top_level(), optical_radius),
+            None => config.quadrature_split(optical_radius),
+        };
         let mut model = Self {
             scene: *scene,
             config,
@@ -281,7 +379,17 @@ impl ForwardModel {
             geometry: GeometryCache::default(),
             reference: *reference,
             azimuths: None,
+            levels: None,
         };
+        if let Some(tolerance) = adaptive {
+            let (levels, sets) = model.choose_levels(tolerance, models);
+            model.levels = Some(Arc::new(levels));
+            let bytes = sets.iter().map(Vec::len).sum::<usize>() * std::mem::size_of::<Sample>();
+            if bytes <= config.cache_bytes {
+                model.keep_sets(sets);
+            }
+            return Ok(model);
+        }
         let bytes = model.pixels.len() * config.samples * std::mem::size_of::<Sample>();
         if bytes <= config.cache_bytes {
             if config.kind == IntegratorKind::Quadrature {
@@ -308,6 +416,16 @@ impl ForwardModel {
     /// except where two of them share a cell of one grid and not of the other. Otherwise (Monte Carlo,
     /// QMC, sample sets not kept) it is [`ForwardModel::new`].
     pub fn recentred(&self, reference: &Material) -> Result<Self, ForwardError> {
+        if let Some(levels) = &self.levels {
+            // The error control chooses the rules again for the new reference.
+            return Self::build_for(
+                &self.scene,
+                self.config,
+                reference,
+                self.progress.clone(),
+                &levels.models,
+            );
+        }
         let optical_radius = reference.coefficients().sigma_t_p * self.scene.sphere.radius;
         let same_split = self.config.quadrature_split(optical_radius)
             == self.config.quadrature_split(self.optical_radius);
@@ -340,6 +458,7 @@ impl ForwardModel {
             geometry: GeometryCache::default(),
             reference: self.reference,
             azimuths: None,
+            levels: None,
         }
     }
 
@@ -373,6 +492,11 @@ impl ForwardModel {
             })
             .collect();
         self.progress.finish();
+        self.keep_sets(sets);
+    }
+
+    /// Keep the sample sets of the computed pixels, in order.
+    fn keep_sets(&mut self, sets: Vec<Vec<Sample>>) {
         let mut offsets = Vec::with_capacity(sets.len() + 1);
         offsets.push(0);
         let mut flat = Vec::with_capacity(sets.iter().map(Vec::len).sum());
@@ -412,7 +536,12 @@ impl ForwardModel {
     pub fn sample_count(&self) -> usize {
         match &self.cache {
             Some((flat, _)) => flat.len(),
-            None => self.pixels.iter().map(|px| self.samples_of(px).len()).sum(),
+            None => self
+                .pixels
+                .iter()
+                .enumerate()
+                .map(|(k, px)| self.samples_for(k, px).len())
+                .sum(),
         }
     }
 
@@ -430,7 +559,7 @@ impl ForwardModel {
                 (
                     *px,
                     self.cached(k)
-                        .map_or_else(|| self.samples_of(px), <[Sample]>::to_vec),
+                        .map_or_else(|| self.samples_for(k, px), <[Sample]>::to_vec),
                 )
             })
             .collect()
@@ -442,7 +571,16 @@ impl ForwardModel {
             .map(|(flat, offsets)| &flat[offsets[k]..offsets[k + 1]])
     }
 
-    /// Generate the sample set of one pixel (deterministic: the same every time).
+    /// Generate the sample set of computed pixel `k` (its rule under error control).
+    fn samples_for(&self, k: usize, px: &PixelGeometry) -> Vec<Sample> {
+        match self.config.kind {
+            IntegratorKind::Quadrature => self.quadrature_samples(px, self.rule_points(k)),
+            _ => self.samples_of(px),
+        }
+    }
+
+    /// Generate the sample set of one pixel with the fixed rule of `samples` points (deterministic:
+    /// the same every time).
     fn samples_of(&self, px: &PixelGeometry) -> Vec<Sample> {
         let mut out = Vec::with_capacity(self.config.samples + 16);
         match self.config.kind {
@@ -518,7 +656,7 @@ impl ForwardModel {
     fn with_samples<R>(&self, k: usize, px: &PixelGeometry, f: impl FnOnce(&[Sample]) -> R) -> R {
         match self.cached(k) {
             Some(samples) => f(samples),
-            None => f(&self.samples_of(px)),
+            None => f(&self.samples_for(k, px)),
         }
     }
 
@@ -851,12 +989,14 @@ impl ForwardModel {
                 value,
                 jacobian: Some(jacobian),
                 stderr,
+                error: None,
             }
         } else {
             Prediction {
                 value,
                 jacobian: None,
                 stderr,
+                error: None,
             }
         }
     }

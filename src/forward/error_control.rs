@@ -1,0 +1,375 @@
+//! Error control of the quadrature: a rule per pixel that meets a relative tolerance on the value and on
+//! both gradients, and the estimate of every pixel's error.
+//!
+//! The rules of a pixel form a sequence of levels, `N_l = 64 * 2^l` points (each split into azimuths and
+//! radial nodes as the fixed rule of that many points, [`IntegratorConfig::quadrature_split`]). The
+//! error of the rule of `N` points is estimated by the difference of two levels:
+//!
+//! ```text
+//! e(N) = | Q(N/2) - Q(N) |        (of L, dL/dsigma_a and dL/dsigma_s)
+//! ```
+//!
+//! relative to `|L|` for the value and to `max(|dL/dsigma|, 1e-3 L / sigma)` for a gradient (a gradient
+//! can pass through zero). It is the error of the coarser rule, so it over-states the error of the
+//! finer one, which the pixel uses, by the rule's convergence factor (about 2 to 10 per doubling): a
+//! conservative estimate. When the sample sets are built, every pixel climbs the levels from
+//! `Q(64), Q(128)` until `e(N) <= tolerance` for the reference material (for every model the forward
+//! model serves), and keeps the rule of `N` points; the sample set stays fixed afterwards (common random
+//! numbers: the estimate is a smooth function of the coefficients). [`ForwardModel::error_estimate`]
+//! estimates the error again at any other material.
+
+use super::{ForwardModel, IntegratorConfig, IntegratorKind, Prediction, Sample, quadrature_split};
+use crate::derivatives::seed_sigma;
+use crate::image::Image;
+use crate::material::{Coefficients, Material};
+use crate::models::{BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind};
+use crate::scalar::{Grad2, grad2_parts};
+use rayon::prelude::*;
+
+/// The default relative tolerance of the quadrature per pixel (value and gradients).
+pub const DEFAULT_TOLERANCE: f64 = 1e-3;
+
+/// The coarsest rule of the error control (points per pixel); the first comparison is of 64 and 128
+/// (smaller rules can agree by accident before they converge: measured, 32 and 64 points did).
+pub(super) const FIRST_LEVEL: usize = 64;
+
+/// The floor of a gradient's scale, relative to `L / sigma`: a gradient that passes through zero is
+/// measured against `1e-3 L / sigma` (issue 15).
+const GRADIENT_FLOOR: f64 = 1e-3;
+
+/// What the error control chose for every computed pixel.
+#[derive(Debug, Clone)]
+pub(super) struct Levels {
+    /// The models whose value and gradients the rules were chosen for.
+    pub models: Vec<ModelKind>,
+    /// The points of every computed pixel's rule (the `samples` of its split).
+    pub samples: Vec<usize>,
+    /// Per model (in the order of `models`), per computed pixel: the estimated relative errors of the
+    /// value and the two gradients at the reference material.
+    pub estimates: Vec<Vec<[f64; 3]>>,
+}
+
+/// The estimated relative error of every pixel of a prediction (0 outside the sphere).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ErrorEstimate {
+    /// Of the value `L`.
+    pub value: Image,
+    /// Of `dL/dsigma_a`, relative to `max(|dL/dsigma_a|, 1e-3 L / sigma_a)`.
+    pub d_sigma_a: Image,
+    /// Of `dL/dsigma_s`, relative to `max(|dL/dsigma_s|, 1e-3 L / sigma_s)`.
+    pub d_sigma_s: Image,
+}
+
+impl ErrorEstimate {
+    /// The largest estimated error of the value over the sphere pixels.
+    pub fn worst_value(&self) -> f64 {
+        worst(&self.value)
+    }
+
+    /// The largest estimated error of either gradient over the sphere pixels.
+    pub fn worst_gradient(&self) -> f64 {
+        worst(&self.d_sigma_a).max(worst(&self.d_sigma_s))
+    }
+
+    /// The largest estimated error of the value or a gradient over the sphere pixels.
+    pub fn worst(&self) -> f64 {
+        self.worst_value().max(self.worst_gradient())
+    }
+
+    /// The largest of the three estimates in every pixel.
+    pub fn per_pixel_worst(&self) -> Image {
+        let values = (0..self.value.values.len())
+            .map(|i| {
+                self.value.values[i]
+                    .max(self.d_sigma_a.values[i])
+                    .max(self.d_sigma_s.values[i])
+            })
+            .collect();
+        Image {
+            values,
+            ..self.value.clone()
+        }
+    }
+}
+
+/// The largest value over the sphere pixels (NaN counts as infinite: a failed estimate is a miss).
+fn worst(image: &Image) -> f64 {
+    image
+        .values
+        .iter()
+        .zip(&image.mask)
+        .filter(|(_, m)| **m)
+        .map(|(v, _)| if v.is_nan() { f64::INFINITY } else { *v })
+        .fold(0.0, f64::max)
+}
+
+/// `|a - b| / scale`, 0 when they agree (also at a zero scale), infinite when they differ at a zero one.
+fn relative(a: f64, b: f64, scale: f64) -> f64 {
+    let diff = (a - b).abs();
+    if diff == 0.0 {
+        0.0
+    } else if scale > 0.0 {
+        diff / scale
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The relative differences of `(L, dL/dsigma_a, dL/dsigma_s)` between an estimate and a reference
+/// (`reference` sets the scales): the value relative to `|L|`, a gradient relative to
+/// `max(|dL/dsigma|, 1e-3 |L| / sigma)`. At `sigma = 0` the floor is infinite: that gradient is not
+/// measured (its relative difference is 0).
+pub fn relative_errors(estimate: [f64; 3], reference: [f64; 3], sigma: [f64; 2]) -> [f64; 3] {
+    let floor = |j: usize| GRADIENT_FLOOR * reference[0].abs() / sigma[j];
+    [
+        relative(estimate[0], reference[0], reference[0].abs()),
+        relative(estimate[1], reference[1], reference[1].abs().max(floor(0))),
+        relative(estimate[2], reference[2], reference[2].abs().max(floor(1))),
+    ]
+}
+
+fn triple(v: &Grad2) -> [f64; 3] {
+    let g = grad2_parts(v);
+    [v.re, g[0], g[1]]
+}
+
+fn max3(e: [f64; 3]) -> f64 {
+    e.iter()
+        .map(|x| if x.is_nan() { f64::INFINITY } else { *x })
+        .fold(0.0, f64::max)
+}
+
+/// The largest of the value's error and the gradients' errors divided by `gradient_factor`: the error
+/// in units of the value's tolerance (NaN counts as infinite).
+fn scaled_worst(e: [f64; 3], gradient_factor: f64) -> f64 {
+    max3([e[0], e[1] / gradient_factor, e[2] / gradient_factor])
+}
+
+impl IntegratorConfig {
+    /// The most points per pixel of the error control, on its sequence of levels.
+    pub(super) fn top_level(&self) -> usize {
+        let mut n = 2 * FIRST_LEVEL;
+        while 2 * n <= self.max_samples {
+            n *= 2;
+        }
+        n
+    }
+}
+
+impl ForwardModel {
+    /// The quadrature's sample set of one pixel for the rule of `n` points.
+    pub(super) fn quadrature_samples(&self, px: &super::PixelGeometry, n: usize) -> Vec<Sample> {
+        let (n_phi, n_theta) = quadrature_split(n, self.optical_radius);
+        let mut out = Vec::with_capacity(n + 16);
+        self.context
+            .quadrature(px, n_phi, n_theta, &self.rules, &mut out);
+        out
+    }
+
+    /// `(L, dL/dsigma_a, dL/dsigma_s)` of one pixel over `samples` for the model `kind`.
+    fn pixel_triple(
+        &self,
+        kind: ModelKind,
+        c: &Coefficients<Grad2>,
+        px: &super::PixelGeometry,
+        samples: &[Sample],
+    ) -> [f64; 3] {
+        triple(&match kind {
+            ModelKind::Directional => self.pixel_value(&DirectionalDipole, c, px, samples),
+            ModelKind::Dipole => self.pixel_value(&ClassicDipole, c, px, samples),
+        })
+    }
+
+    /// The error control at build time: for every computed pixel, the rule of the smallest level whose
+    /// estimated error (against the level below) is within `tolerance` for every model of `models` at
+    /// the reference material, with its sample set.
+    pub(super) fn choose_levels(
+        &self,
+        tolerance: f64,
+        models: &[ModelKind],
+    ) -> (Levels, Vec<Vec<Sample>>) {
+        let c = seed_sigma(&self.reference).coefficients();
+        let sigma = [self.reference.sigma_a, self.reference.sigma_s];
+        let top = self.config.top_level();
+        self.progress
+            .restart(self.pixels.len() as u64, "pixels (error control)");
+        let chosen: Vec<(usize, Vec<[f64; 3]>, Vec<Sample>)> = self
+            .pixels
+            .par_iter()
+            .map(|px| {
+                self.progress.inc(1);
+                let values = |samples: &[Sample]| -> Vec<[f64; 3]> {
+                    models
+                        .iter()
+                        .map(|&m| self.pixel_triple(m, &c, px, samples))
+                        .collect()
+                };
+                let mut n = 2 * FIRST_LEVEL;
+                let mut coarse = values(&self.quadrature_samples(px, FIRST_LEVEL));
+                loop {
+                    let samples = self.quadrature_samples(px, n);
+                    let fine = values(&samples);
+                    let errors: Vec<[f64; 3]> = coarse
+                        .iter()
+                        .zip(&fine)
+                        .map(|(a, b)| relative_errors(*a, *b, sigma))
+                        .collect();
+                    let worst = errors
+                        .iter()
+                        .map(|e| scaled_worst(*e, self.config.gradient_factor))
+                        .fold(0.0, f64::max);
+                    if worst <= tolerance || n >= top {
+                        return (n, errors, samples);
+                    }
+                    n *= 2;
+                    coarse = fine;
+                }
+            })
+            .collect();
+        self.progress.finish();
+        let mut levels = Levels {
+            models: models.to_vec(),
+            samples: Vec::with_capacity(chosen.len()),
+            estimates: vec![Vec::with_capacity(chosen.len()); models.len()],
+        };
+        let mut sets = Vec::with_capacity(chosen.len());
+        for (n, errors, samples) in chosen {
+            levels.samples.push(n);
+            for (m, e) in errors.into_iter().enumerate() {
+                levels.estimates[m].push(e);
+            }
+            sets.push(samples);
+        }
+        (levels, sets)
+    }
+
+    /// The same forward model with every pixel's rule `factor` times as many points (for checks of the
+    /// error control against a finer rule: under error control every pixel's level times `factor`,
+    /// else the fixed rule times `factor`). The estimates are not carried over.
+    pub fn refined(&self, factor: usize) -> Result<Self, super::ForwardError> {
+        let Some(levels) = &self.levels else {
+            let config = IntegratorConfig {
+                samples: self.config.samples * factor,
+                ..self.config
+            };
+            return Self::build(&self.scene, config, &self.reference, self.progress.clone());
+        };
+        let mut model = self.clone_without_samples();
+        let samples: Vec<usize> = levels.samples.iter().map(|n| n * factor).collect();
+        let top = samples.iter().copied().max().unwrap_or(FIRST_LEVEL);
+        let (_, n_theta) = quadrature_split(top, self.optical_radius);
+        model.rules = super::GaussRules::new(n_theta.max(2) * 2);
+        model.levels = Some(std::sync::Arc::new(Levels {
+            models: levels.models.clone(),
+            samples,
+            estimates: vec![Vec::new(); levels.models.len()],
+        }));
+        let sets = (0..model.pixels.len())
+            .into_par_iter()
+            .map(|k| model.quadrature_samples(&model.pixels[k], model.rule_points(k)))
+            .collect();
+        model.keep_sets(sets);
+        Ok(model)
+    }
+
+    /// The points of the rule of computed pixel `k`: its level under error control, else the fixed
+    /// rule's `samples`.
+    pub(super) fn rule_points(&self, k: usize) -> usize {
+        self.levels
+            .as_ref()
+            .map_or(self.config.samples, |l| l.samples[k])
+    }
+
+    /// The points per pixel of the rules: `(smallest, mean, largest)` over the computed pixels.
+    pub fn rule_points_summary(&self) -> (usize, f64, usize) {
+        let n = self.pixels.len().max(1);
+        let points: Vec<usize> = (0..self.pixels.len())
+            .map(|k| self.rule_points(k))
+            .collect();
+        (
+            points.iter().copied().min().unwrap_or(0),
+            points.iter().sum::<usize>() as f64 / n as f64,
+            points.iter().copied().max().unwrap_or(0),
+        )
+    }
+
+    /// The largest estimated errors `(value, gradients)` (every model served) of the rules at the
+    /// reference material, as the error control found them (`None` without error control).
+    pub fn reference_error(&self) -> Option<(f64, f64)> {
+        let levels = self.levels.as_ref().filter(|l| !l.estimates[0].is_empty());
+        levels.map(|l| {
+            l.estimates.iter().flatten().fold((0.0, 0.0), |(v, g), e| {
+                (
+                    max3([e[0], 0.0, 0.0]).max(v),
+                    max3([0.0, e[1], e[2]]).max(g),
+                )
+            })
+        })
+    }
+
+    /// The quadrature's estimate of its relative error in every pixel for `model` at `material` (value and
+    /// both gradients), the difference of every pixel's rule from the rule of half as many points; `None`
+    /// for mc and qmc (whose standard errors say this). At the reference material of a forward model with
+    /// error control it is the estimate the control found; elsewhere it is computed (a second sample set
+    /// per pixel and two evaluations with gradients).
+    pub fn error_estimate<M: BssrdfModel>(
+        &self,
+        model: &M,
+        material: &Material,
+    ) -> Option<ErrorEstimate> {
+        if self.config.kind != IntegratorKind::Quadrature {
+            return None;
+        }
+        let stored = self.levels.as_ref().and_then(|l| {
+            let m = l.models.iter().position(|k| k.name() == model.name())?;
+            (material == &self.reference && l.estimates[m].len() == self.pixels.len())
+                .then(|| l.estimates[m].clone())
+        });
+        let computed = stored.unwrap_or_else(|| {
+            let c = seed_sigma(material).coefficients();
+            let sigma = [material.sigma_a, material.sigma_s];
+            self.pixels
+                .par_iter()
+                .enumerate()
+                .map(|(k, px)| {
+                    let n = self.rule_points(k);
+                    let value = |n: usize| {
+                        triple(&self.pixel_value(model, &c, px, &self.quadrature_samples(px, n)))
+                    };
+                    let fine =
+                        self.with_samples(k, px, |s| triple(&self.pixel_value(model, &c, px, s)));
+                    relative_errors(value(n / 2), fine, sigma)
+                })
+                .collect()
+        });
+        let expanded = self.expand_with(&computed);
+        let image = |j: usize| self.image_of(expanded.iter().map(|e| e[j]).collect());
+        Some(ErrorEstimate {
+            value: image(0),
+            d_sigma_a: image(1),
+            d_sigma_s: image(2),
+        })
+    }
+
+    /// The full image of per-pixel triples (mirror copies filled, background 0).
+    fn expand_with(&self, computed: &[[f64; 3]]) -> Vec<[f64; 3]> {
+        self.source
+            .iter()
+            .map(|s| s.map_or([0.0; 3], |k| computed[k]))
+            .collect()
+    }
+
+    /// [`ForwardModel::predict`] with the quadrature's estimate of its error per pixel
+    /// ([`ForwardModel::error_estimate`]; `None` for mc and qmc).
+    pub fn predict_with_error<M: BssrdfModel>(
+        &self,
+        model: &M,
+        material: &Material,
+        gradients: bool,
+    ) -> Prediction {
+        Prediction {
+            error: self.error_estimate(model, material),
+            ..self.predict(model, material, gradients)
+        }
+    }
+}
