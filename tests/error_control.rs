@@ -52,9 +52,10 @@ fn grid(tolerance: f64) -> GridResult {
 }
 
 /// The issue's goal (every pixel within the tolerance, the estimate bounding the achieved error in 99%
-/// of the pixels) at the default tolerance and at 1e-4. Not met yet: a few pixels per hundred have two
-/// successive rules that agree while both are off (measured against rules of 4 and 16 times the points:
-/// the same error), so the difference of two levels under-states their error.
+/// of the pixels) at the default tolerance and at 1e-4. Not met yet: a few pixels per hundred have
+/// successive rules that agree while all are off (measured against rules of 4 and 16 times the points:
+/// the same error), so the difference of two levels under-states their error (the estimate bounds the
+/// achieved error in 97% of the pixel values and gradients at 1e-3, 96% at 1e-4).
 #[test]
 #[ignore = "issue 15 not met yet: the two-level estimate under-states the error of a few pixels"]
 fn every_pixel_meets_the_tolerance() {
@@ -69,13 +70,14 @@ fn every_pixel_meets_the_tolerance() {
 }
 
 /// The error control's state on the sparse grid, as measured (a guard against regressions, weaker
-/// than the issue's goal above): at the default tolerance at most 1.5% of the pixels miss it while their
-/// estimate claims it (measured: 7 of 660), by at most 5 times; at 1e-4 at most 8% (measured: 44), by at most
-/// 12 times (in a gradient);
-/// no ordinary pixel reaches the largest rule without meeting the tolerance.
+/// than the issue's goal above): at the default tolerance at most 1% of the pixels miss it while their
+/// estimate claims it (measured: 4 of 660, all in `dL/dsigma_a` of one case, by at most 1.17 times); at
+/// 1e-4 at most 4% (measured: 18), by at most 12 times (a gradient whose rules of 256 to 1024 points
+/// agree while all are off by 1.2e-2, converged from 2048); no ordinary pixel reaches the largest rule
+/// without meeting the tolerance.
 #[test]
 fn the_error_control_meets_the_tolerance_in_almost_every_pixel() {
-    for (tolerance, share, factor) in [(DEFAULT_TOLERANCE, 0.015, 5.0), (1e-4, 0.08, 12.0)] {
+    for (tolerance, share, factor) in [(DEFAULT_TOLERANCE, 0.01, 1.5), (1e-4, 0.04, 12.0)] {
         let g = grid(tolerance);
         eprintln!("{tolerance:e}: {g:#?}");
         assert!(g.pixels > 500, "{g:?}");

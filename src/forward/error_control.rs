@@ -128,6 +128,21 @@ pub fn relative_errors(estimate: [f64; 3], reference: [f64; 3], sigma: [f64; 2])
     ]
 }
 
+/// The fastest convergence the estimate assumes, per doubling of the points: the error of `Q(N)` is
+/// taken as at least `d(N/2) / 4`. Two rules can agree by accident before they converge (measured: the
+/// rules of 256 and 512 points of a pixel at the limb agreed to 6e-5 while the 512-point rule was off by
+/// 1.1e-4, after a difference of 2e-3 between 128 and 256), and a smooth integrand's rule converges by
+/// about 2 to 10 per doubling here.
+const FASTEST_CONVERGENCE: f64 = 0.25;
+
+/// The estimated error of the rule of `N` points from the last difference `d = d(N)` and the one
+/// before, `d_prev = d(N/2)` (when the level exists): `max(d, d_prev / 4)` per quantity
+/// ([`FASTEST_CONVERGENCE`]).
+pub(super) fn estimated(d: [f64; 3], d_prev: Option<[f64; 3]>) -> [f64; 3] {
+    let prev = d_prev.unwrap_or([0.0; 3]);
+    std::array::from_fn(|j| d[j].max(FASTEST_CONVERGENCE * prev[j]))
+}
+
 fn triple(v: &Grad2) -> [f64; 3] {
     let g = grad2_parts(v);
     [v.re, g[0], g[1]]
@@ -206,14 +221,29 @@ impl ForwardModel {
                 };
                 let mut n = 2 * FIRST_LEVEL;
                 let mut coarse = values(&self.quadrature_samples(px, FIRST_LEVEL));
+                // The guard of the first comparison: the difference of the rules of 32 and 64 points.
+                let guard = values(&self.quadrature_samples(px, FIRST_LEVEL / 2));
+                let mut previous: Option<Vec<[f64; 3]>> = Some(
+                    guard
+                        .iter()
+                        .zip(&coarse)
+                        .map(|(a, b)| relative_errors(*a, *b, sigma))
+                        .collect(),
+                );
                 loop {
                     let samples = self.quadrature_samples(px, n);
                     let fine = values(&samples);
-                    let errors: Vec<[f64; 3]> = coarse
+                    let differences: Vec<[f64; 3]> = coarse
                         .iter()
                         .zip(&fine)
                         .map(|(a, b)| relative_errors(*a, *b, sigma))
                         .collect();
+                    let errors: Vec<[f64; 3]> = differences
+                        .iter()
+                        .enumerate()
+                        .map(|(m, d)| estimated(*d, previous.as_ref().map(|p| p[m])))
+                        .collect();
+                    previous = Some(differences);
                     let worst = errors
                         .iter()
                         .map(|e| scaled_worst(*e, self.config.gradient_factor))
@@ -338,7 +368,13 @@ impl ForwardModel {
                     };
                     let fine =
                         self.with_samples(k, px, |s| triple(&self.pixel_value(model, &c, px, s)));
-                    relative_errors(value(n / 2), fine, sigma)
+                    let half = value(n / 2);
+                    // The difference before, where its coarser level exists (under error control the
+                    // first comparison, of 64 and 128 points, has the guard of 32 and 64; a fixed rule
+                    // the same way).
+                    let previous = (n / 4 >= FIRST_LEVEL / 2)
+                        .then(|| relative_errors(value(n / 4), half, sigma));
+                    estimated(relative_errors(half, fine, sigma), previous)
                 })
                 .collect()
         });
