@@ -27,6 +27,13 @@ pub mod channel {
     pub const STDERR_D_SIGMA_A: &str = "dL/dsigma_a.stderr";
     /// Standard error of a Monte Carlo estimate of `dL/dsigma_s`.
     pub const STDERR_D_SIGMA_S: &str = "dL/dsigma_s.stderr";
+    /// The quadrature's estimated relative error of the radiance (`sssfit predict --error-map`).
+    pub const ERROR: &str = "error";
+    /// Its estimated relative error of `dL/dsigma_a` (relative to `max(|dL/dsigma_a|, 1e-3 L /
+    /// sigma_a)`).
+    pub const ERROR_D_SIGMA_A: &str = "dL/dsigma_a.error";
+    /// Its estimated relative error of `dL/dsigma_s`.
+    pub const ERROR_D_SIGMA_S: &str = "dL/dsigma_s.error";
 }
 
 /// A file of images that cannot be read or written.

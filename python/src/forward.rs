@@ -49,6 +49,9 @@ pub fn integrator_config(
     seed: i64,
 ) -> PyResult<IntegratorConfig> {
     let kind: IntegratorKind = parse(integrator)?;
+    // `samples` is a fixed rule, as on the command line; without it the quadrature's error control at
+    // its default tolerance.
+    let fixed = samples.is_some();
     let samples = match samples {
         Some(n) => errors::count("samples", n)? as usize,
         None => sssfit::cli::default_samples(kind),
@@ -56,6 +59,11 @@ pub fn integrator_config(
     Ok(IntegratorConfig {
         kind,
         samples,
+        tolerance: if fixed {
+            None
+        } else {
+            IntegratorConfig::default().tolerance
+        },
         seed: errors::count("seed", seed)?,
         ..IntegratorConfig::default()
     })

@@ -6,7 +6,7 @@ use crate::fit::{
     FitError, FitModel, FitOptions, FitProblem, FitReport, JointObservation, Method, Observation,
     PathFitOptions, PathStart, fit, fit_joint,
 };
-use crate::forward::{IntegratorConfig, IntegratorKind};
+use crate::forward::IntegratorKind;
 use crate::image::{Image, channel, preview_path, write_exr, write_png_preview};
 use crate::scene::Scene;
 use std::path::{Path, PathBuf};
@@ -53,9 +53,14 @@ pub struct FitArgs {
     /// The integrator of the forward model.
     #[arg(long, default_value = "quadrature")]
     pub integrator: IntegratorKind,
-    /// Points of incidence per pixel (default: the integrator's default).
-    #[arg(long)]
+    /// Points of incidence per pixel: a fixed rule (default: for the quadrature, the error control at
+    /// the default tolerance; for mc and qmc, their default counts).
+    #[arg(long, conflicts_with = "tolerance")]
     pub samples: Option<usize>,
+    /// The quadrature's relative tolerance per pixel on the value (the gradients: 10 times it), met at
+    /// every reference the fit re-centres on and checked at the optimum; default 1e-3.
+    #[arg(long)]
+    pub tolerance: Option<f64>,
     /// Seed of the random streams of `mc`, `qmc` and of the path model's records.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -338,14 +343,12 @@ pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
         } else {
             Vec::new()
         },
-        integrator: IntegratorConfig {
+        integrator: super::predict::integrator_config(
             kind,
-            samples: args
-                .samples
-                .unwrap_or(super::predict::default_samples(kind)),
-            seed: args.seed,
-            ..IntegratorConfig::default()
-        },
+            args.samples,
+            args.tolerance,
+            args.seed,
+        )?,
         max_iterations: args.max_iterations,
         ignore_nonfinite: args.ignore_nonfinite,
         weighted: !args.unweighted,
@@ -441,12 +444,14 @@ pub fn summary(report: &FitReport) -> String {
     } else {
         format!(" of {} observations", report.observations.len())
     };
+    let rule = match report.tolerance {
+        Some(t) => format!("{}, tolerance {t:e}", report.integrator),
+        None => format!("{} {} samples/pixel", report.integrator, report.samples),
+    };
     let mut s = format!(
-        "{} fit{joint} with {} ({} {} samples/pixel{}), {:.2} s\n",
+        "{} fit{joint} with {} ({rule}{}), {:.2} s\n",
         report.model,
         report.method,
-        report.integrator,
-        report.samples,
         if report.weighted {
             ", weighted by 1/stderr^2"
         } else {
@@ -472,6 +477,11 @@ pub fn summary(report: &FitReport) -> String {
             c.termination,
             if c.converged { "" } else { " (NOT CONVERGED)" }
         );
+        if let Some([value, gradient]) = c.estimated_error {
+            s += &format!(
+                "          quadrature's worst estimated error at the optimum: {value:.1e} (value), {gradient:.1e} (gradients)\n"
+            );
+        }
         for o in &c.observations {
             s += &format!(
                 "          {}: E' = {:.3e}, cost {:.4e} over {} pixels (s^2 {:.3e}), mean residual {:+.2e}, largest {:.2e} of its maximum\n",

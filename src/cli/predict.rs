@@ -1,7 +1,9 @@
 //! `sssfit predict`: the forward model's image of a scene, with its derivative images.
 
 use super::{CliError, SceneArgs, scene_material};
-use crate::forward::{ForwardModel, IntegratorConfig, IntegratorKind, Prediction};
+use crate::forward::{
+    DEFAULT_TOLERANCE, ErrorEstimate, ForwardModel, IntegratorConfig, IntegratorKind, Prediction,
+};
 use crate::image::{channel, preview_path, write_exr, write_png_preview};
 use crate::models::{ClassicDipole, DirectionalDipole, ModelKind};
 use crate::progress::Progress;
@@ -25,9 +27,18 @@ pub struct PredictArgs {
     /// The integrator of the image integral: `quadrature` (default), `qmc` or `mc`.
     #[arg(long, default_value = "quadrature")]
     pub integrator: IntegratorKind,
-    /// Points of incidence per pixel (default: the integrator's default, docs/benchmarks.md).
-    #[arg(long)]
+    /// Points of incidence per pixel: a fixed rule (default: for the quadrature, the error control at
+    /// the default tolerance; for mc and qmc, their default counts, docs/benchmarks.md).
+    #[arg(long, conflicts_with = "tolerance")]
     pub samples: Option<usize>,
+    /// The quadrature's relative tolerance per pixel on the value (the gradients: 10 times it); default
+    /// 1e-3 (docs/forward-model.md, "Error control").
+    #[arg(long)]
+    pub tolerance: Option<f64>,
+    /// Also write the quadrature's estimated relative error of every pixel to this OpenEXR file
+    /// (channels `error`, `dL/dsigma_a.error`, `dL/dsigma_s.error`).
+    #[arg(long)]
+    pub error_map: Option<PathBuf>,
     /// Seed of the random streams of `mc` and `qmc`.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -48,37 +59,112 @@ pub fn default_samples(kind: IntegratorKind) -> usize {
     }
 }
 
+/// The integrator settings of `--integrator`, `--samples`, `--tolerance` and `--seed`: a fixed rule
+/// where `--samples` is given (and always for mc and qmc), else the quadrature's error control at
+/// `--tolerance` (default [`DEFAULT_TOLERANCE`]); checked before any work.
+pub fn integrator_config(
+    kind: IntegratorKind,
+    samples: Option<usize>,
+    tolerance: Option<f64>,
+    seed: u64,
+) -> Result<IntegratorConfig, CliError> {
+    if tolerance.is_some() && kind != IntegratorKind::Quadrature {
+        return Err(CliError::Input(format!(
+            "--tolerance applies to the quadrature only; {kind} takes --samples (its standard errors are its error estimate)"
+        )));
+    }
+    let config = IntegratorConfig {
+        kind,
+        samples: samples.unwrap_or(default_samples(kind)),
+        tolerance: match samples {
+            Some(_) => None,
+            None => Some(tolerance.unwrap_or(DEFAULT_TOLERANCE)),
+        },
+        seed,
+        ..IntegratorConfig::default()
+    };
+    config
+        .validate()
+        .map_err(|e| CliError::Input(e.to_string()))?;
+    Ok(config)
+}
+
 pub(super) fn run(args: &PredictArgs, quiet: bool) -> Result<(), CliError> {
     // 1. Validate every input before any work.
     let scene = args.scene.load()?;
     let material = scene_material(&scene, args.sigma_a, args.sigma_s)?;
-    let config = IntegratorConfig {
-        kind: args.integrator,
-        samples: args.samples.unwrap_or(default_samples(args.integrator)),
-        seed: args.seed,
-        ..IntegratorConfig::default()
-    };
+    let config = integrator_config(args.integrator, args.samples, args.tolerance, args.seed)?;
+    if args.error_map.is_some() && config.kind != IntegratorKind::Quadrature {
+        return Err(CliError::Input(format!(
+            "--error-map needs the quadrature; {} writes its standard errors (channel `stderr`) instead",
+            config.kind
+        )));
+    }
     let progress = Progress::new(0, "samples", quiet);
-    let forward = ForwardModel::build(&scene, config, &material, progress.clone())
-        .map_err(|e| CliError::Input(e.to_string()))?;
-    // 2. The prediction.
+    let forward =
+        ForwardModel::build_for(&scene, config, &material, progress.clone(), &[args.model])
+            .map_err(|e| CliError::Input(e.to_string()))?;
+    // 2. The prediction, with the error estimate where asked.
     let start = std::time::Instant::now();
-    let prediction = match args.model {
-        ModelKind::Directional => forward.predict(&DirectionalDipole, &material, args.gradients),
-        ModelKind::Dipole => forward.predict(&ClassicDipole, &material, args.gradients),
+    let prediction = match (args.model, args.error_map.is_some()) {
+        (ModelKind::Directional, false) => {
+            forward.predict(&DirectionalDipole, &material, args.gradients)
+        }
+        (ModelKind::Directional, true) => {
+            forward.predict_with_error(&DirectionalDipole, &material, args.gradients)
+        }
+        (ModelKind::Dipole, false) => forward.predict(&ClassicDipole, &material, args.gradients),
+        (ModelKind::Dipole, true) => {
+            forward.predict_with_error(&ClassicDipole, &material, args.gradients)
+        }
     };
     progress.println(&format!(
-        "predicted {} x {} ({} sphere pixels, {} computed, {} samples) in {:.2} s",
+        "predicted {} x {} ({} sphere pixels, {} computed, {} samples; {}) in {:.2} s",
         scene.camera.width,
         scene.camera.height,
         forward.mask().iter().filter(|m| **m).count(),
         forward.computed_pixels(),
         forward.sample_count(),
+        rule_summary(&forward, prediction.error.as_ref()),
         start.elapsed().as_secs_f64()
     ));
     // 3. The files.
     write(&prediction, args)?;
+    if let (Some(path), Some(error)) = (&args.error_map, &prediction.error) {
+        write_error_map(path, error)?;
+    }
     Ok(())
+}
+
+/// The rule in words: the tolerance, the points per pixel and the worst estimated error.
+fn rule_summary(forward: &ForwardModel, error: Option<&ErrorEstimate>) -> String {
+    let config = forward.config();
+    let (least, mean, most) = forward.rule_points_summary();
+    let worst = error
+        .map(|e| (e.worst_value(), e.worst_gradient()))
+        .or(forward.reference_error());
+    let mut s = match config.adaptive_tolerance() {
+        Some(t) => format!(
+            "tolerance {t:e} (gradients {:e}): {least} to {most} points per pixel, mean {mean:.0}",
+            t * config.gradient_factor
+        ),
+        None => config.describe(),
+    };
+    if let Some((value, gradient)) = worst {
+        s += &format!(", worst estimated error {value:.1e} (value), {gradient:.1e} (gradients)");
+    }
+    s
+}
+
+/// The error map: the estimated relative errors of the value and of both gradients.
+fn write_error_map(path: &std::path::Path, e: &ErrorEstimate) -> Result<(), CliError> {
+    let channels: Vec<(&str, &[f64])> = vec![
+        (channel::ERROR, &e.value.values),
+        (channel::ERROR_D_SIGMA_A, &e.d_sigma_a.values),
+        (channel::ERROR_D_SIGMA_S, &e.d_sigma_s.values),
+    ];
+    write_exr(path, e.value.width, e.value.height, &channels)
+        .map_err(|err| CliError::Failure(err.to_string()))
 }
 
 fn write(p: &Prediction, args: &PredictArgs) -> Result<(), CliError> {

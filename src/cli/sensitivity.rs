@@ -1,7 +1,6 @@
 //! `sssfit sensitivity`: Cramer-Rao bounds of the coefficients against the sphere's curvature.
 
 use super::CliError;
-use crate::forward::IntegratorConfig;
 use crate::models::ModelKind;
 use crate::plot::{LinePlot, Series, write_line_plot};
 use crate::progress::Progress;
@@ -36,6 +35,10 @@ pub struct SensitivityArgs {
     /// The output folder: sensitivity.md, .csv, .json and the plots.
     #[arg(long)]
     pub out: PathBuf,
+    /// The quadrature's relative tolerance per pixel of the images and Jacobians (value; gradients 10
+    /// times it); default 1e-3.
+    #[arg(long)]
+    pub tolerance: Option<f64>,
 }
 
 pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
@@ -57,6 +60,12 @@ pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
     let first = crate::scene::Scene::paper_default(args.radii[0])
         .map_err(|e| CliError::Input(e.to_string()))?;
     super::scene_material(&first, args.sigma_a, args.sigma_s)?;
+    let config = super::predict::integrator_config(
+        crate::forward::IntegratorKind::Quadrature,
+        None,
+        args.tolerance,
+        1,
+    )?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| CliError::Failure(format!("cannot create {}: {e}", args.out.display())))?;
     // 2. The analyses.
@@ -68,14 +77,8 @@ pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
         let material = super::scene_material(&scene, args.sigma_a, args.sigma_s)?;
         for model in ModelKind::ALL {
             rows.push(
-                analyse(
-                    &scene,
-                    model,
-                    &material,
-                    args.noise,
-                    IntegratorConfig::default(),
-                )
-                .map_err(|e| CliError::Input(e.to_string()))?,
+                analyse(&scene, model, &material, args.noise, config)
+                    .map_err(|e| CliError::Input(e.to_string()))?,
             );
             progress.inc(1);
         }

@@ -443,7 +443,14 @@ pub fn fit_joint(
             },
             samples: match model {
                 FitModel::Path => options.path.spp as usize,
+                _ if options.integrator.adaptive_tolerance().is_some() => {
+                    options.integrator.max_samples
+                }
                 _ => options.integrator.samples,
+            },
+            tolerance: match model {
+                FitModel::Path => None,
+                _ => options.integrator.adaptive_tolerance(),
             },
             weighted: observations.iter().any(weighted),
             channels: fits,

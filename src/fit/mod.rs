@@ -286,6 +286,11 @@ pub struct ChannelFit {
     /// residual summary); empty (and absent from the JSON) for a fit of one image.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub observations: Vec<ObservationFit>,
+    /// The quadrature's worst estimated relative error over the image at the optimum, `[value,
+    /// gradients]` (estimated again there, [`crate::forward::ForwardModel::error_estimate`]); absent for
+    /// mc, qmc, the path model and joint fits.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimated_error: Option<[f64; 2]>,
 }
 
 /// The fit report: its top level has `model`, `method` and `channels`.
@@ -297,8 +302,11 @@ pub struct FitReport {
     pub method: Method,
     /// The integrator of the forward model and its samples per pixel.
     pub integrator: String,
-    /// Samples per pixel.
+    /// Samples per pixel (of the fixed rule; the largest of the error control's under a tolerance).
     pub samples: usize,
+    /// The quadrature's relative tolerance per pixel (value; the gradients `gradient_factor` times it),
+    /// `None` for a fixed rule, mc, qmc and the path model.
+    pub tolerance: Option<f64>,
     /// Whether the residuals were weighted by `1 / stderr^2`.
     pub weighted: bool,
     /// One object per fitted channel.
@@ -628,6 +636,7 @@ pub(crate) fn channel_fit(
         init,
         path: None,
         observations: Vec::new(),
+        estimated_error: None,
     }
 }
 
@@ -647,16 +656,44 @@ fn fit_from(
         channel: channel.name.clone(),
         reason,
     };
-    let phases = bssrdf_phases(
+    let mut phases = bssrdf_phases(
         &mut problem,
         options,
         [init[0].ln(), init[1].ln()],
         &diverged,
     )?;
+    // The error control at the optimum: estimated again there; if it misses the tolerance (the last
+    // sample set was chosen at another reference), re-centre on the optimum, where the rules are chosen
+    // for it, and solve again from there.
+    let mut estimate = error_at(&problem, phases.p);
+    if let (Some(t), Some(e)) = (options.integrator.adaptive_tolerance(), estimate)
+        && e[0].max(e[1] / options.integrator.gradient_factor) > t
+    {
+        let m = problem.material_of(phases.p);
+        problem.recentre(&m)?;
+        let before = phases.counts;
+        phases = bssrdf_phases(&mut problem, options, phases.p, &diverged)?;
+        phases.counts.iterations += before.iterations;
+        phases.counts.residual_evaluations += before.residual_evaluations;
+        phases.counts.jacobian_evaluations += before.jacobian_evaluations;
+        phases.counts.phases += before.phases;
+        estimate = error_at(&problem, phases.p);
+    }
     let stats = statistics::at_optimum(&problem, phases.p, ln_bounds().0);
     let mut fit = phases_fit(&channel.name, &phases, &stats, init);
+    fit.estimated_error = estimate;
     fit.wall_seconds = start.elapsed().as_secs_f64();
     Ok((fit, problem))
+}
+
+/// The quadrature's worst estimated relative error `[value, gradients]` of a BSSRDF problem's image at
+/// `p` (log space); `None` for mc and qmc.
+fn error_at(problem: &FitProblem, p: [f64; 2]) -> Option<[f64; 2]> {
+    let AnyModel::Bssrdf(image) = problem.model() else {
+        return None;
+    };
+    let e = image.error_estimate(&problem.material_at(p))?;
+    Some([e.worst_value(), e.worst_gradient()])
 }
 
 /// The report of a channel from the re-centring phases that ended at its optimum and the statistics
@@ -737,7 +774,14 @@ pub fn fit(
             },
             samples: match model {
                 FitModel::Path => options.path.spp as usize,
+                _ if options.integrator.adaptive_tolerance().is_some() => {
+                    options.integrator.max_samples
+                }
                 _ => options.integrator.samples,
+            },
+            tolerance: match model {
+                FitModel::Path => None,
+                _ => options.integrator.adaptive_tolerance(),
             },
             weighted: options.weighted && observation.stderr.is_some(),
             channels,

@@ -157,6 +157,15 @@ impl BssrdfImage {
         self.kind
     }
 
+    /// The quadrature's estimate of its relative error per pixel at `material`
+    /// ([`ForwardModel::error_estimate`]; `None` for mc and qmc).
+    pub fn error_estimate(&self, material: &Material) -> Option<super::ErrorEstimate> {
+        match self.kind {
+            ModelKind::Directional => self.forward.error_estimate(&DirectionalDipole, material),
+            ModelKind::Dipole => self.forward.error_estimate(&ClassicDipole, material),
+        }
+    }
+
     /// Rebuild the sample set around a new reference material (same scene and integrator settings;
     /// the quadrature keeps what does not depend on the material, [`ForwardModel::recentred`]).
     pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {

@@ -149,7 +149,8 @@ impl IntegratorConfig {
         }
     }
 
-    fn validate(&self) -> Result<(), ForwardError> {
+    /// Check every setting (as building a [`ForwardModel`] does), with a message naming the bad one.
+    pub fn validate(&self) -> Result<(), ForwardError> {
         let minimum = match self.kind {
             IntegratorKind::Mc => 2,
             IntegratorKind::Qmc => 2 * self.qmc_batches.max(1),
