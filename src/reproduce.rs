@@ -90,7 +90,9 @@ impl ReproduceSettings {
             spp: vec![4096, 4096, 4096, 4096],
             batches: 16,
             seed: 1,
-            integrator: IntegratorConfig::default(),
+            // The fixed rule of 256 points the tables of docs/results.md were made with (the default is
+            // now the error control at a tolerance, docs/forward-model.md).
+            integrator: IntegratorConfig::of(crate::forward::IntegratorKind::Quadrature, 256),
             weighted: false,
             // 128 x 128 pixels at 1024 samples take up to 3 GB at R = 100 mm, sigma_a = 0.001.
             path: PathFitOptions {

@@ -47,6 +47,8 @@ pub(super) fn run(args: &ExportArgs, quiet: bool) -> Result<(), CliError> {
             .unwrap_or(super::predict::default_samples(args.integrator)),
         seed: args.seed,
         use_mirror: !args.no_mirror,
+        // The cross-checks compare fixed rules: the same number of points in every pixel.
+        tolerance: None,
         ..IntegratorConfig::default()
     };
     let forward =

@@ -11,6 +11,9 @@ use nalgebra::Matrix2;
 
 /// The forward models a fit can use, behind one type: the image integral of a BSSRDF model, and the
 /// renderer's reweighted paths.
+// The variants differ in size by about 200 bytes (the forward model's settings grew with the error
+// control); there is one per fit problem, so boxing either would only add an indirection.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum AnyModel {
     /// The directional or the classic dipole, through the image integral.

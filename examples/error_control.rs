@@ -1,0 +1,50 @@
+//! The error control over the full grid of issue 15, for docs/limits.md: sigma_a 1e-3 to 1, sigma_s
+//! 0.01 to 10 mm^-1, radii 0.1 to 1000 mm, three views, both models, at the default tolerance and at
+//! 1e-4; every sphere pixel of a 12 x 12 image against the rule of 4 times its points. Per radius and
+//! tolerance: the pixels, those whose estimate claims the tolerance but miss it (false claims), those
+//! whose estimate states a miss (the largest rule reached), the worst achieved error of a claimed pixel
+//! (in units of the tolerance; gradients divided by 10), the share of values and gradients whose
+//! estimate bounds the achieved error, and the mean points per pixel.
+//!
+//! `cargo run --release --example error_control` (the sparse subset is in `cargo test`,
+//! tests/error_control.rs).
+
+#[path = "../tests/common/error_grid.rs"]
+#[allow(dead_code)]
+mod error_grid;
+
+use error_grid::{check_case, full_cases};
+use sssfit::forward::{DEFAULT_TOLERANCE, IntegratorConfig};
+
+fn main() {
+    println!(
+        "| tolerance | R (mm) | pixels | false claims | stated misses | worst claimed (x tol) | estimate bounds | mean points/px |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for tolerance in [DEFAULT_TOLERANCE, 1e-4] {
+        let config = IntegratorConfig::with_tolerance(tolerance);
+        for radius in [0.1, 1.0, 10.0, 100.0, 1000.0] {
+            let (mut pixels, mut false_claims, mut misses, mut worst) = (0, 0, 0, 0.0f64);
+            let (mut bounded, mut checked, mut points) = (0, 0, 0.0);
+            let mut worst_case = String::new();
+            for case in full_cases().into_iter().filter(|c| c.radius == radius) {
+                let r = check_case(&case, config, 12);
+                pixels += r.checked / 3;
+                false_claims += r.false_claims;
+                misses += r.stated_misses;
+                if r.worst_claimed / tolerance > worst {
+                    worst = r.worst_claimed / tolerance;
+                    worst_case = format!("{:?} view {} {}", case.sigma, case.view, case.model);
+                }
+                bounded += r.bounded;
+                checked += r.checked;
+                points += r.rule_points.1 * (r.checked / 3) as f64;
+            }
+            println!(
+                "| {tolerance:e} | {radius} | {pixels} | {false_claims} | {misses} | {worst:.2} ({worst_case}) | {:.1}% | {:.0} |",
+                100.0 * bounded as f64 / checked as f64,
+                points / pixels as f64
+            );
+        }
+    }
+}
