@@ -119,7 +119,14 @@ fn relative(a: f64, b: f64, scale: f64) -> f64 {
 /// (`reference` sets the scales): the value relative to `|L|`, a gradient relative to
 /// `max(|dL/dsigma|, 1e-3 |L| / sigma)`. At `sigma = 0` the floor is infinite: that gradient is not
 /// measured (its relative difference is 0).
+///
+/// A reference value of 0 (or not finite) gives infinite errors: every sphere pixel sees part of the
+/// lit cap, so a zero sum means that the rule missed what it should integrate (or that the radiance
+/// underflows f64), and the error is unknown.
 pub fn relative_errors(estimate: [f64; 3], reference: [f64; 3], sigma: [f64; 2]) -> [f64; 3] {
+    if !(reference[0].abs() > 0.0 && reference[0].is_finite()) {
+        return [f64::INFINITY; 3];
+    }
     let floor = |j: usize| GRADIENT_FLOOR * reference[0].abs() / sigma[j];
     [
         relative(estimate[0], reference[0], reference[0].abs()),
