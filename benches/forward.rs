@@ -196,7 +196,8 @@ fn main() {
     write_line_plot(&out_dir.join("error_vs_time.png"), &plot_image).unwrap();
 
     // 4. What the forward model skips, each measured at the default setting, R = 10 mm.
-    let default = IntegratorConfig::default();
+    // The fixed rule of 256 points (the default before the error control, docs/forward-model.md).
+    let default = IntegratorConfig::of(IntegratorKind::Quadrature, 256);
     let scene = Scene::paper_default(10.0).unwrap();
     let fm = ForwardModel::new(&scene, default, &m).unwrap();
     let runs = 5;

@@ -6,12 +6,15 @@
 //! the relative L2 errors of the image and the worse gradient image against a converged quadrature
 //! (16384 points per pixel).
 //!
-//! `cargo run --release --example error_bench` (about five minutes on 2 cores).
+//! `cargo run --release --example error_bench` (about five minutes on 2 cores) prints the table and
+//! draws it (worst pixel error against time) to `docs/figures/error_control_vs_time.png`;
+//! `-- --plot-from TABLE.md` draws the plot of a table printed before.
 
 use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind, relative_errors};
 use sssfit::image::Image;
 use sssfit::material::Material;
 use sssfit::models::{DirectionalDipole, ModelKind};
+use sssfit::plot::{LinePlot, Series, write_line_plot};
 use sssfit::progress::Progress;
 use sssfit::scene::Scene;
 use std::time::Instant;
@@ -35,7 +38,93 @@ fn worst_pixel(
     worst
 }
 
+/// One row of the table: radius, rule, prediction time, worst pixel (value, gradient).
+struct Row {
+    radius: f64,
+    fixed: bool,
+    seconds: f64,
+    worst: (f64, f64),
+}
+
+/// The rows of a printed table.
+fn parse(table: &str) -> Vec<Row> {
+    table
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| R "))
+        .filter_map(|l| {
+            let cells: Vec<&str> = l.split('|').map(str::trim).collect();
+            let pair = |c: &str| {
+                let mut it = c.split(',').map(|x| x.trim().parse::<f64>());
+                Some((it.next()?.ok()?, it.next()?.ok()?))
+            };
+            Some(Row {
+                radius: cells[1].parse().ok()?,
+                fixed: cells[2].starts_with("fixed"),
+                seconds: cells[5].parse().ok()?,
+                worst: pair(cells[7])?,
+            })
+        })
+        .collect()
+}
+
+/// Worst pixel error of the value and of the gradients against the time of a prediction: fixed rules
+/// solid, tolerances dashed, one colour per radius.
+fn plot(rows: &[Row]) {
+    let mut plots = [
+        LinePlot::new(
+            "Worst pixel error of the value against time (128 x 128, with gradients)",
+            "wall time of one prediction with gradients (s)",
+            "worst relative error of a pixel's value",
+        ),
+        LinePlot::new(
+            "Worst pixel error of the gradients against time",
+            "wall time of one prediction with gradients (s)",
+            "worst relative error of a pixel's gradient",
+        ),
+    ];
+    for (ri, radius) in [1.0, 10.0, 100.0].into_iter().enumerate() {
+        for fixed in [true, false] {
+            let points = |g: bool| -> Vec<(f64, f64)> {
+                rows.iter()
+                    .filter(|r| r.radius == radius && r.fixed == fixed)
+                    .map(|r| (r.seconds, if g { r.worst.1 } else { r.worst.0 }))
+                    .collect()
+            };
+            let label = format!(
+                "{}, R = {radius} mm",
+                if fixed { "fixed rules" } else { "tolerances" }
+            );
+            for (g, p) in plots.iter_mut().enumerate() {
+                let mut series = Series::new(label.clone(), points(g == 1), ri);
+                series.dashed = !fixed;
+                p.series.push(series);
+            }
+        }
+    }
+    let path = std::path::Path::new("docs/figures/error_control_vs_time.png");
+    let mut both = plots[0].clone();
+    both.log_x = true;
+    both.log_y = true;
+    write_line_plot(path, &both).unwrap();
+    let mut g = plots[1].clone();
+    g.log_x = true;
+    g.log_y = true;
+    write_line_plot(
+        &path.with_file_name("error_control_gradients_vs_time.png"),
+        &g,
+    )
+    .unwrap();
+    eprintln!("wrote {} and its gradient twin", path.display());
+}
+
 fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(i) = args.iter().position(|a| a == "--plot-from") {
+        let table = std::fs::read_to_string(&args[i + 1]).unwrap();
+        plot(&parse(&table));
+        return;
+    }
+    let mut table = String::new();
     let m = Material::new(0.01, 0.3, 0.0, 1.33).unwrap();
     let sigma = [m.sigma_a, m.sigma_s];
     println!(
@@ -98,7 +187,7 @@ fn main() {
                     .relative_l2(&reference.1[0])
                     .max(got.1[1].relative_l2(&reference.1[1])),
             );
-            println!(
+            let row = format!(
                 "| {radius} | {name} | {mean_points:.0} ({max_points}) | {build:.3} | {predict:.3} | {:.1e}, {:.1e} | {:.1e}, {:.1e} | {:.2e} | {:.2e} |",
                 estimate.worst_value(),
                 estimate.worst_gradient(),
@@ -107,6 +196,10 @@ fn main() {
                 l2.0,
                 l2.1
             );
+            println!("{row}");
+            table += &row;
+            table.push('\n');
         }
     }
+    plot(&parse(&table));
 }

@@ -193,6 +193,8 @@ fn start_point(
         method: super::Method::Lm,
         integrator: crate::forward::IntegratorConfig {
             samples: START_SAMPLES,
+            // A fixed coarse rule: only a first guess is needed (no error control).
+            tolerance: None,
             ..options.integrator
         },
         ..options.clone()

@@ -2,19 +2,22 @@
 //! both gradients, and the estimate of every pixel's error.
 //!
 //! The rules of a pixel form a sequence of levels, `N_l = 64 * 2^l` points (each split into azimuths and
-//! radial nodes as the fixed rule of that many points, [`IntegratorConfig::quadrature_split`]). The
-//! error of the rule of `N` points is estimated by the difference of two levels:
+//! radial nodes as the fixed rule of that many points). The error of the rule of `N` points is estimated
+//! from the differences of successive levels, `d(N) = |Q(N/2) - Q(N)|` (of `L`, `dL/dsigma_a` and
+//! `dL/dsigma_s`):
 //!
 //! ```text
-//! e(N) = | Q(N/2) - Q(N) |        (of L, dL/dsigma_a and dL/dsigma_s)
+//! e(N) = max( d(N), d(N/2) / 4 )
 //! ```
 //!
 //! relative to `|L|` for the value and to `max(|dL/dsigma|, 1e-3 L / sigma)` for a gradient (a gradient
-//! can pass through zero). It is the error of the coarser rule, so it over-states the error of the
-//! finer one, which the pixel uses, by the rule's convergence factor (about 2 to 10 per doubling): a
-//! conservative estimate. When the sample sets are built, every pixel climbs the levels from
-//! `Q(64), Q(128)` until `e(N) <= tolerance` for the reference material (for every model the forward
-//! model serves), and keeps the rule of `N` points; the sample set stays fixed afterwards (common random
+//! can pass through zero). `d(N)` is the error of the coarser rule, so while the rules converge it
+//! over-states the error of the finer one, which the pixel uses; the second term guards against two
+//! rules that agree by accident ([`FASTEST_CONVERGENCE`]). It is an estimate, not a bound: a pixel whose
+//! successive rules agree while all are off is under-estimated (docs/limits.md). When the sample sets
+//! are built, every pixel climbs the levels from `Q(64), Q(128)` until `e(N)` is within the tolerance
+//! (value; gradients `gradient_factor` times it) for the reference material and every model the forward
+//! model serves, and keeps the rule of `N` points; the sample set stays fixed afterwards (common random
 //! numbers: the estimate is a smooth function of the coefficients). [`ForwardModel::error_estimate`]
 //! estimates the error again at any other material.
 
@@ -26,7 +29,8 @@ use crate::models::{BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind};
 use crate::scalar::{Grad2, grad2_parts};
 use rayon::prelude::*;
 
-/// The default relative tolerance of the quadrature per pixel (value and gradients).
+/// The default relative tolerance of the quadrature per pixel (of the value; the gradients get
+/// `gradient_factor` times it).
 pub const DEFAULT_TOLERANCE: f64 = 1e-3;
 
 /// The coarsest rule of the error control (points per pixel); the first comparison is of 64 and 128

@@ -100,6 +100,8 @@ pub(in crate::fit) fn fit_path_joint_from(
             method: super::super::Method::Lm,
             integrator: crate::forward::IntegratorConfig {
                 samples: START_SAMPLES,
+                // A fixed coarse rule: only a first guess is needed (no error control).
+                tolerance: None,
                 ..options.integrator
             },
             ..options.clone()
