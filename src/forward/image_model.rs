@@ -126,7 +126,13 @@ impl BssrdfImage {
         reference: &Material,
     ) -> Result<Self, ForwardError> {
         Ok(Self::from_forward(
-            ForwardModel::new(scene, config, reference)?,
+            ForwardModel::build_for(
+                scene,
+                config,
+                reference,
+                crate::progress::Progress::hidden(),
+                &[kind],
+            )?,
             kind,
             reference,
         ))
@@ -149,6 +155,15 @@ impl BssrdfImage {
     /// The BSSRDF model.
     pub fn kind(&self) -> ModelKind {
         self.kind
+    }
+
+    /// The quadrature's estimate of its relative error per pixel at `material`
+    /// ([`ForwardModel::error_estimate`]; `None` for mc and qmc).
+    pub fn error_estimate(&self, material: &Material) -> Option<super::ErrorEstimate> {
+        match self.kind {
+            ModelKind::Directional => self.forward.error_estimate(&DirectionalDipole, material),
+            ModelKind::Dipole => self.forward.error_estimate(&ClassicDipole, material),
+        }
     }
 
     /// Rebuild the sample set around a new reference material (same scene and integrator settings;
