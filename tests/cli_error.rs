@@ -124,7 +124,7 @@ fn conflicting_or_bad_error_settings_are_refused_by_name() {
     }
 }
 
-/// A fit at the default tolerance of a prediction made at 1e-5: the report gives the tolerance and the
+/// A fit at the tolerance 1e-3 of a prediction made at 1e-5: the report gives the tolerance and the
 /// worst estimated error at the optimum (within the tolerance), and the estimate is the truth to 1e-3.
 #[test]
 fn the_fit_report_gives_the_tolerance_and_the_error_at_the_optimum() {
@@ -149,6 +149,8 @@ fn the_fit_report_gives_the_tolerance_and_the_error_at_the_optimum() {
         "directional",
         "--init",
         "0.05,1.0",
+        "--tolerance",
+        "1e-3",
         "--report",
         report.to_str().unwrap(),
     ]);

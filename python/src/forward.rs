@@ -49,8 +49,8 @@ pub fn integrator_config(
     seed: i64,
 ) -> PyResult<IntegratorConfig> {
     let kind: IntegratorKind = parse(integrator)?;
-    // `samples` is a fixed rule, as on the command line; without it the quadrature's error control at
-    // its default tolerance.
+    // `samples` is a fixed rule, as on the command line; without it the library's default (today the
+    // fixed rule of the default count too; the error control is not the default yet).
     let fixed = samples.is_some();
     let samples = match samples {
         Some(n) => errors::count("samples", n)? as usize,

@@ -1,9 +1,7 @@
 //! `sssfit predict`: the forward model's image of a scene, with its derivative images.
 
 use super::{CliError, SceneArgs, scene_material};
-use crate::forward::{
-    DEFAULT_TOLERANCE, ErrorEstimate, ForwardModel, IntegratorConfig, IntegratorKind, Prediction,
-};
+use crate::forward::{ErrorEstimate, ForwardModel, IntegratorConfig, IntegratorKind, Prediction};
 use crate::image::{channel, preview_path, write_exr, write_png_preview};
 use crate::models::{ClassicDipole, DirectionalDipole, ModelKind};
 use crate::progress::Progress;
@@ -27,12 +25,12 @@ pub struct PredictArgs {
     /// The integrator of the image integral: `quadrature` (default), `qmc` or `mc`.
     #[arg(long, default_value = "quadrature")]
     pub integrator: IntegratorKind,
-    /// Points of incidence per pixel: a fixed rule (default: for the quadrature, the error control at
-    /// the default tolerance; for mc and qmc, their default counts, docs/benchmarks.md).
+    /// Points of incidence per pixel: a fixed rule (default 256 for the quadrature; for mc and qmc,
+    /// their default counts, docs/benchmarks.md).
     #[arg(long, conflicts_with = "tolerance")]
     pub samples: Option<usize>,
-    /// The quadrature's relative tolerance per pixel on the value (the gradients: 10 times it); default
-    /// 1e-3 (docs/forward-model.md, "Error control").
+    /// The quadrature's error control at this relative tolerance per pixel on the value (the gradients:
+    /// 10 times it), for example 1e-3, instead of a fixed rule (docs/forward-model.md, "Error control").
     #[arg(long)]
     pub tolerance: Option<f64>,
     /// Also write the quadrature's estimated relative error of every pixel to this OpenEXR file
@@ -60,8 +58,8 @@ pub fn default_samples(kind: IntegratorKind) -> usize {
 }
 
 /// The integrator settings of `--integrator`, `--samples`, `--tolerance` and `--seed`: a fixed rule
-/// where `--samples` is given (and always for mc and qmc), else the quadrature's error control at
-/// `--tolerance` (default [`DEFAULT_TOLERANCE`]); checked before any work.
+/// unless `--tolerance` is given (always for mc and qmc; `--samples` or the default count), else the
+/// quadrature's error control at `--tolerance`; checked before any work.
 pub fn integrator_config(
     kind: IntegratorKind,
     samples: Option<usize>,
@@ -76,10 +74,7 @@ pub fn integrator_config(
     let config = IntegratorConfig {
         kind,
         samples: samples.unwrap_or(default_samples(kind)),
-        tolerance: match samples {
-            Some(_) => None,
-            None => Some(tolerance.unwrap_or(DEFAULT_TOLERANCE)),
-        },
+        tolerance,
         seed,
         ..IntegratorConfig::default()
     };

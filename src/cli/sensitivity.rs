@@ -36,8 +36,8 @@ pub struct SensitivityArgs {
     /// The output folder: sensitivity.md, .csv, .json and the plots.
     #[arg(long)]
     pub out: PathBuf,
-    /// The quadrature's relative tolerance per pixel of the images and Jacobians (value; gradients 10
-    /// times it); default 1e-3.
+    /// The quadrature's error control at this relative tolerance per pixel of the images and Jacobians
+    /// (value; gradients 10 times it), instead of the fixed rule of 256 points.
     #[arg(long)]
     pub tolerance: Option<f64>,
 }

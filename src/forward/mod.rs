@@ -102,7 +102,11 @@ impl Default for IntegratorConfig {
         Self {
             kind: IntegratorKind::Quadrature,
             samples: 256,
-            tolerance: Some(DEFAULT_TOLERANCE),
+            // The fixed rule stays the default until the error estimate is reliable (it under-states
+            // the error in 0.6% of the test grid's pixels at 1e-3) and a re-centring under a tolerance
+            // is as cheap as a fixed rule's (it is 3-5 times dearer, which makes fits 3 times slower):
+            // docs/forward-model.md, "Error control".
+            tolerance: None,
             max_samples: 1 << 14,
             gradient_factor: 10.0,
             seed: 1,
