@@ -294,8 +294,8 @@ pub struct ChannelFit {
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub observations: Vec<ObservationFit>,
     /// The quadrature's worst estimated relative error over the image at the optimum, `[value,
-    /// gradients]` (estimated again there, [`crate::forward::ForwardModel::error_estimate`]); absent for
-    /// mc, qmc, the path model and joint fits.
+    /// gradients]` (estimated again there, [`crate::forward::ForwardModel::error_estimate`]), under a
+    /// tolerance; absent for a fixed rule, mc, qmc, the path model and joint fits.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimated_error: Option<[f64; 2]>,
 }
@@ -689,10 +689,15 @@ fn fit_from(
         [init[0].ln(), init[1].ln()],
         &diverged,
     )?;
-    // The error control at the optimum: estimated again there; if it misses the tolerance (the last
+    // The error control at the optimum (under a tolerance; with a fixed rule the user chose the rule,
+    // and the estimate would cost the rules of N/2 and N/4 points with gradients, 25-35% of an lm fit:
+    // `predict --error-map` gives it): estimated again there; if it misses the tolerance (the last
     // sample set was chosen at another reference), re-centre on the optimum, where the rules are chosen
     // for it, and solve again from there.
-    let mut estimate = error_at(&problem, phases.p);
+    let mut estimate = options
+        .integrator
+        .adaptive_tolerance()
+        .and_then(|_| error_at(&problem, phases.p));
     if let (Some(t), Some(e)) = (options.integrator.adaptive_tolerance(), estimate)
         && e[0].max(e[1] / options.integrator.gradient_factor) > t
     {
