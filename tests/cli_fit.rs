@@ -824,10 +824,11 @@ fn a_path_fit_does_not_start_a_record_that_would_end_past_its_time_limit() {
     let scene = scene.to_str().unwrap();
     let obs = render_observation(dir.path(), scene, "obs.exr");
     let report = dir.path().join("fit.json");
-    // Records of 5120, 20480 and 81920 spp: about 1, 4 and 16 s here. The old check, between records,
-    // let the 20480 spp record start after the first two and end far past the limit.
-    let limit = 4.0;
-    let clock = std::time::Instant::now();
+    // Records of 5120, 5120, 20480 and 81920 spp, made one after another: the first two take 0.37 s each
+    // here (0.75 s under CI's load), and the one of 20480 spp is predicted at 4 times that. With a limit
+    // of 1 s it cannot end in time on any machine less than about 3 times faster than this one, however
+    // loaded, so it must not be started. The old check, between records, started it after the first two
+    // (0.8 s < 1 s). Wall time is not asserted: it depends on the load, the stop rule does not.
     let out = sssfit(&[
         "-q",
         "fit",
@@ -840,27 +841,33 @@ fn a_path_fit_does_not_start_a_record_that_would_end_past_its_time_limit() {
         "--spp",
         "81920",
         "--time-limit",
-        "4",
+        "1",
         "--report",
         report.to_str().unwrap(),
     ]);
-    let wall = clock.elapsed().as_secs_f64();
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    // Within 10% of the limit, with 1.5 s for the start (process, directional-dipole start, statistics).
-    assert!(wall < 1.1 * limit + 1.5, "{wall} s\n{stdout}");
     let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     let c = &r["channels"][0];
     assert_eq!(c["path"]["time_limited"], true, "{c}");
     assert!(
+        c["path"]["records"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|spp| spp.as_u64() == Some(5120)),
+        "{c}"
+    );
+    // Either the next record was predicted to end past the limit, or (under heavy load) the limit had
+    // passed when the last record ended.
+    assert!(
         c["termination"]
             .as_str()
             .unwrap()
-            .contains("would end past it"),
+            .contains("time limit reached"),
         "{c}"
     );
 }
