@@ -1,6 +1,6 @@
 //! `sssfit bssrdf` end to end: the reference values through the command line, and every error case.
 
-mod common;
+use crate::common;
 
 use common::assert_printed;
 use serde_json::{Value, json};

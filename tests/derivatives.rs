@@ -1,7 +1,7 @@
 //! Derivatives of both models: against finite differences, between first and second order dual
 //! numbers, and the log-sigma chain rule.
 
-mod common;
+use crate::common;
 
 use common::assert_close;
 use glam::DVec3;

@@ -3,7 +3,7 @@
 //! estimate of the error bounds the achieved error for at least 99% of the pixels (the full grid is
 //! `cargo run --release --example error_control`).
 
-mod common;
+use crate::common;
 
 use common::error_grid::{Case, check_case, sparse_cases};
 

@@ -1,7 +1,7 @@
 //! Fits: self-consistency from far starts, coverage of the reported standard errors under noise, and
 //! the error cases.
 
-mod common;
+use crate::common;
 
 use common::{integrator, noisy, predicted, small_scene};
 use sssfit::fit::{

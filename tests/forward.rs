@@ -1,7 +1,7 @@
 //! The forward model: the end-to-end sphere table, the integrators' error estimates, scale invariance,
 //! exact gradient images, the mirror symmetry, the lit cap, and the EXR round trip.
 
-mod common;
+use crate::common;
 
 use common::assert_close;
 use glam::DVec3;

@@ -3,7 +3,7 @@
 //! the stress grid; the forward model's images, Jacobians and standard errors; and the same bytes
 //! whatever the thread count.
 
-mod common;
+use crate::common;
 
 use common::stress::{Grid, queries};
 use glam::DVec3;

@@ -3,7 +3,7 @@
 //! the expected image; the reweighted model at its reference against the render of the same paths, and
 //! away from it against fresh renders at nearby coefficients.
 
-mod render_support;
+use crate::render_support;
 
 use render_support::{ZStats, to_sphere};
 use sssfit::forward::ImageModel;

@@ -1,7 +1,7 @@
 //! Every reference table of the model specification (`docs/models.md`, from the project's
 //! `bssrdf-model.md`), at the precision it is printed with.
 
-mod common;
+use crate::common;
 
 use common::{assert_close, assert_printed};
 use glam::DVec3;

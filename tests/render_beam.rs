@@ -2,7 +2,7 @@
 //! against an explicit construction, the root finder against a dense grid, the symmetry about the light
 //! axis, and the truncation rule.
 
-mod render_support;
+use crate::render_support;
 
 use glam::DVec3;
 use rand::RngExt;

@@ -8,7 +8,7 @@
 //! Tolerance: 4 photon standard errors (from 16 independent batches) plus 1e-3 relative for the
 //! quadrature.
 
-mod render_support;
+use crate::render_support;
 
 use glam::DVec3;
 use rand::RngExt;

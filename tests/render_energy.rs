@@ -11,7 +11,7 @@
 //! This tests the `K` bookkeeping, both Fresnel factors and the `1/eta^2` camera factor together.
 //! Tolerance: 4 standard errors from 16 independent batches.
 
-mod render_support;
+use crate::render_support;
 
 use rand::RngExt;
 use rayon::prelude::*;

@@ -5,7 +5,7 @@
 //! the sphere: `z = (a - b) / sqrt(se_a^2 + se_b^2)`, pass if max |z| < 5, rms z in [0.8, 1.25] and the
 //! sums agree within 4 combined standard errors; standard errors come from 16 independent batches.
 
-mod render_support;
+use crate::render_support;
 
 use render_support::{ZStats, to_sphere};
 use sssfit::material::Material;

@@ -11,7 +11,7 @@
 //! This is the only independent check of the full directional estimator at `eta != 1`: it catches any
 //! error in the `eta^2` factors (1.77x at 1.33), the root bookkeeping or the Jacobian.
 
-mod render_support;
+use crate::render_support;
 
 use rand::RngExt;
 use rayon::prelude::*;

@@ -1,6 +1,6 @@
 //! Scale invariance: `S(k sigma; x / k) = k^2 S(sigma; x)` for both models, on the plane and the sphere.
 
-mod common;
+use crate::common;
 
 use common::assert_close;
 use glam::DVec3;

@@ -1,6 +1,6 @@
 //! The Cramer-Rao bounds of `sssfit sensitivity` against the spread of seeded noisy fits.
 
-mod common;
+use crate::common;
 
 use common::{integrator, noisy, predicted, small_scene};
 use sssfit::fit::{FitOptions, FitProblem, JointProblem, Observation, fit};

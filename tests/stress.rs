@@ -1,7 +1,7 @@
 //! The stress suite, bounded: both models and the forward model over the extremes of the parameter
 //! space (the full grid is `cargo run --release --example stress`).
 
-mod common;
+use crate::common;
 
 use common::stress::{Grid, bssrdf_findings, forward_findings};
 use sssfit::models::ModelKind;
