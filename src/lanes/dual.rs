@@ -68,14 +68,15 @@ impl<const W: usize> Sub for DualLanes<W> {
 
 impl<const W: usize> Mul for DualLanes<W> {
     type Output = Self;
-    /// `(a + a') (b + b') = ab + (a' b + a b')`, as num-dual computes it.
+    /// `(a + a') (b + b') = ab + (a' b + a b')`, as num-dual computes it, with `a' b + (a b')` fused
+    /// where the lanes have FMA ([`Lanes::mul_add`]).
     #[inline(always)]
     fn mul(self, o: Self) -> Self {
         DualLanes {
             re: self.re * o.re,
             eps: [
-                self.eps[0] * o.re + self.re * o.eps[0],
-                self.eps[1] * o.re + self.re * o.eps[1],
+                self.eps[0].mul_add(o.re, self.re * o.eps[0]),
+                self.eps[1].mul_add(o.re, self.re * o.eps[1]),
             ],
         }
     }
@@ -83,15 +84,19 @@ impl<const W: usize> Mul for DualLanes<W> {
 
 impl<const W: usize> Div for DualLanes<W> {
     type Output = Self;
-    /// `(a + a') / (b + b') = a/b + (a' b - a b') / b^2`, as num-dual computes it.
+    /// `(a + a') / (b + b') = a/b + (a' - (a/b) b') / b`: the form of num-dual's
+    /// `(a' b - a b') / b^2` with one multiplication fewer per derivative, and that one fused where the
+    /// lanes have FMA ([`Lanes::mul_add`]).
     #[inline(always)]
     fn div(self, o: Self) -> Self {
         let inv = o.re.recip();
+        let q = self.re * inv;
+        let minus_q = -q;
         DualLanes {
-            re: self.re * inv,
+            re: q,
             eps: [
-                (self.eps[0] * o.re - o.eps[0] * self.re) * inv * inv,
-                (self.eps[1] * o.re - o.eps[1] * self.re) * inv * inv,
+                o.eps[0].mul_add(minus_q, self.eps[0]) * inv,
+                o.eps[1].mul_add(minus_q, self.eps[1]) * inv,
             ],
         }
     }

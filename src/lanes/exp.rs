@@ -67,7 +67,7 @@ pub fn exp_lanes<const W: usize>(x: Lanes<W>) -> Lanes<W> {
     // 2. e^(r + c) = (1 + r) + (error of 1 + r) + (c + r^2/2 + r^3 q(r)), one final rounding.
     let mut q = Lanes::splat(Q[0]);
     for &coefficient in &Q[1..] {
-        q = q * r + coefficient;
+        q = q.mul_add(r, Lanes::splat(coefficient));
     }
     let r2 = r * r;
     let small = r2 * 0.5 + r2 * r * q;

@@ -2,9 +2,11 @@
 //!
 //! Every operation is a loop over the lanes of a fixed-size array, marked `#[inline(always)]`: inlined
 //! into a function compiled for AVX2 or AVX-512 (see [`super::Isa`]), each loop becomes one vector
-//! instruction, and the same source compiles to SSE2 pairs in the baseline build. Nothing here fuses a
-//! multiplication and an addition, so the lanes compute the same bits as the scalar f64 code on every
-//! instruction set.
+//! instruction, and the same source compiles to SSE2 pairs in the baseline build. The arithmetic
+//! operators never fuse a multiplication and an addition, so the lanes compute the same bits as the
+//! scalar f64 code on every instruction set; only [`Lanes::mul_add`] fuses, at the widths whose
+//! instruction set has FMA, and it is used inside the lane types alone (the derivatives of the dual
+//! lanes, the polynomial of `exp`).
 
 // Indexed loops over the lanes of fixed-size arrays are the form the vectoriser handles best.
 #![allow(clippy::needless_range_loop)]
@@ -85,6 +87,28 @@ impl<const W: usize> Lanes<W> {
         }
         v[0]
     }
+
+    /// `self * b + c`, with one rounding where the lanes fill the vector register of an instruction set
+    /// that has fused multiply-adds (4 lanes: AVX2 and FMA, 8: AVX-512), and with two roundings in the
+    /// baseline's 2 lanes (SSE2 has no FMA: a fused one there would be a libm call per lane). Used only
+    /// inside the lane types (the derivatives of a product or a quotient, the polynomial of `exp`), so
+    /// the models' values and geometry keep the bits of the scalar code; the results of one width are
+    /// the same on every run.
+    #[inline(always)]
+    pub fn mul_add(self, b: Self, c: Self) -> Self {
+        let mut out = [0.0; W];
+        for i in 0..W {
+            out[i] = if Self::FUSED {
+                self.0[i].mul_add(b.0[i], c.0[i])
+            } else {
+                self.0[i] * b.0[i] + c.0[i]
+            };
+        }
+        Lanes(out)
+    }
+
+    /// Whether [`mul_add`](Self::mul_add) fuses at this width.
+    pub const FUSED: bool = W >= 4;
 
     /// The lanes as raw bits.
     #[inline(always)]
