@@ -74,6 +74,15 @@ pub trait Scalar:
         self.sqrt().recip()
     }
 
+    /// `(sqrt(x), 1 / sqrt(x))`, the second the reciprocal of the first, bit for bit. The dual lanes
+    /// take one square root and one division for both values and all their derivatives (`sqrt` and
+    /// `recip` one after the other would take a division more).
+    #[inline(always)]
+    fn sqrt_and_recip(self) -> (Self, Self) {
+        let s = self.sqrt();
+        (s, s.recip())
+    }
+
     /// `e^x`.
     fn exp(self) -> Self;
 

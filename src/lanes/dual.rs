@@ -201,6 +201,20 @@ impl<const W: usize> Scalar for DualLanes<W> {
         let r = self.re.rsqrt();
         self.chain(r, r * r * r * -0.5)
     }
+    /// `s = sqrt(a)` and `1/s` with one division: `s' = a' / (2 s)`, `(1/s)' = -s' / s^2`.
+    #[inline(always)]
+    fn sqrt_and_recip(self) -> (Self, Self) {
+        let s = self.re.sqrt();
+        let inv = s.recip();
+        let half_inv = inv * 0.5;
+        let root = self.chain(s, half_inv);
+        let minus_inv2 = -(inv * inv);
+        let recip = DualLanes {
+            re: inv,
+            eps: [root.eps[0] * minus_inv2, root.eps[1] * minus_inv2],
+        };
+        (root, recip)
+    }
     /// `exp(a + a') = exp(a) (1 + a')`, with the polynomial `exp` of [`super::exp`].
     #[inline(always)]
     fn exp(self) -> Self {

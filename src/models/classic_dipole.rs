@@ -37,11 +37,11 @@ impl ClassicDipole {
     #[inline(always)]
     pub fn r_d<T: Scalar>(c: &Coefficients<T>, r: T::Real) -> T {
         let r2 = r * r;
-        let d_r = (c.z_r * c.z_r + r2).sqrt();
-        let d_v = (c.z_v * c.z_v + r2).sqrt();
-        let source = |z: T, d: T| {
+        // Each distance with its reciprocal: one square root and one division.
+        let d_r = (c.z_r * c.z_r + r2).sqrt_and_recip();
+        let d_v = (c.z_v * c.z_v + r2).sqrt_and_recip();
+        let source = |z: T, (d, inv_d): (T, T)| {
             let sigma_tr_d = c.sigma_tr * d;
-            let inv_d = d.recip();
             z * (sigma_tr_d + 1.0) * (-sigma_tr_d).exp() * inv_d * inv_d * inv_d
         };
         (source(c.z_r, d_r) + source(c.z_v, d_v)) * c.alpha_p * (0.25 / PI)

@@ -3,6 +3,7 @@
 use super::{BssrdfModel, Query};
 use crate::material::Coefficients;
 use crate::scalar::{Real, Scalar, Vector};
+use std::ops::{Add, Mul};
 
 /// Below this sine of the angle between `n_i` and `x_o - x_i` (with `r > 0`), the modified normal
 /// `n_i*` is undefined: the point of emergence is the antipode of the point of incidence (on a sphere)
@@ -115,8 +116,8 @@ impl DirectionalDipole {
         let back = c.d_back_sq + g.r2;
         let d_r_sq = T::select(g.mu0.gt(0.0), front, back);
         // 6. The two ray-source profiles.
-        let x_dot_w12 = T::constant(g.x_dot_w12);
-        let real = sp_d(c, d_r_sq, x_dot_w12, -g.mu0, T::constant(g.x_dot_no));
+        //    The real source's x . w12 and x . n_o are geometry: they stay real numbers.
+        let real = sp_d(c, d_r_sq, g.x_dot_w12, -g.mu0, g.x_dot_no);
         let virt = sp_d(c, d_v_sq, xv_dot_wv, g.wv_dot_no, xv_dot_no);
         DipoleTerms {
             d_r: real.0,
@@ -149,15 +150,16 @@ impl BssrdfModel for DirectionalDipole {
         // 3. The modified tangent-plane normal n_i* (perpendicular to x, so that x_o lies in the plane):
         //    n_i itself at r = 0 (the paper's rule); undefined at the antipode. The divisors of the side
         //    not taken are replaced by 1 so that it stays finite.
+        //    Each normalisation is one division and three multiplications (not three divisions).
         let coincident = r.eq(0.0);
-        let x_hat = x / R::select(coincident, R::from(1.0), r);
+        let x_hat = x * R::select(coincident, R::from(1.0), r).recip();
         let perp = q.ni - x_hat * q.ni.dot(x_hat);
         let sine = perp.length();
         let antipode = sine.lt(ANTIPODE_SINE) & !coincident;
         let ni_star = R::Vec3::select(
             coincident | antipode,
             q.ni,
-            perp / R::select(antipode, R::from(1.0), sine),
+            perp * R::select(antipode, R::from(1.0), sine).recip(),
         );
         // 4. The direction of the virtual source, w_v: w12 mirrored in the modified tangent plane.
         let w_v = w12 - ni_star * (w12.dot(ni_star) * 2.0);
@@ -224,15 +226,21 @@ pub fn refracted_direction<V: Vector>(ni: V, wi: V, eta: f64) -> V {
 ///                          + 3 C_E D (3 (1 + sigma_tr r) + (sigma_tr r)^2) (x.w) (x.n_o) / r^2 }
 /// ```
 ///
-/// (times the same prefactors), which needs fewer operations on dual numbers.
+/// (times the same prefactors), which needs fewer operations on dual numbers. `x . w` and `x . n_o` are
+/// of type `X`: real numbers for the real source (geometry), `T` for the virtual one (its position
+/// depends on the coefficients), so that no derivatives of geometry are carried.
 #[inline(always)]
-fn sp_d<T: Scalar>(c: &Coefficients<T>, r2: T, x_dot_w: T, w_dot_n: T::Real, x_dot_n: T) -> (T, T) {
-    let r = r2.sqrt();
-    let inv_r = r.recip();
+fn sp_d<T, X>(c: &Coefficients<T>, r2: T, x_dot_w: X, w_dot_n: T::Real, x_dot_n: X) -> (T, T)
+where
+    T: Scalar + Add<X, Output = T> + Mul<X, Output = T>,
+    X: Copy + Add<Output = X> + Mul<Output = X> + Mul<f64, Output = X>,
+{
+    let (r, inv_r) = r2.sqrt_and_recip();
     let inv_r2 = inv_r * inv_r;
     let sigma_tr_r = c.sigma_tr * r;
     let one_plus = sigma_tr_r + 1.0;
-    let linear = x_dot_w * (3.0 * c.c_phi) + x_dot_n * c.c_e - c.c_e_3d * w_dot_n;
+    // -C + (A + B) = (A + B) - C, bit for bit.
+    let linear = -(c.c_e_3d * w_dot_n) + (x_dot_w * (3.0 * c.c_phi) + x_dot_n * c.c_e);
     let quadratic =
         c.c_e_3d * inv_r2 * (one_plus * 3.0 + sigma_tr_r * sigma_tr_r) * (x_dot_w * x_dot_n);
     let bracket = c.c_phi_over_d * r2 + one_plus * linear + quadratic;
