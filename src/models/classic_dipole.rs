@@ -37,14 +37,20 @@ impl ClassicDipole {
     #[inline(always)]
     pub fn r_d<T: Scalar>(c: &Coefficients<T>, r: T::Real) -> T {
         let r2 = r * r;
-        // Each distance with its reciprocal: one square root and one division.
-        let d_r = (c.z_r * c.z_r + r2).sqrt_and_recip();
-        let d_v = (c.z_v * c.z_v + r2).sqrt_and_recip();
-        let source = |z: T, (d, inv_d): (T, T)| {
-            let sigma_tr_d = c.sigma_tr * d;
-            z * (sigma_tr_d + 1.0) * (-sigma_tr_d).exp() * inv_d * inv_d * inv_d
-        };
-        (source(c.z_r, d_r) + source(c.z_v, d_v)) * c.alpha_p * (0.25 / PI)
+        let real = Self::source(c, c.z_r, r2);
+        let virtual_source = Self::source(c, c.z_v, r2);
+        (real + virtual_source) * c.alpha_p * (0.25 / PI)
+    }
+
+    /// One source of `R_d` at the height `z` and the squared distance `r^2` along the surface:
+    /// `z (1 + sigma_tr d) exp(-sigma_tr d) / d^3`, `d = sqrt(z^2 + r^2)`. A function, not a closure,
+    /// so that it is always inlined (into the lane kernels' instruction sets too).
+    #[inline(always)]
+    fn source<T: Scalar>(c: &Coefficients<T>, z: T, r2: T::Real) -> T {
+        // The distance with its reciprocal: one square root and one division.
+        let (d, inv_d) = (z * z + r2).sqrt_and_recip();
+        let sigma_tr_d = c.sigma_tr * d;
+        z * (sigma_tr_d + 1.0) * (-sigma_tr_d).exp() * inv_d * inv_d * inv_d
     }
 
     /// The closed-form total diffuse reflectance of the plane, `integral of R_d dA =
