@@ -174,10 +174,13 @@ fn path_options(
 /// Fit `model` (`"directional"`, `"dipole"` or `"path"`) to the image `observed` of `scene`: a path to
 /// an OpenEXR file (as the command line's `--observed`), or an array of shape `(height, width)` or
 /// `(height, width, 3)` with optional standard errors `stderr` (which weight the pixels unless
-/// `weighted=False`). `spp`, `batches`, `time_limit`, `max_memory` (GB) and `start` are the path
-/// model's settings. Returns the report, the JSON object of `sssfit fit --report`, as a dict.
+/// `weighted=False`). `tolerance` is the quadrature's error control (`--tolerance`: met at every
+/// reference the fit re-centres on and checked at the optimum; the report gives the tolerance and the
+/// worst estimated error) instead of the fixed rule of `samples` points. `spp`, `batches`,
+/// `time_limit`, `max_memory` (GB) and `start` are the path model's settings. Returns the report, the
+/// JSON object of `sssfit fit --report`, as a dict.
 #[pyfunction]
-#[pyo3(signature = (scene, model, observed, *, stderr = None, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false))]
+#[pyo3(signature = (scene, model, observed, *, stderr = None, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false))]
 #[allow(clippy::too_many_arguments)]
 pub fn fit<'py>(
     py: Python<'py>,
@@ -191,6 +194,7 @@ pub fn fit<'py>(
     extra_starts: Option<Vec<(f64, f64)>>,
     integrator: &str,
     samples: Option<i64>,
+    tolerance: Option<f64>,
     seed: i64,
     max_iterations: i64,
     ignore_nonfinite: bool,
@@ -234,7 +238,7 @@ pub fn fit<'py>(
     if multistart {
         starts.extend(CORNERS);
     }
-    let integrator = integrator_config(integrator, samples, seed)?;
+    let integrator = integrator_config(integrator, samples, tolerance, seed)?;
     let path = path_options(
         spp,
         batches,

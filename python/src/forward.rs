@@ -42,31 +42,43 @@ macro_rules! with_model {
     };
 }
 
-/// The integrator settings of the command line's `--integrator`, `--samples` and `--seed`.
+/// The integrator settings of the command line's `--integrator`, `--samples`, `--tolerance` and
+/// `--seed`, checked as it checks them, before any work: a fixed rule unless `tolerance` is given
+/// (`samples` or the integrator's default count), else the quadrature's error control at `tolerance`
+/// (relative, per pixel, on the value; the gradients 10 times it). `samples` and `tolerance` exclude each
+/// other, and mc and qmc take no tolerance, as on the command line.
 pub fn integrator_config(
     integrator: &str,
     samples: Option<i64>,
+    tolerance: Option<f64>,
     seed: i64,
 ) -> PyResult<IntegratorConfig> {
     let kind: IntegratorKind = parse(integrator)?;
-    // `samples` is a fixed rule, as on the command line; without it the library's default (today the
-    // fixed rule of the default count too; the error control is not the default yet).
-    let fixed = samples.is_some();
-    let samples = match samples {
-        Some(n) => errors::count("samples", n)? as usize,
-        None => sssfit::cli::default_samples(kind),
-    };
-    Ok(IntegratorConfig {
+    let samples = samples
+        .map(|n| errors::count("samples", n).map(|n| n as usize))
+        .transpose()?;
+    // 1. The command line's own checks (clap's `conflicts_with`, then `predict::integrator_config`),
+    // with the Python argument names.
+    if let (Some(n), Some(t)) = (samples, tolerance) {
+        return Err(errors::input(format!(
+            "samples = {n} cannot be used with tolerance = {t}: samples is a fixed rule, tolerance the quadrature's error control"
+        )));
+    }
+    if tolerance.is_some() && kind != IntegratorKind::Quadrature {
+        return Err(errors::input(format!(
+            "tolerance applies to the quadrature only; {kind} takes samples (its standard errors are its error estimate)"
+        )));
+    }
+    let config = IntegratorConfig {
         kind,
-        samples,
-        tolerance: if fixed {
-            None
-        } else {
-            IntegratorConfig::default().tolerance
-        },
+        samples: samples.unwrap_or(sssfit::cli::default_samples(kind)),
+        tolerance,
         seed: errors::count("seed", seed)?,
         ..IntegratorConfig::default()
-    })
+    };
+    // 2. The core's checks of every setting (the tolerance's range: positive, finite, 1e-9 to 0.5).
+    config.validate().map_err(errors::input)?;
+    Ok(config)
 }
 
 /// The default number of samples per pixel of an integrator (the command line's).
@@ -214,10 +226,12 @@ impl PyForwardModel {
 impl PyForwardModel {
     /// The forward model of `scene` with `model` (`"directional"`, `"dipole"` or `"path"`), built around
     /// `reference = (sigma_a, sigma_s)` (mm^-1): the BSSRDF models' sample set of `integrator` with
-    /// `samples` points per pixel, or the path model's record of `spp` samples per pixel in `batches`
-    /// (at most `max_memory` GB); `seed` seeds the random streams of either.
+    /// `samples` points per pixel (or, with `tolerance`, the quadrature's error control: every pixel's
+    /// rule chosen for the reference material to that relative tolerance), or the path model's record of
+    /// `spp` samples per pixel in `batches` (at most `max_memory` GB); `seed` seeds the random streams
+    /// of either.
     #[new]
-    #[pyo3(signature = (scene, model, reference, *, integrator = "quadrature", samples = None, seed = 1, spp = 1024, batches = 16, max_memory = 2.0))]
+    #[pyo3(signature = (scene, model, reference, *, integrator = "quadrature", samples = None, tolerance = None, seed = 1, spp = 1024, batches = 16, max_memory = 2.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -226,6 +240,7 @@ impl PyForwardModel {
         reference: (f64, f64),
         integrator: &str,
         samples: Option<i64>,
+        tolerance: Option<f64>,
         seed: i64,
         spp: i64,
         batches: i64,
@@ -236,7 +251,7 @@ impl PyForwardModel {
         let reference = scene
             .checked_material(reference.0, reference.1)
             .map_err(|e| errors::input(format!("reference: {e}")))?;
-        let config = integrator_config(integrator, samples, seed)?;
+        let config = integrator_config(integrator, samples, tolerance, seed)?;
         if !(max_memory.is_finite() && max_memory > 0.0) {
             return Err(errors::input(format!(
                 "max_memory = {max_memory}: must be a positive number of GB"
@@ -370,11 +385,17 @@ impl PyForwardModel {
 
     fn __repr__(&self) -> String {
         let settings = match &self.model {
-            Model::Bssrdf(m) => format!(
-                "integrator={:?}, samples={}",
-                m.forward().config().kind.name(),
-                m.forward().config().samples
-            ),
+            Model::Bssrdf(m) => {
+                let config = m.forward().config();
+                match config.adaptive_tolerance() {
+                    Some(t) => format!("integrator={:?}, tolerance={t:?}", config.kind.name()),
+                    None => format!(
+                        "integrator={:?}, samples={}",
+                        config.kind.name(),
+                        config.samples
+                    ),
+                }
+            }
             Model::Path(m) => format!("spp={}, batches={}", m.settings().spp, m.settings().batches),
         };
         format!(
@@ -405,15 +426,28 @@ fn prediction_dict<'py>(
         Some(se) => d.set_item("stderr", array(se))?,
         None => d.set_item("stderr", py.None())?,
     }
+    match p.error {
+        Some(e) => {
+            let error = PyDict::new(py);
+            error.set_item("value", array(e.value))?;
+            error.set_item("d_sigma_a", array(e.d_sigma_a))?;
+            error.set_item("d_sigma_s", array(e.d_sigma_s))?;
+            d.set_item("error", error)?;
+        }
+        None => d.set_item("error", py.None())?,
+    }
     Ok(d)
 }
 
 /// The command line's `sssfit predict`: the image of `scene` at `(sigma_a, sigma_s)` by the BSSRDF
-/// `model`, its sample set built around that material: a dict with the image `value`, the `jacobian`
+/// `model`, its sample set built around that material (with `tolerance`, the quadrature's error control
+/// chooses every pixel's rule for it, as `--tolerance`): a dict with the image `value`, the `jacobian`
 /// (`(dL/dsigma_a, dL/dsigma_s)` if `gradients`, else None), the Monte Carlo `stderr` (None for the
-/// quadrature) and the sphere `mask`.
+/// quadrature), the sphere `mask`, and, if `error` (the quadrature only, as `--error-map`), the
+/// quadrature's estimated relative `error` of every pixel: a dict of images `value`, `d_sigma_a` and
+/// `d_sigma_s` (else None).
 #[pyfunction]
-#[pyo3(signature = (scene, model, sigma_a, sigma_s, *, integrator = "quadrature", samples = None, seed = 1, gradients = false))]
+#[pyo3(signature = (scene, model, sigma_a, sigma_s, *, integrator = "quadrature", samples = None, tolerance = None, seed = 1, gradients = false, error = false))]
 #[allow(clippy::too_many_arguments)]
 pub fn predict<'py>(
     py: Python<'py>,
@@ -423,22 +457,34 @@ pub fn predict<'py>(
     sigma_s: f64,
     integrator: &str,
     samples: Option<i64>,
+    tolerance: Option<f64>,
     seed: i64,
     gradients: bool,
+    error: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     // 1. Validate every input before any work, in the command line's order.
     let model: ModelKind = parse(model)?;
     let material = scene.material(sigma_a, sigma_s)?;
-    let config = integrator_config(integrator, samples, seed)?;
+    let config = integrator_config(integrator, samples, tolerance, seed)?;
+    if error && config.kind != IntegratorKind::Quadrature {
+        return Err(errors::input(format!(
+            "error needs the quadrature; {} gives its standard errors (`stderr`) instead",
+            config.kind
+        )));
+    }
     let shape = scene.shape();
     let s = scene.scene;
-    // 2. The forward model and the prediction, without the GIL.
+    // 2. The forward model (under a tolerance, its rules chosen for `model` only, as the command
+    // line's) and the prediction, without the GIL.
     let p = py
         .detach(|| {
-            let forward = ForwardModel::new(&s, config, &material)?;
-            Ok::<_, sssfit::forward::ForwardError>(
-                with_model!(model, b => forward.predict(b, &material, gradients)),
-            )
+            let forward =
+                ForwardModel::build_for(&s, config, &material, Progress::hidden(), &[model])?;
+            Ok::<_, sssfit::forward::ForwardError>(with_model!(model, b => if error {
+                forward.predict_with_error(b, &material, gradients)
+            } else {
+                forward.predict(b, &material, gradients)
+            }))
         })
         .map_err(errors::input)?;
     prediction_dict(py, shape, p)

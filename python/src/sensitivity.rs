@@ -13,9 +13,10 @@ use sssfit::sensitivity::analyse;
 /// `(sigma_a, sigma_s)`, for a pixel noise of `noise` times the image maximum: a dict with the
 /// `fisher` information (row-major, for `(sigma_a, sigma_s)`), the Cramer-Rao bounds `crb_sigma_a`,
 /// `crb_sigma_s` and `relative_crb`, the `correlation` and the log-space `condition_number` (the
-/// objects of `sensitivity.json`).
+/// objects of `sensitivity.json`). The images and Jacobians are the quadrature's fixed rule of `samples`
+/// points, or with `tolerance` its error control (as `sssfit sensitivity --tolerance`).
 #[pyfunction]
-#[pyo3(signature = (scene, model, sigma_a, sigma_s, *, noise = 0.01, integrator = "quadrature", samples = None, seed = 1))]
+#[pyo3(signature = (scene, model, sigma_a, sigma_s, *, noise = 0.01, integrator = "quadrature", samples = None, tolerance = None, seed = 1))]
 #[allow(clippy::too_many_arguments)]
 pub fn sensitivity<'py>(
     py: Python<'py>,
@@ -26,11 +27,12 @@ pub fn sensitivity<'py>(
     noise: f64,
     integrator: &str,
     samples: Option<i64>,
+    tolerance: Option<f64>,
     seed: i64,
 ) -> PyResult<Bound<'py, PyAny>> {
     let model: ModelKind = parse(model)?;
     let material = scene.material(sigma_a, sigma_s)?;
-    let config = integrator_config(integrator, samples, seed)?;
+    let config = integrator_config(integrator, samples, tolerance, seed)?;
     let s = scene.scene;
     let row = py
         .detach(|| analyse(&s, model, &material, noise, config))

@@ -30,10 +30,16 @@ _MethodName = Literal["lm", "lbfgs", "nelder-mead"]
 _PathLike = Union[str, os.PathLike[str]]
 _Image = NDArray[np.float64]
 
+class _ErrorEstimate(TypedDict):
+    value: _Image
+    d_sigma_a: _Image
+    d_sigma_s: _Image
+
 class _Prediction(TypedDict):
     value: _Image
     jacobian: tuple[_Image, _Image] | None
     stderr: _Image | None
+    error: _ErrorEstimate | None
     mask: NDArray[np.bool_]
 
 class _Truncation(TypedDict):
@@ -111,6 +117,7 @@ class ForwardModel:
         *,
         integrator: _IntegratorName = "quadrature",
         samples: int | None = None,
+        tolerance: float | None = None,
         seed: int = 1,
         spp: int = 1024,
         batches: int = 16,
@@ -144,8 +151,10 @@ def predict(
     *,
     integrator: _IntegratorName = "quadrature",
     samples: int | None = None,
+    tolerance: float | None = None,
     seed: int = 1,
     gradients: bool = False,
+    error: bool = False,
 ) -> _Prediction: ...
 def bssrdf(model: _ModelName, queries: Sequence[Mapping[str, Any]]) -> dict[str, NDArray[np.float64]]: ...
 def render(
@@ -176,6 +185,7 @@ def fit(
     extra_starts: Sequence[tuple[float, float]] | None = None,
     integrator: _IntegratorName = "quadrature",
     samples: int | None = None,
+    tolerance: float | None = None,
     seed: int = 1,
     max_iterations: int = 200,
     ignore_nonfinite: bool = False,
@@ -196,6 +206,7 @@ def sensitivity(
     noise: float = 0.01,
     integrator: _IntegratorName = "quadrature",
     samples: int | None = None,
+    tolerance: float | None = None,
     seed: int = 1,
 ) -> dict[str, Any]: ...
 def read_exr(path: _PathLike) -> dict[str, NDArray[np.float32]]: ...
