@@ -125,6 +125,20 @@ pub(super) fn csv_number(x: f64) -> String {
     finite_or(x, "", |x| x.to_string())
 }
 
+/// The six cells of a row of bounds, joined by ` | `: the standard deviations of `sigma_a` and
+/// `sigma_s` (mm^-1), each followed by its relative value, their correlation and the condition number.
+fn bound_cells(crb: [f64; 2], relative: [f64; 2], correlation: f64, condition: f64) -> String {
+    format!(
+        "{} | {} | {} | {} | {} | {}",
+        unbounded(crb[0], 3),
+        unbounded(relative[0], 2),
+        unbounded(crb[1], 3),
+        unbounded(relative[1], 2),
+        finite_or(correlation, "undefined", |x| format!("{x:+.4}")),
+        finite_or(condition, "singular", |x| format!("{x:.3e}"))
+    )
+}
+
 /// The Markdown table of the joint sets.
 fn joint_table(sets: &[SetSensitivity]) -> String {
     let mut s = String::from(
@@ -133,15 +147,15 @@ fn joint_table(sets: &[SetSensitivity]) -> String {
     for r in sets {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} |",
             r.model,
             r.members.join(" + "),
-            unbounded(r.crb_sigma_a, 3),
-            unbounded(r.relative_crb[0], 2),
-            unbounded(r.crb_sigma_s, 3),
-            unbounded(r.relative_crb[1], 2),
-            finite_or(r.correlation, "undefined", |x| format!("{x:+.4}")),
-            finite_or(r.condition_number, "singular", |x| format!("{x:.3e}"))
+            bound_cells(
+                [r.crb_sigma_a, r.crb_sigma_s],
+                r.relative_crb,
+                r.correlation,
+                r.condition_number
+            )
         );
     }
     s
@@ -159,17 +173,17 @@ pub fn table(rows: &[Sensitivity], noise: f64) -> String {
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {:.4} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {:.4} | {} | {} | {} |",
             r.radius,
             r.curvature,
             r.model,
             r.pixels,
-            unbounded(r.crb_sigma_a, 3),
-            unbounded(r.relative_crb[0], 2),
-            unbounded(r.crb_sigma_s, 3),
-            unbounded(r.relative_crb[1], 2),
-            finite_or(r.correlation, "undefined", |x| format!("{x:+.4}")),
-            finite_or(r.condition_number, "singular", |x| format!("{x:.3e}"))
+            bound_cells(
+                [r.crb_sigma_a, r.crb_sigma_s],
+                r.relative_crb,
+                r.correlation,
+                r.condition_number
+            )
         );
     }
     s
