@@ -337,32 +337,47 @@ fn render_observation(dir: &Path, scene: &str, name: &str) -> String {
     obs.to_str().unwrap().to_string()
 }
 
-#[test]
-fn a_path_fit_reports_its_records_and_the_shares_of_its_standard_errors() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = dir.path().join("s.toml");
+/// The path fits' scene, a 3 mm sphere on a `size` x `size` image, written in `dir` with its render
+/// (`render_observation`): the paths of the scene and of the observation.
+fn path_scene(dir: &Path, size: usize) -> (String, String) {
+    let scene = dir.join("s.toml");
     std::fs::write(
         &scene,
-        "[sphere]\nradius = 3.0\n[camera]\nwidth = 16\nheight = 16\nextent = 6.6\n",
+        format!(
+            "[sphere]\nradius = 3.0\n[camera]\nwidth = {size}\nheight = {size}\nextent = 6.6\n"
+        ),
     )
     .unwrap();
-    let scene = scene.to_str().unwrap();
-    let obs = render_observation(dir.path(), scene, "obs.exr");
-    let report = dir.path().join("fit.json");
-    let out = sssfit(&[
+    let scene = scene.to_str().unwrap().to_string();
+    let obs = render_observation(dir, &scene, "obs.exr");
+    (scene, obs)
+}
+
+/// `sssfit -q fit --model path` of `obs` on `scene`, with `extra` arguments, its report in `report`.
+fn path_fit(scene: &str, obs: &str, report: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
         "-q",
         "fit",
         "--scene",
         scene,
         "--observed",
-        &obs,
+        obs,
         "--model",
         "path",
-        "--spp",
-        "128",
         "--report",
         report.to_str().unwrap(),
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    sssfit(&args)
+}
+
+#[test]
+fn a_path_fit_reports_its_records_and_the_shares_of_its_standard_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let (scene, obs) = path_scene(dir.path(), 16);
+    let scene = scene.as_str();
+    let report = dir.path().join("fit.json");
+    let out = path_fit(scene, &obs, &report, &["--spp", "128"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
@@ -402,14 +417,8 @@ fn a_path_fit_reports_its_records_and_the_shares_of_its_standard_errors() {
 #[test]
 fn bad_path_fits_exit_with_code_2_and_name_the_problem() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = dir.path().join("s.toml");
-    std::fs::write(
-        &scene,
-        "[sphere]\nradius = 3.0\n[camera]\nwidth = 16\nheight = 16\nextent = 6.6\n",
-    )
-    .unwrap();
-    let scene = scene.to_str().unwrap();
-    let obs = render_observation(dir.path(), scene, "obs.exr");
+    let (scene, obs) = path_scene(dir.path(), 16);
+    let scene = scene.as_str();
     let report = dir.path().join("fit.json");
     let rep = report.to_str().unwrap();
     let path_fit = |scene: &str, extra: &[&str], fragment: &str| {
@@ -815,36 +824,20 @@ fn a_boundary_solution_is_reported_in_words_with_the_conditional_standard_error(
 #[test]
 fn a_path_fit_does_not_start_a_record_that_would_end_past_its_time_limit() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = dir.path().join("s.toml");
-    std::fs::write(
-        &scene,
-        "[sphere]\nradius = 3.0\n[camera]\nwidth = 8\nheight = 8\nextent = 6.6\n",
-    )
-    .unwrap();
-    let scene = scene.to_str().unwrap();
-    let obs = render_observation(dir.path(), scene, "obs.exr");
+    let (scene, obs) = path_scene(dir.path(), 8);
+    let scene = scene.as_str();
     let report = dir.path().join("fit.json");
     // Records of 5120, 5120, 20480 and 81920 spp, made one after another: the first two take 0.37 s each
     // here (0.75 s under CI's load), and the one of 20480 spp is predicted at 4 times that. With a limit
     // of 1 s it cannot end in time on any machine less than about 3 times faster than this one, however
     // loaded, so it must not be started. The old check, between records, started it after the first two
     // (0.8 s < 1 s). Wall time is not asserted: it depends on the load, the stop rule does not.
-    let out = sssfit(&[
-        "-q",
-        "fit",
-        "--scene",
+    let out = path_fit(
         scene,
-        "--observed",
         &obs,
-        "--model",
-        "path",
-        "--spp",
-        "81920",
-        "--time-limit",
-        "1",
-        "--report",
-        report.to_str().unwrap(),
-    ]);
+        &report,
+        &["--spp", "81920", "--time-limit", "1"],
+    );
     assert!(
         out.status.success(),
         "{}",
