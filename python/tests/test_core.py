@@ -27,6 +27,18 @@ def differences(a, b, path: str = "") -> list[str]:
     return [] if a == b else [f"{path}: {a!r} != {b!r}"]
 
 
+def without_timings(*reports: dict) -> None:
+    """Remove the wall times from fit reports, in place (a path fit's record and start times too): the
+    fields in which two runs of the same fit may differ."""
+    for r in reports:
+        r.pop("wall_seconds", None)
+        for c in r["channels"]:
+            for key in ("wall_seconds", "record_seconds", "start_seconds"):
+                c.pop(key, None)
+                if c.get("path"):
+                    c["path"].pop(key, None)
+
+
 def assert_float_equal(ours: np.ndarray, exr: np.ndarray) -> None:
     """``ours`` (float64) equals a channel of the command line's EXR file (float32) to float
     precision: within two float32 units in the last place, relative to the channel's largest value
@@ -341,10 +353,7 @@ def test_fit_equals_the_command_line(cli, small_scene_file: Path, small_scene: s
     cli("fit", "--scene", small_scene_file, "--model", "directional", "--observed", observed, "--report", report)
     theirs = json.loads(report.read_text())
     ours = sssfit.fit(small_scene, "directional", observed)
-    for r in (theirs, ours):
-        r.pop("wall_seconds")
-        for c in r["channels"]:
-            c.pop("wall_seconds")
+    without_timings(theirs, ours)
     assert not differences(ours, theirs), differences(ours, theirs)
     c = ours["channels"][0]
     assert c["converged"] and c["name"] == "R,G,B"
@@ -359,12 +368,7 @@ def test_path_fit_equals_the_command_line(cli, small_scene_file: Path, small_sce
     cli("fit", "--scene", small_scene_file, "--model", "path", "--spp", 64, "--batches", 4, "--observed", observed, "--report", report)
     theirs = json.loads(report.read_text())
     ours = sssfit.fit(small_scene, "path", observed, spp=64, batches=4)
-    for r in (theirs, ours):
-        r.pop("wall_seconds")
-        for c in r["channels"]:
-            for key in ("wall_seconds", "record_seconds", "start_seconds"):
-                c.pop(key, None)
-                c["path"].pop(key, None)
+    without_timings(theirs, ours)
     assert not differences(ours, theirs), differences(ours, theirs)
     records = ours["channels"][0]["path"]["records"]
     assert ours["model"] == "path" and records and all(0 < spp <= 64 for spp in records)

@@ -15,7 +15,7 @@ import pytest
 
 import sssfit
 
-from test_core import assert_float_equal, differences
+from test_core import assert_float_equal, differences, without_timings
 
 ERROR_CHANNELS = {"value": "error", "d_sigma_a": "dL/dsigma_a.error", "d_sigma_s": "dL/dsigma_s.error"}
 
@@ -93,10 +93,7 @@ def test_fit_with_a_tolerance_equals_the_command_line(
         "--tolerance", "1e-3", "--report", report)
     theirs = json.loads(report.read_text())
     ours = sssfit.fit(small_scene, "directional", observed, tolerance=1e-3)
-    for r in (theirs, ours):
-        r.pop("wall_seconds")
-        for c in r["channels"]:
-            c.pop("wall_seconds")
+    without_timings(theirs, ours)
     assert not differences(ours, theirs), differences(ours, theirs)
     c = ours["channels"][0]
     assert ours["tolerance"] == 1e-3 and c["converged"]
