@@ -14,10 +14,15 @@ fn sssfit(args: &[&str]) -> Output {
 }
 
 fn write_scene(dir: &Path, size: usize) -> String {
-    let path = dir.join("scene.toml");
+    write_scene_named(dir, "scene.toml", 5.0, size)
+}
+
+/// A scene TOML of radius `radius` (mm) and `size` x `size` pixels, named `name` in `dir`.
+fn write_scene_named(dir: &Path, name: &str, radius: f64, size: usize) -> String {
+    let path = dir.join(name);
     std::fs::write(
         &path,
-        format!("[sphere]\nradius = 5.0\n[camera]\nwidth = {size}\nheight = {size}\n"),
+        format!("[sphere]\nradius = {radius}\n[camera]\nwidth = {size}\nheight = {size}\n"),
     )
     .unwrap();
     path.to_str().unwrap().to_string()
@@ -162,6 +167,63 @@ fn the_fit_report_gives_the_tolerance_and_the_error_at_the_optimum() {
     );
     assert!(
         stdout.contains("tolerance 1e-3")
+            && stdout.contains("worst estimated error at the optimum"),
+        "{stdout}"
+    );
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(json["tolerance"], 1e-3);
+    let c = &json["channels"][0];
+    let e = c["estimated_error"].as_array().unwrap();
+    let (value, gradient) = (e[0].as_f64().unwrap(), e[1].as_f64().unwrap());
+    assert!(value <= 1e-3 && gradient <= 1e-2, "{e:?}");
+    for (key, truth) in [("sigma_a", 0.02), ("sigma_s", 0.6)] {
+        let got = c[key].as_f64().unwrap();
+        assert!((got / truth - 1.0).abs() < 1e-3, "{key}: {got}");
+    }
+}
+
+/// A joint fit of two spheres (5 and 40 mm) at the tolerance 1e-3 of predictions made at 1e-5: the text
+/// report and the JSON give the worst estimated error at the optimum over both images, within the
+/// tolerance, as a single fit's; the estimate is the truth to 1e-3.
+#[test]
+fn a_joint_fit_report_gives_the_error_at_the_optimum() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut args = vec!["-q".to_string(), "fit".to_string()];
+    for (name, radius) in [("small", 5.0), ("large", 40.0)] {
+        let scene = write_scene_named(dir.path(), &format!("{name}.toml"), radius, 12);
+        let obs = dir.path().join(format!("{name}.exr"));
+        let result = predict(&scene, &obs, &["--tolerance", "1e-5"]);
+        assert!(
+            result.status.success(),
+            "{}",
+            String::from_utf8_lossy(&result.stderr)
+        );
+        args.extend(["--scene".into(), scene, "--observed".into()]);
+        args.push(obs.to_str().unwrap().to_string());
+    }
+    let report = dir.path().join("fit.json");
+    for a in [
+        "--model",
+        "directional",
+        "--init",
+        "0.05,1.0",
+        "--tolerance",
+        "1e-3",
+        "--report",
+        report.to_str().unwrap(),
+    ] {
+        args.push(a.to_string());
+    }
+    let out = sssfit(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("of 2 observations")
+            && stdout.contains("tolerance 1e-3")
             && stdout.contains("worst estimated error at the optimum"),
         "{stdout}"
     );

@@ -572,6 +572,9 @@ fn a_joint_fit_of_scene_observation_pairs_and_of_a_manifest() {
         "{c}"
     );
     assert_eq!(c["observations"][0]["name"], "small.exr");
+    // A fixed rule: no estimate of the quadrature's error, in the JSON or the text.
+    assert!(c.get("estimated_error").is_none(), "{c}");
+    assert!(!stdout.contains("estimated error"), "{stdout}");
     assert!(
         c["observations"][1]["e_prime"].as_f64().unwrap() < 1e-5,
         "{c}"

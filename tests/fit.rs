@@ -7,8 +7,11 @@ use common::{integrator, noisy, predicted, small_scene};
 use sssfit::fit::{
     FitError, FitModel, FitOptions, JointObservation, Method, Observation, fit, fit_joint,
 };
+use sssfit::forward::{ForwardModel, ImageModel, IntegratorConfig};
 use sssfit::image::{ExrImage, channel};
-use sssfit::models::ModelKind;
+use sssfit::material::Material;
+use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::progress::Progress;
 
 #[test]
 fn self_consistent_fits_recover_the_parameters_from_far_starts() {
@@ -399,6 +402,78 @@ fn joint_fits_weight_each_observation_by_its_own_standard_errors() {
     {
         assert!((estimate - truth[k]).abs() < 4.0 * se, "{c:?}");
     }
+}
+
+/// The quadrature's worst estimated error `[value, gradients]` of `model` at `sigma` over the images of
+/// `observations`, each from its own forward model built from scratch for `reference` under `config`.
+fn worst_estimate(
+    observations: &[JointObservation],
+    model: ModelKind,
+    config: IntegratorConfig,
+    reference: &Material,
+    sigma: [f64; 2],
+) -> [f64; 2] {
+    let mut worst = [0.0f64; 2];
+    for o in observations {
+        let fm = ForwardModel::build_for(&o.scene, config, reference, Progress::hidden(), &[model])
+            .unwrap();
+        let m = Material::new(sigma[0], sigma[1], o.scene.g, o.scene.eta).unwrap();
+        let e = match model {
+            ModelKind::Directional => fm.error_estimate(&DirectionalDipole, &m),
+            ModelKind::Dipole => fm.error_estimate(&ClassicDipole, &m),
+        }
+        .unwrap();
+        worst = [
+            worst[0].max(e.worst_value()),
+            worst[1].max(e.worst_gradient()),
+        ];
+    }
+    worst
+}
+
+#[test]
+fn a_joint_fit_under_a_tolerance_reports_the_worst_estimated_error_of_its_images() {
+    // Spheres of 2 and 30 mm, fitted from a decade away at the tolerance 1e-3: the report's estimate at
+    // the optimum is within the tolerance (gradients 10 times it) and is the worst of the two images'
+    // own estimates there, from forward models built independently for the fit's last reference.
+    let truth = [0.02, 0.6];
+    let observations = joint_observations(&[(2.0, 12), (30.0, 14)], ModelKind::Directional, truth);
+    let config = IntegratorConfig::with_tolerance(1e-3);
+    let options = FitOptions {
+        init: [0.2, 6.0],
+        integrator: config,
+        ..FitOptions::default()
+    };
+    let (report, problems) = fit_joint(&observations, ModelKind::Directional, &options).unwrap();
+    assert_eq!(report.tolerance, Some(1e-3));
+    let c = &report.channels[0];
+    assert!(c.converged, "{c:?}");
+    let [value, gradient] = c.estimated_error.expect("an estimate under a tolerance");
+    assert!(value <= 1e-3 && gradient <= 1e-2, "{:?}", c.estimated_error);
+    // Every member was re-centred on the same reference; the forward models built for it from scratch.
+    let reference = *problems[0].members()[0].model().reference();
+    for m in problems[0].members() {
+        assert_eq!(m.model().reference(), &reference);
+    }
+    let want = worst_estimate(
+        &observations,
+        ModelKind::Directional,
+        config,
+        &reference,
+        [c.sigma_a, c.sigma_s],
+    );
+    for (got, want) in [value, gradient].into_iter().zip(want) {
+        assert!((got - want).abs() <= 1e-12 * want, "{got:e} vs {want:e}");
+    }
+    // The same joint fit with a fixed rule reports no estimate.
+    let fixed = FitOptions {
+        init: [0.2, 6.0],
+        integrator: integrator(),
+        ..FitOptions::default()
+    };
+    let (report, _) = fit_joint(&observations, ModelKind::Directional, &fixed).unwrap();
+    assert_eq!(report.tolerance, None);
+    assert_eq!(report.channels[0].estimated_error, None);
 }
 
 #[test]

@@ -2,7 +2,7 @@
 //! material at once (a joint fit: repeated `--scene S --observed O` pairs, or a manifest).
 
 use super::CliError;
-use crate::fit::describe::{fixed_or_none, sci_or_none};
+use crate::fit::describe::{finite_or, fixed_or_none, sci_or_none};
 use crate::fit::{
     FitError, FitModel, FitOptions, FitProblem, FitReport, JointObservation, Method, Observation,
     PathFitOptions, PathStart, fit, fit_joint,
@@ -479,8 +479,12 @@ pub fn summary(report: &FitReport) -> String {
             if c.converged { "" } else { " (NOT CONVERGED)" }
         );
         if let Some([value, gradient]) = c.estimated_error {
+            // An estimate that failed (NaN counts as infinite) is said in words, not `inf`.
+            let text = |e: f64| finite_or(e, "not finite (failed)", |e| format!("{e:.1e}"));
             s += &format!(
-                "          quadrature's worst estimated error at the optimum: {value:.1e} (value), {gradient:.1e} (gradients)\n"
+                "          quadrature's worst estimated error at the optimum: {} (value), {} (gradients)\n",
+                text(value),
+                text(gradient)
             );
         }
         for o in &c.observations {

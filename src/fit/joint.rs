@@ -14,10 +14,11 @@
 //! on one image; the re-centring of the sample sets moves every member's reference to the joint estimate.
 
 use super::problem::{FitProblem, LeastSquares, Objective};
-use super::statistics::{covariance_at, e_prime};
+use super::statistics::{Statistics, covariance_at, e_prime};
 use super::{
     AnyModel, Bounds, ChannelFit, FitError, FitModel, FitOptions, FitReport, Observation,
-    ObservationInfo, ObservedChannel, bssrdf_phases, ln_bounds, observation_weights, phases_fit,
+    ObservationInfo, ObservedChannel, controlled_phases, ln_bounds, observation_weights,
+    phases_fit,
 };
 use crate::forward::{BssrdfImage, ImageModel};
 use crate::material::Material;
@@ -320,17 +321,15 @@ fn check_material(observations: &[JointObservation]) -> Result<(), FitError> {
     Ok(())
 }
 
-/// The joint fit of channel `channel` with the BSSRDF `kind` from one start: every member's image
-/// integral built around `init`, the re-centring phases on the joint problem, and the statistics of the
-/// stacked residuals at the optimum.
-pub(super) fn joint_fit_from(
+/// The joint problem of channel `channel` with the BSSRDF `kind`: every member's image integral built
+/// around `init` (mm^-1).
+fn joint_problem(
     observations: &[JointObservation],
     kind: ModelKind,
     channel: &str,
     options: &FitOptions,
     init: [f64; 2],
-) -> Result<(ChannelFit, JointProblem), FitError> {
-    let start = Instant::now();
+) -> Result<JointProblem, FitError> {
     let scene = &observations[0].scene;
     let reference = Material::new(init[0], init[1], scene.g, scene.eta).map_err(FitError::Init)?;
     let mut members = Vec::with_capacity(observations.len());
@@ -346,21 +345,16 @@ pub(super) fn joint_fit_from(
         ));
     }
     let names = observations.iter().map(|o| o.name.clone()).collect();
-    let mut problem = JointProblem::new(members, names)?;
-    let diverged = |reason: String| FitError::Diverged {
-        channel: channel.to_string(),
-        reason,
-    };
-    let phases = bssrdf_phases(
-        &mut problem,
-        options,
-        [init[0].ln(), init[1].ln()],
-        &diverged,
-    )?;
-    let p = phases.p;
-    // The joint statistics: the covariance of the stacked residuals, E' over all pixels (each image's
-    // residuals relative to its own brightest pixel, as in Eq. 7).
-    let mut stats = covariance_at(&problem, p, ln_bounds().0);
+    JointProblem::new(members, names)
+}
+
+/// The joint statistics at `p`: the covariance of the stacked residuals, and E' over all pixels (each
+/// image's residuals relative to its own brightest pixel, as in Eq. 7); and each observation's share.
+fn joint_statistics<M: ImageModel>(
+    problem: &JointProblem<M>,
+    p: [f64; 2],
+) -> (Statistics, Vec<ObservationFit>) {
+    let mut stats = covariance_at(problem, p, ln_bounds().0);
     let shares: Vec<ObservationFit> = problem
         .members()
         .iter()
@@ -372,8 +366,30 @@ pub(super) fn joint_fit_from(
         .map(|s| s.e_prime * s.pixels as f64)
         .sum::<f64>()
         / stats.pixels as f64;
+    (stats, shares)
+}
+
+/// The joint fit of channel `channel` with the BSSRDF `kind` from one start: the re-centring phases on
+/// the joint problem and the error control at the optimum (the worst over every image), then the
+/// statistics of the stacked residuals there.
+pub(super) fn joint_fit_from(
+    observations: &[JointObservation],
+    kind: ModelKind,
+    channel: &str,
+    options: &FitOptions,
+    init: [f64; 2],
+) -> Result<(ChannelFit, JointProblem), FitError> {
+    let start = Instant::now();
+    let mut problem = joint_problem(observations, kind, channel, options, init)?;
+    let diverged = |reason: String| FitError::Diverged {
+        channel: channel.to_string(),
+        reason,
+    };
+    let (phases, estimate) = controlled_phases(&mut problem, options, init, &diverged)?;
+    let (stats, shares) = joint_statistics(&problem, phases.p);
     let mut fit = phases_fit(channel, &phases, &stats, init);
     fit.observations = shares;
+    fit.estimated_error = estimate;
     fit.wall_seconds = start.elapsed().as_secs_f64();
     Ok((fit, problem))
 }

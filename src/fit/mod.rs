@@ -295,7 +295,8 @@ pub struct ChannelFit {
     pub observations: Vec<ObservationFit>,
     /// The quadrature's worst estimated relative error over the image at the optimum, `[value,
     /// gradients]` (estimated again there, [`crate::forward::ForwardModel::error_estimate`]), under a
-    /// tolerance; absent for a fixed rule, mc, qmc, the path model and joint fits.
+    /// tolerance; absent for a fixed rule, mc, qmc and the path model. For a joint fit the worst over
+    /// all its images.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimated_error: Option<[f64; 2]>,
 }
@@ -449,6 +450,14 @@ impl Counts {
         self.residual_evaluations += s.residual_evaluations;
         self.jacobian_evaluations += s.jacobian_evaluations;
     }
+
+    /// Add the counts of an earlier sequence of solves.
+    fn include(&mut self, earlier: &Counts) {
+        self.phases += earlier.phases;
+        self.iterations += earlier.iterations;
+        self.residual_evaluations += earlier.residual_evaluations;
+        self.jacobian_evaluations += earlier.jacobian_evaluations;
+    }
 }
 
 /// How the re-centring phases of a fit ended.
@@ -495,6 +504,9 @@ pub(crate) trait Recentre: LeastSquares {
     fn material_of(&self, p: [f64; 2]) -> Material;
     /// Rebuild the sample sets around `reference`.
     fn recentre(&mut self, reference: &Material) -> Result<(), FitError>;
+    /// The quadrature's worst estimated relative error `[value, gradients]` at `p` over every image of
+    /// the problem ([`crate::forward::ForwardModel::error_estimate`]); `None` for mc and qmc.
+    fn error_at(&self, p: [f64; 2]) -> Option<[f64; 2]>;
 }
 
 impl Recentre for FitProblem {
@@ -508,6 +520,14 @@ impl Recentre for FitProblem {
             AnyModel::Path(_) => unreachable!("the phases of a BSSRDF fit"),
         }
     }
+
+    fn error_at(&self, p: [f64; 2]) -> Option<[f64; 2]> {
+        let AnyModel::Bssrdf(image) = self.model() else {
+            return None;
+        };
+        let e = image.error_estimate(&self.material_at(p))?;
+        Some([e.worst_value(), e.worst_gradient()])
+    }
 }
 
 impl Recentre for JointProblem {
@@ -519,6 +539,14 @@ impl Recentre for JointProblem {
         self.members_mut()
             .iter_mut()
             .try_for_each(|m| m.recentre(reference))
+    }
+
+    /// The worst over the members' images (`None` if any member has no estimate).
+    fn error_at(&self, p: [f64; 2]) -> Option<[f64; 2]> {
+        self.members().iter().try_fold([0.0f64; 2], |worst, m| {
+            let e = m.error_at(p)?;
+            Some([worst[0].max(e[0]), worst[1].max(e[1])])
+        })
     }
 }
 
@@ -667,8 +695,50 @@ pub(crate) fn channel_fit(
     }
 }
 
-/// Fit one channel with a BSSRDF model from one start: the re-centring phases, then the statistics at
-/// the optimum.
+/// The re-centring phases of a BSSRDF fit from `init` (mm^-1), then the error control at the optimum:
+/// the phases that ended there and the quadrature's worst estimated error there (`None` without a
+/// tolerance), for one image ([`FitProblem`]) or several ([`JointProblem`]).
+fn controlled_phases<P: Recentre>(
+    problem: &mut P,
+    options: &FitOptions,
+    init: [f64; 2],
+    diverged: &impl Fn(String) -> FitError,
+) -> Result<(Phases, Option<[f64; 2]>), FitError> {
+    let phases = bssrdf_phases(problem, options, [init[0].ln(), init[1].ln()], diverged)?;
+    error_controlled(problem, options, phases, diverged)
+}
+
+/// The error control at the optimum of `phases`, under a tolerance (with a fixed rule the user chose
+/// the rule, and the estimate would cost the rules of N/2 and N/4 points with gradients, 25-35% of an
+/// lm fit: `predict --error-map` gives it): the error is estimated again at the optimum, the worst over
+/// the problem's images; if it misses the tolerance (the last sample set was chosen at another
+/// reference), the sample sets are re-centred on the optimum, where the rules are chosen for it, the
+/// phases run again from there, and the error is estimated at their optimum. Returns the phases that
+/// ended at the optimum (their counts include the first phases') and the estimate there.
+fn error_controlled<P: Recentre>(
+    problem: &mut P,
+    options: &FitOptions,
+    phases: Phases,
+    diverged: &impl Fn(String) -> FitError,
+) -> Result<(Phases, Option<[f64; 2]>), FitError> {
+    let Some(tolerance) = options.integrator.adaptive_tolerance() else {
+        return Ok((phases, None));
+    };
+    let estimate = problem.error_at(phases.p);
+    let misses = |e: [f64; 2]| e[0].max(e[1] / options.integrator.gradient_factor) > tolerance;
+    if !estimate.is_some_and(misses) {
+        return Ok((phases, estimate));
+    }
+    let optimum = problem.material_of(phases.p);
+    problem.recentre(&optimum)?;
+    let mut again = bssrdf_phases(problem, options, phases.p, diverged)?;
+    again.counts.include(&phases.counts);
+    let estimate = problem.error_at(again.p);
+    Ok((again, estimate))
+}
+
+/// Fit one channel with a BSSRDF model from one start: the re-centring phases and the error control at
+/// the optimum, then the statistics there.
 fn fit_from(
     scene: &Scene,
     model: ModelKind,
@@ -683,49 +753,12 @@ fn fit_from(
         channel: channel.name.clone(),
         reason,
     };
-    let mut phases = bssrdf_phases(
-        &mut problem,
-        options,
-        [init[0].ln(), init[1].ln()],
-        &diverged,
-    )?;
-    // The error control at the optimum (under a tolerance; with a fixed rule the user chose the rule,
-    // and the estimate would cost the rules of N/2 and N/4 points with gradients, 25-35% of an lm fit:
-    // `predict --error-map` gives it): estimated again there; if it misses the tolerance (the last
-    // sample set was chosen at another reference), re-centre on the optimum, where the rules are chosen
-    // for it, and solve again from there.
-    let mut estimate = options
-        .integrator
-        .adaptive_tolerance()
-        .and_then(|_| error_at(&problem, phases.p));
-    if let (Some(t), Some(e)) = (options.integrator.adaptive_tolerance(), estimate)
-        && e[0].max(e[1] / options.integrator.gradient_factor) > t
-    {
-        let m = problem.material_of(phases.p);
-        problem.recentre(&m)?;
-        let before = phases.counts;
-        phases = bssrdf_phases(&mut problem, options, phases.p, &diverged)?;
-        phases.counts.iterations += before.iterations;
-        phases.counts.residual_evaluations += before.residual_evaluations;
-        phases.counts.jacobian_evaluations += before.jacobian_evaluations;
-        phases.counts.phases += before.phases;
-        estimate = error_at(&problem, phases.p);
-    }
+    let (phases, estimate) = controlled_phases(&mut problem, options, init, &diverged)?;
     let stats = statistics::at_optimum(&problem, phases.p, ln_bounds().0);
     let mut fit = phases_fit(&channel.name, &phases, &stats, init);
     fit.estimated_error = estimate;
     fit.wall_seconds = start.elapsed().as_secs_f64();
     Ok((fit, problem))
-}
-
-/// The quadrature's worst estimated relative error `[value, gradients]` of a BSSRDF problem's image at
-/// `p` (log space); `None` for mc and qmc.
-fn error_at(problem: &FitProblem, p: [f64; 2]) -> Option<[f64; 2]> {
-    let AnyModel::Bssrdf(image) = problem.model() else {
-        return None;
-    };
-    let e = image.error_estimate(&problem.material_at(p))?;
-    Some([e.worst_value(), e.worst_gradient()])
 }
 
 /// The report of a channel from the re-centring phases that ended at its optimum and the statistics
