@@ -6,8 +6,9 @@
 //! (in units of the tolerance; gradients divided by 10), the share of values and gradients whose
 //! estimate bounds the achieved error, and the mean points per pixel.
 //!
-//! `cargo run --release --example error_control` (the sparse subset is in `cargo test`,
-//! tests/error_control.rs).
+//! `cargo run --release --example error_control` runs the whole grid; `-- --radii 0.1,1` and
+//! `-- --tolerances 1e-3` restrict it to some radii (mm) and tolerances (each row's wall time goes to
+//! stderr). The sparse subset is in `cargo test`, tests/error_control.rs.
 
 #[path = "../tests/common/error_grid.rs"]
 #[allow(dead_code)]
@@ -15,20 +16,45 @@ mod error_grid;
 
 use error_grid::{check_case, full_cases};
 use sssfit::forward::{DEFAULT_TOLERANCE, IntegratorConfig};
+use std::time::Instant;
+
+/// The comma-separated numbers after `flag`, or `default` without the flag.
+fn list_arg(flag: &str, default: &[f64]) -> Vec<f64> {
+    let args: Vec<String> = std::env::args().collect();
+    match args.iter().position(|a| a == flag) {
+        None => default.to_vec(),
+        Some(i) => args
+            .get(i + 1)
+            .unwrap_or_else(|| panic!("{flag} needs a comma-separated list"))
+            .split(',')
+            .map(|x| x.trim().parse().unwrap_or_else(|_| panic!("{flag}: {x}?")))
+            .collect(),
+    }
+}
 
 fn main() {
+    let radii = list_arg("--radii", &[0.1, 1.0, 10.0, 100.0, 1000.0]);
+    let tolerances = list_arg("--tolerances", &[DEFAULT_TOLERANCE, 1e-4]);
+    let grid = full_cases();
+    for r in &radii {
+        assert!(
+            grid.iter().any(|c| c.radius == *r),
+            "--radii: {r} mm is not a radius of the grid (0.1, 1, 10, 100, 1000)"
+        );
+    }
     println!(
         "| tolerance | R (mm) | pixels | false claims | stated misses | worst claimed (x tol) | estimate bounds | mean points/px |"
     );
     println!("|---|---|---|---|---|---|---|---|");
-    for tolerance in [DEFAULT_TOLERANCE, 1e-4] {
+    for &tolerance in &tolerances {
         let config = IntegratorConfig::with_tolerance(tolerance);
-        for radius in [0.1, 1.0, 10.0, 100.0, 1000.0] {
+        for &radius in &radii {
+            let start = Instant::now();
             let (mut pixels, mut false_claims, mut misses, mut worst) = (0, 0, 0, 0.0f64);
             let (mut bounded, mut checked, mut points) = (0, 0, 0.0);
             let mut worst_case = String::new();
-            for case in full_cases().into_iter().filter(|c| c.radius == radius) {
-                let r = check_case(&case, config, 12);
+            for case in grid.iter().filter(|c| c.radius == radius) {
+                let r = check_case(case, config, 12);
                 pixels += r.checked / 3;
                 false_claims += r.false_claims;
                 misses += r.stated_misses;
@@ -44,6 +70,10 @@ fn main() {
                 "| {tolerance:e} | {radius} | {pixels} | {false_claims} | {misses} | {worst:.2} ({worst_case}) | {:.1}% | {:.0} |",
                 100.0 * bounded as f64 / checked as f64,
                 points / pixels as f64
+            );
+            eprintln!(
+                "tolerance {tolerance:e}, R = {radius} mm: {:.0} s",
+                start.elapsed().as_secs_f64()
             );
         }
     }
