@@ -8,7 +8,7 @@
 //!
 //! `cargo run --release --example error_control` runs the whole grid; `-- --radii 0.1,1` and
 //! `-- --tolerances 1e-3` restrict it to some radii (mm) and tolerances (each row's wall time goes to
-//! stderr). The sparse subset is in `cargo test`, tests/error_control.rs.
+//! stderr, with the worst claimed pixel's achieved errors and estimates). The sparse subset is in `cargo test`, tests/error_control.rs.
 
 #[path = "../tests/common/error_grid.rs"]
 #[allow(dead_code)]
@@ -32,6 +32,11 @@ fn list_arg(flag: &str, default: &[f64]) -> Vec<f64> {
     }
 }
 
+/// Three numbers in scientific notation.
+fn sci3(x: [f64; 3]) -> String {
+    format!("{:.1e}, {:.1e}, {:.1e}", x[0], x[1], x[2])
+}
+
 fn main() {
     let radii = list_arg("--radii", &[0.1, 1.0, 10.0, 100.0, 1000.0]);
     let tolerances = list_arg("--tolerances", &[DEFAULT_TOLERANCE, 1e-4]);
@@ -52,7 +57,7 @@ fn main() {
             let start = Instant::now();
             let (mut pixels, mut false_claims, mut misses, mut worst) = (0, 0, 0, 0.0f64);
             let (mut bounded, mut checked, mut points) = (0, 0, 0.0);
-            let mut worst_case = String::new();
+            let (mut worst_case, mut worst_detail) = (String::new(), String::new());
             for case in grid.iter().filter(|c| c.radius == radius) {
                 let r = check_case(case, config, 12);
                 pixels += r.checked / 3;
@@ -61,6 +66,13 @@ fn main() {
                 if r.worst_claimed / tolerance > worst {
                     worst = r.worst_claimed / tolerance;
                     worst_case = format!("{:?} view {} {}", case.sigma, case.view, case.model);
+                    let (achieved, estimate) = r.worst_claimed_pixel;
+                    worst_detail = format!(
+                        "{worst_case}: its pixel's achieved errors (L, dL/dsigma_a, dL/dsigma_s) {}, estimates {}; {} false claims in the case",
+                        sci3(achieved),
+                        sci3(estimate),
+                        r.false_claims
+                    );
                 }
                 bounded += r.bounded;
                 checked += r.checked;
@@ -72,7 +84,7 @@ fn main() {
                 points / pixels as f64
             );
             eprintln!(
-                "tolerance {tolerance:e}, R = {radius} mm: {:.0} s",
+                "tolerance {tolerance:e}, R = {radius} mm: {:.0} s; the worst claimed case {worst_detail}",
                 start.elapsed().as_secs_f64()
             );
         }

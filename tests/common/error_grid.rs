@@ -111,6 +111,8 @@ pub struct CaseResult {
     /// The worst achieved error (value; gradients divided by `gradient_factor`) of the pixels whose
     /// estimate is within the tolerance.
     pub worst_claimed: f64,
+    /// That pixel's achieved errors and estimates, `(L, dL/dsigma_a, dL/dsigma_s)` each.
+    pub worst_claimed_pixel: ([f64; 3], [f64; 3]),
     /// The rules' points per pixel: smallest, mean, largest.
     pub rule_points: (usize, f64, usize),
 }
@@ -163,7 +165,10 @@ pub fn check_case(case: &Case, config: IntegratorConfig, size: usize) -> CaseRes
         };
         let tolerance = config.tolerance.unwrap_or(f64::INFINITY);
         if scaled(est) <= tolerance {
-            r.worst_claimed = r.worst_claimed.max(scaled(achieved));
+            if scaled(achieved) > r.worst_claimed {
+                r.worst_claimed = scaled(achieved);
+                r.worst_claimed_pixel = (achieved, est);
+            }
             if scaled(achieved) > tolerance {
                 r.false_claims += 1;
             }
