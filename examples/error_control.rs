@@ -8,7 +8,8 @@
 //!
 //! `cargo run --release --example error_control` runs the whole grid; `-- --radii 0.1,1` and
 //! `-- --tolerances 1e-3` restrict it to some radii (mm) and tolerances (each row's wall time goes to
-//! stderr, with the worst claimed pixel's achieved errors and estimates). The sparse subset is in `cargo test`, tests/error_control.rs.
+//! stderr, with the worst claimed pixel's achieved errors and estimates). The sparse subset is in
+//! `cargo test`, tests/error_control.rs.
 
 #[path = "../tests/common/error_grid.rs"]
 #[allow(dead_code)]
