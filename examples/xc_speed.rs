@@ -30,7 +30,7 @@ use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind, Kernel};
 use sssfit::material::Material;
 use sssfit::models::{
     BssrdfModel, ClassicDipole, DirectionalDipole, OwnedQueryColumns, Query, bssrdf_wrt_sigma_many,
-    s_columns, s_wrt_sigma_columns, sd_and_s_many,
+    s_columns_into, s_wrt_sigma_columns, s_wrt_sigma_columns_into, sd_and_s_many,
 };
 use sssfit::scalar::{Grad2, grad2_parts};
 use sssfit::scene::Scene;
@@ -168,6 +168,8 @@ fn run<M: BssrdfModel>(
         let queries = bare_queries(&pixels[..12 * n_px], &samples, w_l, args.queries.min(n_s));
         let owned = OwnedQueryColumns::from_queries(&queries);
         let columns = owned.view();
+        let mut col_dual = s_wrt_sigma_columns(model, &material, &columns, args.kernel).unwrap();
+        let mut col_f64 = col_dual.s.clone();
         let t = Instant::now();
         for _ in 0..args.runs {
             match only.as_str() {
@@ -175,12 +177,21 @@ fn run<M: BssrdfModel>(
                 "jacobian" => drop(std::hint::black_box(
                     forward.image_and_jacobian(model, &material),
                 )),
-                "bare" => drop(std::hint::black_box(
-                    s_wrt_sigma_columns(model, &material, &columns, args.kernel).unwrap(),
-                )),
-                "bare-f64" => drop(std::hint::black_box(
-                    s_columns(model, &material, &columns, args.kernel).unwrap(),
-                )),
+                "bare" => {
+                    s_wrt_sigma_columns_into(
+                        model,
+                        &material,
+                        &columns,
+                        args.kernel,
+                        &mut col_dual,
+                    )
+                    .unwrap();
+                    std::hint::black_box(&col_dual);
+                }
+                "bare-f64" => {
+                    s_columns_into(model, &material, &columns, args.kernel, &mut col_f64).unwrap();
+                    std::hint::black_box(&col_f64);
+                }
                 other => panic!("--only {other}: expected image, jacobian, bare or bare-f64"),
             }
         }
@@ -263,19 +274,27 @@ fn run<M: BssrdfModel>(
     //    The column batch (one material, the queries as 18 columns; lanes).
     let owned = OwnedQueryColumns::from_queries(&queries);
     let columns = owned.view();
-    let mut col_f64 = Vec::new();
-    let mut col_dual = Default::default();
+    //    Into columns allocated once (as Dr.Jit and JAX reuse their cached allocations).
+    let mut col_dual = s_wrt_sigma_columns(model, &material, &columns, kernel).unwrap();
+    let mut col_f64 = col_dual.s.clone();
     let (t_c64, _) = time(args.runs, || {
-        col_f64 = s_columns(model, &material, &columns, kernel).unwrap()
+        s_columns_into(model, &material, &columns, kernel, &mut col_f64).unwrap()
     });
     let (t_cd, _) = time(args.runs, || {
-        col_dual = s_wrt_sigma_columns(model, &material, &columns, kernel).unwrap()
+        s_wrt_sigma_columns_into(model, &material, &columns, kernel, &mut col_dual).unwrap()
     });
     let (t_c64_1, _) = time(args.runs, || {
-        one_thread.install(|| s_columns(model, &material, &columns, kernel).unwrap())
+        one_thread
+            .install(|| s_columns_into(model, &material, &columns, kernel, &mut col_f64).unwrap())
     });
     let (t_cd_1, _) = time(args.runs, || {
-        one_thread.install(|| s_wrt_sigma_columns(model, &material, &columns, kernel).unwrap())
+        one_thread.install(|| {
+            s_wrt_sigma_columns_into(model, &material, &columns, kernel, &mut col_dual).unwrap()
+        })
+    });
+    //    And into fresh columns at every call, for comparison.
+    let (t_cd_fresh, _) = time(args.runs, || {
+        s_wrt_sigma_columns(model, &material, &columns, kernel).unwrap()
     });
     // The column batch against the array batch (the same lane arithmetic: identical values).
     let columns_vs_array = out_dual
@@ -356,6 +375,7 @@ fn run<M: BssrdfModel>(
         "bssrdf_columns_grad2_s": t_cd,
         "bssrdf_columns_f64_1thread_s": t_c64_1,
         "bssrdf_columns_grad2_1thread_s": t_cd_1,
+        "bssrdf_columns_grad2_fresh_s": t_cd_fresh,
         "bssrdf_columns_vs_array_max_abs": columns_vs_array,
     });
     println!("{result}");

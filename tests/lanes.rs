@@ -13,7 +13,8 @@ use sssfit::lanes::{self, Isa, Kernel, Lanes, Task, exp_lanes};
 use sssfit::material::Material;
 use sssfit::models::{
     BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind, OwnedQueryColumns, Query,
-    SWithGradient, bssrdf_wrt_sigma_many, s_columns, s_wrt_sigma_columns, sd_and_s_many,
+    SWithGradient, bssrdf_wrt_sigma_many, s_columns, s_columns_into, s_wrt_sigma_columns,
+    s_wrt_sigma_columns_into, sd_and_s_many,
 };
 use sssfit::scalar::{Grad2, Scalar, grad2_parts};
 use sssfit::scene::Scene;
@@ -459,10 +460,42 @@ fn a_query_column_of_another_length_is_refused() {
     owned.columns[4][2].pop();
     let m = Material::new(0.01, 1.0, 0.0, 1.3).unwrap();
     let e = s_columns(&DirectionalDipole, &m, &owned.view(), Kernel::best()).unwrap_err();
+    assert_eq!(e.to_string(), "column `no.z` has 2 values, the queries 3");
+}
+
+/// The `_into` variants write the same values into the caller's columns, over old contents, and refuse
+/// an output column of another length, by name.
+#[test]
+fn the_batches_into_callers_columns_give_the_same_values() {
+    let qs: Vec<Query> = (0..9)
+        .map(|k| Query::plane_normal_incidence(DVec3::new(0.1 + 0.2 * k as f64, 0.05, 0.0)))
+        .collect();
+    let owned = OwnedQueryColumns::from_queries(&qs);
+    let m = Material::new(0.01, 1.0, 0.0, 1.3).unwrap();
+    let kernel = Kernel::best();
+    let fresh = s_wrt_sigma_columns(&DirectionalDipole, &m, &owned.view(), kernel).unwrap();
+    let mut reused = SWithGradient {
+        s: vec![f64::NAN; 9],
+        ds_dsigma_a: vec![7.0; 9],
+        ds_dsigma_s: vec![-1.0; 9],
+    };
+    s_wrt_sigma_columns_into(&DirectionalDipole, &m, &owned.view(), kernel, &mut reused).unwrap();
+    assert_eq!(reused, fresh);
+    let mut s = vec![f64::NAN; 9];
+    s_columns_into(&DirectionalDipole, &m, &owned.view(), kernel, &mut s).unwrap();
+    assert_eq!(
+        s,
+        s_columns(&DirectionalDipole, &m, &owned.view(), kernel).unwrap()
+    );
+    reused.ds_dsigma_s.pop();
+    let e = s_wrt_sigma_columns_into(&DirectionalDipole, &m, &owned.view(), kernel, &mut reused)
+        .unwrap_err();
     assert_eq!(
         e.to_string(),
-        "query column `no.z` has 2 values, the others 3"
+        "column `ds_dsigma_s` has 8 values, the queries 9"
     );
+    let e = s_columns_into(&DirectionalDipole, &m, &owned.view(), kernel, &mut s[..3]).unwrap_err();
+    assert_eq!(e.to_string(), "column `s` has 3 values, the queries 9");
 }
 
 fn model_transmittance((m, q): &(Material, Query)) -> f64 {

@@ -282,7 +282,7 @@ def main(argv=None):
     keys = ("image_s", "image_and_jacobian_s", "bssrdf_f64_s", "bssrdf_grad2_s", "bssrdf_f64_1thread_s",
             "bssrdf_grad2_1thread_s", "image_scalar_s", "image_and_jacobian_scalar_s", "bssrdf_f64_scalar_s",
             "bssrdf_grad2_scalar_s", "bssrdf_columns_f64_s", "bssrdf_columns_grad2_s",
-            "bssrdf_columns_f64_1thread_s", "bssrdf_columns_grad2_1thread_s")
+            "bssrdf_columns_f64_1thread_s", "bssrdf_columns_grad2_1thread_s", "bssrdf_columns_grad2_fresh_s")
     med = {k: float(np.median([r["rust"][k] for r in rounds])) for k in keys}
     best = {k: float(np.min([r["rust"][k] for r in rounds])) for k in keys}
     for k in rounds[0]["python"]:
@@ -313,9 +313,12 @@ def main(argv=None):
         if k in med:
             row(img, k, k, ri, n_s)
     bj, rb = "BSSRDF + 2 derivatives", "bssrdf_columns_grad2_s"
-    row(bj, f"Rust `s_wrt_sigma_columns` (columns), lanes ({kernel}), 2 threads", rb, rb, n_q)
-    row(bj, f"Rust `s_wrt_sigma_columns` (columns), lanes ({kernel}), 1 thread",
+    row(bj, f"Rust `s_wrt_sigma_columns_into` (columns, reused), lanes ({kernel}), 2 threads", rb, rb, n_q)
+    row(bj, f"Rust `s_wrt_sigma_columns_into` (columns, reused), lanes ({kernel}), 1 thread",
         "bssrdf_columns_grad2_1thread_s", rb, n_q)
+    if "bssrdf_columns_grad2_fresh_s" in first:
+        row(bj, f"Rust `s_wrt_sigma_columns` (columns, fresh at every call), lanes ({kernel}), 2 threads",
+            "bssrdf_columns_grad2_fresh_s", rb, n_q)
     row(bj, f"Rust `bssrdf_wrt_sigma_many` (array), lanes ({kernel}), 2 threads", "bssrdf_grad2_s", rb, n_q)
     row(bj, f"Rust `bssrdf_wrt_sigma_many`, lanes ({kernel}), 1 thread", "bssrdf_grad2_1thread_s", rb, n_q)
     row(bj, "Rust `s` over Grad2 (scalar kernel), 2 threads", "bssrdf_grad2_scalar_s", rb, n_q)
@@ -323,8 +326,9 @@ def main(argv=None):
               "drjit bssrdf dual"):
         row(bj, k, k, rb, n_q)
     bf, rf = "BSSRDF f64", "bssrdf_columns_f64_s"
-    row(bf, f"Rust `s_columns` (columns), lanes ({kernel}), 2 threads", rf, rf, n_q)
-    row(bf, f"Rust `s_columns` (columns), lanes ({kernel}), 1 thread", "bssrdf_columns_f64_1thread_s", rf, n_q)
+    row(bf, f"Rust `s_columns_into` (columns, reused), lanes ({kernel}), 2 threads", rf, rf, n_q)
+    row(bf, f"Rust `s_columns_into` (columns, reused), lanes ({kernel}), 1 thread",
+        "bssrdf_columns_f64_1thread_s", rf, n_q)
     row(bf, f"Rust `sd_and_s_many` (array), lanes ({kernel}), 2 threads", "bssrdf_f64_s", rf, n_q)
     row(bf, f"Rust `sd_and_s_many`, lanes ({kernel}), 1 thread", "bssrdf_f64_1thread_s", rf, n_q)
     row(bf, "Rust `s` (f64, scalar kernel), 2 threads", "bssrdf_f64_scalar_s", rf, n_q)
