@@ -141,25 +141,26 @@ impl BssrdfModel for DirectionalDipole {
     /// steps 4 and 5.
     #[inline(always)]
     fn geometry<R: Real>(&self, eta: f64, q: &Query<R>) -> DipoleGeometry<R> {
-        // 1. The separation x = x_o - x_i and r = |x|.
+        // 1. The separation x = x_o - x_i and r^2 = |x|^2 (r itself is not needed).
         let x = q.xo - q.xi;
         let r2 = x.length_squared();
-        let r = r2.sqrt();
         // 2. The refracted direction of the real source, w12 (into the medium).
         let w12 = refracted_direction(q.ni, q.wi, eta);
         // 3. The modified tangent-plane normal n_i* (perpendicular to x, so that x_o lies in the plane):
-        //    n_i itself at r = 0 (the paper's rule); undefined at the antipode. The divisors of the side
-        //    not taken are replaced by 1 so that it stays finite.
-        //    Each normalisation is one division and three multiplications (not three divisions).
-        let coincident = r.eq(0.0);
-        let x_hat = x * R::select(coincident, R::from(1.0), r).recip();
-        let perp = q.ni - x_hat * q.ni.dot(x_hat);
-        let sine = perp.length();
-        let antipode = sine.lt(ANTIPODE_SINE) & !coincident;
+        //    p = n_i - x (n_i . x) / r^2 normalised, |p| = sin(n_i, x); n_i itself at r = 0 (the paper's
+        //    rule); undefined at the antipode. The divisors of the side not taken are replaced by 1 so
+        //    that it stays finite. Two divisions and one square root (r is never formed).
+        let coincident = r2.eq(0.0);
+        let t = q.ni.dot(x) * R::select(coincident, R::from(1.0), r2).recip();
+        let perp = q.ni - x * t;
+        let sine_sq = perp.length_squared();
+        let antipode = sine_sq.lt(ANTIPODE_SINE * ANTIPODE_SINE) & !coincident;
         let ni_star = R::Vec3::select(
             coincident | antipode,
             q.ni,
-            perp * R::select(antipode, R::from(1.0), sine).recip(),
+            perp * R::select(coincident | antipode, R::from(1.0), sine_sq)
+                .sqrt()
+                .recip(),
         );
         // 4. The direction of the virtual source, w_v: w12 mirrored in the modified tangent plane.
         let w_v = w12 - ni_star * (w12.dot(ni_star) * 2.0);
@@ -201,11 +202,12 @@ pub fn refracted_direction<V: Vector>(ni: V, wi: V, eta: f64) -> V {
     // Clamp: light from at or below the tangent plane (c <= 0) is treated as grazing; T12 = 0 there.
     let c = ni.dot(wi).clamp(0.0, 1.0);
     let inv_eta = 1.0 / eta;
-    // Clamp: for eta < 1 the radicand is negative beyond the critical angle (no light enters, T12 = 0);
-    // the direction is then the grazing one.
-    let cos_t = (-((-(c * c) + 1.0) * inv_eta * inv_eta) + 1.0)
-        .max(0.0)
-        .sqrt();
+    // sin^2 theta_t and cos theta_t as `fresnel::reflectance` forms them for T12 (the same operations in
+    // the same order), so that where both are inlined together the compiler computes the square root
+    // once. Clamp: for eta < 1 the radicand is negative beyond the critical angle (no light enters,
+    // T12 = 0); the direction is then the grazing one.
+    let sin2_t = (-(c * c) + 1.0) * (inv_eta * inv_eta);
+    let cos_t = (-sin2_t + 1.0).max(0.0).sqrt();
     wi * -inv_eta - ni * (cos_t - c * inv_eta)
 }
 
