@@ -159,18 +159,26 @@ fn the_fit_report_gives_the_tolerance_and_the_error_at_the_optimum() {
         "--report",
         report.to_str().unwrap(),
     ]);
+    check_error_report(&out, &report, &[]);
+}
+
+/// A fit at the tolerance 1e-3 succeeded, its text report (which also contains `more`) gives the
+/// tolerance and the worst estimated error at the optimum, the JSON report at `report` the same within
+/// the tolerance, and the estimate is the truth (0.02, 0.6) to 1e-3.
+fn check_error_report(out: &std::process::Output, report: &std::path::Path, more: &[&str]) {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(
-        stdout.contains("tolerance 1e-3")
-            && stdout.contains("worst estimated error at the optimum"),
-        "{stdout}"
-    );
-    let json: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    for text in ["tolerance 1e-3", "worst estimated error at the optimum"]
+        .iter()
+        .chain(more)
+    {
+        assert!(stdout.contains(text), "{text}: {stdout}");
+    }
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(report).unwrap()).unwrap();
     assert_eq!(json["tolerance"], 1e-3);
     let c = &json["channels"][0];
     let e = c["estimated_error"].as_array().unwrap();
@@ -215,26 +223,5 @@ fn a_joint_fit_report_gives_the_error_at_the_optimum() {
         args.push(a.to_string());
     }
     let out = sssfit(&args.iter().map(String::as_str).collect::<Vec<_>>());
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(
-        stdout.contains("of 2 observations")
-            && stdout.contains("tolerance 1e-3")
-            && stdout.contains("worst estimated error at the optimum"),
-        "{stdout}"
-    );
-    let json: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
-    assert_eq!(json["tolerance"], 1e-3);
-    let c = &json["channels"][0];
-    let e = c["estimated_error"].as_array().unwrap();
-    let (value, gradient) = (e[0].as_f64().unwrap(), e[1].as_f64().unwrap());
-    assert!(value <= 1e-3 && gradient <= 1e-2, "{e:?}");
-    for (key, truth) in [("sigma_a", 0.02), ("sigma_s", 0.6)] {
-        let got = c[key].as_f64().unwrap();
-        assert!((got / truth - 1.0).abs() < 1e-3, "{key}: {got}");
-    }
+    check_error_report(&out, &report, &["of 2 observations"]);
 }
