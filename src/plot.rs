@@ -158,8 +158,8 @@ pub fn write_line_plot(path: &Path, plot: &LinePlot) -> Result<(), ImageError> {
                     .y_desc(&plot.y_label)
                     .label_style(("sans-serif", 15))
                     .axis_desc_style(("sans-serif", 17))
-                    .x_label_formatter(&|v| format_tick(*v))
-                    .y_label_formatter(&|v| format_tick(*v))
+                    .x_label_formatter(&|v| format_axis_tick(*v, (x0, x1)))
+                    .y_label_formatter(&|v| format_axis_tick(*v, (y0, y1)))
                     .draw()
                     .map_err(|e| draw_error(path, e))?;
                 for s in &plot.series {
@@ -218,6 +218,18 @@ pub fn write_line_plot(path: &Path, plot: &LinePlot) -> Result<(), ImageError> {
         root.present().map_err(|e| draw_error(path, e))?;
     }
     write_png_rgb(path, w as usize, h as usize, &buffer)
+}
+
+/// A tick label of an axis over `range`: every label of the axis in one notation, scientific when
+/// the axis reaches magnitudes that [`format_tick`] writes so (an axis from 1e-6 to 1e-2 had `1e-4`
+/// next to `0.001`), otherwise as [`format_tick`].
+fn format_axis_tick(v: f64, range: (f64, f64)) -> String {
+    let plain = |a: f64| a == 0.0 || (1e-3..1e4).contains(&a);
+    if v != 0.0 && !(plain(range.0.abs()) && plain(range.1.abs())) {
+        format!("{v:.0e}")
+    } else {
+        format_tick(v)
+    }
 }
 
 /// A compact tick label: plain for moderate magnitudes, scientific otherwise.
@@ -435,6 +447,16 @@ pub fn write_image_grid(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_axis_labels_its_ticks_in_one_notation() {
+        assert_eq!(format_axis_tick(1e-3, (1e-6, 1e-2)), "1e-3");
+        assert_eq!(format_axis_tick(1e-4, (1e-6, 1e-2)), "1e-4");
+        assert_eq!(format_axis_tick(0.25, (0.0, 2.0)), "0.25");
+        assert_eq!(format_axis_tick(2e4, (1.0, 1e5)), "2e4");
+        assert_eq!(format_axis_tick(10.0, (1.0, 1e5)), "1e1");
+        assert_eq!(format_axis_tick(0.0, (-1e-5, 1e-5)), "0");
+    }
 
     #[test]
     fn plots_are_written_as_png() {
