@@ -136,20 +136,29 @@ fn the_fit_report_gives_the_tolerance_and_the_error_at_the_optimum() {
     let dir = tempfile::tempdir().unwrap();
     let scene = write_scene(dir.path(), 16);
     let obs = dir.path().join("obs.exr");
-    let result = predict(&scene, &obs, &["--tolerance", "1e-5"]);
+    predict_at_1e5(&scene, &obs);
+    let report = dir.path().join("fit.json");
+    let obs = obs.to_str().unwrap();
+    let out = tolerance_fit(&["--scene", &scene, "--observed", obs], &report);
+    check_error_report(&out, &report, &[]);
+}
+
+/// The observation `obs` of `scene`, predicted at the tolerance 1e-5.
+fn predict_at_1e5(scene: &str, obs: &std::path::Path) {
+    let result = predict(scene, obs, &["--tolerance", "1e-5"]);
     assert!(
         result.status.success(),
         "{}",
         String::from_utf8_lossy(&result.stderr)
     );
-    let report = dir.path().join("fit.json");
-    let out = sssfit(&[
-        "-q",
-        "fit",
-        "--scene",
-        &scene,
-        "--observed",
-        obs.to_str().unwrap(),
+}
+
+/// `sssfit -q fit INPUTS` with the directional dipole from (0.05, 1.0) at the tolerance 1e-3, its JSON
+/// report written to `report`.
+fn tolerance_fit(inputs: &[&str], report: &std::path::Path) -> std::process::Output {
+    let mut args = vec!["-q", "fit"];
+    args.extend_from_slice(inputs);
+    args.extend_from_slice(&[
         "--model",
         "directional",
         "--init",
@@ -159,7 +168,7 @@ fn the_fit_report_gives_the_tolerance_and_the_error_at_the_optimum() {
         "--report",
         report.to_str().unwrap(),
     ]);
-    check_error_report(&out, &report, &[]);
+    sssfit(&args)
 }
 
 /// A fit at the tolerance 1e-3 succeeded, its text report (which also contains `more`) gives the
@@ -196,32 +205,16 @@ fn check_error_report(out: &std::process::Output, report: &std::path::Path, more
 #[test]
 fn a_joint_fit_report_gives_the_error_at_the_optimum() {
     let dir = tempfile::tempdir().unwrap();
-    let mut args = vec!["-q".to_string(), "fit".to_string()];
+    let mut inputs = Vec::new();
     for (name, radius) in [("small", 5.0), ("large", 40.0)] {
         let scene = write_scene_named(dir.path(), &format!("{name}.toml"), radius, 12);
         let obs = dir.path().join(format!("{name}.exr"));
-        let result = predict(&scene, &obs, &["--tolerance", "1e-5"]);
-        assert!(
-            result.status.success(),
-            "{}",
-            String::from_utf8_lossy(&result.stderr)
-        );
-        args.extend(["--scene".into(), scene, "--observed".into()]);
-        args.push(obs.to_str().unwrap().to_string());
+        predict_at_1e5(&scene, &obs);
+        inputs.extend(["--scene".to_string(), scene, "--observed".to_string()]);
+        inputs.push(obs.to_str().unwrap().to_string());
     }
     let report = dir.path().join("fit.json");
-    for a in [
-        "--model",
-        "directional",
-        "--init",
-        "0.05,1.0",
-        "--tolerance",
-        "1e-3",
-        "--report",
-        report.to_str().unwrap(),
-    ] {
-        args.push(a.to_string());
-    }
-    let out = sssfit(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let inputs: Vec<&str> = inputs.iter().map(String::as_str).collect();
+    let out = tolerance_fit(&inputs, &report);
     check_error_report(&out, &report, &["of 2 observations"]);
 }
