@@ -224,7 +224,7 @@ pub fn write_line_plot(path: &Path, plot: &LinePlot) -> Result<(), ImageError> {
 /// the axis reaches magnitudes that [`format_tick`] writes so (an axis from 1e-6 to 1e-2 had `1e-4`
 /// next to `0.001`), otherwise as [`format_tick`].
 fn format_axis_tick(v: f64, range: (f64, f64)) -> String {
-    let plain = |a: f64| a == 0.0 || (1e-3..1e4).contains(&a);
+    let plain = |a: f64| a == 0.0 || PLAIN.contains(&a);
     if v != 0.0 && !(plain(range.0.abs()) && plain(range.1.abs())) {
         format!("{v:.0e}")
     } else {
@@ -232,12 +232,15 @@ fn format_axis_tick(v: f64, range: (f64, f64)) -> String {
     }
 }
 
+/// The magnitudes that tick labels write plainly (others in scientific notation).
+const PLAIN: std::ops::Range<f64> = 1e-3..1e4;
+
 /// A compact tick label: plain for moderate magnitudes, scientific otherwise.
 fn format_tick(v: f64) -> String {
     let a = v.abs();
     if v == 0.0 {
         "0".into()
-    } else if (1e-3..1e4).contains(&a) {
+    } else if PLAIN.contains(&a) {
         let s = format!("{v:.4}");
         s.trim_end_matches('0').trim_end_matches('.').to_string()
     } else {

@@ -212,7 +212,7 @@ pub fn s_columns<M: BssrdfModel>(
 
 /// [`s_columns`] into a column the caller owns (one value per query), so that a caller that evaluates
 /// batch after batch reuses its memory: a fresh column of 10^6 values costs the operating system's
-/// page faults and zeroing at every call, 15% of the batch's time (measured on the cross-check
+/// page faults and zeroing at every call, 11-15% of the batch's time (measured on the cross-check
 /// benchmark; Dr.Jit and JAX keep their own caches of allocations for the same reason).
 pub fn s_columns_into<M: BssrdfModel>(
     model: &M,
