@@ -148,6 +148,7 @@ fn evaluation_cost(scene: &Scene, truth: [f64; 2]) {
         batches: 16,
         seed: 7,
         max_bytes: 8 << 30,
+        time_limit: None,
     };
     let start = Instant::now();
     let model =

@@ -47,6 +47,7 @@ fn main() {
         batches: 16,
         seed: 1,
         max_bytes: 8 << 30,
+        time_limit: None,
     };
     let start = std::time::Instant::now();
     let model = PathModel::record(&scene, &material(reference), settings, &Progress::hidden())

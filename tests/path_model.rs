@@ -10,12 +10,13 @@ use sssfit::forward::ImageModel;
 use sssfit::material::Material;
 use sssfit::numerics::gauss_legendre_on;
 use sssfit::path_model::PathModel;
-use sssfit::path_model::record::{RecordError, RecordSettings};
+use sssfit::path_model::record::{PixelRecord, RecordError, RecordSettings, record_pixels};
 use sssfit::progress::Progress;
 use sssfit::render::{RenderSettings, Rendered, Renderer};
 use sssfit::scalar::{Grad2, grad2_parts};
 use sssfit::scene::Scene;
 use std::f64::consts::PI;
+use std::time::Duration;
 
 fn scene(toml: &str) -> Scene {
     Scene::from_toml(toml).unwrap()
@@ -163,6 +164,7 @@ fn record(scene: &Scene, sigma: [f64; 2], spp: u64, seed: u64) -> PathModel {
         batches: 16,
         seed,
         max_bytes: 1 << 30,
+        time_limit: None,
     };
     PathModel::record(
         scene,
@@ -290,6 +292,7 @@ fn a_record_that_does_not_fit_in_memory_is_refused() {
         batches: 16,
         seed: 1,
         max_bytes: 100_000,
+        time_limit: None,
     };
     let m = material(&s, 0.02, 0.8);
     match PathModel::record(&s, &m, settings, &Progress::hidden()) {
@@ -309,4 +312,98 @@ fn a_record_that_does_not_fit_in_memory_is_refused() {
     )
     .unwrap_err();
     assert!(err.to_string().contains("eta"), "{err}");
+}
+
+/// Every bit of a pixel record: its groups, lengths, weights and scale.
+fn record_bits(r: &PixelRecord) -> (Vec<[u32; 5]>, Vec<u32>, Vec<u32>, u64) {
+    let groups = r
+        .groups
+        .iter()
+        .map(|g| [g.batch, g.n, g.start, g.min_l.to_bits(), g.max_l.to_bits()])
+        .collect();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect();
+    (groups, bits(&r.lengths), bits(&r.weights), r.scale.to_bits())
+}
+
+#[test]
+fn a_record_stopped_by_its_time_limit_is_the_record_of_the_samples_it_made() {
+    let s = scene(SMALL);
+    let m = material(&s, 0.02, 0.8);
+    let renderer = Renderer::new(&s, &m).unwrap();
+    let mask = s.sphere_mask();
+    let pixels: Vec<usize> = (0..mask.len()).filter(|&k| mask[k]).collect();
+    // 16 billion samples per pixel, days of work: the limit stops the record after some rounds.
+    let limited = RecordSettings {
+        spp: 16_000_000_000,
+        batches: 16,
+        seed: 9,
+        max_bytes: 1 << 30,
+        time_limit: Some(Duration::from_millis(300)),
+    };
+    let (cut, stats) = record_pixels(&renderer, &pixels, &limited, &Progress::hidden()).unwrap();
+    println!("{stats:?}");
+    assert!(stats.time_limited, "{stats:?}");
+    // Every batch holds the same number of samples, at least one.
+    assert!(stats.spp >= 16 && stats.spp.is_multiple_of(16) && stats.spp < limited.spp);
+    assert_eq!(stats.paths, pixels.len() as u64 * stats.spp);
+    for r in &cut {
+        let batches: Vec<u32> = r.groups.iter().map(|g| g.batch).collect();
+        assert!(batches.windows(2).all(|w| w[0] <= w[1]), "{batches:?}");
+        assert_eq!(r.groups.last().unwrap().batch, 16);
+    }
+    // The record without a limit at the samples made: the same bits, pixel by pixel.
+    let full = RecordSettings {
+        spp: stats.spp,
+        time_limit: None,
+        ..limited
+    };
+    let (whole, full_stats) = record_pixels(&renderer, &pixels, &full, &Progress::hidden()).unwrap();
+    assert!(!full_stats.time_limited);
+    assert_eq!(full_stats.spp, stats.spp);
+    assert_eq!(cut.len(), whole.len());
+    for (k, (a, b)) in cut.iter().zip(&whole).enumerate() {
+        assert_eq!(record_bits(a), record_bits(b), "pixel {}", pixels[k]);
+    }
+    assert_eq!(
+        (stats.vertices, stats.contributions, stats.bytes),
+        (full_stats.vertices, full_stats.contributions, full_stats.bytes)
+    );
+}
+
+#[test]
+fn a_path_model_stopped_by_its_time_limit_predicts_with_the_samples_it_holds() {
+    let s = scene(SMALL);
+    let m = material(&s, 0.02, 0.8);
+    let settings = RecordSettings {
+        spp: 16_000_000_000,
+        batches: 16,
+        seed: 3,
+        max_bytes: 1 << 30,
+        time_limit: Some(Duration::from_millis(100)),
+    };
+    let limited = PathModel::record(&s, &m, settings, &Progress::hidden()).unwrap();
+    let held = limited.settings().spp;
+    assert!(limited.statistics().time_limited && held == limited.statistics().spp);
+    let full = PathModel::record(
+        &s,
+        &m,
+        RecordSettings {
+            spp: held,
+            time_limit: None,
+            ..settings
+        },
+        &Progress::hidden(),
+    )
+    .unwrap();
+    // The image is normalised by the samples held, not those asked for: the same values, Jacobian
+    // and variance at the reference and away from it.
+    for at in [m, material(&s, 0.025, 0.7)] {
+        let (a, b) = (limited.predict(&at), full.predict(&at));
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a.0), bits(&b.0));
+        assert_eq!(bits(&a.2), bits(&b.2));
+        let flat = |j: &[[f64; 2]]| j.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(flat(&a.1), flat(&b.1));
+        assert!(a.0.iter().any(|v| *v > 0.0));
+    }
 }

@@ -15,6 +15,7 @@
 //! | `batches` | independent batches, for the model's own standard errors | 16 |
 //! | `seed` | the random streams (those of `sssfit render` with the same seed) | 1 |
 //! | `max_bytes` | the most memory the record may take | 2 GiB |
+//! | `time_limit` | stop making samples by then, every batch with the same count (the renderer's rounds) | none |
 //! | [`TRUST_ESS`] | the relative effective sample size below which a material is not trusted | 0.5 |
 //! | [`TRUST_QUANTILE`] | the share of pixels allowed below it | 0.1 |
 
@@ -92,7 +93,8 @@ impl Clone for PathModel {
 
 impl PathModel {
     /// Record the paths of `scene` at `reference` with `settings`, reporting to `progress`. Where the
-    /// scene has a mirror plane only one half of the sphere pixels is traced.
+    /// scene has a mirror plane only one half of the sphere pixels is traced. Where the settings' time
+    /// limit stops the record, the model's settings have the samples per pixel made.
     pub fn record(
         scene: &Scene,
         reference: &Material,
@@ -105,7 +107,10 @@ impl PathModel {
         let mut model = Self {
             scene: *scene,
             reference: *reference,
-            settings,
+            settings: RecordSettings {
+                spp: statistics.spp,
+                ..settings
+            },
             pixels,
             source,
             records,
@@ -128,7 +133,8 @@ impl PathModel {
         Ok(())
     }
 
-    /// The settings of the record.
+    /// The settings of the record, with the samples per pixel it holds (fewer than asked where its
+    /// time limit stopped it: [`RecordStatistics::time_limited`]).
     pub fn settings(&self) -> &RecordSettings {
         &self.settings
     }

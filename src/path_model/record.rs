@@ -25,11 +25,11 @@
 //! [`Renderer::render`] with the same seed: pixel `p`'s batch `b` draws from `stream2(seed, p, b)`.
 
 use crate::progress::Progress;
-use crate::render::{Renderer, Score};
-use crate::rng::stream2;
+use crate::render::{Renderer, Rounds, Score};
+use crate::rng::{Rng, stream2};
 use rayon::prelude::*;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
 
 /// The contributions of one batch with one number of scattering events `n`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -96,6 +96,10 @@ pub struct RecordSettings {
     pub seed: u64,
     /// The most memory the contributions may take (bytes).
     pub max_bytes: usize,
+    /// Stop making samples by this much time after the record starts: every batch then holds the same,
+    /// smaller number of samples (at least one), exactly those of a record without a limit at the
+    /// samples made ([`record_pixels`]).
+    pub time_limit: Option<Duration>,
 }
 
 impl Default for RecordSettings {
@@ -105,6 +109,7 @@ impl Default for RecordSettings {
             batches: 16,
             seed: 1,
             max_bytes: 2 << 30,
+            time_limit: None,
         }
     }
 }
@@ -133,9 +138,19 @@ pub enum RecordError {
     Setting(String),
 }
 
-/// The contributions of one sample, as the tracer scores them.
+/// The contributions of one sample, as the tracer scores them: `(n, l, c)`, the length already in the
+/// record's `f32`.
 #[derive(Default)]
-struct Contributions(Vec<(u32, f64, f64)>);
+struct Contributions(Vec<Raw>);
+
+/// One contribution before the pixel's record is made: its `n`, its length `l` (mm, as stored) and its
+/// `c0` (whose share of the pixel's largest is stored once that is known). 16 bytes.
+#[derive(Debug, Clone, Copy)]
+struct Raw {
+    n: u32,
+    l: f32,
+    c: f64,
+}
 
 impl Score for Contributions {
     #[inline]
@@ -143,7 +158,7 @@ impl Score for Contributions {
         // A contribution that is exactly 0 (an irradiance below the smallest f64) is 0 at every
         // material: nothing to reweight.
         if c != 0.0 {
-            self.0.push((n, l, c));
+            self.0.push(Raw { n, l: l as f32, c });
         }
     }
 }
@@ -151,6 +166,10 @@ impl Score for Contributions {
 /// What recording the pixels cost.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct RecordStatistics {
+    /// Samples per pixel made (fewer than asked where the time limit stopped the record).
+    pub spp: u64,
+    /// Whether the time limit stopped the record before `spp` reached the samples asked for.
+    pub time_limited: bool,
     /// Camera paths traced.
     pub paths: u64,
     /// Scattering vertices of all paths.
@@ -163,8 +182,68 @@ pub struct RecordStatistics {
     pub seconds: f64,
 }
 
+/// One computed pixel while it is recorded: a stream per batch, continued from round to round, and the
+/// contributions so far, per batch in the paths' order; once every round is made, its record.
+struct Cell {
+    pixel: usize,
+    streams: Vec<Rng>,
+    raw: Vec<Vec<Raw>>,
+    vertices: u64,
+    record: Option<PixelRecord>,
+}
+
+impl Cell {
+    /// The memory the cell's contributions take (bytes): 16 per contribution before its record is made.
+    fn bytes(&self) -> usize {
+        match &self.record {
+            Some(r) => r.bytes(),
+            None => self.raw.iter().map(Vec::len).sum::<usize>() * std::mem::size_of::<Raw>(),
+        }
+    }
+}
+
+/// The running totals of a record over its cells, shared by the threads.
+#[derive(Default)]
+struct Totals {
+    /// The memory the cells take (bytes).
+    bytes: AtomicUsize,
+    /// The camera paths traced.
+    paths: AtomicU64,
+    /// The contributions kept.
+    contributions: AtomicU64,
+    /// Whether the memory limit was passed.
+    over: AtomicBool,
+}
+
+impl Totals {
+    /// Account for a cell whose memory went from `before` to `after` bytes after `paths` paths with
+    /// `contributions` new contributions.
+    fn update(&self, before: usize, after: usize, paths: u64, contributions: u64, limit: usize) {
+        self.paths.fetch_add(paths, Ordering::Relaxed);
+        self.contributions
+            .fetch_add(contributions, Ordering::Relaxed);
+        let total = if after >= before {
+            self.bytes.fetch_add(after - before, Ordering::Relaxed) + (after - before)
+        } else {
+            self.bytes.fetch_sub(before - after, Ordering::Relaxed) - (before - after)
+        };
+        if total > limit {
+            self.over.store(true, Ordering::Relaxed);
+        }
+    }
+}
+
 /// Record the contributions of the camera paths of `pixels` (row-major image indices) with
 /// `renderer`, `settings.spp` samples each in `settings.batches` batches, reporting to `progress`.
+///
+/// The samples are made in the renderer's rounds ([`Renderer::render`]): a round adds the same number
+/// of samples to every batch of every pixel, each (pixel, batch) continuing its own stream. Without a
+/// time limit there is one round; with one, the rounds are sized from the measured speed so that the
+/// last ends at the limit, and the record stops at a round boundary with every batch holding the same
+/// number of samples. A batch keeps its contributions in its stream's order whatever the rounds, so a
+/// record the limit stopped is bit-identical to one without a limit at the `spp` it reports. Until its
+/// last round a pixel holds its contributions at 16 bytes each (twice the record's 8), and that is what
+/// `max_bytes` bounds meanwhile.
 pub fn record_pixels(
     renderer: &Renderer,
     pixels: &[usize],
@@ -173,53 +252,82 @@ pub fn record_pixels(
 ) -> Result<(Vec<PixelRecord>, RecordStatistics), RecordError> {
     validate(settings)?;
     let start = Instant::now();
-    let width = renderer.scene().camera.width;
     let per_batch = settings.spp / settings.batches;
-    let bytes = AtomicUsize::new(0);
-    let done = AtomicUsize::new(0);
-    let vertices = AtomicUsize::new(0);
-    let over = AtomicBool::new(false);
-    progress.restart(pixels.len() as u64, "record");
-    let records: Vec<PixelRecord> = pixels
-        .par_iter()
-        .with_min_len(2)
-        .map(|&p| {
-            if over.load(Ordering::Relaxed) {
-                return PixelRecord::default();
-            }
-            let (record, v) = record_pixel(renderer, p, width, per_batch, settings);
-            vertices.fetch_add(v as usize, Ordering::Relaxed);
-            let total = bytes.fetch_add(record.bytes(), Ordering::Relaxed) + record.bytes();
-            done.fetch_add(1, Ordering::Relaxed);
-            if total > settings.max_bytes {
-                over.store(true, Ordering::Relaxed);
-            }
-            progress.inc(1);
-            record
+    let mut cells: Vec<Cell> = pixels
+        .iter()
+        .map(|&p| Cell {
+            pixel: p,
+            streams: (0..settings.batches)
+                .map(|b| stream2(settings.seed, p as u64, b))
+                .collect(),
+            raw: vec![Vec::new(); settings.batches as usize],
+            vertices: 0,
+            record: None,
         })
         .collect();
-    progress.finish();
-    let bytes = bytes.into_inner();
-    let contributions: usize = records.iter().map(PixelRecord::len).sum();
-    if over.into_inner() {
-        let done = done.into_inner().max(1);
-        let paths = done as f64 * settings.spp as f64;
-        return Err(RecordError::Memory {
-            spp: settings.spp,
-            needed: bytes as f64 / done as f64 * pixels.len() as f64 / 1e9,
-            limit: settings.max_bytes as f64 / 1e9,
-            per_sample: contributions as f64 / paths,
-            pixels: pixels.len(),
+    let totals = Totals::default();
+    progress.restart(pixels.len() as u64 * settings.spp, "record");
+    // 1. Rounds until every batch is full, the time limit is reached or the memory limit passed.
+    let mut done = 0u64;
+    let mut rounds = Rounds::new(settings.time_limit, per_batch);
+    while let Some(m) = rounds.next(done, start.elapsed()) {
+        let last = done + m == per_batch;
+        cells.par_iter_mut().with_min_len(2).for_each(|cell| {
+            if totals.over.load(Ordering::Relaxed) {
+                return;
+            }
+            let before = cell.bytes();
+            let (paths, added) = advance(renderer, cell, m);
+            if last {
+                cell.record = Some(make_record(cell, settings.batches));
+            }
+            let after = cell.bytes();
+            totals.update(before, after, paths, added, settings.max_bytes);
+            progress.inc(paths);
+        });
+        done += m;
+        if totals.over.load(Ordering::Relaxed) {
+            progress.finish();
+            return Err(memory_error(settings, pixels.len(), &totals));
+        }
+    }
+    // 2. The records of a record the time limit stopped.
+    if done < per_batch {
+        cells.par_iter_mut().with_min_len(2).for_each(|cell| {
+            cell.record = Some(make_record(cell, settings.batches));
         });
     }
+    progress.finish();
+    let vertices = cells.iter().map(|c| c.vertices).sum();
+    let records: Vec<PixelRecord> = cells
+        .into_iter()
+        .map(|c| c.record.expect("every cell has its record after the last round"))
+        .collect();
     let statistics = RecordStatistics {
-        paths: pixels.len() as u64 * settings.spp,
-        vertices: vertices.into_inner() as u64,
-        contributions: contributions as u64,
-        bytes,
+        spp: done * settings.batches,
+        time_limited: done < per_batch,
+        paths: pixels.len() as u64 * done * settings.batches,
+        vertices,
+        contributions: records.iter().map(|r| r.len() as u64).sum(),
+        bytes: records.iter().map(PixelRecord::bytes).sum(),
         seconds: start.elapsed().as_secs_f64(),
     };
     Ok((records, statistics))
+}
+
+/// The memory error of a record that passed its limit, with the memory of the whole record
+/// extrapolated from the paths traced so far.
+fn memory_error(settings: &RecordSettings, pixels: usize, totals: &Totals) -> RecordError {
+    // At least one path: the limit is passed only after some were traced.
+    let paths = totals.paths.load(Ordering::Relaxed).max(1) as f64;
+    let bytes = totals.bytes.load(Ordering::Relaxed) as f64;
+    RecordError::Memory {
+        spp: settings.spp,
+        needed: bytes / paths * pixels as f64 * settings.spp as f64 / 1e9,
+        limit: settings.max_bytes as f64 / 1e9,
+        per_sample: totals.contributions.load(Ordering::Relaxed) as f64 / paths,
+        pixels,
+    }
 }
 
 fn validate(settings: &RecordSettings) -> Result<(), RecordError> {
@@ -244,62 +352,70 @@ fn validate(settings: &RecordSettings) -> Result<(), RecordError> {
     Ok(())
 }
 
-/// Record one pixel: every batch on its own stream, its contributions grouped by `n`. Returns the record
-/// and the number of scattering vertices traced.
-fn record_pixel(
-    renderer: &Renderer,
-    p: usize,
-    width: usize,
-    per_batch: u64,
-    settings: &RecordSettings,
-) -> (PixelRecord, u64) {
-    let mut raw: Vec<(u32, u32, f64, f64)> = Vec::new();
-    let mut vertices = 0u64;
+/// Add `m` samples to every batch of `cell`, each continuing its stream. Returns the paths traced and
+/// the contributions they added.
+fn advance(renderer: &Renderer, cell: &mut Cell, m: u64) -> (u64, u64) {
+    let width = renderer.scene().camera.width;
+    let (row, column) = (cell.pixel / width, cell.pixel % width);
     let mut sample = Contributions::default();
-    // 1. The samples of every batch, in order, on the renderer's streams.
-    for batch in 0..settings.batches {
-        let mut rng = stream2(settings.seed, p as u64, batch);
-        for _ in 0..per_batch {
+    let mut added = 0u64;
+    for (rng, raw) in cell.streams.iter_mut().zip(&mut cell.raw) {
+        for _ in 0..m {
             sample.0.clear();
-            let (v, _) = renderer.trace_pixel(p / width, p % width, false, &mut rng, &mut sample);
-            vertices += u64::from(v);
-            raw.extend(sample.0.iter().map(|&(n, l, c)| (batch as u32, n, l, c)));
+            let (v, _) = renderer.trace_pixel(row, column, false, rng, &mut sample);
+            cell.vertices += u64::from(v);
+            raw.extend_from_slice(&sample.0);
+            added += sample.0.len() as u64;
         }
     }
-    // 2. Grouped by (batch, n); the sort is stable, so the order within a group is the paths' order.
-    raw.sort_by_key(|&(batch, n, _, _)| (batch, n));
-    let scale = raw.iter().fold(0.0f64, |m, r| m.max(r.3.abs()));
+    (m * cell.streams.len() as u64, added)
+}
+
+/// The record of one pixel from its contributions: within every batch grouped by `n`, each group in
+/// the paths' order (the sort is stable), the weights relative to the pixel's largest contribution.
+/// Frees the contributions.
+fn make_record(cell: &mut Cell, batches: u64) -> PixelRecord {
+    let mut raw = std::mem::take(&mut cell.raw);
+    let count: usize = raw.iter().map(Vec::len).sum();
+    let scale = raw
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, r| m.max(r.c.abs()));
     let scale = if scale > 0.0 { scale } else { 1.0 };
     let mut record = PixelRecord {
         groups: Vec::new(),
-        lengths: Vec::with_capacity(raw.len()),
-        weights: Vec::with_capacity(raw.len()),
+        lengths: Vec::with_capacity(count),
+        weights: Vec::with_capacity(count),
         scale,
     };
-    for (i, &(batch, n, l, c)) in raw.iter().enumerate() {
-        let l32 = l as f32;
-        match record.groups.last_mut() {
-            Some(g) if g.batch == batch && g.n == n => {
-                g.min_l = g.min_l.min(l32);
-                g.max_l = g.max_l.max(l32);
+    for (batch, contributions) in raw.iter_mut().enumerate() {
+        contributions.sort_by_key(|r| r.n);
+        let batch = batch as u32;
+        for r in contributions.drain(..) {
+            match record.groups.last_mut() {
+                Some(g) if g.batch == batch && g.n == r.n => {
+                    g.min_l = g.min_l.min(r.l);
+                    g.max_l = g.max_l.max(r.l);
+                }
+                _ => record.groups.push(Group {
+                    batch,
+                    n: r.n,
+                    start: record.lengths.len() as u32,
+                    min_l: r.l,
+                    max_l: r.l,
+                }),
             }
-            _ => record.groups.push(Group {
-                batch,
-                n,
-                start: i as u32,
-                min_l: l32,
-                max_l: l32,
-            }),
+            record.lengths.push(r.l);
+            record.weights.push((r.c / scale) as f32);
         }
-        record.lengths.push(l32);
-        record.weights.push((c / scale) as f32);
+        contributions.shrink_to_fit();
     }
     record.groups.push(Group {
-        batch: settings.batches as u32,
+        batch: batches as u32,
         n: 0,
-        start: raw.len() as u32,
+        start: count as u32,
         min_l: 0.0,
         max_l: 0.0,
     });
-    (record, vertices)
+    record
 }

@@ -199,9 +199,10 @@ struct Cell {
 /// longer): the render ends within about this share of the limit.
 const ROUND_SHARE: f64 = 1.0 / 50.0;
 
-/// The sizes of the rounds of a render: how many samples each adds to every (pixel, batch).
+/// The sizes of the rounds of a render (and of a path record, [`crate::path_model::record`]): how many
+/// samples each adds to every (pixel, batch).
 #[derive(Debug, Clone, Copy)]
-struct Rounds {
+pub(crate) struct Rounds {
     limit: Option<Duration>,
     per_batch: u64,
     /// When the first round started (its speed is measured from there).
@@ -209,7 +210,8 @@ struct Rounds {
 }
 
 impl Rounds {
-    fn new(limit: Option<Duration>, per_batch: u64) -> Self {
+    /// The rounds of `per_batch` samples in every batch, within `limit` of the start.
+    pub(crate) fn new(limit: Option<Duration>, per_batch: u64) -> Self {
         Self {
             limit,
             per_batch,
@@ -220,7 +222,7 @@ impl Rounds {
     /// The size of the next round after `done` samples per batch at `elapsed`, or `None` to stop: all
     /// that is left without a limit; with one, a first round of 1 sample to measure the speed, then
     /// rounds of at most [`ROUND_SHARE`] of the limit, the last one ending at it.
-    fn next(&mut self, done: u64, elapsed: Duration) -> Option<u64> {
+    pub(crate) fn next(&mut self, done: u64, elapsed: Duration) -> Option<u64> {
         let left = self.per_batch - done;
         let limit = match self.limit {
             _ if left == 0 => return None,
