@@ -445,6 +445,12 @@ fn bad_path_fits_exit_with_code_2_and_name_the_problem() {
     // Samples that are not a multiple of the batches; non-positive limits; an unknown start.
     path_fit(scene, &["--spp", "100"], "multiple of the batches");
     path_fit(scene, &["--time-limit", "-1"], "--time-limit");
+    // A limit that leaves the first record one sample in each batch: too few for its standard errors.
+    path_fit(
+        scene,
+        &["--spp", "1600000", "--time-limit", "0.000001"],
+        "stopped a record of 100000 samples per pixel after 16 (1 in each of 16 batches): the model's standard errors need at least 4 in each batch",
+    );
     path_fit(scene, &["--max-memory", "0"], "--max-memory");
     path_fit(scene, &["--start", "somewhere"], "--start");
     // eta < 1, which the renderer does not cover.
@@ -825,6 +831,57 @@ fn a_boundary_solution_is_reported_in_words_with_the_conditional_standard_error(
 }
 
 #[test]
+fn a_path_fit_ends_within_its_time_limit_whatever_the_samples_asked_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let (scene, obs) = path_scene(dir.path(), 16);
+    let report = dir.path().join("fit.json");
+    // 1.6 billion samples per pixel, a first record of 1e8: days of work. The first record stops at its
+    // share of the limit (half of what the start left), every batch with the same samples, and the fit
+    // ends after the solve on it. The old check, between records, let the first one run its course.
+    let limit = 2.0;
+    let clock = std::time::Instant::now();
+    let out = path_fit(
+        &scene,
+        &obs,
+        &report,
+        &["--spp", "1600000000", "--time-limit", "2"],
+    );
+    let wall = clock.elapsed().as_secs_f64();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let c = &r["channels"][0];
+    // Within 10% of the limit, with 1 s for the start-up (process, scene, observation) on a loaded
+    // machine, as the render's limit (tests/render_cli.rs).
+    assert!(wall < 1.1 * limit + 1.0, "{wall} s\n{c}");
+    let p = &c["path"];
+    let share = 0.5 * (limit - p["start_seconds"].as_f64().unwrap());
+    let seconds = p["record_seconds"].as_f64().unwrap();
+    assert!((0.9 * share..=1.1 * share).contains(&seconds), "{c}");
+    // It says so: the samples the record holds, in whole rounds of every batch; not converged.
+    assert_eq!(p["time_limited"], true, "{c}");
+    assert_eq!(c["converged"], false, "{c}");
+    let records = p["records"].as_array().unwrap();
+    assert_eq!(records.len(), 1, "{c}");
+    let held = records[0].as_u64().unwrap();
+    assert!(held >= 64 && held.is_multiple_of(16) && held < 100_000_000, "{c}");
+    let words = format!(
+        "time limit reached: the last record holds {held} of 100000000 spp ({} in each of 16 batches)",
+        held / 16
+    );
+    assert!(c["termination"].as_str().unwrap().contains(&words), "{c}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains(&words));
+    // With its standard errors, the model's share from the record it holds.
+    for key in ["stderr_sigma_a", "stderr_sigma_s"] {
+        assert!(c[key].as_f64().is_some_and(|se| se > 0.0), "{c}");
+    }
+    assert_eq!(p["paths"].as_u64().unwrap() % held, 0, "{c}");
+}
+
+#[test]
 fn a_path_fit_does_not_start_a_record_that_would_end_past_its_time_limit() {
     let dir = tempfile::tempdir().unwrap();
     let (scene, obs) = path_scene(dir.path(), 8);
@@ -834,7 +891,8 @@ fn a_path_fit_does_not_start_a_record_that_would_end_past_its_time_limit() {
     // here (0.75 s under CI's load), and the one of 20480 spp is predicted at 4 times that. With a limit
     // of 1 s it cannot end in time on any machine less than about 3 times faster than this one, however
     // loaded, so it must not be started. The old check, between records, started it after the first two
-    // (0.8 s < 1 s). Wall time is not asserted: it depends on the load, the stop rule does not.
+    // (0.8 s < 1 s). Wall time is not asserted: it depends on the load, the stop rule does not (under
+    // load the first record may stop at its share of the limit with fewer samples).
     let out = path_fit(
         scene,
         &obs,
@@ -854,7 +912,7 @@ fn a_path_fit_does_not_start_a_record_that_would_end_past_its_time_limit() {
             .as_array()
             .unwrap()
             .iter()
-            .all(|spp| spp.as_u64() == Some(5120)),
+            .all(|spp| spp.as_u64().is_some_and(|n| n <= 5120)),
         "{c}"
     );
     // Either the next record was predicted to end past the limit, or (under heavy load) the limit had

@@ -53,6 +53,12 @@ pub const FIRST_RECORD_FRACTION: u64 = 16;
 /// spread (measured: with one sample per batch, fits wandered over 12 records without settling).
 pub const MIN_BATCH_SAMPLES: u64 = 4;
 
+/// The share of what is left of a fit's time limit that its next record may take; the rest is for the
+/// solve on it, which reweights every contribution at each of its evaluations (measured on a 16 x 16
+/// image of a 3 mm sphere, 2 cores: the solve from the directional-dipole start, 45 iterations, took
+/// 0.55 times its record, so a fit ends at about 0.8 of its limit).
+pub const RECORD_SHARE: f64 = 0.5;
+
 /// The quadrature points per pixel of the directional-dipole fit that starts a path fit (its bias is
 /// far larger than the coarse quadrature's error).
 pub const START_SAMPLES: usize = 64;
@@ -77,7 +83,9 @@ pub struct PathFitOptions {
     /// The seed of the records' random streams (mixed, so that a record never repeats the streams of a
     /// `sssfit render` with the same seed).
     pub seed: u64,
-    /// Stop re-recording after this much time (the fit then reports that it did not converge).
+    /// Stop recording and re-recording after this much time from the fit's start: a record stops at it
+    /// (its batches then hold fewer samples), and a record that would end past it is not started (the
+    /// fit then reports that it did not converge).
     pub time_limit: Option<Duration>,
     /// The most memory one record may take (bytes).
     pub max_bytes: usize,
@@ -120,15 +128,57 @@ impl PathFitOptions {
         Ok(())
     }
 
-    /// The record settings at `spp` samples per pixel.
-    fn record(&self, spp: u64) -> RecordSettings {
+    /// The record settings at `spp` samples per pixel, the record stopping after `time_limit`.
+    fn record(&self, spp: u64, time_limit: Option<Duration>) -> RecordSettings {
         RecordSettings {
             spp,
             batches: self.batches,
             // A fixed tag keeps the records' streams apart from a render's with the same seed.
             seed: crate::rng::mix64(self.seed ^ 0x7061_7468_5f72_6563),
             max_bytes: self.max_bytes,
+            time_limit,
         }
+    }
+
+    /// When (from the fit's start) records started at `elapsed` must end: after a share
+    /// [`RECORD_SHARE`] of what is left of the limit, the rest being for the solve on them. None
+    /// without a limit.
+    fn records_end(&self, elapsed: Duration) -> Option<Duration> {
+        self.time_limit
+            .map(|t| elapsed + t.saturating_sub(elapsed).mul_f64(RECORD_SHARE))
+    }
+
+    /// The time a record started at `elapsed` (from the fit's start) may take, of records that must
+    /// end at `end` ([`Self::records_end`]): what is left until then, shared equally among the
+    /// `records` made one after another from now on (a joint fit's images; 1 otherwise).
+    fn record_time(end: Option<Duration>, elapsed: Duration, records: usize) -> Option<Duration> {
+        // At least one record shares the time.
+        let records = records.max(1) as u32;
+        end.map(|e| e.saturating_sub(elapsed) / records)
+    }
+
+    /// Check a record of `planned` samples per pixel: where the time limit stopped it with fewer
+    /// samples in each batch than the model's standard errors need ([`MIN_BATCH_SAMPLES`], or the
+    /// planned count if that is smaller), an error; otherwise, for a record it stopped, what it holds
+    /// (for the termination).
+    fn check_cut(&self, model: &PathModel, planned: u64) -> Result<Option<String>, FitError> {
+        let statistics = model.statistics();
+        if !statistics.time_limited {
+            return Ok(None);
+        }
+        let (held, batches) = (statistics.spp, self.batches);
+        let needed = MIN_BATCH_SAMPLES.min(planned / batches);
+        let limit = self.time_limit.map_or(0.0, |t| t.as_secs_f64());
+        if held / batches < needed {
+            return Err(FitError::Path(format!(
+                "the time limit ({limit} s) stopped a record of {planned} samples per pixel after {held} ({} in each of {batches} batches): the model's standard errors need at least {needed} in each batch; raise --time-limit, or lower --batches",
+                held / batches
+            )));
+        }
+        Ok(Some(format!(
+            "{held} of {planned} spp ({} in each of {batches} batches)",
+            held / batches
+        )))
     }
 
     /// The samples of the first record: a sixteenth of the final count, in whole batches of at least
@@ -262,8 +312,11 @@ pub(super) fn fit_path_from(
     let first = options.path.first_spp();
     let material = |p: [f64; 2]| Material::new(p[0], p[1], scene.g, scene.eta);
     let reference = material(p0).map_err(FitError::Init)?;
-    let model = PathModel::record(scene, &reference, options.path.record(first), &progress)
-        .map_err(path_error)?;
+    let elapsed = start.elapsed();
+    let time = PathFitOptions::record_time(options.path.records_end(elapsed), elapsed, 1);
+    let settings = options.path.record(first, time);
+    let model =
+        PathModel::record(scene, &reference, settings, &progress).map_err(path_error)?;
     let mut problem = FitProblem::with_model(
         AnyModel::Path(model),
         observation.pixels.clone(),
@@ -276,8 +329,7 @@ pub(super) fn fit_path_from(
         &mut problem,
         observation,
         options,
-        ln_p0,
-        first,
+        (ln_p0, first, start),
         &progress,
         &diverged,
     )?;
@@ -322,19 +374,19 @@ pub(super) fn fit_path_from(
     Ok((fit, problem))
 }
 
-/// Steps 2-4 of the module documentation from `p` (log space) and a first record of `spp` samples:
-/// solve on the current record, re-record where the estimate has moved out of what the record
-/// represents well, and grow the samples once it has not.
+/// Steps 2-4 of the module documentation from `p` (log space) and a first record planned with `spp`
+/// samples, of a fit started at `start`: solve on the current record, re-record where the estimate has
+/// moved out of what the record represents well, and grow the samples once it has not. A record the
+/// time limit stopped ends the fit after its solve.
 fn solve_and_record(
     problem: &mut FitProblem,
     observation: &Observation,
     options: &FitOptions,
-    mut p: [f64; 2],
-    mut spp: u64,
+    (mut p, mut spp, start): ([f64; 2], u64, Instant),
     progress: &Progress,
     diverged: &impl Fn(String) -> FitError,
 ) -> Result<Records, FitError> {
-    let start = Instant::now();
+    let mut cut = options.path.check_cut(path_model(problem), spp)?;
     let scale = problem.cost(p).max(f64::MIN_POSITIVE);
     let mut counts = Counts {
         residual_evaluations: 1,
@@ -343,7 +395,7 @@ fn solve_and_record(
     let mut out = Records {
         p,
         counts: Counts::default(),
-        spp: vec![spp],
+        spp: vec![path_model(problem).settings().spp],
         paths: 0,
         seconds: 0.0,
         termination: String::new(),
@@ -380,8 +432,9 @@ fn solve_and_record(
             crate::fit::describe::finite_or(step, "infinitely many (no standard error)", |x| {
                 format!("{x:.2}")
             });
+        let held = model.settings().spp;
         progress.println(&format!(
-            "record {} ({spp} spp) at ({:.4e}, {:.4e}): estimate ({:.4e}, {:.4e}) after {} iterations, relative ESS {ess:.3}, {step_text} standard errors away{}",
+            "record {} ({held} spp) at ({:.4e}, {:.4e}): estimate ({:.4e}, {:.4e}) after {} iterations, relative ESS {ess:.3}, {step_text} standard errors away{}",
             out.spp.len(),
             reference.sigma_a,
             reference.sigma_s,
@@ -402,9 +455,15 @@ fn solve_and_record(
                     .join(", ")
             )
         };
-        if settled && spp == options.path.spp {
+        if settled && held == options.path.spp {
             out.termination = describe("settled");
             out.converged = s.converged;
+            break;
+        }
+        if let Some(what) = cut.take() {
+            out.termination =
+                describe(&format!("time limit reached: the last record holds {what}"));
+            out.time_limited = true;
             break;
         }
         if options
@@ -425,19 +484,18 @@ fn solve_and_record(
             spp = (spp * 4).min(options.path.spp);
         }
         let pixels = model.computed_pixels().len() as u64;
-        if !record_ends_in_time(
-            options.path.time_limit,
-            start.elapsed(),
-            [model.statistics()],
-            pixels * spp,
-        ) {
+        let elapsed = start.elapsed();
+        let end = options.path.records_end(elapsed);
+        if !record_ends_in_time(end, elapsed, [model.statistics()], pixels * spp) {
             out.termination = describe(&format!(
                 "time limit reached (the next record, of {spp} spp, would end past it)"
             ));
             out.time_limited = true;
             break;
         }
-        let next = options.path.record(spp);
+        let next = options
+            .path
+            .record(spp, PathFitOptions::record_time(end, start.elapsed(), 1));
         let needed = model.statistics().bytes as f64 / model.settings().spp as f64 * spp as f64;
         if needed > next.max_bytes as f64 {
             return Err(FitError::Path(
@@ -459,7 +517,8 @@ fn solve_and_record(
         model.rerecord(&m, next, progress).map_err(path_error)?;
         record_seconds += model.statistics().seconds;
         paths += model.statistics().paths;
-        out.spp.push(spp);
+        out.spp.push(model.settings().spp);
+        cut = options.path.check_cut(model, spp)?;
     }
     out.p = p;
     out.counts = counts;
@@ -468,23 +527,24 @@ fn solve_and_record(
     Ok(out)
 }
 
-/// Whether a record of `paths` paths, started at `elapsed`, ends within the time limit at the speed of
-/// the last records (`last`, one per image). A record cannot stop part-way (its batches are made pixel
-/// by pixel), so the limit is kept by not starting one that would end past it.
+/// Whether a record of `paths` paths, started at `elapsed`, ends by `end` (the records' share of the
+/// time limit, [`PathFitOptions::records_end`]) at the speed of the last records (`last`, one per
+/// image). A record stops at its end with fewer samples in its batches; one that would not hold the
+/// samples planned is not started, and the fit keeps the record it has.
 pub(super) fn record_ends_in_time<'a>(
-    limit: Option<Duration>,
+    end: Option<Duration>,
     elapsed: Duration,
     last: impl IntoIterator<Item = &'a crate::path_model::record::RecordStatistics>,
     paths: u64,
 ) -> bool {
-    let Some(limit) = limit else {
+    let Some(end) = end else {
         return true;
     };
     let (seconds, done) = last
         .into_iter()
         .fold((0.0, 0u64), |(s, n), r| (s + r.seconds, n + r.paths));
     let predicted = seconds / done.max(1) as f64 * paths as f64;
-    elapsed.as_secs_f64() + predicted <= limit.as_secs_f64()
+    elapsed.as_secs_f64() + predicted <= end.as_secs_f64()
 }
 
 /// The distance of the estimate `p` from the record's reference in its standard errors (the larger of
@@ -724,10 +784,8 @@ mod tests {
     fn a_record_is_started_only_if_it_ends_within_the_limit() {
         let last = crate::path_model::record::RecordStatistics {
             paths: 1000,
-            vertices: 0,
-            contributions: 0,
-            bytes: 0,
             seconds: 2.0,
+            ..Default::default()
         };
         let limit = Some(Duration::from_secs(10));
         let at = Duration::from_secs(3);

@@ -19,7 +19,7 @@ use super::super::joint::{JointObservation, JointProblem, channel_of, joint_fit_
 use super::super::statistics::{boundary_termination, covariance_at};
 use super::{
     AnyModel, ChannelFit, Counts, FitError, FitOptions, FitProblem, Noise, PathFitDetails,
-    PathStart, SETTLED_ESS, SETTLED_STEP, START_SAMPLES, at_lower_limit, meats, path_error,
+    PathFitOptions, PathStart, SETTLED_ESS, SETTLED_STEP, START_SAMPLES, at_lower_limit, meats, path_error,
     record_ends_in_time, sandwich,
 };
 use crate::fit::LeastSquares;
@@ -40,12 +40,33 @@ fn path_of(member: &FitProblem) -> &PathModel {
     }
 }
 
-/// The record settings of image `k` at `spp` samples: the fit's, with streams of the image's own.
-fn member_record(options: &FitOptions, spp: u64, k: usize) -> RecordSettings {
-    let s = options.path.record(spp);
+/// The record settings of image `k` at `spp` samples, stopping after `time_limit`: the fit's, with
+/// streams of the image's own.
+fn member_record(
+    options: &FitOptions,
+    spp: u64,
+    k: usize,
+    time_limit: Option<std::time::Duration>,
+) -> RecordSettings {
+    let s = options.path.record(spp, time_limit);
     RecordSettings {
         seed: crate::rng::mix64(s.seed ^ (k as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15)),
         ..s
+    }
+}
+
+/// What the record of observation `name` holds if the time limit stopped it ([`PathFitOptions`]'s
+/// check, its error naming the observation).
+fn cut_of(
+    options: &FitOptions,
+    model: &PathModel,
+    planned: u64,
+    name: &str,
+) -> Result<Option<String>, FitError> {
+    match options.path.check_cut(model, planned) {
+        Ok(cut) => Ok(cut.map(|c| format!("`{name}`: {c}"))),
+        Err(FitError::Path(m)) => Err(FitError::Path(format!("observation `{name}`: {m}"))),
+        Err(e) => Err(e),
     }
 }
 
@@ -132,15 +153,20 @@ pub(in crate::fit) fn fit_path_joint_from(
     let reference = Material::new(p0[0], p0[1], scene.g, scene.eta).map_err(FitError::Init)?;
     let mut spp = options.path.first_spp();
     let mut members = Vec::with_capacity(observations.len());
+    let mut cuts = Vec::new();
+    // The images share the records' part of the time limit.
+    let end = options.path.records_end(start.elapsed());
     for (k, o) in observations.iter().enumerate() {
         let values = channel_of(&o.observation, channel).expect("the channels were checked");
+        let time = PathFitOptions::record_time(end, start.elapsed(), observations.len() - k);
         let model = PathModel::record(
             &o.scene,
             &reference,
-            member_record(options, spp, k),
+            member_record(options, spp, k, time),
             &progress,
         )
         .map_err(path_error)?;
+        cuts.extend(cut_of(options, &model, spp, &o.name)?);
         members.push(FitProblem::with_model(
             AnyModel::Path(model),
             o.observation.pixels.clone(),
@@ -157,7 +183,15 @@ pub(in crate::fit) fn fit_path_joint_from(
         residual_evaluations: 1,
         ..Counts::default()
     };
-    let mut records = vec![spp];
+    let held = |problem: &JointProblem| {
+        problem
+            .members()
+            .iter()
+            .map(|m| path_of(m).settings().spp)
+            .min()
+            .unwrap_or(0)
+    };
+    let mut records = vec![held(&problem)];
     let (termination, converged, time_limited) = loop {
         let bounds = problem.trust_bounds();
         let s = solve(
@@ -187,8 +221,9 @@ pub(in crate::fit) fn fit_path_joint_from(
             crate::fit::describe::finite_or(step, "infinitely many (no standard error)", |x| {
                 format!("{x:.2}")
             });
+        let fewest = held(&problem);
         progress.println(&format!(
-            "records {} ({spp} spp): estimate ({:.4e}, {:.4e}) after {} iterations, smallest relative ESS {ess:.3}, {step_text} standard errors away{}",
+            "records {} ({fewest} spp at the fewest): estimate ({:.4e}, {:.4e}) after {} iterations, smallest relative ESS {ess:.3}, {step_text} standard errors away{}",
             records.len(),
             p[0].exp(),
             p[1].exp(),
@@ -207,8 +242,15 @@ pub(in crate::fit) fn fit_path_joint_from(
                     .join(", ")
             )
         };
-        if settled && spp == options.path.spp {
+        if settled && fewest == options.path.spp {
             break (describe("settled"), s.converged, false);
+        }
+        if !cuts.is_empty() {
+            let what = format!(
+                "time limit reached: the last records hold fewer samples than planned ({})",
+                cuts.join("; ")
+            );
+            break (describe(&what), false, true);
         }
         if options
             .path
@@ -229,16 +271,19 @@ pub(in crate::fit) fn fit_path_joint_from(
             .map(|m| path_of(m).computed_pixels().len() as u64 * spp)
             .sum();
         let last = problem.members().iter().map(|m| path_of(m).statistics());
-        if !record_ends_in_time(options.path.time_limit, start.elapsed(), last, paths) {
+        let end = options.path.records_end(start.elapsed());
+        if !record_ends_in_time(end, start.elapsed(), last, paths) {
             let what =
                 format!("time limit reached (the next records, of {spp} spp, would end past it)");
             break (describe(&what), false, true);
         }
+        let images = problem.members().len();
         for (k, member) in problem.members_mut().iter_mut().enumerate() {
             let AnyModel::Path(model) = member.model_mut() else {
                 unreachable!("a joint path fit's members have path models")
             };
-            let next = member_record(options, spp, k);
+            let time = PathFitOptions::record_time(end, start.elapsed(), images - k);
+            let next = member_record(options, spp, k, time);
             let needed = model.statistics().bytes as f64 / model.settings().spp as f64 * spp as f64;
             if needed > next.max_bytes as f64 {
                 return Err(FitError::Path(format!(
@@ -249,8 +294,9 @@ pub(in crate::fit) fn fit_path_joint_from(
                 )));
             }
             model.rerecord(&m, next, &progress).map_err(path_error)?;
+            cuts.extend(cut_of(options, model, spp, &observations[k].name)?);
         }
-        records.push(spp);
+        records.push(held(&problem));
     };
     // 4. The statistics at the optimum, with every record's noise.
     let noise = joint_noise(&problem, observations, p);
