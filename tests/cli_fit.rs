@@ -867,7 +867,10 @@ fn a_path_fit_ends_within_its_time_limit_whatever_the_samples_asked_for() {
     let records = p["records"].as_array().unwrap();
     assert_eq!(records.len(), 1, "{c}");
     let held = records[0].as_u64().unwrap();
-    assert!(held >= 64 && held.is_multiple_of(16) && held < 100_000_000, "{c}");
+    assert!(
+        held >= 64 && held.is_multiple_of(16) && held < 100_000_000,
+        "{c}"
+    );
     let words = format!(
         "time limit reached: the last record holds {held} of 100000000 spp ({} in each of 16 batches)",
         held / 16

@@ -315,8 +315,7 @@ pub(super) fn fit_path_from(
     let elapsed = start.elapsed();
     let time = PathFitOptions::record_time(options.path.records_end(elapsed), elapsed, 1);
     let settings = options.path.record(first, time);
-    let model =
-        PathModel::record(scene, &reference, settings, &progress).map_err(path_error)?;
+    let model = PathModel::record(scene, &reference, settings, &progress).map_err(path_error)?;
     let mut problem = FitProblem::with_model(
         AnyModel::Path(model),
         observation.pixels.clone(),

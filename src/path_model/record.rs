@@ -301,7 +301,10 @@ pub fn record_pixels(
     let vertices = cells.iter().map(|c| c.vertices).sum();
     let records: Vec<PixelRecord> = cells
         .into_iter()
-        .map(|c| c.record.expect("every cell has its record after the last round"))
+        .map(|c| {
+            c.record
+                .expect("every cell has its record after the last round")
+        })
         .collect();
     let statistics = RecordStatistics {
         spp: done * settings.batches,
@@ -377,10 +380,7 @@ fn advance(renderer: &Renderer, cell: &mut Cell, m: u64) -> (u64, u64) {
 fn make_record(cell: &mut Cell, batches: u64) -> PixelRecord {
     let mut raw = std::mem::take(&mut cell.raw);
     let count: usize = raw.iter().map(Vec::len).sum();
-    let scale = raw
-        .iter()
-        .flatten()
-        .fold(0.0f64, |m, r| m.max(r.c.abs()));
+    let scale = raw.iter().flatten().fold(0.0f64, |m, r| m.max(r.c.abs()));
     let scale = if scale > 0.0 { scale } else { 1.0 };
     let mut record = PixelRecord {
         groups: Vec::new(),

@@ -19,8 +19,8 @@ use super::super::joint::{JointObservation, JointProblem, channel_of, joint_fit_
 use super::super::statistics::{boundary_termination, covariance_at};
 use super::{
     AnyModel, ChannelFit, Counts, FitError, FitOptions, FitProblem, Noise, PathFitDetails,
-    PathFitOptions, PathStart, SETTLED_ESS, SETTLED_STEP, START_SAMPLES, at_lower_limit, meats, path_error,
-    record_ends_in_time, sandwich,
+    PathFitOptions, PathStart, SETTLED_ESS, SETTLED_STEP, START_SAMPLES, at_lower_limit, meats,
+    path_error, record_ends_in_time, sandwich,
 };
 use crate::fit::LeastSquares;
 use crate::fit::{channel_fit, check_range, ln_bounds, observation_weights, on_trust_face, solve};
