@@ -1,7 +1,8 @@
 //! The derivatives of the renderer's estimate and the path model (docs/path-model.md): the derivative
 //! channels against a closed form (index-matched single scattering) and against central differences of
 //! the expected image; the reweighted model at its reference against the render of the same paths, and
-//! away from it against fresh renders at nearby coefficients.
+//! away from it against fresh renders at nearby coefficients; a record stopped by its time limit against
+//! the record without one at the samples it made.
 
 use crate::render_support;
 
@@ -322,7 +323,12 @@ fn record_bits(r: &PixelRecord) -> (Vec<[u32; 5]>, Vec<u32>, Vec<u32>, u64) {
         .map(|g| [g.batch, g.n, g.start, g.min_l.to_bits(), g.max_l.to_bits()])
         .collect();
     let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect();
-    (groups, bits(&r.lengths), bits(&r.weights), r.scale.to_bits())
+    (
+        groups,
+        bits(&r.lengths),
+        bits(&r.weights),
+        r.scale.to_bits(),
+    )
 }
 
 #[test]
@@ -357,7 +363,8 @@ fn a_record_stopped_by_its_time_limit_is_the_record_of_the_samples_it_made() {
         time_limit: None,
         ..limited
     };
-    let (whole, full_stats) = record_pixels(&renderer, &pixels, &full, &Progress::hidden()).unwrap();
+    let (whole, full_stats) =
+        record_pixels(&renderer, &pixels, &full, &Progress::hidden()).unwrap();
     assert!(!full_stats.time_limited);
     assert_eq!(full_stats.spp, stats.spp);
     assert_eq!(cut.len(), whole.len());
@@ -366,7 +373,11 @@ fn a_record_stopped_by_its_time_limit_is_the_record_of_the_samples_it_made() {
     }
     assert_eq!(
         (stats.vertices, stats.contributions, stats.bytes),
-        (full_stats.vertices, full_stats.contributions, full_stats.bytes)
+        (
+            full_stats.vertices,
+            full_stats.contributions,
+            full_stats.bytes
+        )
     );
 }
 

@@ -72,8 +72,8 @@ pub struct FitArgs {
     /// `--model path`: independent batches of every record (the model's own standard errors).
     #[arg(long, default_value_t = 16)]
     pub batches: u64,
-    /// `--model path`: stop recording after this many seconds and report the estimate so far (not
-    /// converged).
+    /// `--model path`: end within about this many seconds, every record (the first included) stopping
+    /// at its share of them, and report the estimate so far (not converged).
     #[arg(long, allow_negative_numbers = true)]
     pub time_limit: Option<f64>,
     /// `--model path`: the most memory one record may take, in GB.
