@@ -3,16 +3,9 @@
 use crate::common;
 
 use common::assert_printed;
+use common::cli::{assert_success, sssfit};
 use serde_json::{Value, json};
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn sssfit(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sssfit"))
-        .args(args)
-        .output()
-        .expect("the sssfit binary runs")
-}
 
 fn query(sigma_a: f64, sigma_s: f64, wi: [f64; 3], xo: [f64; 3]) -> Value {
     json!({"sigma_a": sigma_a, "sigma_s": sigma_s, "g": 0.0, "eta": 1.33,
@@ -29,11 +22,7 @@ fn run_queries(dir: &Path, model: &str, queries: &Value) -> Vec<Value> {
         "--queries",
         path.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let Value::Array(results) = serde_json::from_slice(&out.stdout).unwrap() else {
         panic!("not an array")
     };
@@ -93,7 +82,8 @@ fn output_file_equals_standard_output() {
         "--output",
         out_path.to_str().unwrap(),
     ]);
-    assert!(to_stdout.status.success() && to_file.status.success());
+    assert_success(&to_stdout);
+    assert_success(&to_file);
     assert!(to_file.stdout.is_empty());
     assert_eq!(std::fs::read(&out_path).unwrap(), to_stdout.stdout);
 }

@@ -1,17 +1,11 @@
 //! The error control on the command line: `predict --tolerance` and `--error-map`, `fit --tolerance`
 //! and the worst estimated error at the optimum in the report, and the settings refused by name.
 
+use crate::common::cli::{assert_success, sssfit};
 use serde_json::Value;
 use sssfit::image::{channel, read_exr};
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn sssfit(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sssfit"))
-        .args(args)
-        .output()
-        .expect("the sssfit binary runs")
-}
+use std::process::Output;
 
 fn write_scene(dir: &Path, size: usize) -> String {
     write_scene_named(dir, "scene.toml", 5.0, size)
@@ -67,11 +61,7 @@ fn predict_writes_the_error_map_within_the_tolerance() {
                 map.to_str().unwrap(),
             ],
         );
-        assert!(
-            result.status.success(),
-            "{}",
-            String::from_utf8_lossy(&result.stderr)
-        );
+        assert_success(&result);
         let t: f64 = tolerance.parse().unwrap();
         let exr = read_exr(&map).unwrap();
         let prediction = read_exr(&out).unwrap();
@@ -146,11 +136,7 @@ fn the_fit_report_gives_the_tolerance_and_the_error_at_the_optimum() {
 /// The observation `obs` of `scene`, predicted at the tolerance 1e-5.
 fn predict_at_1e5(scene: &str, obs: &std::path::Path) {
     let result = predict(scene, obs, &["--tolerance", "1e-5"]);
-    assert!(
-        result.status.success(),
-        "{}",
-        String::from_utf8_lossy(&result.stderr)
-    );
+    assert_success(&result);
 }
 
 /// `sssfit -q fit INPUTS` with the directional dipole from (0.05, 1.0) at the tolerance 1e-3, its JSON
@@ -176,11 +162,7 @@ fn tolerance_fit(inputs: &[&str], report: &std::path::Path) -> std::process::Out
 /// the tolerance, and the estimate is the truth (0.02, 0.6) to 1e-3.
 fn check_error_report(out: &std::process::Output, report: &std::path::Path, more: &[&str]) {
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(out);
     for text in ["tolerance 1e-3", "worst estimated error at the optimum"]
         .iter()
         .chain(more)

@@ -1,16 +1,10 @@
 //! `sssfit predict` and `sssfit fit` end to end: a prediction is fitted back, the report has its
 //! fields, and the error cases exit non-zero without writing a report.
 
+use crate::common::cli::{assert_success, sssfit};
 use serde_json::Value;
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn sssfit(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sssfit"))
-        .args(args)
-        .output()
-        .expect("the sssfit binary runs")
-}
+use std::process::Output;
 
 fn write_scene(dir: &Path, size: usize) -> String {
     let path = dir.join("scene.toml");
@@ -44,11 +38,7 @@ fn a_prediction_is_fitted_back_and_the_report_is_complete() {
         "--out",
         obs.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     assert!(dir.path().join("obs.png").exists());
     let report = dir.path().join("fit.json");
     let pred = dir.path().join("pred.exr");
@@ -70,11 +60,7 @@ fn a_prediction_is_fitted_back_and_the_report_is_complete() {
         "--prediction",
         pred.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         stdout.contains("sigma_a") && stdout.contains("E'"),
@@ -134,26 +120,22 @@ fn bad_fits_exit_non_zero_without_a_report() {
     )
     .unwrap();
     let obs = dir.path().join("obs.exr");
-    assert!(
-        sssfit(&[
-            "-q",
-            "predict",
-            "--scene",
-            &scene,
-            "--model",
-            "directional",
-            "--sigma-a",
-            "0.02",
-            "--sigma-s",
-            "0.6",
-            "--samples",
-            "64",
-            "--out",
-            obs.to_str().unwrap()
-        ])
-        .status
-        .success()
-    );
+    assert_success(&sssfit(&[
+        "-q",
+        "predict",
+        "--scene",
+        &scene,
+        "--model",
+        "directional",
+        "--sigma-a",
+        "0.02",
+        "--sigma-s",
+        "0.6",
+        "--samples",
+        "64",
+        "--out",
+        obs.to_str().unwrap(),
+    ]));
     let report = dir.path().join("fit.json");
     let rep = report.to_str().unwrap();
     let o = obs.to_str().unwrap();
@@ -329,11 +311,7 @@ fn render_observation(dir: &Path, scene: &str, name: &str) -> String {
         "--out",
         obs.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     obs.to_str().unwrap().to_string()
 }
 
@@ -379,11 +357,7 @@ fn a_path_fit_reports_its_records_and_the_shares_of_its_standard_errors() {
     let report = dir.path().join("fit.json");
     let out = path_fit(scene, &obs, &report, &["--spp", "128"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     assert!(
         stdout.contains("path fit with lm") && stdout.contains("path model: start"),
         "{stdout}"
@@ -519,7 +493,7 @@ fn predict_into(dir: &Path, scene: &str, name: &str) -> String {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_success(&o);
     out.to_str().unwrap().to_string()
 }
 
@@ -555,11 +529,7 @@ fn a_joint_fit_of_scene_observation_pairs_and_of_a_manifest() {
         "--prediction",
         pred.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         stdout.contains("of 2 observations") && stdout.contains("small.exr: E'"),
@@ -611,11 +581,7 @@ fn a_joint_fit_of_scene_observation_pairs_and_of_a_manifest() {
         "--report",
         report2.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let r2: Value = serde_json::from_str(&std::fs::read_to_string(&report2).unwrap()).unwrap();
     assert_eq!(r2["channels"][0]["observations"][0]["name"], "two");
     assert_eq!(r2["channels"][0]["sigma_a"], c["sigma_a"]);
@@ -768,11 +734,7 @@ fn a_boundary_solution_is_reported_in_words_with_the_conditional_standard_error(
         "--out",
         obs.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     // 1.3 times brighter than the prediction: brighter than any absorbing sphere, so sigma_a ends at its
     // lower limit.
     let exr = sssfit::image::read_exr(&obs).unwrap();
@@ -802,11 +764,7 @@ fn a_boundary_solution_is_reported_in_words_with_the_conditional_standard_error(
         report.to_str().unwrap(),
     ]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let text = std::fs::read_to_string(&report).unwrap();
     let c = &serde_json::from_str::<Value>(&text).unwrap()["channels"][0];
     // The JSON: null where undefined, the conditional standard error where it is defined.
@@ -847,11 +805,7 @@ fn a_path_fit_ends_within_its_time_limit_whatever_the_samples_asked_for() {
         &["--spp", "1600000000", "--time-limit", "2"],
     );
     let wall = clock.elapsed().as_secs_f64();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     let c = &r["channels"][0];
     // Within 10% of the limit, with 1 s for the start-up (process, scene, observation) on a loaded
@@ -902,11 +856,7 @@ fn a_path_fit_does_not_start_a_record_that_would_end_past_its_time_limit() {
         &report,
         &["--spp", "81920", "--time-limit", "1"],
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let r: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     let c = &r["channels"][0];
     assert_eq!(c["path"]["time_limited"], true, "{c}");

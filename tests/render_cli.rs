@@ -1,16 +1,9 @@
 //! `sssfit render` on the command line: outputs, the time limit, determinism across thread counts, and
 //! the validation of every input (exit code 2, a message naming the problem, nothing written).
 
+use crate::common::cli::{assert_success, sssfit};
 use sssfit::image::read_exr;
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn sssfit(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sssfit"))
-        .args(args)
-        .output()
-        .expect("the sssfit binary runs")
-}
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
@@ -45,7 +38,7 @@ fn a_render_writes_the_image_its_standard_errors_and_a_preview() {
         out.to_str().unwrap(),
         "--quiet",
     ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert_success(&o);
     let stdout = text(&o.stdout);
     assert!(
         stdout.contains("K = 3") && stdout.contains("D_K = "),
@@ -114,7 +107,7 @@ fn the_time_limit_holds_whatever_the_samples_asked_for() {
         args.extend_from_slice(extra);
         let clock = std::time::Instant::now();
         let o = sssfit(&args);
-        assert!(o.status.success(), "{}", text(&o.stderr));
+        assert_success(&o);
         (text(&o.stdout), clock.elapsed().as_secs_f64())
     };
     let (stdout, wall) = render("16000000000", &["--time-limit", "2"], &path("limited.exr"));
@@ -164,7 +157,7 @@ fn the_paper_scene_by_radius_and_the_thread_count() {
         &path("limited.exr"),
         "-q",
     ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert_success(&o);
     assert!(
         text(&o.stdout).contains(
             "done: 64 samples per pixel (1 in each of 64 batches) of 128 asked: time limit reached"
@@ -199,7 +192,7 @@ fn the_paper_scene_by_radius_and_the_thread_count() {
             &path(&format!("t{threads}.exr")),
             "-q",
         ]);
-        assert!(o.status.success(), "{}", text(&o.stderr));
+        assert_success(&o);
     }
     let bytes = |name: &str| std::fs::read(dir.path().join(name)).unwrap();
     assert_eq!(bytes("t1.exr"), bytes("t2.exr"));
@@ -227,7 +220,7 @@ fn a_constant_environment_and_an_index_matched_sphere_with_the_unscattered_part(
         direct.to_str().unwrap(),
         "-q",
     ]);
-    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert_success(&o);
     assert!(text(&o.stdout).contains("constant environment"));
     // The centre pixel sees the straight-through light exp(-sigma_t 2R) L_env (no glint at eta = 1).
     let d = read_exr(&direct).unwrap();
@@ -426,7 +419,7 @@ fn gradients_add_the_derivative_channels_and_leave_the_image_unchanged() {
         args.push(&path);
         args.extend_from_slice(extra);
         let o = sssfit(&args);
-        assert!(o.status.success(), "{}", text(&o.stderr));
+        assert_success(&o);
         read_exr(&out).unwrap()
     };
     let plain = run("plain.exr", &[]);

@@ -1,6 +1,7 @@
 //! `sssfit reproduce --quick` end to end: every output exists and parses, and a second run uses the
 //! cached observations.
 
+use crate::common::cli::assert_success;
 use serde_json::Value;
 use std::process::Command;
 
@@ -16,11 +17,7 @@ fn the_quick_reproduction_writes_every_table_and_figure() {
             .unwrap()
     };
     let first = run();
-    assert!(
-        first.status.success(),
-        "{}",
-        String::from_utf8_lossy(&first.stderr)
-    );
+    assert_success(&first);
     // The tables: four radii times two ground truths, the two dipoles and the path model.
     for stem in ["table2", "table3", "table_path"] {
         let json: Value = serde_json::from_str(
@@ -98,7 +95,7 @@ fn the_quick_reproduction_writes_every_table_and_figure() {
     assert_eq!(cached, 8);
     let table = std::fs::read_to_string(out.join("table2.csv")).unwrap();
     let second = run();
-    assert!(second.status.success());
+    assert_success(&second);
     let again = std::fs::read_to_string(out.join("table2.csv")).unwrap();
     let strip = |t: &str| {
         t.lines()

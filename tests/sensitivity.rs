@@ -2,6 +2,7 @@
 
 use crate::common;
 
+use common::cli::{assert_success, sssfit};
 use common::{integrator, noisy, predicted, small_scene};
 use sssfit::fit::{FitOptions, FitProblem, JointProblem, Observation, fit};
 use sssfit::forward::{BssrdfImage, ImageModel};
@@ -254,13 +255,6 @@ fn the_design_search_reproduces_a_brute_force_evaluation() {
     assert!(design_search(&empty, || {}).is_err());
 }
 
-fn sssfit(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_sssfit"))
-        .args(args)
-        .output()
-        .expect("the sssfit binary runs")
-}
-
 #[test]
 fn the_design_and_joint_sensitivity_commands_write_their_outputs() {
     let dir = tempfile::tempdir().unwrap();
@@ -281,7 +275,7 @@ fn the_design_and_joint_sensitivity_commands_write_their_outputs() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_success(&o);
     for f in ["design.md", "design.csv", "design.json", "design.png"] {
         assert!(out.join(f).exists(), "{f}");
     }
@@ -336,7 +330,7 @@ fn the_design_and_joint_sensitivity_commands_write_their_outputs() {
         "--out",
         sens.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_success(&o);
     let rows: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(sens.join("sensitivity.json")).unwrap())
             .unwrap();
