@@ -147,6 +147,24 @@ pub trait Real: Scalar<Real = Self> {
     /// `self == other`.
     fn eq(self, other: impl Into<Self>) -> Self::Mask;
 
+    /// `(sin x, cos x)`: libm's for `f64`, a polynomial on lanes ([`crate::lanes::sin_cos_lanes`]).
+    fn sin_cos(self) -> (Self, Self);
+
+    /// `e^x - 1`: libm's for `f64`, a polynomial on lanes ([`crate::lanes::exp_m1_lanes`]).
+    fn exp_m1(self) -> Self;
+
+    /// `(e^x, e^x - 1)`; on lanes the second reuses the first away from 0 (one `exp`, not two).
+    #[inline(always)]
+    fn exp_and_exp_m1(self) -> (Self, Self) {
+        (self.exp(), self.exp_m1())
+    }
+
+    /// `f(0)` in the first lane, `f(1)` in the second, ...
+    fn from_lanes(f: impl Fn(usize) -> f64) -> Self;
+
+    /// The value of lane `i`.
+    fn at(self, i: usize) -> f64;
+
     /// The larger of the two (`other` when they compare equal or either is NaN).
     #[inline(always)]
     fn max(self, other: impl Into<Self>) -> Self {
@@ -193,6 +211,9 @@ pub trait Vector:
 
     /// The dot product.
     fn dot(self, other: Self) -> Self::Real;
+
+    /// The vector of lane `i`.
+    fn at(self, i: usize) -> DVec3;
 
     /// `a` where `mask` is set and `b` elsewhere.
     fn select(mask: <Self::Real as Real>::Mask, a: Self, b: Self) -> Self;
@@ -274,6 +295,22 @@ impl Real for f64 {
     fn eq(self, other: impl Into<f64>) -> bool {
         self == other.into()
     }
+    #[inline(always)]
+    fn sin_cos(self) -> (f64, f64) {
+        f64::sin_cos(self)
+    }
+    #[inline(always)]
+    fn exp_m1(self) -> f64 {
+        f64::exp_m1(self)
+    }
+    #[inline(always)]
+    fn from_lanes(f: impl Fn(usize) -> f64) -> f64 {
+        f(0)
+    }
+    #[inline(always)]
+    fn at(self, _: usize) -> f64 {
+        self
+    }
 }
 
 impl Vector for DVec3 {
@@ -286,6 +323,10 @@ impl Vector for DVec3 {
     #[inline(always)]
     fn dot(self, other: Self) -> f64 {
         DVec3::dot(self, other)
+    }
+    #[inline(always)]
+    fn at(self, _: usize) -> DVec3 {
+        self
     }
     #[inline(always)]
     fn select(mask: bool, a: Self, b: Self) -> Self {

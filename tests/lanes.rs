@@ -188,6 +188,132 @@ fn exp_handles_the_ends_of_the_range() {
     }
 }
 
+/// `f` over a slice on lanes, `W` at a time (padded with zeros).
+struct MapTask<'a, const W: usize>(&'a [f64], fn(Lanes<W>) -> [Lanes<W>; 2]);
+
+impl<const W: usize> Task for MapTask<'_, W> {
+    type Output = Vec<[f64; 2]>;
+    const WIDTH: usize = W;
+    #[inline(always)]
+    fn run(self) -> Vec<[f64; 2]> {
+        let mut out = Vec::with_capacity(self.0.len());
+        for c in self.0.chunks(W) {
+            let mut l = [0.0; W];
+            l[..c.len()].copy_from_slice(c);
+            let [a, b] = (self.1)(Lanes(l));
+            out.extend((0..c.len()).map(|i| [a.0[i], b.0[i]]));
+        }
+        out
+    }
+}
+
+/// `(sin x, cos x)` and `(e^x - 1, 0)` of every argument on `isa`.
+fn trig_on(isa: Isa, xs: &[f64]) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
+    sssfit::with_width!(isa.width(), W => {
+        let sin_cos: fn(Lanes<W>) -> [Lanes<W>; 2] = |x| {
+            let (s, c) = lanes::sin_cos_lanes(x);
+            [s, c]
+        };
+        let exp_m1: fn(Lanes<W>) -> [Lanes<W>; 2] = |x| [lanes::exp_m1_lanes(x), Lanes::splat(0.0)];
+        (
+            lanes::enter(isa, MapTask::<W>(xs, sin_cos)),
+            lanes::enter(isa, MapTask::<W>(xs, exp_m1)),
+        )
+    })
+}
+
+/// `|a - b|` in units in the last place of `b` (the spacing of f64 at `|b|`; 0 and subnormals
+/// measured with the smallest normal's spacing).
+fn ulps_of(a: f64, b: f64) -> f64 {
+    let m = b.abs().max(f64::MIN_POSITIVE);
+    (a - b).abs() / (f64::from_bits(m.to_bits() + 1) - m)
+}
+
+/// Seeded arguments for `sin_cos` and `exp_m1`: the quadrature's polar angles `[0, pi]` and mapped
+/// coordinates `v < 0`, wider ranges, tiny magnitudes, and the neighbours of the reduction's
+/// boundaries `(k + 1/2) pi/2` and of the multiples of `pi/2`.
+fn trig_arguments() -> Vec<f64> {
+    use rand::RngExt;
+    let mut rng = sssfit::rng::stream(5, 0);
+    let mut xs: Vec<f64> = (0..300_000)
+        .map(|_| rng.random_range(0.0..std::f64::consts::PI))
+        .collect();
+    xs.extend((0..100_000).map(|_| rng.random_range(-30.0..0.0)));
+    xs.extend((0..100_000).map(|_| rng.random_range(-1.0..1.0)));
+    xs.extend((0..100_000).map(|_| rng.random_range(-1e4..1e4)));
+    xs.extend((0..100_000).map(|_| {
+        let m = 10f64.powf(rng.random_range(-20.0..0.0));
+        if rng.random::<bool>() { m } else { -m }
+    }));
+    for k in -40..40 {
+        for at in [k as f64, k as f64 + 0.5] {
+            let x = at * std::f64::consts::FRAC_PI_2;
+            for d in -3i64..=3 {
+                xs.push(f64::from_bits((x.to_bits() as i64 + d) as u64));
+            }
+        }
+    }
+    xs
+}
+
+#[test]
+fn sin_cos_and_exp_m1_are_within_two_ulp_of_libm_on_every_instruction_set() {
+    let xs = trig_arguments();
+    for isa in Isa::all_available() {
+        let (sin_cos, exp_m1) = trig_on(isa, &xs);
+        let mut worst = [(0.0f64, 0.0); 3];
+        for (k, &x) in xs.iter().enumerate() {
+            let (s, c) = x.sin_cos();
+            let errors = [
+                ulps_of(sin_cos[k][0], s),
+                ulps_of(sin_cos[k][1], c),
+                ulps_of(exp_m1[k][0], x.exp_m1()),
+            ];
+            for j in 0..3 {
+                if errors[j] > worst[j].0 {
+                    worst[j] = (errors[j], x);
+                }
+            }
+        }
+        println!("{isa}: worst (ulp, at x) of sin, cos, exp_m1: {worst:?}");
+        for (name, (e, x)) in ["sin", "cos", "exp_m1"].iter().zip(worst) {
+            assert!(e <= 2.0, "{isa}: {name} is {e} ulp from libm at x = {x:e}");
+        }
+    }
+}
+
+#[test]
+fn the_radial_nodes_in_lanes_are_the_scalar_nodes() {
+    for radius in [1.0, 100.0] {
+        let config = IntegratorConfig::of(IntegratorKind::Quadrature, 256);
+        let (_, _, reference) = forward(radius, config, Kernel::Scalar);
+        let want = reference.pixel_samples();
+        for isa in Isa::all_available() {
+            let (_, _, fm) = forward(radius, config, Kernel::Lanes(isa));
+            let got = fm.pixel_samples();
+            assert_eq!(got.len(), want.len());
+            for ((_, a), (px, b)) in got.iter().zip(&want) {
+                assert_eq!(a.len(), b.len(), "pixel {}", px.index);
+                // Relative to the pixel's largest weight: near the terminator `n_i . w_L` is a
+                // difference of numbers of size 1, and a weight there carries its absolute rounding.
+                let scale = b.iter().map(|t| t.weight.abs()).fold(0.0, f64::max);
+                for (s, t) in a.iter().zip(b) {
+                    // A node's polar angle (up to pi) carries a few ulp from the map's exp and
+                    // expm1 and from sin/cos: a few 1e-16 radians.
+                    assert!(
+                        (s.ni - t.ni).abs().max_element() <= 1e-14,
+                        "{isa}: {s:?} {t:?}"
+                    );
+                    assert!(
+                        (s.weight - t.weight).abs() <= 1e-13 * scale,
+                        "{isa}: {s:?} {t:?} (largest weight {scale:e})"
+                    );
+                }
+            }
+        }
+    }
+}
+
 /// Every (material, query) of the bounded stress grid, in the grid's order.
 fn stress_cases() -> Vec<(Material, Query)> {
     let grid = Grid::bounded();

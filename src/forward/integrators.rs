@@ -17,10 +17,12 @@
 //! `T21 sum_k weight_k S_d(x_i,k; x_o)`.
 
 use crate::fresnel;
+use crate::lanes::{Kernel, Lanes, Task, enter};
 use crate::material::Coefficients;
 use crate::models::refracted_direction;
 use crate::numerics::gauss_legendre;
 use crate::rng;
+use crate::scalar::{Real, Vector};
 use crate::scene::{Scene, SurfaceView};
 use glam::DVec3;
 use rand::RngExt;
@@ -119,17 +121,18 @@ impl RadialMap {
         ((theta + self.a) / (theta + self.b)).ln()
     }
 
-    /// `theta(v)`, the inverse of [`RadialMap::v`].
-    #[inline]
-    pub fn theta(&self, v: f64) -> f64 {
+    /// `theta(v)`, the inverse of [`RadialMap::v`], of one value or of lanes.
+    #[inline(always)]
+    pub fn theta<R: Real>(&self, v: R) -> R {
         // theta = (b e^v - a) / (1 - e^v), with 1 - e^v = -expm1(v) > 0 (v < 0 since b > a). Clamp:
         // rounding can give a value a hair below 0 at the start of the range.
-        ((self.b * v.exp() - self.a) / -v.exp_m1()).max(0.0)
+        let (e, e_m1) = v.exp_and_exp_m1();
+        ((e * self.b - self.a) / -e_m1).max(0.0)
     }
 
-    /// `dtheta/dv` at `theta`.
-    #[inline]
-    pub fn jacobian(&self, theta: f64) -> f64 {
+    /// `dtheta/dv` at `theta`, of one value or of lanes.
+    #[inline(always)]
+    pub fn jacobian<R: Real>(&self, theta: R) -> R {
         (theta + self.a) * (theta + self.b) / (self.b - self.a)
     }
 }
@@ -189,6 +192,8 @@ pub struct SamplingContext {
     pub lit_cap_only: bool,
     /// Split the quadrature at the directional dipole's front-lit/back-lit switch.
     pub split_at_switch: bool,
+    /// How the radial nodes are placed: one at a time, or in lanes ([`IntegratorConfig::kernel`]).
+    pub kernel: Kernel,
 }
 
 /// One azimuth of a pixel's quadrature: its tangent direction, its weight and the pieces of its lit
@@ -216,6 +221,7 @@ impl SamplingContext {
             map,
             lit_cap_only: true,
             split_at_switch: true,
+            kernel: Kernel::best(),
         }
     }
 
@@ -250,37 +256,52 @@ impl SamplingContext {
         Sample { ni, weight }
     }
 
-    /// `n_o . w12(n_i)` at `theta` along `t`: its sign is that of `-mu0`, the front-lit/back-lit switch
-    /// of the directional dipole.
-    fn switch_function(&self, px: &PixelGeometry, t: DVec3, theta: f64) -> f64 {
+    /// `n_o . w12(n_i)` at `theta` along `t` (of one angle or lanes of them): its sign is that of
+    /// `-mu0`, the front-lit/back-lit switch of the directional dipole.
+    #[inline(always)]
+    fn switch_function<R: Real>(&self, no: R::Vec3, t: R::Vec3, theta: R) -> R {
         let (s, c) = theta.sin_cos();
-        let ni = c * px.view.no + s * t;
-        px.view.no.dot(refracted_direction(ni, self.w_l, self.eta))
+        let ni = no * c + t * s;
+        no.dot(refracted_direction(ni, R::Vec3::splat(self.w_l), self.eta))
+    }
+
+    /// The switch function on the grid of [`SWITCH_GRID`] cells of the radial map over `[lo, hi]`,
+    /// from the near end: `(theta_k, g_k)` for `k = 0..=SWITCH_GRID`, `R::LANES` points at a time.
+    #[inline(always)]
+    fn switch_grid<R: Real>(
+        &self,
+        px: &PixelGeometry,
+        t: DVec3,
+        lo: f64,
+        hi: f64,
+    ) -> [(f64, f64); SWITCH_GRID + 1] {
+        let (v_lo, v_hi) = (self.map.v(0.0), self.map.v(hi - lo));
+        let (no, tv) = (R::Vec3::splat(px.view.no), R::Vec3::splat(t));
+        let mut grid = [(0.0, 0.0); SWITCH_GRID + 1];
+        for start in (0..=SWITCH_GRID).step_by(R::LANES) {
+            let k = |i: usize| (start + i).min(SWITCH_GRID) as f64;
+            let v = R::from_lanes(|i| v_lo + (v_hi - v_lo) * k(i) / SWITCH_GRID as f64);
+            // The first point is the end itself.
+            let at_lo = R::from_lanes(k).eq(0.0);
+            let theta = R::select(at_lo, R::from(lo), (self.map.theta(v) + lo).clamp(lo, hi));
+            let g = self.switch_function(no, tv, theta);
+            for i in 0..R::LANES.min(SWITCH_GRID + 1 - start) {
+                grid[start + i] = (theta.at(i), g.at(i));
+            }
+        }
+        grid
     }
 
     /// The breakpoints of the front-lit/back-lit switch in `(lo, hi)` along `t`, in increasing order:
-    /// sign changes on a grid of the mapped coordinate, refined by bisection.
-    fn switch_points(&self, px: &PixelGeometry, t: DVec3, lo: f64, hi: f64) -> Vec<f64> {
-        const GRID: usize = 24;
-        // The grid of the radial map, from the near end of the interval.
-        let (v_lo, v_hi) = (self.map.v(0.0), self.map.v(hi - lo));
-        let at = |k: usize| {
-            (lo + self
-                .map
-                .theta(v_lo + (v_hi - v_lo) * k as f64 / GRID as f64))
-            .clamp(lo, hi)
-        };
-        let mut points = Vec::new();
-        let (mut t0, mut g0) = (lo, self.switch_function(px, t, lo));
-        for k in 1..=GRID {
-            let t1 = at(k);
-            let g1 = self.switch_function(px, t, t1);
-            if (g0 > 0.0) != (g1 > 0.0) {
-                points.push(self.switch_root(px, t, (t0, g0), (t1, g1)));
-            }
-            (t0, g0) = (t1, g1);
-        }
-        points
+    /// sign changes on a grid of the mapped coordinate ([`SamplingContext::switch_grid`]), refined by
+    /// [`SamplingContext::switch_root`].
+    #[inline(always)]
+    fn switch_points<R: Real>(&self, px: &PixelGeometry, t: DVec3, lo: f64, hi: f64) -> Vec<f64> {
+        let grid = self.switch_grid::<R>(px, t, lo, hi);
+        grid.windows(2)
+            .filter(|w| (w[0].1 > 0.0) != (w[1].1 > 0.0))
+            .map(|w| self.switch_root(px, t, w[0], w[1]))
+            .collect()
     }
 
     /// The switch point in a cell `(a, b)` of the grid where the switch function changes sign (`f_a`,
@@ -305,7 +326,7 @@ impl SamplingContext {
             } else {
                 0.5 * (a + b)
             };
-            let f_m = self.switch_function(px, t, m);
+            let f_m = self.switch_function::<f64>(px.view.no, t, m);
             if (f_m > 0.0) == (f_b > 0.0) {
                 (b, f_b) = (m, f_m);
                 if kept == 1 {
@@ -333,9 +354,8 @@ impl SamplingContext {
         rules: &GaussRules,
         out: &mut Vec<Sample>,
     ) {
-        for azimuth in self.azimuths(px, n_phi, rules) {
-            self.radial_quadrature(px, &azimuth, n_theta, rules, out);
-        }
+        let azimuths = self.azimuths(px, n_phi, rules);
+        self.radial_quadrature(px, &azimuths, n_theta, rules, out);
     }
 
     /// The azimuths of a pixel's quadrature and the pieces of their lit intervals, which do not depend on
@@ -345,8 +365,31 @@ impl SamplingContext {
     /// `x_o` (`t . w_L = 0`): near the terminator the lit interval of an azimuth jumps from nearly
     /// nothing to nearly everything across them, which a periodic rule would resolve only slowly.
     /// The lit interval is split at the switch points of the directional dipole (found on a grid of
-    /// this context's radial map).
+    /// this context's radial map, with this context's [`Kernel`]: the grid's points one at a time or
+    /// in lanes; the switch points are the same to rounding).
     pub fn azimuths(&self, px: &PixelGeometry, n_phi: usize, rules: &GaussRules) -> Vec<Azimuth> {
+        let task = AzimuthTask {
+            ctx: self,
+            px,
+            n_phi,
+            rules,
+        };
+        match self.kernel {
+            Kernel::Scalar => task.find::<f64>(),
+            Kernel::Lanes(isa) => {
+                crate::with_width!(isa.width(), W => enter(isa, Wide::<W, _>(task)))
+            }
+        }
+    }
+
+    /// [`SamplingContext::azimuths`], the switch function's grid on `R`.
+    #[inline(always)]
+    fn azimuths_in<R: Real>(
+        &self,
+        px: &PixelGeometry,
+        n_phi: usize,
+        rules: &GaussRules,
+    ) -> Vec<Azimuth> {
         // The azimuth of the light's projection on the tangent plane (0 when the light is along n_o).
         let phi0 = self.w_l.dot(px.t2).atan2(self.w_l.dot(px.t1));
         // The azimuths split evenly between the half toward the light and the half away from it (an
@@ -364,7 +407,7 @@ impl SamplingContext {
                 if hi > lo {
                     edges.push(lo);
                     if self.split_at_switch {
-                        edges.extend(self.switch_points(px, t, lo, hi));
+                        edges.extend(self.switch_points::<R>(px, t, lo, hi));
                     }
                     edges.push(hi);
                 }
@@ -374,38 +417,89 @@ impl SamplingContext {
         out
     }
 
-    /// The radial nodes of one azimuth: Gauss-Legendre in the mapped coordinate of every piece of the
-    /// lit interval.
+    /// The radial nodes of the azimuths of one pixel: Gauss-Legendre in the mapped coordinate of every
+    /// piece of each azimuth's lit interval, with this context's [`Kernel`] (one node at a time, or
+    /// [`Real::LANES`] nodes at once on lanes; the same nodes and weights to rounding).
     pub fn radial_quadrature(
         &self,
         px: &PixelGeometry,
-        azimuth: &Azimuth,
+        azimuths: &[Azimuth],
         n_theta: usize,
         rules: &GaussRules,
         out: &mut Vec<Sample>,
     ) {
-        let (t, d_phi, edges) = (azimuth.t, azimuth.d_phi, &azimuth.edges);
-        let (Some(&lo), Some(&hi)) = (edges.first(), edges.last()) else {
-            return;
+        let nodes = RadialNodes {
+            ctx: self,
+            px,
+            azimuths,
+            n_theta,
+            rules,
+            out,
         };
-        // The map starts at the near end of the lit interval: at x_o when it is lit, at the terminator
-        // when x_o is in shadow (the profile peaks just inside the lit cap then).
-        let origin = lo;
-        let v = |theta: f64| self.map.v(theta - origin);
-        let v_total = v(hi) - v(lo);
-        for w in edges.windows(2) {
-            let (v0, v1) = (v(w[0]), v(w[1]));
-            // Nodes in proportion to the mapped length of the piece, at least 2 per piece.
-            let n = ((n_theta as f64 * (v1 - v0) / v_total).round() as usize).clamp(2, rules.max());
-            let (half, mid) = (0.5 * (v1 - v0), 0.5 * (v1 + v0));
-            for &(x, wx) in rules.rule(n) {
-                let u = self.map.theta(mid + half * x);
-                let density = 1.0 / (d_phi * half * wx * self.map.jacobian(u));
-                out.push(self.sample(px, t, origin + u, density));
+        match self.kernel {
+            Kernel::Scalar => nodes.place::<f64>(),
+            Kernel::Lanes(isa) => {
+                crate::with_width!(isa.width(), W => enter(isa, Wide::<W, _>(nodes)))
             }
         }
     }
 
+    /// The pieces of an azimuth's lit interval, in the radial map's coordinate: nodes in proportion to
+    /// the mapped length of each piece, at least 2 per piece.
+    fn pieces<'a>(
+        &'a self,
+        azimuth: &'a Azimuth,
+        n_theta: usize,
+        rules: &'a GaussRules,
+    ) -> impl Iterator<Item = Piece> + 'a {
+        let edges = &azimuth.edges;
+        // The map starts at the near end of the lit interval: at x_o when it is lit, at the terminator
+        // when x_o is in shadow (the profile peaks just inside the lit cap then).
+        let origin = edges.first().copied().unwrap_or(0.0);
+        let v = move |theta: f64| self.map.v(theta - origin);
+        let v_total = match (edges.first(), edges.last()) {
+            (Some(&lo), Some(&hi)) => v(hi) - v(lo),
+            _ => 0.0,
+        };
+        edges.windows(2).map(move |w| {
+            let (v0, v1) = (v(w[0]), v(w[1]));
+            let n = ((n_theta as f64 * (v1 - v0) / v_total).round() as usize).clamp(2, rules.max());
+            Piece {
+                origin,
+                half: 0.5 * (v1 - v0),
+                mid: 0.5 * (v1 + v0),
+                n,
+            }
+        })
+    }
+
+    /// The sample at the radial node `x` (Gauss weight `wx`) of `piece` along the tangent `t`, for `R`
+    /// one node or lanes of nodes: `theta = origin + theta(mid + half x)` by the radial map
+    /// ([`RadialMap::theta`]), density `1 / (d_phi half wx dtheta/dv)` per unit of `theta phi`, and the
+    /// point and weight of [`SamplingContext::sample`].
+    #[inline(always)]
+    fn radial_node<R: Real>(
+        &self,
+        no: R::Vec3,
+        t: R::Vec3,
+        piece: &Piece,
+        d_phi: f64,
+        (x, wx): (R, R),
+    ) -> (R::Vec3, R) {
+        // 1. The map: u = theta(v) and dtheta/dv.
+        let u = self.map.theta(x * piece.half + piece.mid);
+        let density = (wx * (d_phi * piece.half) * self.map.jacobian(u)).recip();
+        // 2. The point n_i, normalised (rounding in the rotation would accumulate off the sphere).
+        let (s, c) = (u + piece.origin).sin_cos();
+        let ni = no * c + t * s;
+        let ni = ni * ni.length().recip();
+        // 3. The weight E T12 cos R^2 sin(theta) / density. Clamp: the unlit part (only reached when
+        //    integrating the whole sphere) contributes 0.
+        let cos_i = ni.dot(R::Vec3::splat(self.w_l)).max(0.0);
+        let t12 = fresnel::transmittance_external(self.eta, cos_i);
+        let weight = t12 * self.irradiance * cos_i * self.radius * self.radius * s / density;
+        (ni, weight)
+    }
     /// One importance sample at the unit-square point `(u1, u2)`: `phi = 2 pi u1`, and `theta` with the
     /// map's density restricted to the lit interval of that azimuth. `scale` divides the weight (the
     /// number of samples of the estimate).
@@ -460,6 +554,105 @@ impl SamplingContext {
                 out.push(self.importance(px, u1, u2, (per_batch * batches) as f64));
             }
         }
+    }
+}
+
+/// The cells of the grid on which the switch points are searched, per lit interval.
+const SWITCH_GRID: usize = 24;
+
+/// One piece of an azimuth's lit interval in the radial map's coordinate: `n` Gauss-Legendre nodes at
+/// `v = mid + half x`, polar angles `origin + theta(v)`.
+#[derive(Debug, Clone, Copy)]
+struct Piece {
+    origin: f64,
+    mid: f64,
+    half: f64,
+    n: usize,
+}
+
+/// The radial nodes of a pixel's azimuths, to be placed one at a time or in lanes.
+struct RadialNodes<'a> {
+    ctx: &'a SamplingContext,
+    px: &'a PixelGeometry,
+    azimuths: &'a [Azimuth],
+    n_theta: usize,
+    rules: &'a GaussRules,
+    out: &'a mut Vec<Sample>,
+}
+
+impl RadialNodes<'_> {
+    /// Place every node, `R::LANES` at a time (the last chunk of a piece padded with weight 0).
+    #[inline(always)]
+    fn place<R: Real>(self) {
+        let ctx = self.ctx;
+        let no = R::Vec3::splat(self.px.view.no);
+        for azimuth in self.azimuths {
+            let t = R::Vec3::splat(azimuth.t);
+            for piece in ctx.pieces(azimuth, self.n_theta, self.rules) {
+                let rule = self.rules.rule(piece.n);
+                for start in (0..rule.len()).step_by(R::LANES) {
+                    let node = |i: usize| rule.get(start + i).copied().unwrap_or((0.0, 0.0));
+                    let xw = (R::from_lanes(|i| node(i).0), R::from_lanes(|i| node(i).1));
+                    let (ni, weight) = ctx.radial_node(no, t, &piece, azimuth.d_phi, xw);
+                    for i in 0..R::LANES.min(rule.len() - start) {
+                        self.out.push(Sample {
+                            ni: ni.at(i),
+                            weight: weight.at(i),
+                        });
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// The azimuths of a pixel, to be found with the switch function's grid one point at a time or in
+/// lanes.
+struct AzimuthTask<'a> {
+    ctx: &'a SamplingContext,
+    px: &'a PixelGeometry,
+    n_phi: usize,
+    rules: &'a GaussRules,
+}
+
+impl AzimuthTask<'_> {
+    #[inline(always)]
+    fn find<R: Real>(self) -> Vec<Azimuth> {
+        self.ctx.azimuths_in::<R>(self.px, self.n_phi, self.rules)
+    }
+}
+
+/// Work of the sample-set builders on lanes of any width.
+trait OnLanes {
+    type Output;
+    fn on<R: Real>(self) -> Self::Output;
+}
+
+impl OnLanes for RadialNodes<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn on<R: Real>(self) {
+        self.place::<R>();
+    }
+}
+
+impl OnLanes for AzimuthTask<'_> {
+    type Output = Vec<Azimuth>;
+    #[inline(always)]
+    fn on<R: Real>(self) -> Vec<Azimuth> {
+        self.find::<R>()
+    }
+}
+
+/// Work on `W` lanes, compiled for the instruction set of that width.
+struct Wide<const W: usize, J>(J);
+
+impl<const W: usize, J: OnLanes> Task for Wide<W, J> {
+    type Output = J::Output;
+    const WIDTH: usize = W;
+    #[inline(always)]
+    fn run(self) -> J::Output {
+        self.0.on::<Lanes<W>>()
     }
 }
 
@@ -522,9 +715,16 @@ mod tests {
                     if hi <= lo {
                         continue;
                     }
-                    for root in ctx.switch_points(&px, t, lo, hi) {
+                    let scalar = ctx.switch_points::<f64>(&px, t, lo, hi);
+                    // The grid on lanes finds the same points (to rounding).
+                    let lanes = ctx.switch_points::<crate::lanes::Lanes<4>>(&px, t, lo, hi);
+                    assert_eq!(scalar.len(), lanes.len());
+                    for (a, b) in scalar.iter().zip(&lanes) {
+                        assert!((a - b).abs() <= 1e-14, "{a} {b}");
+                    }
+                    for root in scalar {
                         // A bracket of the root, from the grid cell's side: bisect 60 times.
-                        let f = |x: f64| ctx.switch_function(&px, t, x) > 0.0;
+                        let f = |x: f64| ctx.switch_function::<f64>(px.view.no, t, x) > 0.0;
                         let width = 1e-6 * (hi - lo);
                         let (mut a, mut b) = ((root - width).max(lo), (root + width).min(hi));
                         assert_ne!(f(a), f(b), "R {radius} pixel {index} azimuth {k}");

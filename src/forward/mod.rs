@@ -340,6 +340,7 @@ impl ForwardModel {
         let map = RadialMap::for_profile(&reference.coefficients(), scene.sphere.radius);
         let mut context = SamplingContext::new(scene, w_l, irradiance, map);
         context.lit_cap_only = config.lit_cap_only;
+        context.kernel = config.kernel;
         let (width, height) = (scene.camera.width, scene.camera.height);
         let mirror = scene.mirror().filter(|_| config.use_mirror);
         let mask = scene.sphere_mask();
@@ -486,15 +487,13 @@ impl ForwardModel {
                     Some(azimuths) => {
                         let (_, n_theta) = self.config.quadrature_split(self.optical_radius);
                         let mut out = Vec::with_capacity(self.config.samples + 16);
-                        for azimuth in &azimuths[k] {
-                            self.context.radial_quadrature(
-                                px,
-                                azimuth,
-                                n_theta,
-                                &self.rules,
-                                &mut out,
-                            );
-                        }
+                        self.context.radial_quadrature(
+                            px,
+                            &azimuths[k],
+                            n_theta,
+                            &self.rules,
+                            &mut out,
+                        );
                         out
                     }
                     None => self.samples_of(px),

@@ -39,7 +39,7 @@ const X_MIN: f64 = -746.0;
 /// Above this, `e^x` overflows (`e^709.79` exceeds the largest f64).
 const X_MAX: f64 = 710.0;
 /// `1/k!` for `k = 13, 12, ..., 3`: the coefficients of `q(r)`, highest first, for Horner's rule.
-const Q: [f64; 11] = [
+pub(super) const Q: [f64; 11] = [
     1.0 / 6_227_020_800.0,
     1.0 / 479_001_600.0,
     1.0 / 39_916_800.0,

@@ -24,10 +24,12 @@
 mod dual;
 mod exp;
 mod real;
+mod trig;
 
 pub use dual::DualLanes;
 pub use exp::{exp, exp_lanes};
 pub use real::{LaneMask, Lanes, Vec3};
+pub use trig::{exp_and_exp_m1_lanes, exp_m1, exp_m1_lanes, sin_cos, sin_cos_lanes};
 
 use crate::scalar::{Grad2, Scalar, grad2_from_parts, grad2_parts};
 

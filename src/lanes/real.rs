@@ -12,6 +12,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::exp::exp_lanes;
+use super::trig::{exp_and_exp_m1_lanes, exp_m1_lanes, sin_cos_lanes};
 use crate::scalar::{Mask, Real, Scalar, Vector};
 use glam::DVec3;
 use std::ops::{
@@ -316,6 +317,28 @@ impl<const W: usize> Real for Lanes<W> {
     fn eq(self, other: impl Into<Self>) -> LaneMask<W> {
         self.test(other.into(), |a, b| a == b)
     }
+    /// The polynomial `sin_cos` of [`super::trig`] (within 2 ulp of libm).
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        sin_cos_lanes(self)
+    }
+    /// The polynomial `exp_m1` of [`super::trig`] (within 2 ulp of libm).
+    #[inline(always)]
+    fn exp_m1(self) -> Self {
+        exp_m1_lanes(self)
+    }
+    #[inline(always)]
+    fn exp_and_exp_m1(self) -> (Self, Self) {
+        exp_and_exp_m1_lanes(self)
+    }
+    #[inline(always)]
+    fn from_lanes(f: impl Fn(usize) -> f64) -> Self {
+        Lanes(std::array::from_fn(f))
+    }
+    #[inline(always)]
+    fn at(self, i: usize) -> f64 {
+        self.0[i]
+    }
 }
 
 /// A 3-vector of lanes: `W` vectors, one per lane, stored by component (structure of arrays).
@@ -408,6 +431,10 @@ impl<const W: usize> Vector for Vec3<W> {
     #[inline(always)]
     fn dot(self, o: Self) -> Lanes<W> {
         self.x * o.x + self.y * o.y + self.z * o.z
+    }
+    #[inline(always)]
+    fn at(self, i: usize) -> DVec3 {
+        self.lane(i)
     }
     #[inline(always)]
     fn select(mask: LaneMask<W>, a: Self, b: Self) -> Self {
