@@ -13,8 +13,28 @@ use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
 use sssfit::scene::Scene;
 use std::fmt::Write as _;
 
+/// The observation of the forward model at `truth` (stored in f32, as in an EXR file).
+fn observation(scene: &Scene, model: ModelKind, truth: [f64; 2]) -> Observation {
+    let m = Material::new(truth[0], truth[1], scene.g, scene.eta).unwrap();
+    let fm = ForwardModel::new(scene, IntegratorConfig::default(), &m).unwrap();
+    let image = match model {
+        ModelKind::Directional => fm.image(&DirectionalDipole, &m),
+        ModelKind::Dipole => fm.image(&ClassicDipole, &m),
+    };
+    let v: Vec<f32> = image.values.iter().map(|&x| x as f32).collect();
+    let exr = ExrImage::grey(128, 128, v, None);
+    Observation::from_exr(&exr, "prediction", scene, false).unwrap()
+}
+
 fn main() {
     let truth = [0.01, 0.3];
+    // One fit first, untimed: the first fit of a process also pays the page faults of a cold heap
+    // (about 0.1 s, measured), which would otherwise fall on the first row alone (lm's).
+    {
+        let scene = Scene::paper_default(1.0).unwrap();
+        let obs = observation(&scene, ModelKind::Directional, truth);
+        fit(&scene, ModelKind::Directional, &obs, &FitOptions::default()).unwrap();
+    }
     let mut table = String::new();
     writeln!(table, "| R (mm) | model | method | residual evals | Jacobian evals | iterations | phases | wall (s) | relative error |").unwrap();
     writeln!(table, "|---|---|---|---|---|---|---|---|---|").unwrap();
@@ -22,15 +42,7 @@ fn main() {
     for radius in [1.0, 10.0, 100.0] {
         let scene = Scene::paper_default(radius).unwrap();
         for model in ModelKind::ALL {
-            let m = Material::new(truth[0], truth[1], scene.g, scene.eta).unwrap();
-            let fm = ForwardModel::new(&scene, IntegratorConfig::default(), &m).unwrap();
-            let image = match model {
-                ModelKind::Directional => fm.image(&DirectionalDipole, &m),
-                ModelKind::Dipole => fm.image(&ClassicDipole, &m),
-            };
-            let v: Vec<f32> = image.values.iter().map(|&x| x as f32).collect();
-            let exr = ExrImage::grey(128, 128, v, None);
-            let obs = Observation::from_exr(&exr, "prediction", &scene, false).unwrap();
+            let obs = observation(&scene, model, truth);
             let mut rows = Vec::new();
             for method in [Method::Lm, Method::Lbfgs, Method::NelderMead] {
                 let options = FitOptions {

@@ -169,7 +169,7 @@ impl BssrdfImage {
     /// Rebuild the sample set around a new reference material (same scene and integrator settings;
     /// the quadrature keeps what does not depend on the material, [`ForwardModel::recentred`]).
     pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
-        self.forward = self.forward.recentred(reference)?;
+        self.forward.recentre(reference)?;
         self.reference = *reference;
         Ok(())
     }

@@ -11,10 +11,10 @@
 //! Each kernel is a [`Task`] that [`crate::lanes::enter`] runs compiled for the chosen instruction set.
 
 use super::integrators::{PixelGeometry, Sample, SamplingContext};
-use crate::lanes::{Lanes, Task};
+use crate::lanes::{Lanes, Task, Vec3};
 use crate::material::Coefficients;
 use crate::models::{BssrdfModel, Query};
-use crate::scalar::{Real, Scalar};
+use crate::scalar::{Real, Scalar, Vector};
 use std::any::{Any, TypeId};
 use std::sync::{Arc, Mutex};
 
@@ -33,6 +33,11 @@ pub(super) fn query(ctx: &SamplingContext, px: &PixelGeometry, s: &Sample) -> Qu
 
 /// The queries and weights of one chunk of at most `W` samples, padded with the first sample at
 /// weight 0 (a valid query, so that its `S_d` is finite and contributes exactly 0).
+///
+/// Only `n_i` and the weight differ between the samples of a pixel: they are gathered lane by lane,
+/// `x_i = c + R n_i` is formed on the lanes (the operations of [`query`], so the same bits), and the
+/// pixel's vectors are splatted. Gathering all six vectors of [`query`] per lane went through the
+/// stack and stalled on store forwarding (most of the time of building the kept geometry).
 #[inline(always)]
 fn chunk<const W: usize>(
     ctx: &SamplingContext,
@@ -40,7 +45,19 @@ fn chunk<const W: usize>(
     samples: &[Sample],
 ) -> (Query<Lanes<W>>, Lanes<W>) {
     let at = |i: usize| samples.get(i).unwrap_or(&samples[0]);
-    let q = Query::from_fn(|i| query(ctx, px, at(i)));
+    let ni = Vec3 {
+        x: Lanes(std::array::from_fn(|i| at(i).ni.x)),
+        y: Lanes(std::array::from_fn(|i| at(i).ni.y)),
+        z: Lanes(std::array::from_fn(|i| at(i).ni.z)),
+    };
+    let q = Query {
+        xi: Vec3::splat(ctx.center) + ni * ctx.radius,
+        ni,
+        wi: Vec3::splat(ctx.w_l),
+        xo: Vec3::splat(px.view.xo),
+        no: Vec3::splat(px.view.no),
+        wo: Vec3::splat(px.view.wo),
+    };
     let w = Lanes(std::array::from_fn(|i| {
         samples.get(i).map_or(0.0, |s| s.weight)
     }));
@@ -73,6 +90,11 @@ impl<M: BssrdfModel, const W: usize> ChunkedGeometry<M, W> {
     pub(super) fn pixel(&self, k: usize) -> &[GeometryChunk<M, W>] {
         &self.per_pixel[k]
     }
+
+    /// The per-pixel vectors, to be written again (their memory reused).
+    pub(super) fn into_buffers(self) -> Vec<Vec<GeometryChunk<M, W>>> {
+        self.per_pixel
+    }
 }
 
 /// The kept geometries of a forward model, one per model type, lane width and `eta`, built on first
@@ -80,6 +102,9 @@ impl<M: BssrdfModel, const W: usize> ChunkedGeometry<M, W> {
 #[derive(Clone, Default)]
 pub(super) struct GeometryCache {
     entries: Arc<Mutex<Vec<CacheEntry>>>,
+    /// The geometries of an earlier sample set of the same forward model (after an in-place
+    /// re-centring), whose memory the next builds of the same type write into.
+    spare: Arc<Mutex<Vec<Arc<dyn Any + Send + Sync>>>>,
 }
 
 struct CacheEntry {
@@ -91,10 +116,13 @@ struct CacheEntry {
 impl GeometryCache {
     /// The kept geometry of model `M` with `W` lanes at `eta`, built by `build` (or `None`, when it
     /// returns `None`) on first use.
+    ///
+    /// `build` gets the per-pixel vectors of a spare geometry of the same type to write into, when
+    /// there is one (empty otherwise).
     pub(super) fn get_or_build<M: BssrdfModel, const W: usize>(
         &self,
         eta: f64,
-        build: impl FnOnce() -> Option<ChunkedGeometry<M, W>>,
+        build: impl FnOnce(Vec<Vec<GeometryChunk<M, W>>>) -> Option<ChunkedGeometry<M, W>>,
     ) -> Option<Arc<ChunkedGeometry<M, W>>> {
         let key = (TypeId::of::<M>(), W, eta.to_bits());
         // A poisoned lock only means that another evaluation panicked while building; the entries that
@@ -103,7 +131,8 @@ impl GeometryCache {
         let data = match entries.iter().find(|e| e.key == key) {
             Some(entry) => entry.data.clone(),
             None => {
-                let data = build().map(|g| Arc::new(g) as Arc<dyn Any + Send + Sync>);
+                let data = build(self.take_spare::<M, W>())
+                    .map(|g| Arc::new(g) as Arc<dyn Any + Send + Sync>);
                 entries.push(CacheEntry {
                     key,
                     data: data.clone(),
@@ -116,6 +145,38 @@ impl GeometryCache {
                 .unwrap_or_else(|_| unreachable!("the key names the type"))
         })
     }
+
+    /// The buffers of a spare geometry of model `M` with `W` lanes (empty when there is none).
+    fn take_spare<M: BssrdfModel, const W: usize>(&self) -> Vec<Vec<GeometryChunk<M, W>>> {
+        let mut spare = self.spare.lock().unwrap_or_else(|e| e.into_inner());
+        let Some(i) = spare.iter().position(|d| d.is::<ChunkedGeometry<M, W>>()) else {
+            return Vec::new();
+        };
+        let any = spare.swap_remove(i);
+        any.downcast::<ChunkedGeometry<M, W>>()
+            .ok()
+            .and_then(|g| Arc::try_unwrap(g).ok())
+            .map_or_else(Vec::new, ChunkedGeometry::into_buffers)
+    }
+
+    /// An empty cache whose builds reuse the memory of this one's geometries, when no clone of the
+    /// forward model shares them (an in-place re-centring: the sample sets change, so the geometries
+    /// are stale; writing the new ones into the old memory saves the page faults of fresh memory).
+    pub(super) fn recycled(self) -> Self {
+        let spare = match Arc::try_unwrap(self.entries) {
+            Ok(entries) => entries
+                .into_inner()
+                .unwrap_or_else(|e| e.into_inner())
+                .into_iter()
+                .filter_map(|e| e.data)
+                .collect(),
+            Err(_) => Vec::new(),
+        };
+        Self {
+            entries: Arc::default(),
+            spare: Arc::new(Mutex::new(spare)),
+        }
+    }
 }
 
 /// The geometry of one pixel's samples, chunk by chunk.
@@ -125,6 +186,8 @@ pub(super) struct BuildGeometry<'a, M: BssrdfModel, const W: usize> {
     pub ctx: &'a SamplingContext,
     pub px: &'a PixelGeometry,
     pub samples: &'a [Sample],
+    /// Where the chunks go (cleared first; its memory reused).
+    pub out: Vec<GeometryChunk<M, W>>,
 }
 
 impl<M: BssrdfModel, const W: usize> Task for BuildGeometry<'_, M, W> {
@@ -132,13 +195,13 @@ impl<M: BssrdfModel, const W: usize> Task for BuildGeometry<'_, M, W> {
     const WIDTH: usize = W;
     #[inline(always)]
     fn run(self) -> Self::Output {
-        self.samples
-            .chunks(W)
-            .map(|group| {
-                let (q, w) = chunk::<W>(self.ctx, self.px, group);
-                (self.model.geometry(self.eta, &q), w)
-            })
-            .collect()
+        let mut out = self.out;
+        out.clear();
+        out.extend(self.samples.chunks(W).map(|group| {
+            let (q, w) = chunk::<W>(self.ctx, self.px, group);
+            (self.model.geometry(self.eta, &q), w)
+        }));
+        out
     }
 }
 

@@ -453,6 +453,41 @@ impl ForwardModel {
         Ok(model)
     }
 
+    /// [`ForwardModel::recentred`] in place: the new radial nodes and, on first use, the models' kept
+    /// geometry are written into the memory of the old ones (fresh memory for the 1.4 million samples
+    /// of the default scene, 44 MB and up to 120 MB of geometry, cost its page faults at every
+    /// re-centring of a fit). The same sample sets as [`ForwardModel::recentred`], bit for bit.
+    pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
+        let optical_radius = reference.coefficients().sigma_t_p * self.scene.sphere.radius;
+        let same_split = self.config.quadrature_split(optical_radius)
+            == self.config.quadrature_split(self.optical_radius);
+        let in_place = self.levels.is_none() && same_split && self.cache.is_some();
+        let Some(azimuths) = self.azimuths.clone().filter(|_| in_place) else {
+            *self = self.recentred(reference)?;
+            return Ok(());
+        };
+        self.context.map =
+            RadialMap::for_profile(&reference.coefficients(), self.scene.sphere.radius);
+        self.optical_radius = optical_radius;
+        self.reference = *reference;
+        self.geometry = std::mem::take(&mut self.geometry).recycled();
+        let mut sets = self.cache.take().unwrap_or_default();
+        let (_, n_theta) = self.config.quadrature_split(optical_radius);
+        self.progress.restart(self.pixels.len() as u64, "samples");
+        sets.par_iter_mut()
+            .zip(&self.pixels)
+            .zip(azimuths.par_iter())
+            .for_each(|((out, px), azimuths)| {
+                self.progress.inc(1);
+                out.clear();
+                self.context
+                    .radial_quadrature(px, azimuths, n_theta, &self.rules, out);
+            });
+        self.progress.finish();
+        self.keep_sets(sets);
+        Ok(())
+    }
+
     /// A copy that shares nothing of the sample sets (for [`ForwardModel::recentred`]).
     fn clone_without_samples(&self) -> Self {
         Self {
@@ -756,16 +791,17 @@ impl ForwardModel {
         isa: Isa,
     ) -> Option<Arc<ChunkedGeometry<M, W>>> {
         let sets = self.cache.as_ref()?;
-        self.geometry.get_or_build::<M, W>(eta, || {
+        self.geometry.get_or_build::<M, W>(eta, |mut buffers| {
             let n_chunks: usize = sets.iter().map(|set| set.len().div_ceil(W)).sum();
             if ChunkedGeometry::<M, W>::bytes(n_chunks) > self.config.cache_bytes {
                 return None;
             }
-            let per_pixel = self
-                .pixels
-                .par_iter()
+            buffers.resize_with(self.pixels.len(), Vec::new);
+            let per_pixel = buffers
+                .into_par_iter()
+                .zip(&self.pixels)
                 .enumerate()
-                .map(|(k, px)| {
+                .map(|(k, (out, px))| {
                     lanes::enter(
                         isa,
                         BuildGeometry::<M, W> {
@@ -774,6 +810,7 @@ impl ForwardModel {
                             ctx: &self.context,
                             px,
                             samples: &sets[k],
+                            out,
                         },
                     )
                 })
@@ -1055,6 +1092,39 @@ mod tests {
                     assert_eq!(a, b);
                 }
             }
+        }
+    }
+
+    /// An in-place re-centring (the fits' re-centring, which reuses the memory of the sample sets and
+    /// of the kept geometry) gives the sample sets and images of [`ForwardModel::recentred`], bit for
+    /// bit, also the second time (when the geometry is written into the first one's memory) and for
+    /// a model whose geometry was not built before.
+    #[test]
+    fn recentring_in_place_is_recentring_bit_for_bit() {
+        let first = Material::new(0.01, 0.5, 0.0, 1.33).unwrap();
+        let second = Material::new(0.03, 0.25, 0.0, 1.33).unwrap();
+        let third = Material::new(0.02, 0.4, 0.0, 1.33).unwrap();
+        let mut scene = Scene::paper_default(10.0).unwrap();
+        scene.camera.width = 24;
+        scene.camera.height = 24;
+        let config = IntegratorConfig::of(IntegratorKind::Quadrature, 128);
+        let mut in_place = ForwardModel::new(&scene, config, &first).unwrap();
+        let mut copied = ForwardModel::new(&scene, config, &first).unwrap();
+        // Build the directional dipole's geometry before the first re-centring only.
+        let _ = in_place.image(&DirectionalDipole, &first);
+        for reference in [second, third] {
+            in_place.recentre(&reference).unwrap();
+            copied = copied.recentred(&reference).unwrap();
+            assert_eq!(in_place.reference(), &reference);
+            assert_eq!(in_place.pixel_samples(), copied.pixel_samples());
+            assert_eq!(
+                in_place.image_and_jacobian(&DirectionalDipole, &first),
+                copied.image_and_jacobian(&DirectionalDipole, &first)
+            );
+            assert_eq!(
+                in_place.image(&ClassicDipole, &third),
+                copied.image(&ClassicDipole, &third)
+            );
         }
     }
 
