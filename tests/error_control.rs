@@ -1,7 +1,7 @@
 //! The quadrature's error control (issue 15): over a sparse grid of materials, radii, views and both
 //! models, every sphere pixel meets the tolerance against a rule of 4 times its points, and the
-//! estimate of the error bounds the achieved error for at least 99% of the pixels (the full grid is
-//! `cargo run --release --example error_control`).
+//! estimate of the error bounds the achieved error for at least 99% of the pixel values and gradients
+//! (the full grid is `cargo run --release --example error_control`, docs/limits.md).
 
 use crate::common;
 
@@ -51,39 +51,20 @@ fn grid(tolerance: f64) -> GridResult {
     g
 }
 
-/// The issue's goal (every pixel within the tolerance, the estimate bounding the achieved error in 99%
-/// of the pixels) at the default tolerance and at 1e-4. Not met yet: a few pixels per hundred have
-/// successive rules that agree while all are off (measured against rules of 4 and 16 times the points:
-/// the same error), so the difference of two levels under-states their error (the estimate bounds the
-/// achieved error in 97% of the pixel values and gradients at 1e-3, 96% at 1e-4).
+/// The issue's goal: every pixel within the tolerance (no false claims, no stated misses) and the
+/// estimate bounding the achieved error in at least 99% of the pixel values and gradients, at the
+/// default tolerance and at 1e-4. Measured on 2026-12-18: no false claims and no stated misses at
+/// either; the worst claimed pixel at 0.78 (1e-3) and 0.72 (1e-4) of the tolerance; the estimate
+/// bounds 99.4% (1e-3) and 99.6% (1e-4). Before the pieces were subdivided and the estimate made more
+/// cautious, 4 and 18 false claims (up to 1.17 and 11.7 times the tolerance), 97.0% and 95.9%.
 #[test]
-#[ignore = "issue 15 not met yet: the two-level estimate under-states the error of a few pixels"]
 fn every_pixel_meets_the_tolerance() {
     for tolerance in [DEFAULT_TOLERANCE, 1e-4] {
         let g = grid(tolerance);
         let share = g.bounded.0 as f64 / g.bounded.1 as f64;
-        assert!(
-            g.false_claims == 0 && share >= 0.99,
-            "{tolerance:e}: {g:#?}"
-        );
-    }
-}
-
-/// The error control's state on the sparse grid, as measured (a guard against regressions, weaker
-/// than the issue's goal above): at the default tolerance at most 1% of the pixels miss it while their
-/// estimate claims it (measured: 4 of 660, all in `dL/dsigma_a` of one case, by at most 1.17 times); at
-/// 1e-4 at most 4% (measured: 18), by at most 12 times (a gradient whose rules of 256 to 1024 points
-/// agree while all are off by 1.2e-2, converged from 2048); no ordinary pixel reaches the largest rule
-/// without meeting the tolerance.
-#[test]
-fn the_error_control_meets_the_tolerance_in_almost_every_pixel() {
-    for (tolerance, share, factor) in [(DEFAULT_TOLERANCE, 0.01, 1.5), (1e-4, 0.04, 12.0)] {
-        let g = grid(tolerance);
-        eprintln!("{tolerance:e}: {g:#?}");
         assert!(g.pixels > 500, "{g:?}");
-        assert_eq!(g.stated_misses, 0, "{tolerance:e}: {g:#?}");
         assert!(
-            (g.false_claims as f64) <= share * g.pixels as f64 && g.worst_claimed <= factor,
+            g.false_claims == 0 && g.stated_misses == 0 && share >= 0.99,
             "{tolerance:e}: {g:#?}"
         );
     }

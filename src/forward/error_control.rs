@@ -7,14 +7,18 @@
 //! `dL/dsigma_s`):
 //!
 //! ```text
-//! e(N) = max( d(N), d(N/2) / 4 )
+//! rho = min(d(N) / d(N/2), 0.8),   e(N) = max( d(N) max(1, rho / (1 - rho)), d(N/2) / 2 )
 //! ```
 //!
 //! relative to `|L|` for the value and to `max(|dL/dsigma|, 1e-3 L / sigma)` for a gradient (a gradient
 //! can pass through zero). `d(N)` is the error of the coarser rule, so while the rules converge it
-//! over-states the error of the finer one, which the pixel uses; the second term guards against two
+//! over-states the error of the finer one, which the pixel uses, as long as the rules converge by at
+//! least 2 per doubling; where they converge more slowly (`rho > 1/2`) the first term extrapolates the
+//! geometric series of the differences ([`SLOWEST_CONVERGENCE`]), and the second guards against two
 //! rules that agree by accident ([`FASTEST_CONVERGENCE`]). It is an estimate, not a bound: a pixel whose
-//! successive rules agree while all are off is under-estimated (docs/limits.md). When the sample sets
+//! successive rules agree while all are off is under-estimated (docs/limits.md); the rules are made to
+//! refine every piece of every azimuth's lit interval at every level (`subdivided` in integrators.rs),
+//! so that no piece keeps the same nodes from one level to the next. When the sample sets
 //! are built, every pixel climbs the levels from `Q(64), Q(128)` until `e(N)` is within the tolerance
 //! (value; gradients `gradient_factor` times it) for the reference material and every model the forward
 //! model serves, and keeps the rule of `N` points; the sample set stays fixed afterwards (common random
@@ -140,18 +144,44 @@ pub fn relative_errors(estimate: [f64; 3], reference: [f64; 3], sigma: [f64; 2])
 }
 
 /// The fastest convergence the estimate assumes, per doubling of the points: the error of `Q(N)` is
-/// taken as at least `d(N/2) / 4`. Two rules can agree by accident before they converge (measured: the
+/// taken as at least `d(N/2) / 2`. Two rules can agree by accident before they converge (measured: the
 /// rules of 256 and 512 points of a pixel at the limb agreed to 6e-5 while the 512-point rule was off by
-/// 1.1e-4, after a difference of 2e-3 between 128 and 256), and a smooth integrand's rule converges by
-/// about 2 to 10 per doubling here.
-const FASTEST_CONVERGENCE: f64 = 0.25;
+/// 1.1e-4, after a difference of 2e-3 between 128 and 256; and a pixel of the sparse grid whose error
+/// fell by only 1.2 from 512 to 1024 points after a difference of 6e-5, where `d(512) / 4` was 0.7 of
+/// the 1024-point rule's error). With `1/4` the estimate bounded the achieved error in 97.2% of the
+/// values and gradients of the sparse grid (tests/error_control.rs) at 1e-3 and 97.4% at 1e-4; with
+/// `1/2`, 99.4% and 99.6% (2026-12-18; it costs 18% to 29% more points on the paper's material at 1e-3).
+const FASTEST_CONVERGENCE: f64 = 0.5;
+
+/// The slowest convergence per doubling of the points that the estimate extrapolates: a ratio
+/// `d(N) / d(N/2)` above it (or differences that grow) is taken as this ratio (`rho / (1 - rho) = 4`).
+const SLOWEST_CONVERGENCE: f64 = 0.8;
 
 /// The estimated error of the rule of `N` points from the last difference `d = d(N)` and the one
-/// before, `d_prev = d(N/2)` (when the level exists): `max(d, d_prev / 4)` per quantity
-/// ([`FASTEST_CONVERGENCE`]).
+/// before, `d_prev = d(N/2)` (when the level exists), per quantity:
+///
+/// ```text
+/// rho = min(d(N) / d(N/2), 0.8),   e(N) = max( d(N) max(1, rho / (1 - rho)), d(N/2) / 2 )
+/// ```
+///
+/// `d(N)` is the error of the coarser rule; if the differences keep shrinking by `rho` per doubling,
+/// the finer rule's error is the rest of the geometric series, `d(N) rho / (1 - rho)`, which exceeds
+/// `d(N)` when the rules converge by less than 2 per doubling (measured: pixels near a kink of the
+/// integrand whose rules converge by less than 2 per doubling, with `d(N)` 1.0 to 1.6 times below the
+/// achieved error; the extrapolation raised the share of the sparse grid's values and gradients that
+/// the estimate bounds from 99.1% to 99.4% at 1e-3 and from 98.7% to 99.6% at 1e-4, for 1% to 4% more
+/// points). [`FASTEST_CONVERGENCE`] guards against two rules that agree by accident;
+/// [`SLOWEST_CONVERGENCE`] bounds the extrapolation where the differences are not yet shrinking.
 pub(super) fn estimated(d: [f64; 3], d_prev: Option<[f64; 3]>) -> [f64; 3] {
     let prev = d_prev.unwrap_or([0.0; 3]);
-    std::array::from_fn(|j| d[j].max(FASTEST_CONVERGENCE * prev[j]))
+    std::array::from_fn(|j| {
+        let rho = if prev[j] > 0.0 {
+            (d[j] / prev[j]).min(SLOWEST_CONVERGENCE)
+        } else {
+            0.0
+        };
+        (d[j] * (rho / (1.0 - rho)).max(1.0)).max(FASTEST_CONVERGENCE * prev[j])
+    })
 }
 
 fn triple(v: &Grad2) -> [f64; 3] {

@@ -345,7 +345,8 @@ impl SamplingContext {
     /// `x_o` (`t . w_L = 0`): near the terminator the lit interval of an azimuth jumps from nearly
     /// nothing to nearly everything across them, which a periodic rule would resolve only slowly.
     /// The lit interval is split at the switch points of the directional dipole (found on a grid of
-    /// this context's radial map).
+    /// this context's radial map), and every piece into `ceil(n_phi / 8)` equal parts ([`subdivided`]),
+    /// so that every piece gets more radial nodes at every level of the error control.
     pub fn azimuths(&self, px: &PixelGeometry, n_phi: usize, rules: &GaussRules) -> Vec<Azimuth> {
         // The azimuth of the light's projection on the tangent plane (0 when the light is along n_o).
         let phi0 = self.w_l.dot(px.t2).atan2(self.w_l.dot(px.t1));
@@ -367,6 +368,7 @@ impl SamplingContext {
                         edges.extend(self.switch_points(px, t, lo, hi));
                     }
                     edges.push(hi);
+                    edges = subdivided(&edges, n_phi.div_ceil(PIECE_DIVISOR));
                 }
                 out.push(Azimuth { t, d_phi, edges });
             }
@@ -461,6 +463,36 @@ impl SamplingContext {
             }
         }
     }
+}
+
+/// Every piece of an azimuth's lit interval is split into `ceil(n_phi / PIECE_DIVISOR)` equal parts
+/// ([`subdivided`]): 2 from 9 azimuths (the rule of 128 points) on, 16 at 128 azimuths (16384 points).
+const PIECE_DIVISOR: usize = 8;
+
+/// `edges` (the ends and switch points of a lit interval, increasing) with every piece split into `m`
+/// equal parts in `theta`.
+///
+/// The radial nodes of a piece are in proportion to its share of the mapped length, at least 2: a
+/// short piece (next to a switch point near an end, or far out where the map is compressed) keeps 2
+/// nodes over many levels of the error control while the other pieces get the new ones, so successive
+/// rules agree in it while it is unresolved (measured: the front-lit piece between the terminator and
+/// the switch point of a back-lit sphere of `sigma_t' R = 0.011`, with the peak of `S_d` at the
+/// switch, had 2 nodes in every rule from 128 to 4096 points per pixel, whose values agreed to 1e-3
+/// while all were off by 42%). Split into `m` parts that grow with the level (2 at 128 or 256 points,
+/// 16 at 16384), every piece gets at least `2 m` nodes, so the levels keep refining it. The parts
+/// are equal in `theta`, not in the mapped coordinate, so that the pieces stay independent of the
+/// material (they are kept when a fixed rule is re-centred).
+fn subdivided(edges: &[f64], m: usize) -> Vec<f64> {
+    if m <= 1 {
+        return edges.to_vec();
+    }
+    let mut out = Vec::with_capacity((edges.len() - 1) * m + 1);
+    for w in edges.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        out.extend((0..m).map(|k| a + (b - a) * k as f64 / m as f64));
+    }
+    out.extend(edges.last());
+    out
 }
 
 /// Gauss-Legendre rules on `[-1, 1]` for every size up to a maximum, computed once.
