@@ -150,7 +150,8 @@ pub fn relative_errors(estimate: [f64; 3], reference: [f64; 3], sigma: [f64; 2])
 /// fell by only 1.2 from 512 to 1024 points after a difference of 6e-5, where `d(512) / 4` was 0.7 of
 /// the 1024-point rule's error). With `1/4` the estimate bounded the achieved error in 97.2% of the
 /// values and gradients of the sparse grid (tests/error_control.rs) at 1e-3 and 97.4% at 1e-4; with
-/// `1/2`, 99.4% and 99.6% (2026-12-18; it costs 18% to 29% more points on the paper's material at 1e-3).
+/// `1/2`, 99.4% and 99.6% (2026-12-18; it costs 18% to 29% more sample points on the paper's material
+/// at 1e-3).
 const FASTEST_CONVERGENCE: f64 = 0.5;
 
 /// The slowest convergence per doubling of the points that the estimate extrapolates: a ratio
