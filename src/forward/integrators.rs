@@ -194,6 +194,10 @@ pub struct SamplingContext {
     pub split_at_switch: bool,
     /// How the radial nodes are placed: one at a time, or in lanes ([`IntegratorConfig::kernel`]).
     pub kernel: Kernel,
+    /// Split every piece of a lit interval into parts that grow with the rule ([`subdivided`]): set
+    /// under error control, whose levels must keep refining every piece; the fixed rules keep their
+    /// pieces (and their values).
+    pub subdivide_pieces: bool,
 }
 
 /// One azimuth of a pixel's quadrature: its tangent direction, its weight and the pieces of its lit
@@ -222,6 +226,7 @@ impl SamplingContext {
             lit_cap_only: true,
             split_at_switch: true,
             kernel: Kernel::best(),
+            subdivide_pieces: false,
         }
     }
 
@@ -366,9 +371,9 @@ impl SamplingContext {
     /// nothing to nearly everything across them, which a periodic rule would resolve only slowly.
     /// The lit interval is split at the switch points of the directional dipole (found on a grid of
     /// this context's radial map, with this context's [`Kernel`]: the grid's points one at a time or
-    /// in lanes; the switch points are the same to rounding), and every piece into `ceil(n_phi / 8)`
-    /// equal parts ([`subdivided`]), so that every piece gets more radial nodes at every level of the
-    /// error control.
+    /// in lanes; the switch points are the same to rounding), and under error control
+    /// ([`SamplingContext::subdivide_pieces`]) every piece into `ceil(n_phi / 8)` equal parts
+    /// ([`subdivided`]), so that every piece gets more radial nodes at every level.
     pub fn azimuths(&self, px: &PixelGeometry, n_phi: usize, rules: &GaussRules) -> Vec<Azimuth> {
         let task = AzimuthTask {
             ctx: self,
@@ -412,7 +417,9 @@ impl SamplingContext {
                         edges.extend(self.switch_points::<R>(px, t, lo, hi));
                     }
                     edges.push(hi);
-                    edges = subdivided(&edges, n_phi.div_ceil(PIECE_DIVISOR));
+                    if self.subdivide_pieces {
+                        edges = subdivided(&edges, n_phi.div_ceil(PIECE_DIVISOR));
+                    }
                 }
                 out.push(Azimuth { t, d_phi, edges });
             }
@@ -576,7 +583,8 @@ const PIECE_DIVISOR: usize = 8;
 /// while all were off by 42%). Split into `m` parts that grow with the level (2 at 128 or 256 points,
 /// 16 at 16384), every piece gets at least `2 m` nodes, so the levels keep refining it. The parts
 /// are equal in `theta`, not in the mapped coordinate, so that the pieces stay independent of the
-/// material (they are kept when a fixed rule is re-centred).
+/// material. Used under error control only ([`SamplingContext::subdivide_pieces`]): the fixed rules keep
+/// their pieces and their values.
 fn subdivided(edges: &[f64], m: usize) -> Vec<f64> {
     if m <= 1 {
         return edges.to_vec();

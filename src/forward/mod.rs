@@ -341,6 +341,7 @@ impl ForwardModel {
         let mut context = SamplingContext::new(scene, w_l, irradiance, map);
         context.lit_cap_only = config.lit_cap_only;
         context.kernel = config.kernel;
+        context.subdivide_pieces = config.adaptive_tolerance().is_some();
         let (width, height) = (scene.camera.width, scene.camera.height);
         let mirror = scene.mirror().filter(|_| config.use_mirror);
         let mask = scene.sphere_mask();
