@@ -1,6 +1,7 @@
 //! The three solvers against each other: model evaluations and wall time of a fit on the default
 //! 128 x 128 scene at radii 1, 10 and 100 mm, from the default initial guess, of an observation made by
-//! the forward model at sigma_a = 0.01, sigma_s = 0.3 mm^-1 (stored in f32, as in an EXR file).
+//! the forward model at sigma_a = 0.01, sigma_s = 0.3 mm^-1 (stored in f32, as in an EXR file). Each fit
+//! runs three times and the table gives the fastest wall time (after one untimed fit).
 //!
 //! `cargo bench --bench fit` prints the table of docs/benchmarks.md and writes it to
 //! `target/bench/fit/table.md`.
@@ -26,6 +27,9 @@ fn observation(scene: &Scene, model: ModelKind, truth: [f64; 2]) -> Observation 
     Observation::from_exr(&exr, "prediction", scene, false).unwrap()
 }
 
+/// Runs of every fit; the table gives the fastest.
+const REPEATS: usize = 3;
+
 fn main() {
     let truth = [0.01, 0.3];
     // One fit first, untimed: the first fit of a process also pays the page faults of a cold heap
@@ -49,8 +53,18 @@ fn main() {
                     method,
                     ..FitOptions::default()
                 };
-                let (report, _) = fit(&scene, model, &obs, &options).unwrap();
-                let c = &report.channels[0];
+                // The fastest of REPEATS runs (the fits are deterministic: the same counts and
+                // estimate every time; a single wall time on the shared 2-core machine varied by up to
+                // 30% between runs).
+                let mut c = None::<sssfit::fit::ChannelFit>;
+                for _ in 0..REPEATS {
+                    let (report, _) = fit(&scene, model, &obs, &options).unwrap();
+                    let run = report.channels[0].clone();
+                    if c.as_ref().is_none_or(|b| run.wall_seconds < b.wall_seconds) {
+                        c = Some(run);
+                    }
+                }
+                let c = &c.unwrap();
                 let err = ((c.sigma_a - truth[0]) / truth[0])
                     .abs()
                     .max(((c.sigma_s - truth[1]) / truth[1]).abs());
