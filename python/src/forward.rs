@@ -262,6 +262,8 @@ impl PyForwardModel {
             batches: errors::count("batches", batches)?,
             seed: config.seed,
             max_bytes: (max_memory * 1e9) as usize,
+            // The Python API records to the end (no time limit).
+            time_limit: None,
         };
         // 2. The sample set, or the record of paths, without the GIL.
         let s = scene.scene;
