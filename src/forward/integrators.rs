@@ -192,9 +192,9 @@ pub struct SamplingContext {
     pub lit_cap_only: bool,
     /// Split the quadrature at the directional dipole's front-lit/back-lit switch.
     pub split_at_switch: bool,
-    /// How the radial nodes are placed: one at a time, or in lanes ([`IntegratorConfig::kernel`]).
+    /// How the radial nodes are placed: one at a time, or in lanes ([`crate::forward::IntegratorConfig::kernel`]).
     pub kernel: Kernel,
-    /// Split every piece of a lit interval into parts that grow with the rule ([`subdivided`]): set
+    /// Split every piece of a lit interval into parts that grow with the rule (`subdivided`): set
     /// under error control, whose levels must keep refining every piece; the fixed rules keep their
     /// pieces (and their values).
     pub subdivide_pieces: bool,
@@ -373,7 +373,7 @@ impl SamplingContext {
     /// this context's radial map, with this context's [`Kernel`]: the grid's points one at a time or
     /// in lanes; the switch points are the same to rounding), and under error control
     /// ([`SamplingContext::subdivide_pieces`]) every piece into `ceil(n_phi / 8)` equal parts
-    /// ([`subdivided`]), so that every piece gets more radial nodes at every level.
+    /// (`subdivided`), so that every piece gets more radial nodes at every level.
     pub fn azimuths(&self, px: &PixelGeometry, n_phi: usize, rules: &GaussRules) -> Vec<Azimuth> {
         let task = AzimuthTask {
             ctx: self,

@@ -317,12 +317,12 @@ impl<const W: usize> Real for Lanes<W> {
     fn eq(self, other: impl Into<Self>) -> LaneMask<W> {
         self.test(other.into(), |a, b| a == b)
     }
-    /// The polynomial `sin_cos` of [`super::trig`] (within 2 ulp of libm).
+    /// The polynomial [`super::sin_cos_lanes`] (within 2 ulp of libm).
     #[inline(always)]
     fn sin_cos(self) -> (Self, Self) {
         sin_cos_lanes(self)
     }
-    /// The polynomial `exp_m1` of [`super::trig`] (within 2 ulp of libm).
+    /// The polynomial [`super::exp_m1_lanes`] (within 2 ulp of libm).
     #[inline(always)]
     fn exp_m1(self) -> Self {
         exp_m1_lanes(self)
