@@ -40,10 +40,14 @@ impl Progress {
         self.bar.set_message(message.to_string());
     }
 
-    /// Advance by `n` steps.
+    /// Advance by `n` steps. Nothing when quiet: a hidden bar still reads the clock and updates an
+    /// atomic shared by every thread at each step, and the sample-set builders step once per pixel
+    /// (measured: 2% of a Levenberg-Marquardt fit at R = 1 mm, where the fit's bar is hidden).
     #[inline]
     pub fn inc(&self, n: u64) {
-        self.bar.inc(n);
+        if !self.quiet {
+            self.bar.inc(n);
+        }
     }
 
     /// Print a line to stderr (above the bar, if one is drawn), unless quiet.
