@@ -247,16 +247,22 @@ pub(super) fn observation_fit<M: ImageModel>(
     name: &str,
     p: [f64; 2],
 ) -> ObservationFit {
-    let r = member.residuals(p);
-    let cost: f64 = r.iter().map(|x| x * x).sum();
+    // One evaluation for the residuals and the differences (the last one's, when it was at `p`).
+    let prediction = member.values_at(p);
+    let cost: f64 = member
+        .pixels()
+        .iter()
+        .zip(member.observed())
+        .zip(member.sqrt_weights())
+        .map(|((&k, &o), &w)| ((prediction[k] - o) * w).powi(2))
+        .sum();
     let n = member.len();
-    let prediction = member.prediction([p[0].exp(), p[1].exp()]);
     let obs_max = member.observed().iter().fold(0.0f64, |m, v| m.max(*v));
     let diffs: Vec<f64> = member
         .pixels()
         .iter()
         .zip(member.observed())
-        .map(|(&k, &o)| (prediction.values[k] - o) / obs_max)
+        .map(|(&k, &o)| (prediction[k] - o) / obs_max)
         .collect();
     ObservationFit {
         name: name.to_string(),

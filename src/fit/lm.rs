@@ -52,6 +52,11 @@ pub struct LmSettings {
     pub max_iterations: usize,
     /// Stop after this many trial points in a row that could not be evaluated.
     pub max_infeasible: usize,
+    /// The damping `lambda` of the first step (relative to the curvature, by Marquardt's scaling):
+    /// Nielsen's `tau = 1e-3` from a cold start; a minimisation that continues an earlier one on a
+    /// slightly different cost (a fit's next re-centring phase) starts from that one's last damping
+    /// ([`LmOutcome::damping`]).
+    pub initial_damping: f64,
 }
 
 impl Default for LmSettings {
@@ -62,6 +67,7 @@ impl Default for LmSettings {
             g_tol: 1e-14,
             max_iterations: 200,
             max_infeasible: 10,
+            initial_damping: 1e-3,
         }
     }
 }
@@ -79,6 +85,8 @@ pub struct LmOutcome {
     pub evaluations: usize,
     /// Why it stopped.
     pub termination: LmTermination,
+    /// The damping `lambda` at the end (the start of a minimisation that continues this one).
+    pub damping: f64,
 }
 
 /// One point of a Gauss-Newton model of a cost: its value, its half gradient `g` (for `sum r^2`,
@@ -139,19 +147,20 @@ pub fn levenberg_marquardt_model(
     let mut cost = first.cost;
     let mut a = first.normal;
     let mut g = first.gradient;
-    // Initial damping (Nielsen's tau = 1e-3). With Marquardt's scaling the damping is relative to the
-    // curvature already, so it is dimensionless.
-    let mut lambda = 1e-3;
+    // Initial damping (Nielsen's tau = 1e-3 from a cold start). With Marquardt's scaling the damping is
+    // relative to the curvature already, so it is dimensionless.
+    let mut lambda = settings.initial_damping;
     let mut nu = 2.0;
     let mut iterations = 0;
     let mut infeasible = 0;
-    let done = |termination, p: &DVector<f64>, cost, iterations, evaluations| {
+    let done = |termination, p: &DVector<f64>, cost, iterations, evaluations, damping| {
         Some(LmOutcome {
             params: p.as_slice().to_vec(),
             cost,
             iterations,
             evaluations,
             termination,
+            damping,
         })
     };
     loop {
@@ -162,6 +171,7 @@ pub fn levenberg_marquardt_model(
                 cost,
                 iterations,
                 evaluations,
+                lambda,
             );
         }
         // Parameters on a face of the box whose gradient pushes outward are held (the active set); the
@@ -178,6 +188,7 @@ pub fn levenberg_marquardt_model(
                 cost,
                 iterations,
                 evaluations,
+                lambda,
             );
         }
         if iterations >= settings.max_iterations {
@@ -187,12 +198,20 @@ pub fn levenberg_marquardt_model(
                 cost,
                 iterations,
                 evaluations,
+                lambda,
             );
         }
         // Damping beyond 1e16 times the curvature: steps below rounding, no decrease possible.
         let scale = (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
         if lambda > 1e16 {
-            return done(LmTermination::NoProgress, &p, cost, iterations, evaluations);
+            return done(
+                LmTermination::NoProgress,
+                &p,
+                cost,
+                iterations,
+                evaluations,
+                lambda,
+            );
         }
         iterations += 1;
         // 1. The damped step, with Marquardt's diagonal scaling (a zero diagonal entry is floored so that
@@ -217,7 +236,14 @@ pub fn levenberg_marquardt_model(
         let trial = project(&p + &step);
         let delta = &trial - &p;
         if delta.norm() <= settings.x_tol * (p.norm() + settings.x_tol) {
-            return done(LmTermination::SmallStep, &p, cost, iterations, evaluations);
+            return done(
+                LmTermination::SmallStep,
+                &p,
+                cost,
+                iterations,
+                evaluations,
+                lambda,
+            );
         }
         // 2. The gain ratio.
         let evaluated = evaluate(trial.as_slice());
@@ -228,7 +254,14 @@ pub fn levenberg_marquardt_model(
             0
         };
         if infeasible >= settings.max_infeasible {
-            return done(LmTermination::Infeasible, &p, cost, iterations, evaluations);
+            return done(
+                LmTermination::Infeasible,
+                &p,
+                cost,
+                iterations,
+                evaluations,
+                lambda,
+            );
         }
         let accepted = evaluated.and_then(|point| {
             // Predicted decrease of the cost by its Gauss-Newton model: -(2 g.delta + delta^T A delta).
@@ -252,6 +285,7 @@ pub fn levenberg_marquardt_model(
                         cost,
                         iterations,
                         evaluations,
+                        lambda,
                     );
                 }
             }

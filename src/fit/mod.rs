@@ -350,6 +350,22 @@ pub(crate) struct Solve {
     pub(crate) converged: bool,
     /// The solve stopped because its trial points left the region where the model is trusted.
     pub(crate) left_trust: bool,
+    /// Levenberg-Marquardt's damping at the end (`None` for the other solvers).
+    pub(crate) damping: Option<f64>,
+}
+
+/// How a solve starts: in the first phase of a fit, or in a later one, which continues the minimisation
+/// on a re-centred model from the estimate of the phase before.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Start {
+    /// The first phase (Nelder-Mead starts with a larger simplex there).
+    pub(crate) first: bool,
+    /// Levenberg-Marquardt's damping at the end of the phase before, where it starts again (at most
+    /// the cold start's): the phases minimise nearly the same cost from nearly its minimum, where the
+    /// cold start's damping would cut each Gauss-Newton step to about 1e-3 of its length and cost two
+    /// or three evaluations per phase (measured: 5 and 3 evaluations in the second and third phases of
+    /// the R = 1 mm dipole fit of `cargo bench --bench fit`).
+    pub(crate) damping: Option<f64>,
 }
 
 /// The limits of `ln sigma`.
@@ -384,23 +400,24 @@ pub(crate) fn on_trust_face(p: [f64; 2], bounds: &Bounds) -> bool {
 }
 
 /// Run one solver from `p0` on a fixed problem, within `bounds`; `scale` normalises the cost for the
-/// argmin solvers, and `first` marks the first phase (Nelder-Mead starts with a larger simplex there).
-/// Levenberg-Marquardt also rejects trial points where the model is not trusted
-/// ([`ImageModel::trusts`]).
+/// argmin solvers, and `start` says which phase this is ([`Start`]). Levenberg-Marquardt also rejects
+/// trial points where the model is not trusted ([`ImageModel::trusts`]).
 pub(crate) fn solve<P: LeastSquares>(
     problem: &P,
     method: Method,
     p0: [f64; 2],
     scale: f64,
-    first: bool,
+    start: Start,
     bounds: Bounds,
     max_iterations: usize,
 ) -> Result<Solve, String> {
     match method {
         Method::Lm => {
+            let cold = LmSettings::default().initial_damping;
             let settings = LmSettings {
                 max_iterations,
                 x_tol: problem.step_tolerance(),
+                initial_damping: start.damping.map_or(cold, |d| d.min(cold)),
                 ..LmSettings::default()
             };
             let out = levenberg_marquardt_model(&p0, &bounds.0, &bounds.1, &settings, |p| {
@@ -424,11 +441,12 @@ pub(crate) fn solve<P: LeastSquares>(
                 termination: format!("{:?}", out.termination),
                 converged: out.termination.converged(),
                 left_trust: out.termination == LmTermination::Infeasible,
+                damping: Some(out.damping),
             })
         }
         Method::Lbfgs => solvers::lbfgs(problem, p0, scale, bounds, max_iterations),
         Method::NelderMead => {
-            let size = if first { 0.5 } else { 0.05 };
+            let size = if start.first { 0.5 } else { 0.05 };
             solvers::nelder_mead(problem, p0, scale, size, bounds, max_iterations)
         }
     }
@@ -573,17 +591,24 @@ fn bssrdf_phases<P: Recentre>(
     mut p: [f64; 2],
     diverged: &impl Fn(String) -> FitError,
 ) -> Result<Phases, FitError> {
-    let scale = problem.cost_at(p).max(f64::MIN_POSITIVE);
+    // The cost at the start normalises the argmin solvers' cost (their tolerances are absolute);
+    // Levenberg-Marquardt's tests are relative, and it does not evaluate it. Its evaluation counts.
+    let normalised = options.method != Method::Lm;
+    let scale = if normalised {
+        problem.cost_at(p).max(f64::MIN_POSITIVE)
+    } else {
+        1.0
+    };
     let hi = ln_bounds().1;
-    // The evaluation of the cost scale counts.
     let mut counts = Counts {
-        residual_evaluations: 1,
+        residual_evaluations: usize::from(normalised),
         ..Counts::default()
     };
     let mut last: Option<Solve> = None;
     let (mut still_moving, mut settled, mut last_move) = (false, false, 0.0);
     // The move of the phase before the last (for the contraction of the re-centrings).
     let mut previous_move = f64::INFINITY;
+    let mut damping = None;
     for phase in 0..options.max_phases.max(1) {
         if phase > 0 {
             let m = problem.material_of(p);
@@ -598,13 +623,17 @@ fn bssrdf_phases<P: Recentre>(
             options.method,
             p,
             scale,
-            phase == 0,
+            Start {
+                first: phase == 0,
+                damping,
+            },
             bounds,
             options.max_iterations,
         )
         .map_err(diverged)?;
         counts.add(&s);
         p = s.p;
+        damping = s.damping;
         // 2. Done when the estimate is inside the box and (after the first phase) the re-centred sample
         //    set no longer moves it; otherwise re-centre on the estimate.
         let on_face = on_trust_face(p, &bounds);

@@ -23,7 +23,8 @@ pub(super) mod joint;
 use super::statistics::{Statistics, at_optimum, boundary_termination, normal_matrix, spread};
 use super::{
     AnyModel, ChannelFit, Counts, FitError, FitOptions, FitProblem, Observation, ObservedChannel,
-    channel_fit, check_range, ln_bounds, observation_weights, on_trust_face, solve, trust_bounds,
+    Start, channel_fit, check_range, ln_bounds, observation_weights, on_trust_face, solve,
+    trust_bounds,
 };
 use crate::forward::ImageModel;
 use crate::material::Material;
@@ -411,7 +412,10 @@ fn solve_and_record(
             options.method,
             p,
             scale,
-            out.spp.len() == 1,
+            Start {
+                first: out.spp.len() == 1,
+                damping: None,
+            },
             bounds,
             options.max_iterations,
         )

@@ -8,6 +8,7 @@ use crate::path_model::PathModel;
 use crate::scalar::Single;
 use crate::scene::Scene;
 use nalgebra::Matrix2;
+use std::sync::{Arc, Mutex};
 
 /// The forward models a fit can use, behind one type: the image integral of a BSSRDF model, and the
 /// renderer's reweighted paths.
@@ -126,6 +127,42 @@ pub struct FitProblem<M: ImageModel = AnyModel> {
     observed: Vec<f64>,
     /// `sqrt(w_k)` of the fitted pixels.
     sqrt_weights: Vec<f64>,
+    /// The last evaluation of [`FitProblem::objective`].
+    last: LastEvaluation,
+}
+
+/// The last evaluation with derivatives, and its material. A solver's last trial point is, as a rule,
+/// its estimate, and the statistics there need the same values and Jacobian again (a residual and a
+/// Jacobian pass, 4% of a Levenberg-Marquardt fit at R = 1 mm): they take them from here. Emptied when
+/// the forward model is borrowed mutably ([`FitProblem::model_mut`], a re-centring).
+#[derive(Debug, Default)]
+struct LastEvaluation(Mutex<Option<(Material, Arc<Evaluation>)>>);
+
+impl LastEvaluation {
+    /// The evaluation at exactly `material`, if it is the last one.
+    fn at(&self, material: &Material) -> Option<Arc<Evaluation>> {
+        let last = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        last.as_ref()
+            .filter(|(m, _)| m == material)
+            .map(|(_, e)| Arc::clone(e))
+    }
+
+    fn keep(&self, material: &Material, evaluation: &Arc<Evaluation>) {
+        *self.0.lock().unwrap_or_else(|e| e.into_inner()) =
+            Some((*material, Arc::clone(evaluation)));
+    }
+
+    fn clear(&mut self) {
+        *self.0.get_mut().unwrap_or_else(|e| e.into_inner()) = None;
+    }
+}
+
+impl Clone for LastEvaluation {
+    fn clone(&self) -> Self {
+        Self(Mutex::new(
+            self.0.lock().unwrap_or_else(|e| e.into_inner()).clone(),
+        ))
+    }
 }
 
 impl FitProblem<AnyModel> {
@@ -167,6 +204,7 @@ impl<M: ImageModel> FitProblem<M> {
             pixels,
             observed,
             sqrt_weights,
+            last: LastEvaluation::default(),
         }
     }
 
@@ -177,6 +215,7 @@ impl<M: ImageModel> FitProblem<M> {
 
     /// The forward model, to re-centre it (a new sample set or new recorded paths).
     pub fn model_mut(&mut self) -> &mut M {
+        self.last.clear();
         &mut self.model
     }
 
@@ -242,7 +281,10 @@ impl<M: ImageModel> FitProblem<M> {
     /// `d sigma / d ln sigma = sigma`.
     pub fn residuals_and_jacobian(&self, p: [f64; 2]) -> (Vec<f64>, Vec<[f64; 2]>) {
         let material = self.material_at(p);
-        let (values, jacobian) = self.model.value_and_jacobian(&material);
+        let (values, jacobian) = match self.last.at(&material) {
+            Some(e) => (e.values.clone(), e.jacobian.clone()),
+            None => self.model.value_and_jacobian(&material),
+        };
         let sigma = [material.sigma_a, material.sigma_s];
         self.pixels
             .iter()
@@ -278,7 +320,11 @@ impl<M: ImageModel> FitProblem<M> {
     /// The objective at `p = (ln sigma_a, ln sigma_s)` with its Gauss-Newton model ([`Objective`]).
     pub fn objective(&self, p: [f64; 2]) -> Objective {
         let material = self.material_at(p);
-        let e = self.model.evaluation(&material);
+        let e = match self.last.at(&material) {
+            Some(e) => e,
+            None => Arc::new(self.model.evaluation(&material)),
+        };
+        self.last.keep(&material, &e);
         let sigma = [material.sigma_a, material.sigma_s];
         let mut o = Objective {
             cost: 0.0,
@@ -336,6 +382,17 @@ impl<M: ImageModel> FitProblem<M> {
             o.expected_normal = Some(corrected);
         }
         o
+    }
+
+    /// The predicted values of every pixel at `p = (ln sigma_a, ln sigma_s)` (row-major): those of
+    /// the last evaluation where it was at `p` (the values of the dual pass, equal to the f64 pass's
+    /// to rounding), else an f64 evaluation.
+    pub(crate) fn values_at(&self, p: [f64; 2]) -> Vec<f64> {
+        let material = self.material_at(p);
+        match self.last.at(&material) {
+            Some(e) => e.values.clone(),
+            None => self.model.evaluate(&material),
+        }
     }
 
     /// The predicted image at `(sigma_a, sigma_s)`.

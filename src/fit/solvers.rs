@@ -255,5 +255,6 @@ fn finish(
         termination,
         converged,
         left_trust: false,
+        damping: None,
     })
 }

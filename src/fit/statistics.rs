@@ -74,13 +74,13 @@ pub(crate) fn at_optimum<M: ImageModel>(
 
 /// The paper's Eq. 7 for one image at `p`: `(1/N) sum_k |L_obs,k - L_pred,k| / max_k L_obs,k`.
 pub(crate) fn e_prime<M: ImageModel>(problem: &FitProblem<M>, p: [f64; 2]) -> f64 {
-    let prediction = problem.prediction([p[0].exp(), p[1].exp()]);
+    let prediction = problem.values_at(p);
     let obs_max = problem.observed().iter().fold(0.0f64, |m, v| m.max(*v));
     problem
         .pixels()
         .iter()
         .zip(problem.observed())
-        .map(|(&k, &o)| (o - prediction.values[k]).abs())
+        .map(|(&k, &o)| (o - prediction[k]).abs())
         .sum::<f64>()
         / problem.len() as f64
         / obs_max

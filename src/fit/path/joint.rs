@@ -23,7 +23,9 @@ use super::{
     path_error, record_ends_in_time, sandwich,
 };
 use crate::fit::LeastSquares;
-use crate::fit::{channel_fit, check_range, ln_bounds, observation_weights, on_trust_face, solve};
+use crate::fit::{
+    Start, channel_fit, check_range, ln_bounds, observation_weights, on_trust_face, solve,
+};
 use crate::material::Material;
 use crate::models::ModelKind;
 use crate::path_model::PathModel;
@@ -199,7 +201,10 @@ pub(in crate::fit) fn fit_path_joint_from(
             options.method,
             p,
             scale,
-            records.len() == 1,
+            Start {
+                first: records.len() == 1,
+                damping: None,
+            },
             bounds,
             options.max_iterations,
         )
