@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! cargo run --release --example xc_speed -- --export DIR [--runs N] [--queries N] [--write-bssrdf FILE]
-//!     [--only image|jacobian|bare|bare-f64] [--kernel scalar|baseline|avx2|avx512]
+//!     [--only image|jacobian|bare|bare-wi|bare-f64] [--kernel scalar|baseline|avx2|avx512]
 //! ```
 //!
 //! `DIR` is a folder written by `sssfit export-samples` (the default quadrature, with the mirror). The
@@ -16,11 +16,14 @@
 //! n_i of the sample; x_o, n_o, w_o of its pixel; w_i the light), in f64 and with its two derivatives,
 //! with the array batch functions (`sd_and_s_many`, `bssrdf_wrt_sigma_many`: lanes, each query with its
 //! material) and the column batch (`s_columns`, `s_wrt_sigma_columns`: one material, queries as
-//! columns) on the pool and on one thread, and one query at a time with the scalar kernel. It prints one JSON object on stdout;
+//! columns, `w_i` the light's direction for all, as the JAX and Dr.Jit kernels take it; and once with
+//! `w_i` as three more columns) on the pool and on one thread, and one query at a time with the scalar
+//! kernel. It prints one JSON object on stdout;
 //! `--write-bssrdf` writes the lane values as `.npy` (Q x 4: the f64 S, then the S of the dual
 //! evaluation and its two derivatives) for the Python side to check that it computes the same numbers.
 //! `--only` runs just one evaluation `--runs` times, without the checks (for a profiler; `bare` and
-//! `bare-f64` are the column batch with and without the gradient);
+//! `bare-f64` are the column batch with and without the gradient, `bare-wi` the first with `w_i` as
+//! columns);
 //! `--kernel scalar|baseline|avx2|avx512` chooses the kernel of the forward model.
 
 use rayon::prelude::*;
@@ -167,7 +170,11 @@ fn run<M: BssrdfModel>(
         let w_l = scene.directional_light().unwrap().0;
         let queries = bare_queries(&pixels[..12 * n_px], &samples, w_l, args.queries.min(n_s));
         let owned = OwnedQueryColumns::from_queries(&queries);
-        let columns = owned.view();
+        // `bare-wi`: w_i as three columns; `bare`, `bare-f64`: one w_i for all (the light's).
+        let columns = match only.as_str() {
+            "bare-wi" => owned.view(),
+            _ => owned.view().lit_from(w_l),
+        };
         let mut col_dual = s_wrt_sigma_columns(model, &material, &columns, args.kernel).unwrap();
         let mut col_f64 = col_dual.s.clone();
         let t = Instant::now();
@@ -177,7 +184,7 @@ fn run<M: BssrdfModel>(
                 "jacobian" => drop(std::hint::black_box(
                     forward.image_and_jacobian(model, &material),
                 )),
-                "bare" => {
+                "bare" | "bare-wi" => {
                     s_wrt_sigma_columns_into(
                         model,
                         &material,
@@ -192,7 +199,9 @@ fn run<M: BssrdfModel>(
                     s_columns_into(model, &material, &columns, args.kernel, &mut col_f64).unwrap();
                     std::hint::black_box(&col_f64);
                 }
-                other => panic!("--only {other}: expected image, jacobian, bare or bare-f64"),
+                other => {
+                    panic!("--only {other}: expected image, jacobian, bare, bare-wi or bare-f64")
+                }
             }
         }
         println!(
@@ -271,9 +280,10 @@ fn run<M: BssrdfModel>(
     let (t_qd_1, _) = time(args.runs, || {
         one_thread.install(|| bssrdf_wrt_sigma_many(model, &cases, kernel))
     });
-    //    The column batch (one material, the queries as 18 columns; lanes).
+    //    The column batch (one material, the queries as columns; lanes), with w_i one direction for
+    //    every query (the light's), as the Dr.Jit and JAX kernels take it.
     let owned = OwnedQueryColumns::from_queries(&queries);
-    let columns = owned.view();
+    let columns = owned.view().lit_from(w_l);
     //    Into columns allocated once (as Dr.Jit and JAX reuse their cached allocations).
     let mut col_dual = s_wrt_sigma_columns(model, &material, &columns, kernel).unwrap();
     let mut col_f64 = col_dual.s.clone();
@@ -292,10 +302,20 @@ fn run<M: BssrdfModel>(
             s_wrt_sigma_columns_into(model, &material, &columns, kernel, &mut col_dual).unwrap()
         })
     });
-    //    And into fresh columns at every call, for comparison.
+    //    And into fresh columns at every call, and with w_i as three more columns, for comparison
+    //    (the same values, bit for bit).
     let (t_cd_fresh, _) = time(args.runs, || {
         s_wrt_sigma_columns(model, &material, &columns, kernel).unwrap()
     });
+    let per_query = owned.view();
+    let mut col_dual_wi = s_wrt_sigma_columns(model, &material, &per_query, kernel).unwrap();
+    let (t_cd_wi, _) = time(args.runs, || {
+        s_wrt_sigma_columns_into(model, &material, &per_query, kernel, &mut col_dual_wi).unwrap()
+    });
+    assert_eq!(
+        col_dual_wi, col_dual,
+        "the column batch with w_i as columns differs from the one with the light's w_i"
+    );
     // The column batch against the array batch (the same lane arithmetic: identical values).
     let columns_vs_array = out_dual
         .iter()
@@ -376,6 +396,7 @@ fn run<M: BssrdfModel>(
         "bssrdf_columns_f64_1thread_s": t_c64_1,
         "bssrdf_columns_grad2_1thread_s": t_cd_1,
         "bssrdf_columns_grad2_fresh_s": t_cd_fresh,
+        "bssrdf_columns_grad2_wi_columns_s": t_cd_wi,
         "bssrdf_columns_vs_array_max_abs": columns_vs_array,
     });
     println!("{result}");

@@ -12,7 +12,7 @@ use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
 use sssfit::lanes::{self, Isa, Kernel, Lanes, Task, exp_lanes};
 use sssfit::material::Material;
 use sssfit::models::{
-    BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind, OwnedQueryColumns, Query,
+    BssrdfModel, ClassicDipole, DirectionalDipole, Incidence, ModelKind, OwnedQueryColumns, Query,
     SWithGradient, bssrdf_wrt_sigma_many, s_columns, s_columns_into, s_wrt_sigma_columns,
     s_wrt_sigma_columns_into, sd_and_s_many,
 };
@@ -576,6 +576,68 @@ fn the_column_batch_is_the_same_at_every_length() {
             assert_eq!(got, full_f64[..n], "{isa} n = {n}");
         }
     }
+}
+
+/// Queries lit from one direction give, given that direction once ([`Incidence::Shared`]), the values
+/// of the same queries with `w_i` as three columns, bit for bit, on the scalar path and on every
+/// instruction set, with and without the gradient; the batch's length check then leaves `w_i` out.
+#[test]
+fn the_column_batch_with_one_light_direction_is_the_batch_with_its_columns() {
+    let cases = stress_cases();
+    let m = cases[0].0;
+    let w_l = DVec3::new(1.0, 0.0, 1.0).normalize();
+    // The stress grid's points and normals, every query lit from w_l; 4099 queries, so that a partial
+    // last chunk and two parallel slices are included.
+    let qs: Vec<Query> = cases
+        .iter()
+        .map(|(_, q)| Query { wi: w_l, ..*q })
+        .cycle()
+        .take(4099)
+        .collect();
+    let owned = OwnedQueryColumns::from_queries(&qs);
+    let (columns, shared) = (owned.view(), owned.view().lit_from(w_l));
+    assert!(matches!(shared.wi, Incidence::Shared(w) if w == w_l));
+    let mut kernels = vec![Kernel::Scalar];
+    kernels.extend(Isa::all_available().into_iter().map(Kernel::Lanes));
+    for kernel in kernels {
+        for model in ModelKind::ALL {
+            let (want, got, want_f64, got_f64) = match model {
+                ModelKind::Directional => (
+                    s_wrt_sigma_columns(&DirectionalDipole, &m, &columns, kernel).unwrap(),
+                    s_wrt_sigma_columns(&DirectionalDipole, &m, &shared, kernel).unwrap(),
+                    s_columns(&DirectionalDipole, &m, &columns, kernel).unwrap(),
+                    s_columns(&DirectionalDipole, &m, &shared, kernel).unwrap(),
+                ),
+                ModelKind::Dipole => (
+                    s_wrt_sigma_columns(&ClassicDipole, &m, &columns, kernel).unwrap(),
+                    s_wrt_sigma_columns(&ClassicDipole, &m, &shared, kernel).unwrap(),
+                    s_columns(&ClassicDipole, &m, &columns, kernel).unwrap(),
+                    s_columns(&ClassicDipole, &m, &shared, kernel).unwrap(),
+                ),
+            };
+            assert!(want.s.iter().any(|&s| s > 0.0), "{model}: all zero");
+            assert_eq!(got, want, "{model} {kernel:?}");
+            assert_eq!(got_f64, want_f64, "{model} {kernel:?}");
+        }
+    }
+    // A w_i column of another length is refused; shared, the w_i columns are not read at all.
+    let mut short = owned.clone();
+    short.columns[2][1].pop();
+    let e = s_columns(&DirectionalDipole, &m, &short.view(), Kernel::best()).unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "column `wi.y` has 4098 values, the queries 4099"
+    );
+    let ok = s_columns(
+        &DirectionalDipole,
+        &m,
+        &short.view().lit_from(w_l),
+        Kernel::best(),
+    );
+    assert_eq!(
+        ok.unwrap(),
+        s_columns(&DirectionalDipole, &m, &shared, Kernel::best()).unwrap()
+    );
 }
 
 /// A column of another length is refused, by name.

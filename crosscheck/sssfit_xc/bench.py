@@ -282,7 +282,9 @@ def main(argv=None):
     keys = ("image_s", "image_and_jacobian_s", "bssrdf_f64_s", "bssrdf_grad2_s", "bssrdf_f64_1thread_s",
             "bssrdf_grad2_1thread_s", "image_scalar_s", "image_and_jacobian_scalar_s", "bssrdf_f64_scalar_s",
             "bssrdf_grad2_scalar_s", "bssrdf_columns_f64_s", "bssrdf_columns_grad2_s",
-            "bssrdf_columns_f64_1thread_s", "bssrdf_columns_grad2_1thread_s", "bssrdf_columns_grad2_fresh_s")
+            "bssrdf_columns_f64_1thread_s", "bssrdf_columns_grad2_1thread_s", "bssrdf_columns_grad2_fresh_s",
+            "bssrdf_columns_grad2_wi_columns_s")
+    keys = tuple(k for k in keys if k in first)
     med = {k: float(np.median([r["rust"][k] for r in rounds])) for k in keys}
     best = {k: float(np.min([r["rust"][k] for r in rounds])) for k in keys}
     for k in rounds[0]["python"]:
@@ -313,7 +315,12 @@ def main(argv=None):
         if k in med:
             row(img, k, k, ri, n_s)
     bj, rb = "BSSRDF + 2 derivatives", "bssrdf_columns_grad2_s"
-    row(bj, f"Rust `s_wrt_sigma_columns_into` (columns, reused), lanes ({kernel}), 2 threads", rb, rb, n_q)
+    # The Rust column rows take w_i as one direction (the light's), as the JAX and Dr.Jit kernels do.
+    row(bj, f"Rust `s_wrt_sigma_columns_into` (columns, reused, the light's w_i), lanes ({kernel}), 2 threads",
+        rb, rb, n_q)
+    if "bssrdf_columns_grad2_wi_columns_s" in first:
+        row(bj, f"Rust `s_wrt_sigma_columns_into`, w_i as 3 more columns, lanes ({kernel}), 2 threads",
+            "bssrdf_columns_grad2_wi_columns_s", rb, n_q)
     row(bj, f"Rust `s_wrt_sigma_columns_into` (columns, reused), lanes ({kernel}), 1 thread",
         "bssrdf_columns_grad2_1thread_s", rb, n_q)
     if "bssrdf_columns_grad2_fresh_s" in first:

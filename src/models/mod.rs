@@ -19,8 +19,8 @@ mod lane_kernels;
 pub use batch::{bssrdf_wrt_sigma_many, sd_and_s_many};
 pub use classic_dipole::ClassicDipole;
 pub use columns::{
-    ColumnLengthError, OwnedQueryColumns, QueryColumns, SWithGradient, s_columns, s_columns_into,
-    s_wrt_sigma_columns, s_wrt_sigma_columns_into,
+    ColumnLengthError, Incidence, OwnedQueryColumns, QueryColumns, SWithGradient, s_columns,
+    s_columns_into, s_wrt_sigma_columns, s_wrt_sigma_columns_into,
 };
 pub use directional_dipole::{
     ANTIPODE_SINE, DipoleGeometry, DipoleTerms, DirectionalDipole, refracted_direction,
