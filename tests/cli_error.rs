@@ -1,7 +1,7 @@
 //! The error control on the command line: `predict --tolerance` and `--error-map`, `fit --tolerance`
 //! and the worst estimated error at the optimum in the report, and the settings refused by name.
 
-use crate::common::cli::{assert_success, sssfit};
+use crate::common::cli::{assert_success, predict_observation, sssfit};
 use serde_json::Value;
 use sssfit::image::{channel, read_exr};
 use std::path::Path;
@@ -22,24 +22,11 @@ fn write_scene_named(dir: &Path, name: &str, radius: f64, size: usize) -> String
     path.to_str().unwrap().to_string()
 }
 
+/// The test observation with its gradients, and `extra`.
 fn predict(scene: &str, out: &Path, extra: &[&str]) -> Output {
-    let mut args = vec![
-        "-q",
-        "predict",
-        "--scene",
-        scene,
-        "--model",
-        "directional",
-        "--sigma-a",
-        "0.02",
-        "--sigma-s",
-        "0.6",
-        "--gradients",
-        "--out",
-        out.to_str().unwrap(),
-    ];
+    let mut args = vec!["--gradients"];
     args.extend_from_slice(extra);
-    sssfit(&args)
+    predict_observation(scene, out, &args)
 }
 
 /// The error map holds the three estimates, finite and non-negative on the sphere and 0 off it; at the

@@ -1,7 +1,7 @@
 //! `sssfit predict` and `sssfit fit` end to end: a prediction is fitted back, the report has its
 //! fields, and the error cases exit non-zero without writing a report.
 
-use crate::common::cli::{assert_success, sssfit};
+use crate::common::cli::{assert_success, predict_observation, sssfit};
 use serde_json::Value;
 use std::path::Path;
 use std::process::Output;
@@ -120,22 +120,7 @@ fn bad_fits_exit_non_zero_without_a_report() {
     )
     .unwrap();
     let obs = dir.path().join("obs.exr");
-    assert_success(&sssfit(&[
-        "-q",
-        "predict",
-        "--scene",
-        &scene,
-        "--model",
-        "directional",
-        "--sigma-a",
-        "0.02",
-        "--sigma-s",
-        "0.6",
-        "--samples",
-        "64",
-        "--out",
-        obs.to_str().unwrap(),
-    ]));
+    assert_success(&predict_observation(&scene, &obs, &["--samples", "64"]));
     let report = dir.path().join("fit.json");
     let rep = report.to_str().unwrap();
     let o = obs.to_str().unwrap();
@@ -477,23 +462,7 @@ fn write_named_scene(dir: &Path, name: &str, radius: f64, size: usize) -> String
 /// `sssfit predict` of `scene` at (0.02, 0.6) with the directional dipole into `dir/name`.
 fn predict_into(dir: &Path, scene: &str, name: &str) -> String {
     let out = dir.join(name);
-    let o = sssfit(&[
-        "-q",
-        "predict",
-        "--scene",
-        scene,
-        "--model",
-        "directional",
-        "--sigma-a",
-        "0.02",
-        "--sigma-s",
-        "0.6",
-        "--samples",
-        "64",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_success(&o);
+    assert_success(&predict_observation(scene, &out, &["--samples", "64"]));
     out.to_str().unwrap().to_string()
 }
 

@@ -331,6 +331,18 @@ fn record_bits(r: &PixelRecord) -> (Vec<[u32; 5]>, Vec<u32>, Vec<u32>, u64) {
     )
 }
 
+/// The settings of a record of 16 billion samples per pixel in 16 batches (days of work) from `seed`,
+/// stopped by the time `limit` after some rounds.
+fn cut_by(seed: u64, limit: Duration) -> RecordSettings {
+    RecordSettings {
+        spp: 16_000_000_000,
+        batches: 16,
+        seed,
+        max_bytes: 1 << 30,
+        time_limit: Some(limit),
+    }
+}
+
 #[test]
 fn a_record_stopped_by_its_time_limit_is_the_record_of_the_samples_it_made() {
     let s = scene(SMALL);
@@ -338,14 +350,7 @@ fn a_record_stopped_by_its_time_limit_is_the_record_of_the_samples_it_made() {
     let renderer = Renderer::new(&s, &m).unwrap();
     let mask = s.sphere_mask();
     let pixels: Vec<usize> = (0..mask.len()).filter(|&k| mask[k]).collect();
-    // 16 billion samples per pixel, days of work: the limit stops the record after some rounds.
-    let limited = RecordSettings {
-        spp: 16_000_000_000,
-        batches: 16,
-        seed: 9,
-        max_bytes: 1 << 30,
-        time_limit: Some(Duration::from_millis(300)),
-    };
+    let limited = cut_by(9, Duration::from_millis(300));
     let (cut, stats) = record_pixels(&renderer, &pixels, &limited, &Progress::hidden()).unwrap();
     println!("{stats:?}");
     assert!(stats.time_limited, "{stats:?}");
@@ -385,13 +390,7 @@ fn a_record_stopped_by_its_time_limit_is_the_record_of_the_samples_it_made() {
 fn a_path_model_stopped_by_its_time_limit_predicts_with_the_samples_it_holds() {
     let s = scene(SMALL);
     let m = material(&s, 0.02, 0.8);
-    let settings = RecordSettings {
-        spp: 16_000_000_000,
-        batches: 16,
-        seed: 3,
-        max_bytes: 1 << 30,
-        time_limit: Some(Duration::from_millis(100)),
-    };
+    let settings = cut_by(3, Duration::from_millis(100));
     let limited = PathModel::record(&s, &m, settings, &Progress::hidden()).unwrap();
     let held = limited.settings().spp;
     assert!(limited.statistics().time_limited && held == limited.statistics().spp);

@@ -1,5 +1,6 @@
 //! Running the `sssfit` binary in the command-line tests.
 
+use std::path::Path;
 use std::process::{Command, Output};
 
 /// Run the `sssfit` binary with `args`.
@@ -18,4 +19,26 @@ pub fn assert_success(out: &Output) {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// `sssfit -q predict` of the directional dipole at `sigma_a = 0.02`, `sigma_s = 0.6` mm^-1 for the scene
+/// file `scene`, into `out`, with the further arguments `extra`: the observation the command-line tests
+/// fit and check.
+pub fn predict_observation(scene: &str, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "-q",
+        "predict",
+        "--scene",
+        scene,
+        "--model",
+        "directional",
+        "--sigma-a",
+        "0.02",
+        "--sigma-s",
+        "0.6",
+        "--out",
+        out.to_str().expect("a UTF-8 path"),
+    ];
+    args.extend_from_slice(extra);
+    sssfit(&args)
 }
