@@ -13,8 +13,8 @@ use sssfit::lanes::{self, Isa, Kernel, Lanes, Task, exp_lanes};
 use sssfit::material::Material;
 use sssfit::models::{
     BssrdfModel, ClassicDipole, DirectionalDipole, Incidence, ModelKind, OwnedQueryColumns, Query,
-    SWithGradient, bssrdf_wrt_sigma_many, s_columns, s_columns_into, s_wrt_sigma_columns,
-    s_wrt_sigma_columns_into, sd_and_s_many,
+    QueryColumns, SWithGradient, bssrdf_wrt_sigma_many, s_columns, s_columns_into,
+    s_wrt_sigma_columns, s_wrt_sigma_columns_into, sd_and_s_many,
 };
 use sssfit::scalar::{Grad2, Scalar, grad2_parts};
 use sssfit::scene::Scene;
@@ -621,19 +621,19 @@ fn the_column_batch_with_one_light_direction_is_the_batch_with_its_columns() {
         }
     }
     // A w_i column of another length is refused; shared, the w_i columns are not read at all.
-    let mut short = owned.clone();
-    short.columns[2][1].pop();
-    let e = s_columns(&DirectionalDipole, &m, &short.view(), Kernel::best()).unwrap_err();
+    let Incidence::Columns(wi) = columns.wi else {
+        unreachable!("the owned columns hold w_i")
+    };
+    let short = QueryColumns {
+        wi: Incidence::Columns([wi[0], &wi[1][..4098], wi[2]]),
+        ..columns
+    };
+    let e = s_columns(&DirectionalDipole, &m, &short, Kernel::best()).unwrap_err();
     assert_eq!(
         e.to_string(),
         "column `wi.y` has 4098 values, the queries 4099"
     );
-    let ok = s_columns(
-        &DirectionalDipole,
-        &m,
-        &short.view().lit_from(w_l),
-        Kernel::best(),
-    );
+    let ok = s_columns(&DirectionalDipole, &m, &short.lit_from(w_l), Kernel::best());
     assert_eq!(
         ok.unwrap(),
         s_columns(&DirectionalDipole, &m, &shared, Kernel::best()).unwrap()
@@ -644,10 +644,14 @@ fn the_column_batch_with_one_light_direction_is_the_batch_with_its_columns() {
 #[test]
 fn a_query_column_of_another_length_is_refused() {
     let q = Query::plane_normal_incidence(DVec3::new(0.5, 0.0, 0.0));
-    let mut owned = OwnedQueryColumns::from_queries(&[q, q, q]);
-    owned.columns[4][2].pop();
+    let owned = OwnedQueryColumns::from_queries(&[q, q, q]);
+    let columns = owned.view();
+    let short = QueryColumns {
+        no: [columns.no[0], columns.no[1], &columns.no[2][..2]],
+        ..columns
+    };
     let m = Material::new(0.01, 1.0, 0.0, 1.3).unwrap();
-    let e = s_columns(&DirectionalDipole, &m, &owned.view(), Kernel::best()).unwrap_err();
+    let e = s_columns(&DirectionalDipole, &m, &short, Kernel::best()).unwrap_err();
     assert_eq!(e.to_string(), "column `no.z` has 2 values, the queries 3");
 }
 

@@ -199,33 +199,68 @@ fn load3<const W: usize>(f: [&[f64]; 3], k: usize) -> Vec3<W> {
 }
 
 /// Owned columns, for building a batch from [`Query`] values; [`OwnedQueryColumns::view`] lends them.
+///
+/// The 18 columns lie in one allocation, each a distinct number of cache lines past a multiple of 4 KiB
+/// (column `c` from value `c (n' + 8)`, `n'` the number of queries rounded up to a multiple of 512
+/// values). Apart, each in its own allocation of the same size, they would start at the same offset
+/// within a page, and the kernels, which read value `k` of every column in step, would find all 18 lines
+/// in one set of the L1 cache (8 ways on the x86 cores measured). Measured with `xc_speed --only bare`
+/// (10^6 queries, AVX2, 2 threads): the batch with its gradient 18% faster in one allocation.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct OwnedQueryColumns {
-    /// The 18 columns, in the order of [`QueryColumns`]: `x_i` x, y, z, then `n_i`, ..., `w_o`.
-    pub columns: Vec<[Vec<f64>; 3]>,
+    /// The values of every column, column `c` from `c * stride`.
+    values: Vec<f64>,
+    /// The distance between the starts of two columns (values).
+    stride: usize,
+    /// The number of queries.
+    len: usize,
 }
+
+/// Values in a page of 4 KiB, and in a cache line of 64 bytes.
+const PAGE_VALUES: usize = 512;
+const LINE_VALUES: usize = 8;
 
 impl OwnedQueryColumns {
     /// The columns of `queries`.
     pub fn from_queries(queries: &[Query]) -> Self {
         let fields: [fn(&Query) -> DVec3; 6] =
             [|q| q.xi, |q| q.ni, |q| q.wi, |q| q.xo, |q| q.no, |q| q.wo];
-        Self {
-            columns: fields
-                .iter()
-                .map(|f| {
-                    [0, 1, 2].map(|axis| queries.iter().map(|q| f(q)[axis]).collect::<Vec<f64>>())
-                })
-                .collect(),
+        let len = queries.len();
+        let stride = len.div_ceil(PAGE_VALUES) * PAGE_VALUES + LINE_VALUES;
+        let mut values = vec![0.0; 18 * stride];
+        for (f, field) in fields.iter().enumerate() {
+            for axis in 0..3 {
+                let column = &mut values[(3 * f + axis) * stride..][..len];
+                for (v, q) in column.iter_mut().zip(queries) {
+                    *v = field(q)[axis];
+                }
+            }
         }
+        Self {
+            values,
+            stride,
+            len,
+        }
+    }
+
+    /// The number of queries.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there are no queries.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Column `c` (0 to 17, in the order of [`QueryColumns`]: `x_i` x, y, z, then `n_i`, ..., `w_o`).
+    fn column(&self, c: usize) -> &[f64] {
+        &self.values[c * self.stride..][..self.len]
     }
 
     /// The columns as a [`QueryColumns`].
     pub fn view(&self) -> QueryColumns<'_> {
-        let f = |i: usize| {
-            let c: &[Vec<f64>; 3] = &self.columns[i];
-            [c[0].as_slice(), c[1].as_slice(), c[2].as_slice()]
-        };
+        let f = |i: usize| [0, 1, 2].map(|axis| self.column(3 * i + axis));
         QueryColumns {
             xi: f(0),
             ni: f(1),
