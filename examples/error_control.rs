@@ -9,13 +9,14 @@
 //! `cargo run --release --example error_control` runs the whole grid; `-- --radii 0.1,1` and
 //! `-- --tolerances 1e-3` restrict it to some radii (mm) and tolerances (each row's wall time goes to
 //! stderr, with the worst claimed pixel's achieved errors and estimates). The sparse subset is in
-//! `cargo test`, tests/error_control.rs.
+//! `cargo test`, tests/error_control.rs; `-- --sparse` prints its table (the cases of ordinary optical
+//! radius, 8 x 8 pixels, as the test counts them) instead of the full grid's.
 
 #[path = "../tests/common/error_grid.rs"]
 #[allow(dead_code)]
 mod error_grid;
 
-use error_grid::{check_case, full_cases};
+use error_grid::{check_case, full_cases, sparse_cases};
 use sssfit::forward::{DEFAULT_TOLERANCE, IntegratorConfig};
 use std::time::Instant;
 
@@ -41,6 +42,11 @@ fn sci3(x: [f64; 3]) -> String {
 fn main() {
     let radii = list_arg("--radii", &[0.1, 1.0, 10.0, 100.0, 1000.0]);
     let tolerances = list_arg("--tolerances", &[DEFAULT_TOLERANCE, 1e-4]);
+    let sparse = std::env::args().any(|a| a == "--sparse");
+    if sparse {
+        sparse_table(&tolerances);
+        return;
+    }
     let grid = full_cases();
     for r in &radii {
         assert!(
@@ -89,5 +95,38 @@ fn main() {
                 start.elapsed().as_secs_f64()
             );
         }
+    }
+}
+
+/// The sparse grid of tests/error_control.rs, counted as the test counts it: the cases of ordinary
+/// optical radius (`sigma_t' R` in 0.01 to 1000), 8 x 8 pixels, one row per tolerance.
+fn sparse_table(tolerances: &[f64]) {
+    println!(
+        "| tolerance | pixels (ordinary cases) | false claims | worst claimed (x tol) | estimate bounds | stated misses | mean points/px |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for &tolerance in tolerances {
+        let config = IntegratorConfig::with_tolerance(tolerance);
+        let (mut pixels, mut false_claims, mut misses, mut worst) = (0, 0, 0, 0.0f64);
+        let (mut bounded, mut checked, mut points) = (0, 0, 0.0);
+        for case in sparse_cases() {
+            let optical_radius = (case.sigma[0] + case.sigma[1]) * case.radius;
+            if !(0.01..=1e3).contains(&optical_radius) {
+                continue;
+            }
+            let r = check_case(&case, config, 8);
+            pixels += r.checked / 3;
+            false_claims += r.false_claims;
+            misses += r.stated_misses;
+            worst = worst.max(r.worst_claimed / tolerance);
+            bounded += r.bounded;
+            checked += r.checked;
+            points += r.rule_points.1 * (r.checked / 3) as f64;
+        }
+        println!(
+            "| {tolerance:e} | {pixels} | {false_claims} | {worst:.2} | {:.1}% ({bounded} of {checked}) | {misses} | {:.0} |",
+            100.0 * bounded as f64 / checked as f64,
+            points / pixels as f64
+        );
     }
 }
