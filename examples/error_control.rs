@@ -16,7 +16,7 @@
 #[allow(dead_code)]
 mod error_grid;
 
-use error_grid::{check_case, full_cases, sparse_cases};
+use error_grid::{CaseResult, check_case, full_cases, sparse_cases};
 use sssfit::forward::{DEFAULT_TOLERANCE, IntegratorConfig};
 use std::time::Instant;
 
@@ -37,6 +37,48 @@ fn list_arg(flag: &str, default: &[f64]) -> Vec<f64> {
 /// Three numbers in scientific notation.
 fn sci3(x: [f64; 3]) -> String {
     format!("{:.1e}, {:.1e}, {:.1e}", x[0], x[1], x[2])
+}
+
+/// The counts of a row of the tables, over its cases.
+#[derive(Default)]
+struct Tally {
+    pixels: usize,
+    false_claims: usize,
+    misses: usize,
+    /// The worst achieved error of a claimed pixel, in units of the tolerance.
+    worst: f64,
+    bounded: usize,
+    checked: usize,
+    /// The points of every pixel's rule, summed.
+    points: f64,
+}
+
+impl Tally {
+    /// Count the case `r` at `tolerance`; whether its worst claimed pixel is the row's worst so far.
+    fn add(&mut self, r: &CaseResult, tolerance: f64) -> bool {
+        let pixels = r.checked / 3;
+        self.pixels += pixels;
+        self.false_claims += r.false_claims;
+        self.misses += r.stated_misses;
+        self.bounded += r.bounded;
+        self.checked += r.checked;
+        self.points += r.rule_points.1 * pixels as f64;
+        let worse = r.worst_claimed / tolerance > self.worst;
+        if worse {
+            self.worst = r.worst_claimed / tolerance;
+        }
+        worse
+    }
+
+    /// The share of values and gradients whose estimate bounds the achieved error (%).
+    fn bounded_percent(&self) -> f64 {
+        100.0 * self.bounded as f64 / self.checked as f64
+    }
+
+    /// The mean points per pixel.
+    fn mean_points(&self) -> f64 {
+        self.points / self.pixels as f64
+    }
 }
 
 fn main() {
@@ -62,16 +104,11 @@ fn main() {
         let config = IntegratorConfig::with_tolerance(tolerance);
         for &radius in &radii {
             let start = Instant::now();
-            let (mut pixels, mut false_claims, mut misses, mut worst) = (0, 0, 0, 0.0f64);
-            let (mut bounded, mut checked, mut points) = (0, 0, 0.0);
+            let mut t = Tally::default();
             let (mut worst_case, mut worst_detail) = (String::new(), String::new());
             for case in grid.iter().filter(|c| c.radius == radius) {
                 let r = check_case(case, config, 12);
-                pixels += r.checked / 3;
-                false_claims += r.false_claims;
-                misses += r.stated_misses;
-                if r.worst_claimed / tolerance > worst {
-                    worst = r.worst_claimed / tolerance;
+                if t.add(&r, tolerance) {
                     worst_case = format!("{:?} view {} {}", case.sigma, case.view, case.model);
                     let (achieved, estimate) = r.worst_claimed_pixel;
                     worst_detail = format!(
@@ -81,14 +118,15 @@ fn main() {
                         r.false_claims
                     );
                 }
-                bounded += r.bounded;
-                checked += r.checked;
-                points += r.rule_points.1 * (r.checked / 3) as f64;
             }
             println!(
-                "| {tolerance:e} | {radius} | {pixels} | {false_claims} | {misses} | {worst:.2} ({worst_case}) | {:.1}% | {:.0} |",
-                100.0 * bounded as f64 / checked as f64,
-                points / pixels as f64
+                "| {tolerance:e} | {radius} | {} | {} | {} | {:.2} ({worst_case}) | {:.1}% | {:.0} |",
+                t.pixels,
+                t.false_claims,
+                t.misses,
+                t.worst,
+                t.bounded_percent(),
+                t.mean_points()
             );
             eprintln!(
                 "tolerance {tolerance:e}, R = {radius} mm: {:.0} s; the worst claimed case {worst_detail}",
@@ -107,26 +145,24 @@ fn sparse_table(tolerances: &[f64]) {
     println!("|---|---|---|---|---|---|---|");
     for &tolerance in tolerances {
         let config = IntegratorConfig::with_tolerance(tolerance);
-        let (mut pixels, mut false_claims, mut misses, mut worst) = (0, 0, 0, 0.0f64);
-        let (mut bounded, mut checked, mut points) = (0, 0, 0.0);
+        let mut t = Tally::default();
         for case in sparse_cases() {
             let optical_radius = (case.sigma[0] + case.sigma[1]) * case.radius;
             if !(0.01..=1e3).contains(&optical_radius) {
                 continue;
             }
-            let r = check_case(&case, config, 8);
-            pixels += r.checked / 3;
-            false_claims += r.false_claims;
-            misses += r.stated_misses;
-            worst = worst.max(r.worst_claimed / tolerance);
-            bounded += r.bounded;
-            checked += r.checked;
-            points += r.rule_points.1 * (r.checked / 3) as f64;
+            t.add(&check_case(&case, config, 8), tolerance);
         }
         println!(
-            "| {tolerance:e} | {pixels} | {false_claims} | {worst:.2} | {:.1}% ({bounded} of {checked}) | {misses} | {:.0} |",
-            100.0 * bounded as f64 / checked as f64,
-            points / pixels as f64
+            "| {tolerance:e} | {} | {} | {:.2} | {:.1}% ({} of {}) | {} | {:.0} |",
+            t.pixels,
+            t.false_claims,
+            t.worst,
+            t.bounded_percent(),
+            t.bounded,
+            t.checked,
+            t.misses,
+            t.mean_points()
         );
     }
 }
