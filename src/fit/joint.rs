@@ -14,7 +14,7 @@
 //! on one image; the re-centring of the sample sets moves every member's reference to the joint estimate.
 
 use super::problem::{FitProblem, LeastSquares, Objective};
-use super::statistics::{Statistics, covariance_at, e_prime};
+use super::statistics::{Statistics, covariance_at, e_prime_of};
 use super::{
     AnyModel, Bounds, ChannelFit, FitError, FitModel, FitOptions, FitReport, Observation,
     ObservationInfo, ObservedChannel, controlled_phases, ln_bounds, observation_weights,
@@ -269,7 +269,7 @@ pub(super) fn observation_fit<M: ImageModel>(
         pixels: n,
         cost,
         residual_variance: cost / (n as f64 - 2.0).max(1.0),
-        e_prime: e_prime(member, p),
+        e_prime: e_prime_of(member, &prediction),
         mean_relative_residual: diffs.iter().sum::<f64>() / n as f64,
         max_relative_residual: diffs.iter().fold(0.0f64, |m, d| m.max(d.abs())),
     }

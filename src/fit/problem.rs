@@ -320,11 +320,11 @@ impl<M: ImageModel> FitProblem<M> {
     /// The objective at `p = (ln sigma_a, ln sigma_s)` with its Gauss-Newton model ([`Objective`]).
     pub fn objective(&self, p: [f64; 2]) -> Objective {
         let material = self.material_at(p);
-        let e = match self.last.at(&material) {
-            Some(e) => e,
-            None => Arc::new(self.model.evaluation(&material)),
-        };
-        self.last.keep(&material, &e);
+        let e = self.last.at(&material).unwrap_or_else(|| {
+            let e = Arc::new(self.model.evaluation(&material));
+            self.last.keep(&material, &e);
+            e
+        });
         let sigma = [material.sigma_a, material.sigma_s];
         let mut o = Objective {
             cost: 0.0,

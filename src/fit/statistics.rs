@@ -74,7 +74,11 @@ pub(crate) fn at_optimum<M: ImageModel>(
 
 /// The paper's Eq. 7 for one image at `p`: `(1/N) sum_k |L_obs,k - L_pred,k| / max_k L_obs,k`.
 pub(crate) fn e_prime<M: ImageModel>(problem: &FitProblem<M>, p: [f64; 2]) -> f64 {
-    let prediction = problem.values_at(p);
+    e_prime_of(problem, &problem.values_at(p))
+}
+
+/// [`e_prime`] of the predicted values `prediction` (every pixel, row-major).
+pub(crate) fn e_prime_of<M: ImageModel>(problem: &FitProblem<M>, prediction: &[f64]) -> f64 {
     let obs_max = problem.observed().iter().fold(0.0f64, |m, v| m.max(*v));
     problem
         .pixels()

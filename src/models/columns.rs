@@ -6,8 +6,8 @@
 //! are `W` consecutive values of each column, loaded straight into lanes, with no gather. The direction
 //! toward the light may instead be one for the whole batch ([`Incidence::Shared`]: a directional light,
 //! as in every scene of this project), which saves three of the 18 streams of memory (measured: 12-15%
-//! of the batch with its gradient on 2 cores, AVX2). The results are columns as well. The material is one for the whole batch, so its coefficients are derived
-//! once. For queries that each carry their own material, [`super::bssrdf_wrt_sigma_many`] takes an
+//! of the batch with its gradient on 2 cores, AVX2). The results are columns as well. The material is
+//! one for the whole batch, so its coefficients are derived once. For queries that each carry their own material, [`super::bssrdf_wrt_sigma_many`] takes an
 //! array of `(Material, Query)`.
 //!
 //! Work is spread over the rayon pool in fixed slices, so that the results do not depend on the thread
