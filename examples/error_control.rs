@@ -16,7 +16,7 @@
 #[allow(dead_code)]
 mod error_grid;
 
-use error_grid::{CaseResult, check_case, full_cases, sparse_cases};
+use error_grid::{CaseResult, check_case, full_cases, ordinary_sparse_cases};
 use sssfit::forward::{DEFAULT_TOLERANCE, IntegratorConfig};
 use std::time::Instant;
 
@@ -146,11 +146,7 @@ fn sparse_table(tolerances: &[f64]) {
     for &tolerance in tolerances {
         let config = IntegratorConfig::with_tolerance(tolerance);
         let mut t = Tally::default();
-        for case in sparse_cases() {
-            let optical_radius = (case.sigma[0] + case.sigma[1]) * case.radius;
-            if !(0.01..=1e3).contains(&optical_radius) {
-                continue;
-            }
+        for case in ordinary_sparse_cases() {
             t.add(&check_case(&case, config, 8), tolerance);
         }
         println!(

@@ -5,7 +5,7 @@
 
 use crate::common;
 
-use common::error_grid::{Case, check_case, sparse_cases};
+use common::error_grid::{Case, check_case, ordinary_sparse_cases};
 
 use sssfit::forward::{DEFAULT_TOLERANCE, IntegratorConfig};
 
@@ -32,11 +32,7 @@ struct GridResult {
 fn grid(tolerance: f64) -> GridResult {
     let config = IntegratorConfig::with_tolerance(tolerance);
     let mut g = GridResult::default();
-    for case in sparse_cases() {
-        let optical_radius = (case.sigma[0] + case.sigma[1]) * case.radius;
-        if !(0.01..=1e3).contains(&optical_radius) {
-            continue;
-        }
+    for case in ordinary_sparse_cases() {
         let r = check_case(&case, config, 8);
         g.pixels += r.checked / 3;
         g.false_claims += r.false_claims;

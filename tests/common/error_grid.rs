@@ -64,6 +64,15 @@ pub fn full_cases() -> Vec<Case> {
     cases
 }
 
+/// The cases of [`sparse_cases`] of ordinary optical radius (`sigma_t' R` in 0.01 to 1000): those the
+/// test's bar holds for (the extreme spheres reach the largest rule in part of their pixels).
+pub fn ordinary_sparse_cases() -> Vec<Case> {
+    sparse_cases()
+        .into_iter()
+        .filter(|c| (0.01..=1e3).contains(&((c.sigma[0] + c.sigma[1]) * c.radius)))
+        .collect()
+}
+
 /// The sparse subset of `cargo test`: the corners and the cases of issue 15, in every view, the models
 /// alternating.
 pub fn sparse_cases() -> Vec<Case> {
