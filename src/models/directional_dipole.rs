@@ -12,6 +12,11 @@ use std::ops::{Add, Mul};
 /// of order `exp(-2 sigma_tr R)`: `S_d` is 0 there, as in appleseed.
 pub const ANTIPODE_SINE: f64 = 1e-12;
 
+/// At or below this `r^2` (mm^2) the points count as coincident (`n_i* = n_i`, the rule at `r = 0`).
+/// Clamp: the modified normal is formed from a vector of length `r^2 sin`, whose square underflows f64
+/// below about `r = 1e-70` mm; no sample or query of a scene comes near it.
+const COINCIDENT_R2: f64 = 1e-140;
+
 /// The directional dipole BSSRDF (Frisvad et al. 2014), as implemented by the authors' reference program.
 ///
 /// | parameter | unit | default | meaning |
@@ -75,10 +80,8 @@ pub struct DipoleGeometry<R: Real = f64> {
     /// `rho = sqrt(r^2 - (x . w12)^2)` (mm), the distance of `x_o` from the refracted ray:
     /// `cos beta = -rho / sqrt(r^2 + d_e^2)`.
     pub rho: R,
-    /// `-(n_i* . w_v)`.
+    /// `-(n_i* . w_v)`, which is `w12 . n_i*` (`x . w_v` is `x . w12`: `x` lies in the plane of the mirror).
     pub ns_dot_wv: R,
-    /// `x . w_v` (mm).
-    pub x_dot_wv: R,
     /// `-(n_i* . n_o)`.
     pub ns_dot_no: R,
     /// `w_v . n_o`.
@@ -104,7 +107,7 @@ impl DirectionalDipole {
         //    x_o - x_v = x - 2 A d_e n_i*.
         let z_v = c.z_v_dd;
         let d_v_sq = z_v * z_v + g.r2;
-        let xv_dot_wv = z_v * g.ns_dot_wv + g.x_dot_wv;
+        let xv_dot_wv = z_v * g.ns_dot_wv + g.x_dot_w12;
         let xv_dot_no = z_v * g.ns_dot_no + g.x_dot_no;
         // 5. The real-source distance d_r, modified so that it never vanishes.
         //    Front-lit: d_r^2 = r^2 + D mu0 (D mu0 - 2 d_e cos_beta), with
@@ -146,24 +149,26 @@ impl BssrdfModel for DirectionalDipole {
         let r2 = x.length_squared();
         // 2. The refracted direction of the real source, w12 (into the medium).
         let w12 = refracted_direction(q.ni, q.wi, eta);
-        // 3. The modified tangent-plane normal n_i* (perpendicular to x, so that x_o lies in the plane):
-        //    p = n_i - x (n_i . x) / r^2 normalised, |p| = sin(n_i, x); n_i itself at r = 0 (the paper's
-        //    rule); undefined at the antipode. The divisors of the side not taken are replaced by 1 so
-        //    that it stays finite. Two divisions and one square root (r is never formed).
-        let coincident = r2.eq(0.0);
-        let t = q.ni.dot(x) * R::select(coincident, R::from(1.0), r2).recip();
-        let perp = q.ni - x * t;
-        let sine_sq = perp.length_squared();
-        let antipode = sine_sq.lt(ANTIPODE_SINE * ANTIPODE_SINE) & !coincident;
-        let ni_star = R::Vec3::select(
-            coincident | antipode,
-            q.ni,
-            perp * R::select(coincident | antipode, R::from(1.0), sine_sq)
-                .sqrt()
-                .recip(),
-        );
-        // 4. The direction of the virtual source, w_v: w12 mirrored in the modified tangent plane.
-        let w_v = w12 - ni_star * (w12.dot(ni_star) * 2.0);
+        // 3. The modified tangent-plane normal n_i* = p / |p| with p = r^2 n_i - (n_i . x) x: n_i less
+        //    its component along x (so that x_o lies in the plane), times r^2 so that no division forms
+        //    it; |p|^2 = r^2 (r^2 - (n_i . x)^2) = r^4 sin^2(n_i, x). n_i itself at r = 0 (the paper's
+        //    rule); undefined at the antipode. n_i* enters only through dot products, so p is kept with
+        //    k = 1 / |p| (one square root and one division; the divisor of the side not taken is 1).
+        let coincident = r2.le(COINCIDENT_R2);
+        let p = q.ni * r2 - x * q.ni.dot(x);
+        let p_sq = p.length_squared();
+        let sine_floor = r2 * ANTIPODE_SINE;
+        let antipode = p_sq.lt(sine_floor * sine_floor) & !coincident;
+        let degenerate = coincident | antipode;
+        let p = R::Vec3::select(degenerate, q.ni, p);
+        let k = R::select(degenerate, R::from(1.0), p_sq).sqrt().recip();
+        // 4. The direction of the virtual source, w_v = w12 - 2 (w12 . n_i*) n_i*: w12 mirrored in the
+        //    modified tangent plane, through its products only: n_i* . w_v = -(w12 . n_i*),
+        //    w_v . n_o = w12 . n_o - 2 (w12 . n_i*)(n_i* . n_o), and x . w_v = x . w12 (x lies in the
+        //    plane, so the mirror keeps its component).
+        let w12_dot_ns = w12.dot(p) * k;
+        let ns_dot_no = q.no.dot(p) * k;
+        let mu0 = -q.no.dot(w12);
         // 5. The distance of x_o from the refracted ray, rho = sqrt(r^2 - (x . w12)^2). The radicand is
         //    >= 0 in exact arithmetic but goes slightly negative in floating point when x_o lies on the
         //    refracted ray: clamp it at 0.
@@ -173,12 +178,11 @@ impl BssrdfModel for DirectionalDipole {
             r2,
             x_dot_w12,
             x_dot_no: x.dot(q.no),
-            mu0: -q.no.dot(w12),
+            mu0,
             rho,
-            ns_dot_wv: -ni_star.dot(w_v),
-            x_dot_wv: x.dot(w_v),
-            ns_dot_no: -ni_star.dot(q.no),
-            wv_dot_no: w_v.dot(q.no),
+            ns_dot_wv: w12_dot_ns,
+            ns_dot_no: -ns_dot_no,
+            wv_dot_no: -mu0 - w12_dot_ns * ns_dot_no * 2.0,
             antipode,
         }
     }
@@ -202,7 +206,7 @@ pub fn refracted_direction<V: Vector>(ni: V, wi: V, eta: f64) -> V {
     // Clamp: light from at or below the tangent plane (c <= 0) is treated as grazing; T12 = 0 there.
     let c = ni.dot(wi).clamp(0.0, 1.0);
     let inv_eta = 1.0 / eta;
-    // sin^2 theta_t and cos theta_t as `fresnel::reflectance` forms them for T12 (the same operations in
+    // sin^2 theta_t and cos theta_t as `fresnel::transmittance` forms them for T12 (the same operations in
     // the same order), so that where both are inlined together the compiler computes the square root
     // once. Clamp: for eta < 1 the radicand is negative beyond the critical angle (no light enters,
     // T12 = 0); the direction is then the grazing one.
