@@ -54,18 +54,75 @@ pub fn reflectance_internal<R: Real>(eta: f64, cos_theta: R) -> R {
     reflectance(cos_theta, eta, 1.0)
 }
 
+/// Unpolarised Fresnel transmittance `1 - F_r` from a medium of index `n1` into `n2` at `cos_1` (as in
+/// [`reflectance`]), in the closed form of the two polarisations' transmittances:
+///
+/// ```text
+/// T = (T_s + T_p) / 2 = 2 n1 n2 c1 c2 (1 / B^2 + 1 / E^2),   B = n1 c1 + n2 c2,   E = n2 c1 + n1 c2
+/// ```
+///
+/// with `c2 = cos theta_2` by Snell's law. It is returned as its numerator and denominator,
+/// `(2 n1 n2 c1 c2 (B^2 + E^2), (B E)^2)`, so that a product of transmittances costs one division
+/// ([`transmittance_pair_external`]). Unlike `1 - F_r` it has no cancellation where `F_r` is near 1, and
+/// it is exactly 0 at grazing incidence and under total internal reflection (the numerator has the
+/// factors `c1` and `c2`; the denominator is then 1).
+#[inline(always)]
+fn transmittance_fraction<R: Real>(cos_1: R, n1: f64, n2: f64) -> (R, R) {
+    // Clamp: a unit-vector dot product can exceed 1 by rounding; cosines <= 0 are grazing.
+    let c1 = cos_1.clamp(0.0, 1.0);
+    // 1. Snell's law, as in `reflectance` (the same operations, so that where both are inlined the
+    //    square root is computed once). Clamp: beyond the critical angle the radicand is negative and
+    //    nothing is transmitted (c2 = 0).
+    let ratio = n1 / n2;
+    let sin2_t = (-(c1 * c1) + 1.0) * (ratio * ratio);
+    let c2 = (-sin2_t + 1.0).max(0.0).sqrt();
+    // 2. The two polarisations' denominators.
+    let b = c1 * n1 + c2 * n2;
+    let e = c1 * n2 + c2 * n1;
+    let numerator = c1 * c2 * (2.0 * n1 * n2) * (b * b + e * e);
+    let be = b * e;
+    // Where nothing is transmitted (c1 = 0 or c2 = 0) the numerator is 0; the denominator is set to 1
+    // there so that it stays finite (it is 0 when both cosines are).
+    let none = numerator.le(0.0);
+    (numerator, R::select(none, R::from(1.0), be * be))
+}
+
+/// Transmittance `1 - F_r` from a medium of index `n1` into `n2` at `cos_1` (see [`reflectance`]), in the
+/// closed form of `transmittance_fraction`: 0 at grazing incidence and under total internal reflection,
+/// 1 at an index-matched boundary.
+#[inline(always)]
+pub fn transmittance<R: Real>(cos_1: R, n1: f64, n2: f64) -> R {
+    if n1 == n2 {
+        return R::from(1.0);
+    }
+    let (numerator, denominator) = transmittance_fraction(cos_1, n1, n2);
+    numerator / denominator
+}
+
 /// Transmittance `1 - F_r` for light entering from outside at the external cosine `cos_theta`: the
 /// `T12` and `T21` of the BSSRDF models.
 #[inline(always)]
 pub fn transmittance_external<R: Real>(eta: f64, cos_theta: R) -> R {
-    -reflectance_external(eta, cos_theta) + 1.0
+    transmittance(cos_theta, 1.0, eta)
+}
+
+/// The product `T(cos_a) T(cos_b)` of two transmittances for light entering from outside (the
+/// `T12 T21` of the BSSRDF models), with one division where the two apart take two.
+#[inline(always)]
+pub fn transmittance_pair_external<R: Real>(eta: f64, cos_a: R, cos_b: R) -> R {
+    if eta == 1.0 {
+        return R::from(1.0);
+    }
+    let (num_a, den_a) = transmittance_fraction(cos_a, 1.0, eta);
+    let (num_b, den_b) = transmittance_fraction(cos_b, 1.0, eta);
+    (num_a * num_b) / (den_a * den_b)
 }
 
 /// Transmittance `1 - F_r` for light leaving the material at the internal cosine `cos_theta`; 0 under
 /// total internal reflection.
 #[inline(always)]
 pub fn transmittance_internal<R: Real>(eta: f64, cos_theta: R) -> R {
-    -reflectance_internal(eta, cos_theta) + 1.0
+    transmittance(cos_theta, eta, 1.0)
 }
 
 /// `2 C1(eta)`: the hemispherical (diffuse) reflectance of the boundary seen from inside a medium of
@@ -151,6 +208,36 @@ mod tests {
     fn index_matched_boundary_is_invisible() {
         for c in [0.0, 0.3, 1.0] {
             assert_eq!(reflectance(c, 1.4, 1.4), 0.0);
+            assert_eq!(transmittance(c, 1.4, 1.4), 1.0);
+        }
+    }
+
+    /// The closed form of the transmittance is `1 - F_r` (within the roundings of both forms, a few
+    /// units of 1e-16), both ways across the boundary, through total internal reflection; the pair is
+    /// the product.
+    #[test]
+    fn the_closed_form_transmittance_is_one_minus_the_reflectance() {
+        for eta in [0.5, 0.9, 1.0001, 1.33, 2.5] {
+            for k in 0..=200 {
+                let c = k as f64 / 200.0;
+                for (n1, n2) in [(1.0, eta), (eta, 1.0)] {
+                    let t = transmittance(c, n1, n2);
+                    let one_minus_f = 1.0 - reflectance(c, n1, n2);
+                    assert!(
+                        (t - one_minus_f).abs() <= 2e-15,
+                        "eta {eta}, n1 {n1}, cos {c}: {t} against {one_minus_f}"
+                    );
+                    assert!((0.0..=1.0).contains(&t));
+                }
+                let c_b = 1.0 - c * 0.7;
+                let pair = transmittance_pair_external(eta, c, c_b);
+                let product = transmittance_external(eta, c) * transmittance_external(eta, c_b);
+                assert!(
+                    (pair - product).abs() <= 1e-15 * product.max(1e-300),
+                    "{pair} {product}"
+                );
+            }
+            assert_eq!(transmittance(0.0, 1.0, eta), 0.0);
         }
     }
 }

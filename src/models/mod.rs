@@ -122,8 +122,7 @@ pub trait BssrdfModel: Send + Sync + 'static {
     /// `n_o . w_o`. It depends on the geometry and `eta` only, never on `sigma_a` or `sigma_s`.
     #[inline(always)]
     fn transmittance<R: Real>(&self, eta: f64, q: &Query<R>) -> R {
-        fresnel::transmittance_external(eta, q.ni.dot(q.wi))
-            * fresnel::transmittance_external(eta, q.no.dot(q.wo))
+        fresnel::transmittance_pair_external(eta, q.ni.dot(q.wi), q.no.dot(q.wo))
     }
 
     /// The full BSSRDF `S = T12 S_d T21` (mm^-2 sr^-1).
