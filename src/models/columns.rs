@@ -160,10 +160,18 @@ impl<'a> QueryColumns<'a> {
         }
     }
 
-    /// Queries `k .. k + W` in lanes (all of them in range), with `w_i` from `wi`.
+    /// Queries `k .. k + W` in lanes, with `w_i` from `wi`.
+    ///
+    /// # Safety
+    /// Every column (of `self`, and of `wi`'s) must have at least `k + W` values.
     #[inline(always)]
-    fn lanes<const W: usize>(&self, k: usize, wi: impl Fn(usize) -> Vec3<W>) -> Query<Lanes<W>> {
-        let v = |f: [&[f64]; 3]| load3::<W>(f, k);
+    unsafe fn lanes<const W: usize>(
+        &self,
+        k: usize,
+        wi: impl Fn(usize) -> Vec3<W>,
+    ) -> Query<Lanes<W>> {
+        // SAFETY: the caller's promise.
+        let v = |f: [&[f64]; 3]| unsafe { load3::<W>(f, k) };
         Query {
             xi: v(self.xi),
             ni: v(self.ni),
@@ -182,19 +190,32 @@ impl<'a> QueryColumns<'a> {
 }
 
 /// Values `k .. k + W` of a column in lanes. A function, not a closure, so that it is always inlined
-/// into the lane kernel (compiled for its instruction set) and the load is one vector load.
+/// into the lane kernel (compiled for its instruction set) and the load is one vector load; without a
+/// bounds check, since the kernel's loop would check 15 columns per chunk (measured: 46 of the 780
+/// instructions of the chunk of the batch with its gradient, and 4% of its time on one thread).
+///
+/// # Safety
+/// `column` must have at least `k + W` values.
 #[inline(always)]
-fn load<const W: usize>(column: &[f64], k: usize) -> Lanes<W> {
-    Lanes(column[k..k + W].try_into().expect("k + W values"))
+unsafe fn load<const W: usize>(column: &[f64], k: usize) -> Lanes<W> {
+    debug_assert!(k + W <= column.len());
+    // SAFETY: the values k .. k + W are in the column (the caller's promise); the read is unaligned.
+    Lanes(unsafe { column.as_ptr().add(k).cast::<[f64; W]>().read_unaligned() })
 }
 
 /// Values `k .. k + W` of three columns (a vector field) in lanes.
+///
+/// # Safety
+/// Each column must have at least `k + W` values.
 #[inline(always)]
-fn load3<const W: usize>(f: [&[f64]; 3], k: usize) -> Vec3<W> {
-    Vec3 {
-        x: load(f[0], k),
-        y: load(f[1], k),
-        z: load(f[2], k),
+unsafe fn load3<const W: usize>(f: [&[f64]; 3], k: usize) -> Vec3<W> {
+    // SAFETY: the caller's promise.
+    unsafe {
+        Vec3 {
+            x: load(f[0], k),
+            y: load(f[1], k),
+            z: load(f[2], k),
+        }
     }
 }
 
@@ -412,10 +433,16 @@ impl<M: BssrdfModel, S: Widen, F: FnMut(usize, &S::Wide<W>, usize), const W: usi
     const WIDTH: usize = W;
     #[inline(always)]
     fn run(self) {
+        // Every column cut to the length `n` of the first (a panic where one is shorter; the public
+        // functions check the lengths first), so that the chunks' loads, of values below `n`, need no
+        // bounds checks.
+        let n = self.queries.xi[0].len();
+        let queries = self.queries.slice(0..n);
         // One loop per kind of `w_i`, so that neither carries a branch per chunk.
-        match self.queries.wi {
-            Incidence::Columns(f) => self.run_with(|k| load3::<W>(f, k)),
-            Incidence::Shared(w) => self.run_with(|_| Vec3::splat(w)),
+        match queries.wi {
+            // SAFETY: `run_with` calls it for chunks of values below `n`, and every column has `n`.
+            Incidence::Columns(f) => self.run_with(&queries, |k| unsafe { load3::<W>(f, k) }),
+            Incidence::Shared(w) => self.run_with(&queries, |_| Vec3::splat(w)),
         }
     }
 }
@@ -423,17 +450,19 @@ impl<M: BssrdfModel, S: Widen, F: FnMut(usize, &S::Wide<W>, usize), const W: usi
 impl<M: BssrdfModel, S: Widen, F: FnMut(usize, &S::Wide<W>, usize), const W: usize>
     ColumnsTask<'_, M, S, F, W>
 {
-    /// The loop over the chunks, with `w_i` of the chunk at `k` from `wi`.
+    /// The loop over the chunks of `queries` (every column of the same length), with `w_i` of the
+    /// chunk at `k` from `wi`.
     #[inline(always)]
-    fn run_with(mut self, wi: impl Fn(usize) -> Vec3<W>) {
-        let n = self.queries.xi[0].len();
+    fn run_with(mut self, queries: &QueryColumns, wi: impl Fn(usize) -> Vec3<W>) {
+        let n = queries.xi[0].len();
         let full = n - n % W;
         for k in (0..full).step_by(W) {
-            let s = self.s(&self.queries.lanes::<W>(k, &wi));
+            // SAFETY: k + W <= full <= n, and every column has n values.
+            let s = self.s(&unsafe { queries.lanes::<W>(k, &wi) });
             (self.emit)(k, &s, W);
         }
         if full < n {
-            let s = self.s(&self.queries.tail::<W>(full));
+            let s = self.s(&queries.tail::<W>(full));
             (self.emit)(full, &s, n - full);
         }
     }
