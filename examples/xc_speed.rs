@@ -205,7 +205,7 @@ fn run<M: BssrdfModel>(
             }
         }
         println!(
-            "{only}: {:.4} s per run",
+            "{only}: {:.6} s per run",
             t.elapsed().as_secs_f64() / args.runs as f64
         );
         return;
