@@ -655,6 +655,47 @@ fn a_query_column_of_another_length_is_refused() {
     assert_eq!(e.to_string(), "column `no.z` has 2 values, the queries 3");
 }
 
+/// The lane kernels called directly (`LaneKernels`, which does not return errors), whose loads and
+/// stores are not bounds checked, panic on a query column or an output column shorter than the
+/// queries, on every lane instruction set of this machine, instead of reading or writing past it.
+#[test]
+fn the_lane_kernels_panic_on_a_short_column() {
+    let q = Query::plane_normal_incidence(DVec3::new(0.5, 0.0, 0.0));
+    let owned = OwnedQueryColumns::from_queries(&[q; 9]);
+    let columns = owned.view().lit_from(DVec3::Z);
+    let short = QueryColumns {
+        wo: [columns.wo[0], columns.wo[1], &columns.wo[2][..5]],
+        ..columns
+    };
+    let c = Material::new(0.01, 1.0, 0.0, 1.3).unwrap().coefficients();
+    for isa in Isa::all_available() {
+        let kernels = DirectionalDipole.lane_kernels();
+        let refused =
+            |f: &dyn Fn()| std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).is_err();
+        assert!(refused(&|| kernels.columns_f64(
+            &c,
+            &short,
+            &mut [0.0; 9],
+            isa
+        )));
+        assert!(refused(&|| kernels.columns_f64(
+            &c,
+            &columns,
+            &mut [0.0; 8],
+            isa
+        )));
+        let g = sssfit::derivatives::seed_sigma(&Material::new(0.01, 1.0, 0.0, 1.3).unwrap())
+            .coefficients();
+        assert!(refused(&|| {
+            let (mut a, mut b, mut s) = ([0.0; 9], [0.0; 9], [0.0; 3]);
+            kernels.columns_grad2(&g, &columns, [&mut a, &mut b, &mut s], isa)
+        }));
+        let mut full = [0.0; 9];
+        kernels.columns_f64(&c, &columns, &mut full, isa);
+        assert!(full.iter().all(|v| *v > 0.0));
+    }
+}
+
 /// The `_into` variants write the same values into the caller's columns, over old contents, and refuse
 /// an output column of another length, by name.
 #[test]

@@ -477,21 +477,51 @@ impl<M: BssrdfModel, S: Widen, F, const W: usize> ColumnsTask<'_, M, S, F, W> {
     }
 }
 
-/// Write `count` lanes of `S` into a column, from index `k`.
+/// Write `count` lanes of `S` into a column, from index `k`, without a bounds check (see
+/// [`put_grad2`]).
+///
+/// # Safety
+/// `k + count <= out.len()` and `count <= W`.
 #[inline(always)]
-pub(super) fn put_f64<const W: usize>(out: &mut [f64], k: usize, v: &Lanes<W>, count: usize) {
-    out[k..k + count].copy_from_slice(&v.0[..count]);
+pub(super) unsafe fn put_f64<const W: usize>(
+    out: &mut [f64],
+    k: usize,
+    v: &Lanes<W>,
+    count: usize,
+) {
+    debug_assert!(k + count <= out.len() && count <= W);
+    // SAFETY: the caller's promise; the lanes and the column do not overlap.
+    unsafe { std::ptr::copy_nonoverlapping(v.0.as_ptr(), out.as_mut_ptr().add(k), count) }
 }
 
-/// Write `count` lanes of `S` and its two derivatives into three columns, from index `k`.
+/// Write `count` lanes of `S` and its two derivatives into three columns, from index `k`, without a
+/// bounds check: with one per column, the three stores were in three basic blocks, and the compiler
+/// computed the value, then each derivative, in turn around them, keeping the rest on the stack
+/// (measured: 242 stack accesses per chunk of the batch with its gradient, 172 without the checks).
+///
+/// # Safety
+/// `k + count <= len` of every column, and `count <= W`.
 #[inline(always)]
-pub(super) fn put_grad2<const W: usize>(
+pub(super) unsafe fn put_grad2<const W: usize>(
     out: &mut [&mut [f64]; 3],
     k: usize,
     v: &DualLanes<W>,
     count: usize,
 ) {
     for (column, lanes) in out.iter_mut().zip([&v.re, &v.eps[0], &v.eps[1]]) {
-        column[k..k + count].copy_from_slice(&lanes.0[..count]);
+        // SAFETY: the caller's promise.
+        unsafe { put_f64(column, k, lanes, count) }
+    }
+}
+
+/// Panics unless every output column has a value for each of the `n` queries: the lane kernels'
+/// writes are not bounds checked.
+pub(super) fn assert_outputs(outputs: &[&[f64]], n: usize) {
+    for column in outputs {
+        assert!(
+            column.len() >= n,
+            "an output column has {} values for {n} queries",
+            column.len()
+        );
     }
 }

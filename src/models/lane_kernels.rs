@@ -13,7 +13,7 @@
 //! them. A model defined elsewhere keeps the provided method and gets its kernels compiled where it is
 //! used, as any generic code; the results are the same either way.
 
-use super::columns::{ColumnsTask, QueryColumns, put_f64, put_grad2};
+use super::columns::{ColumnsTask, QueryColumns, assert_outputs, put_f64, put_grad2};
 use super::{BssrdfModel, Query, batch};
 use crate::forward::{ForwardModel, PixelGeometry, Sample};
 use crate::lanes::{self, Isa, Widen};
@@ -85,11 +85,14 @@ impl<M: BssrdfModel> LaneKernels for M {
         out: &mut [f64],
         isa: Isa,
     ) {
+        assert_outputs(&[out], queries.xi[0].len());
         crate::with_width!(isa.width(), W => lanes::enter(isa, ColumnsTask::<M, f64, _, W> {
             model: self,
             c: c.map(|x| x.widen::<W>()),
             queries,
-            emit: |k, v: &crate::lanes::Lanes<W>, count| put_f64(out, k, v, count),
+            // SAFETY: the task emits chunks of at most W values below the queries' length (every
+            // query column cut to it), and the output has a value for every query (asserted).
+            emit: |k, v: &crate::lanes::Lanes<W>, count| unsafe { put_f64(out, k, v, count) },
         }))
     }
     fn columns_grad2(
@@ -99,11 +102,15 @@ impl<M: BssrdfModel> LaneKernels for M {
         mut out: [&mut [f64]; 3],
         isa: Isa,
     ) {
+        assert_outputs(&[&*out[0], &*out[1], &*out[2]], queries.xi[0].len());
         crate::with_width!(isa.width(), W => lanes::enter(isa, ColumnsTask::<M, Grad2, _, W> {
             model: self,
             c: c.map(|x| x.widen::<W>()),
             queries,
-            emit: |k, v: &crate::lanes::DualLanes<W>, count| put_grad2(&mut out, k, v, count),
+            // SAFETY: as in `columns_f64`, for each of the three columns.
+            emit: |k, v: &crate::lanes::DualLanes<W>, count| unsafe {
+                put_grad2(&mut out, k, v, count)
+            },
         }))
     }
     fn evaluate_f64(&self, fm: &ForwardModel, c: &Coefficients<f64>, isa: Isa) -> Vec<f64> {
