@@ -70,9 +70,10 @@ pub fn reflectance_internal<R: Real>(eta: f64, cos_theta: R) -> R {
 fn transmittance_fraction<R: Real>(cos_1: R, n1: f64, n2: f64) -> (R, R) {
     // Clamp: a unit-vector dot product can exceed 1 by rounding; cosines <= 0 are grazing.
     let c1 = cos_1.clamp(0.0, 1.0);
-    // 1. Snell's law, as in `reflectance` (the same operations, so that where both are inlined the
-    //    square root is computed once). Clamp: beyond the critical angle the radicand is negative and
-    //    nothing is transmitted (c2 = 0).
+    // 1. Snell's law, with the operations of `reflectance` and of the directional dipole's
+    //    `refracted_direction`, so that where the latter is inlined with T12 the compiler computes the
+    //    square root once. Clamp: beyond the critical angle the radicand is negative and nothing is
+    //    transmitted (c2 = 0).
     let ratio = n1 / n2;
     let sin2_t = (-(c1 * c1) + 1.0) * (ratio * ratio);
     let c2 = (-sin2_t + 1.0).max(0.0).sqrt();

@@ -497,7 +497,7 @@ pub(super) unsafe fn put_f64<const W: usize>(
 /// Write `count` lanes of `S` and its two derivatives into three columns, from index `k`, without a
 /// bounds check: with one per column, the three stores were in three basic blocks, and the compiler
 /// computed the value, then each derivative, in turn around them, keeping the rest on the stack
-/// (measured: 242 stack accesses per chunk of the batch with its gradient, 172 without the checks).
+/// (measured: 242 stack accesses per chunk of the batch with its gradient, 163 without the checks).
 ///
 /// # Safety
 /// `k + count <= len` of every column, and `count <= W`.
