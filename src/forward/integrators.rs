@@ -26,7 +26,7 @@ use crate::scalar::{Real, Vector};
 use crate::scene::{Scene, SurfaceView};
 use glam::DVec3;
 use rand::RngExt;
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 /// The integrator of the image integral.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -270,8 +270,31 @@ impl SamplingContext {
         no.dot(refracted_direction(ni, R::Vec3::splat(self.w_l), self.eta))
     }
 
-    /// The switch function on the grid of [`SWITCH_GRID`] cells of the radial map over `[lo, hi]`,
-    /// from the near end: `(theta_k, g_k)` for `k = 0..=SWITCH_GRID`, `R::LANES` points at a time.
+    /// The part of `[lo, hi]` where the switch function can change sign: `|theta - pi/2| <= theta_c`.
+    ///
+    /// The refracted direction `w12` lies within the critical angle `theta_c = asin(1 / eta)` of `-n_i`
+    /// (Snell's law, `eta > 1`; for `eta <= 1` any angle up to `pi/2`), and `-n_i` is at the angle
+    /// `pi - theta` from `n_o`, so the angle between `n_o` and `w12` is within `theta_c` of
+    /// `pi - theta`: `n_o . w12 < 0` wherever `theta < pi/2 - theta_c` and `> 0` wherever
+    /// `theta > pi/2 + theta_c`. Empty (`lo >= hi`) when the window misses the interval.
+    fn switch_window(&self, lo: f64, hi: f64) -> (f64, f64) {
+        let theta_c = if self.eta > 1.0 {
+            (1.0 / self.eta).asin()
+        } else {
+            FRAC_PI_2
+        };
+        // Widened by 1e-9 rad: the rounding of the switch function near the window's edges is far
+        // below the margin that makes its sign certain there (|n_o . w12| ~ the distance in angle).
+        let margin = 1e-9;
+        (
+            lo.max(FRAC_PI_2 - theta_c - margin),
+            hi.min(FRAC_PI_2 + theta_c + margin),
+        )
+    }
+
+    /// The switch function on a grid of [`SWITCH_GRID`] equal cells of `[lo, hi]` (the window of
+    /// [`SamplingContext::switch_window`]): `(theta_k, g_k)` for `k = 0..=SWITCH_GRID`, `R::LANES`
+    /// points at a time.
     #[inline(always)]
     fn switch_grid<R: Real>(
         &self,
@@ -280,15 +303,19 @@ impl SamplingContext {
         lo: f64,
         hi: f64,
     ) -> [(f64, f64); SWITCH_GRID + 1] {
-        let (v_lo, v_hi) = (self.map.v(0.0), self.map.v(hi - lo));
         let (no, tv) = (R::Vec3::splat(px.view.no), R::Vec3::splat(t));
+        let step = (hi - lo) / SWITCH_GRID as f64;
         let mut grid = [(0.0, 0.0); SWITCH_GRID + 1];
         for start in (0..=SWITCH_GRID).step_by(R::LANES) {
-            let k = |i: usize| (start + i).min(SWITCH_GRID) as f64;
-            let v = R::from_lanes(|i| v_lo + (v_hi - v_lo) * k(i) / SWITCH_GRID as f64);
-            // The first point is the end itself.
-            let at_lo = R::from_lanes(k).eq(0.0);
-            let theta = R::select(at_lo, R::from(lo), (self.map.theta(v) + lo).clamp(lo, hi));
+            let k = |i: usize| (start + i).min(SWITCH_GRID);
+            // The last point is the end itself (not lo + SWITCH_GRID * step, which may round past it).
+            let theta = R::from_lanes(|i| {
+                if k(i) == SWITCH_GRID {
+                    hi
+                } else {
+                    lo + step * k(i) as f64
+                }
+            });
             let g = self.switch_function(no, tv, theta);
             for i in 0..R::LANES.min(SWITCH_GRID + 1 - start) {
                 grid[start + i] = (theta.at(i), g.at(i));
@@ -298,10 +325,15 @@ impl SamplingContext {
     }
 
     /// The breakpoints of the front-lit/back-lit switch in `(lo, hi)` along `t`, in increasing order:
-    /// sign changes on a grid of the mapped coordinate ([`SamplingContext::switch_grid`]), refined by
+    /// sign changes on a grid of equal cells of the window where they can be
+    /// ([`SamplingContext::switch_window`], [`SamplingContext::switch_grid`]), refined by
     /// [`SamplingContext::switch_root`].
     #[inline(always)]
     fn switch_points<R: Real>(&self, px: &PixelGeometry, t: DVec3, lo: f64, hi: f64) -> Vec<f64> {
+        let (lo, hi) = self.switch_window(lo, hi);
+        if lo >= hi {
+            return Vec::new();
+        }
         let grid = self.switch_grid::<R>(px, t, lo, hi);
         grid.windows(2)
             .filter(|w| (w[0].1 > 0.0) != (w[1].1 > 0.0))
@@ -370,7 +402,7 @@ impl SamplingContext {
     /// `x_o` (`t . w_L = 0`): near the terminator the lit interval of an azimuth jumps from nearly
     /// nothing to nearly everything across them, which a periodic rule would resolve only slowly.
     /// The lit interval is split at the switch points of the directional dipole (found on a grid of
-    /// this context's radial map, with this context's [`Kernel`]: the grid's points one at a time or
+    /// the window where they can be, with this context's [`Kernel`]: the grid's points one at a time or
     /// in lanes; the switch points are the same to rounding), and under error control
     /// ([`SamplingContext::subdivide_pieces`]) every piece into `ceil(n_phi / 8)` equal parts
     /// (`subdivided`), so that every piece gets more radial nodes at every level.
@@ -598,8 +630,13 @@ fn subdivided(edges: &[f64], m: usize) -> Vec<f64> {
     out
 }
 
-/// The cells of the grid on which the switch points are searched, per lit interval.
-const SWITCH_GRID: usize = 24;
+/// The cells of the grid on which the switch points are searched, per lit interval: equal cells of
+/// the window where they can be ([`SamplingContext::switch_window`]), at most `2 theta_c / 16` wide
+/// (0.11 rad at eta = 1.33). The grid was 24 cells of the radial map over the whole lit interval,
+/// which put most of them near `x_o`, where no switch can be (at R = 10 mm about 7 cells fell in the
+/// window, at R = 100 mm about 2); both grids find every sign change of the test's 10496 azimuths
+/// (`the_switch_points_match_a_bisection`), and the search costs two thirds of the evaluations.
+const SWITCH_GRID: usize = 16;
 
 /// One piece of an azimuth's lit interval in the radial map's coordinate: `n` Gauss-Legendre nodes at
 /// `v = mid + half x`, polar angles `origin + theta(v)`.
@@ -697,32 +734,62 @@ impl<const W: usize, J: OnLanes> Task for Wide<W, J> {
     }
 }
 
-/// Gauss-Legendre rules on `[-1, 1]` for every size up to a maximum, computed once.
+/// Gauss-Legendre rules on `[-1, 1]` for every size up to a maximum.
+///
+/// The rules are shared by every forward model of the process ([`SHARED_RULES`] of them): each is
+/// computed once, when first used, since Newton's method on `P_n` costs `O(n^2)` per rule and a build
+/// under error control asks for sizes up to about 360 (computing them all at every build was 10% of
+/// its time, measured 2026-12-18). Larger rules (a rule of more than about 10^5 points per pixel) are
+/// computed by the forward model that needs them.
 #[derive(Debug, Clone)]
 pub struct GaussRules {
-    rules: Vec<Vec<(f64, f64)>>,
+    max: usize,
+    /// The rules of `SHARED_RULES..=max` points, in order (empty unless `max >= SHARED_RULES`).
+    larger: std::sync::Arc<Vec<Vec<(f64, f64)>>>,
+}
+
+/// The sizes below which [`GaussRules`] are computed once per process.
+const SHARED_RULES: usize = 1024;
+
+/// The rules of `0..SHARED_RULES` points, each computed on first use.
+static RULES: [std::sync::OnceLock<Vec<(f64, f64)>>; SHARED_RULES] =
+    [const { std::sync::OnceLock::new() }; SHARED_RULES];
+
+/// The `n`-point Gauss-Legendre rule as `(node, weight)` pairs.
+fn gauss_rule(n: usize) -> Vec<(f64, f64)> {
+    let (x, w) = gauss_legendre(n);
+    x.into_iter().zip(w).collect()
 }
 
 impl GaussRules {
     /// Rules of 1 to `max` points.
     pub fn new(max: usize) -> Self {
-        let rules = (0..=max)
-            .map(|n| {
-                let (x, w) = gauss_legendre(n);
-                x.into_iter().zip(w).collect()
-            })
-            .collect();
-        Self { rules }
+        let larger = (SHARED_RULES..=max).map(gauss_rule).collect();
+        Self {
+            max,
+            larger: std::sync::Arc::new(larger),
+        }
     }
 
     /// The largest rule.
     pub fn max(&self) -> usize {
-        self.rules.len() - 1
+        self.max
     }
 
     /// The `n`-point rule.
+    ///
+    /// # Panics
+    /// If `n > max`.
     pub fn rule(&self, n: usize) -> &[(f64, f64)] {
-        &self.rules[n]
+        assert!(
+            n <= self.max,
+            "a {n}-point rule of rules up to {}",
+            self.max
+        );
+        match RULES.get(n) {
+            Some(cell) => cell.get_or_init(|| gauss_rule(n)),
+            None => &self.larger[n - SHARED_RULES],
+        }
     }
 }
 
@@ -731,9 +798,39 @@ mod tests {
     use super::*;
     use crate::material::Material;
 
+    /// The shared rules and a forward model's own larger ones are the rules of `gauss_legendre`, on
+    /// both sides of the size where the sharing ends, and every rule integrates 1 to 2.
+    #[test]
+    fn the_gauss_rules_are_gauss_legendre_on_both_sides_of_the_shared_sizes() {
+        let rules = GaussRules::new(SHARED_RULES + 1);
+        assert_eq!(rules.max(), SHARED_RULES + 1);
+        for n in [
+            1,
+            2,
+            7,
+            64,
+            SHARED_RULES - 1,
+            SHARED_RULES,
+            SHARED_RULES + 1,
+        ] {
+            let (x, w) = gauss_legendre(n);
+            let expected: Vec<(f64, f64)> = x.into_iter().zip(w).collect();
+            assert_eq!(rules.rule(n), expected.as_slice(), "{n} points");
+            let total: f64 = rules.rule(n).iter().map(|(_, w)| w).sum();
+            assert!(
+                (total - 2.0).abs() < 1e-12,
+                "{n} points: weights sum to {total}"
+            );
+        }
+        // A second set of rules shares the first's (the same memory).
+        let again = GaussRules::new(64);
+        assert!(std::ptr::eq(again.rule(64), rules.rule(64)));
+    }
+
     /// The switch points against a plain bisection to the resolution of f64 (60 halvings of the cell),
     /// over every pixel and 16 azimuths of the default scene at three radii: the same points to a few
-    /// ulps, and the switch function changes sign across each.
+    /// ulps, and the switch function changes sign across each; and as many as the sign changes on a
+    /// grid of 4096 equal cells of the whole lit interval.
     #[test]
     fn the_switch_points_match_a_bisection() {
         let m = Material::new(0.01, 0.3, 0.0, 1.33).unwrap();
@@ -757,6 +854,19 @@ mod tests {
                         continue;
                     }
                     let scalar = ctx.switch_points::<f64>(&px, t, lo, hi);
+                    // Every sign change of the switch function over the whole lit interval, on a
+                    // grid 256 times finer than the search's, is found (none outside the window).
+                    let dense = 4096;
+                    let sign = |k: usize| {
+                        let theta = lo + (hi - lo) * k as f64 / dense as f64;
+                        ctx.switch_function::<f64>(px.view.no, t, theta) > 0.0
+                    };
+                    let changes = (0..dense).filter(|&k| sign(k) != sign(k + 1)).count();
+                    assert_eq!(
+                        changes,
+                        scalar.len(),
+                        "R {radius} pixel {index} azimuth {k}: {scalar:?}"
+                    );
                     // The grid on lanes finds the same points (to rounding).
                     let lanes = ctx.switch_points::<crate::lanes::Lanes<4>>(&px, t, lo, hi);
                     assert_eq!(scalar.len(), lanes.len());
