@@ -55,7 +55,15 @@ pub(super) struct Levels {
     /// Per model (in the order of `models`), per computed pixel: the estimated relative errors of the
     /// value and the two gradients at the reference material.
     pub estimates: Vec<Vec<[f64; 3]>>,
+    /// Per model, per computed pixel: `(L, dL/dsigma_a, dL/dsigma_s)` of the kept rule at the
+    /// reference material, as the error control evaluated them (served again by
+    /// [`ForwardModel::evaluate`] at the reference; empty when not evaluated).
+    pub values: Vec<Vec<[f64; 3]>>,
 }
+
+/// What the error control chose for one pixel: the points of its rule, per model the estimated errors
+/// and the values `(L, dL/dsigma_a, dL/dsigma_s)` at the reference, and the rule's sample set.
+type Chosen = (usize, Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<Sample>);
 
 /// The estimated relative error of every pixel of a prediction (0 outside the sphere).
 #[derive(Debug, Clone, PartialEq)]
@@ -250,7 +258,7 @@ impl ForwardModel {
         let top = self.config.top_level();
         self.progress
             .restart(self.pixels.len() as u64, "pixels (error control)");
-        let chosen: Vec<(usize, Vec<[f64; 3]>, Vec<Sample>)> = self
+        let chosen: Vec<Chosen> = self
             .pixels
             .par_iter()
             .map(|px| {
@@ -291,7 +299,7 @@ impl ForwardModel {
                         .map(|e| scaled_worst(*e, self.config.gradient_factor))
                         .fold(0.0, f64::max);
                     if worst <= tolerance || n >= top {
-                        return (n, errors, samples);
+                        return (n, errors, fine, samples);
                     }
                     n *= 2;
                     coarse = fine;
@@ -303,12 +311,14 @@ impl ForwardModel {
             models: models.to_vec(),
             samples: Vec::with_capacity(chosen.len()),
             estimates: vec![Vec::with_capacity(chosen.len()); models.len()],
+            values: vec![Vec::with_capacity(chosen.len()); models.len()],
         };
         let mut sets = Vec::with_capacity(chosen.len());
-        for (n, errors, samples) in chosen {
+        for (n, errors, values, samples) in chosen {
             levels.samples.push(n);
-            for (m, e) in errors.into_iter().enumerate() {
+            for (m, (e, v)) in errors.into_iter().zip(values).enumerate() {
                 levels.estimates[m].push(e);
+                levels.values[m].push(v);
             }
             sets.push(samples);
         }
@@ -335,6 +345,7 @@ impl ForwardModel {
             models: levels.models.clone(),
             samples,
             estimates: vec![Vec::new(); levels.models.len()],
+            values: vec![Vec::new(); levels.models.len()],
         }));
         let sets = (0..model.pixels.len())
             .into_par_iter()

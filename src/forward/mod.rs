@@ -33,7 +33,7 @@ use crate::lanes::{self, Lanes, Widen};
 use crate::material::{Coefficients, Material};
 use crate::models::{BssrdfModel, ModelKind, Query};
 use crate::progress::Progress;
-use crate::scalar::{Grad2, Scalar, Vector, grad2_parts};
+use crate::scalar::{Grad2, Scalar, Vector, grad2_from_parts, grad2_parts};
 use crate::scene::{Mirror, Scene};
 use kernels::{
     BuildGeometry, ChunkedGeometry, GeometryCache, KeptSum, SampleSum, SampleTerms, query,
@@ -423,10 +423,9 @@ impl ForwardModel {
     /// With the quadrature, the azimuths and the pieces of their lit intervals do not depend on the
     /// material, and finding the pieces' switch points is most of the cost of a build: they are kept,
     /// and only the radial nodes are placed again by the new reference's radial map (unless the new
-    /// reference changes the split into azimuths and radial nodes). The switch points were found on the
-    /// grid of the first reference's map; a build from scratch finds the same points (to rounding)
-    /// except where two of them share a cell of one grid and not of the other. Otherwise (Monte Carlo,
-    /// QMC, sample sets not kept) it is [`ForwardModel::new`].
+    /// reference changes the split into azimuths and radial nodes). The switch points' grid does not
+    /// depend on the material either, so a build from scratch finds the same points. Otherwise (Monte
+    /// Carlo, QMC, sample sets not kept) it is [`ForwardModel::new`].
     pub fn recentred(&self, reference: &Material) -> Result<Self, ForwardError> {
         if let Some(levels) = &self.levels {
             // The error control chooses the rules again for the new reference.
@@ -703,7 +702,14 @@ impl ForwardModel {
     /// With a lane [`Kernel`] (the default), `f64` and [`Grad2`] are evaluated in lanes
     /// (module `kernels`); every other scalar type, and the [`Kernel::Scalar`] setting, one sample at a
     /// time.
+    ///
+    /// Under error control, at exactly the reference material (in f64, or with the gradients seeded
+    /// as [`crate::derivatives::seed_sigma`] seeds them) a model the control served gets the values the
+    /// build computed for its kept rules ([`ForwardModel::at_reference`]).
     pub fn evaluate<T: Scalar, M: BssrdfModel>(&self, model: &M, c: &Coefficients<T>) -> Vec<T> {
+        if let Some(values) = self.at_reference(model, c) {
+            return values;
+        }
         if let Kernel::Lanes(isa) = self.config.kernel {
             let any: &dyn Any = c;
             if let Some(c) = any.downcast_ref::<Coefficients<f64>>() {
@@ -725,6 +731,46 @@ impl ForwardModel {
             .collect();
         self.progress.finish();
         self.expand(computed)
+    }
+
+    /// The error control's own evaluation of every pixel's kept rule, when `c` is exactly the reference
+    /// material's coefficients, in f64 or seeded on `(sigma_a, sigma_s)` ([`crate::derivatives::seed_sigma`]),
+    /// for a model the control served: the build evaluated these with both gradients to choose the
+    /// rules, so the first prediction of a fit or of `sssfit predict` (both at the reference) costs
+    /// nothing. The same sample sets as any other evaluation; the sums were made without the kept
+    /// geometry of the lane kernels, so they differ from an evaluation in rounding only (about 1e-15
+    /// relative). `None` otherwise.
+    fn at_reference<T: Scalar, M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<T>,
+    ) -> Option<Vec<T>> {
+        let levels = self.levels.as_ref()?;
+        let m = levels
+            .models
+            .iter()
+            .position(|k| k.name() == model.name())?;
+        let stored = levels
+            .values
+            .get(m)
+            .filter(|v| v.len() == self.pixels.len())?;
+        let any: &dyn Any = c;
+        let computed: Vec<T> = if let Some(c) = any.downcast_ref::<Coefficients<f64>>() {
+            (c.material == self.reference)
+                .then(|| same_type(stored.iter().map(|v| v[0]).collect::<Vec<f64>>()))?
+        } else if let Some(c) = any.downcast_ref::<Coefficients<Grad2>>() {
+            (c.material == crate::derivatives::seed_sigma(&self.reference)).then(|| {
+                same_type(
+                    stored
+                        .iter()
+                        .map(|v| grad2_from_parts(v[0], [v[1], v[2]]))
+                        .collect::<Vec<Grad2>>(),
+                )
+            })?
+        } else {
+            return None;
+        };
+        Some(self.expand(computed))
     }
 
     /// [`ForwardModel::evaluate`] in lanes on `isa` (the body of
@@ -1020,22 +1066,28 @@ impl ForwardModel {
         material: &Material,
         gradients: bool,
     ) -> Prediction {
-        let (value, stderr) = self.image_and_stderr(model, material);
-        if gradients {
-            let (value, jacobian) = self.image_and_jacobian(model, material);
-            Prediction {
-                value,
-                jacobian: Some(jacobian),
-                stderr,
-                error: None,
-            }
-        } else {
-            Prediction {
+        if !gradients {
+            let (value, stderr) = self.image_and_stderr(model, material);
+            return Prediction {
                 value,
                 jacobian: None,
                 stderr,
                 error: None,
-            }
+            };
+        }
+        let (value, jacobian) = self.image_and_jacobian(model, material);
+        // The quadrature has no standard error, so its image is the Jacobian's evaluation alone (an
+        // image of its own in f64 was a third more work per prediction); mc and qmc evaluate their
+        // batches in f64 for the standard errors.
+        let stderr = match self.config.kind {
+            IntegratorKind::Quadrature => None,
+            IntegratorKind::Mc | IntegratorKind::Qmc => self.image_and_stderr(model, material).1,
+        };
+        Prediction {
+            value,
+            jacobian: Some(jacobian),
+            stderr,
+            error: None,
         }
     }
 }
@@ -1052,6 +1104,59 @@ fn same_type<A: 'static, B: 'static>(a: A) -> B {
 mod tests {
     use super::*;
     use crate::models::{ClassicDipole, DirectionalDipole};
+
+    /// Under error control an evaluation at the reference material (f64 and with gradients) is the
+    /// build's own, and agrees to rounding with an evaluation of the same rules made from scratch
+    /// (`refined(1)`: the same levels, nothing kept of the build's values); a model the control did
+    /// not serve, and a material one ulp away, are evaluated afresh.
+    #[test]
+    fn the_build_serves_its_own_evaluation_at_the_reference() {
+        let reference = Material::new(0.01, 0.3, 0.0, 1.33).unwrap();
+        let mut scene = Scene::paper_default(10.0).unwrap();
+        scene.camera.width = 24;
+        scene.camera.height = 24;
+        let config = IntegratorConfig::with_tolerance(1e-3);
+        let fm = ForwardModel::build_for(
+            &scene,
+            config,
+            &reference,
+            Progress::hidden(),
+            &[ModelKind::Directional],
+        )
+        .unwrap();
+        let again = fm.refined(1).unwrap();
+        assert_eq!(again.sample_count(), fm.sample_count());
+        let seeded = crate::derivatives::seed_sigma(&reference).coefficients();
+        let stored = fm.at_reference(&DirectionalDipole, &seeded).unwrap();
+        assert!(again.at_reference(&DirectionalDipole, &seeded).is_none());
+        assert!(fm.at_reference(&ClassicDipole, &seeded).is_none());
+        let fresh: Vec<Grad2> = again.evaluate(&DirectionalDipole, &seeded);
+        let scale = fresh.iter().fold(0.0f64, |m, v| m.max(v.re.abs()));
+        let gradient_scale = |j: usize| {
+            fresh
+                .iter()
+                .fold(0.0f64, |m, v| m.max(grad2_parts(v)[j].abs()))
+        };
+        let mut lit = 0;
+        for (a, b) in stored.iter().zip(&fresh) {
+            assert!((a.re - b.re).abs() <= 1e-13 * scale, "{} vs {}", a.re, b.re);
+            for j in 0..2 {
+                let (ga, gb) = (grad2_parts(a)[j], grad2_parts(b)[j]);
+                assert!((ga - gb).abs() <= 1e-13 * gradient_scale(j), "{ga} vs {gb}");
+            }
+            lit += usize::from(b.re > 0.0);
+        }
+        assert!(lit > 100, "{lit} lit pixels");
+        // The f64 evaluation is the stored value.
+        let values: Vec<f64> = fm.evaluate(&DirectionalDipole, &reference.coefficients());
+        assert!(values.iter().zip(&stored).all(|(v, s)| *v == s.re));
+        // One ulp away: evaluated afresh.
+        let near = Material::new(f64::from_bits(0.01f64.to_bits() + 1), 0.3, 0.0, 1.33).unwrap();
+        assert!(
+            fm.at_reference(&DirectionalDipole, &near.coefficients())
+                .is_none()
+        );
+    }
 
     /// A model re-centred on a material (the quadrature's azimuths and switch points kept) against one
     /// built at that material from scratch: the same pixels and sample counts, and images that agree
