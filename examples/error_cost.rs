@@ -1,16 +1,22 @@
 //! What the error control costs against the fixed default rule, for the 1.5x goal of issue 15: on the
 //! default 128 x 128 scene and the paper's material (sigma_a = 0.01, sigma_s = 0.3 mm^-1, g = 0,
 //! eta = 1.33), at R = 1, 10 and 100 mm, for each model, the fixed 256-point rule and the tolerance
-//! (default 1e-3; `-- --tolerance T`): the samples, the time of the build (the forward model served
-//! for that model, as a fit builds it, and for both models, as `ForwardModel::new` builds it), of the
-//! first prediction with both gradient images (which also keeps the lane kernels' geometry), of a
-//! second one and of one image without gradients; each the best of `--repeat` runs (default 3: the
-//! machine may be shared). Then the ratio of tolerance to fixed of `build + first prediction`.
+//! (default 1e-3; `-- --tolerance T`): the samples; the time of the build (the forward model served
+//! for that model, as a fit and `sssfit predict` build it, and for both models, as
+//! `ForwardModel::new` builds it); on a fresh model, the first prediction with both gradient images at
+//! the reference material (under error control the build's own evaluation, served again), then the
+//! next one at a material 1% away (which also keeps the lane kernels' geometry); a later one there,
+//! and one image without gradients; each the best of `--repeat` runs (default 3: the machine may be
+//! shared). Then the ratios of tolerance to fixed of `build + first` (what `sssfit predict` does)
+//! and of `build + first + next` (the start of a fit's phase).
 //!
 //! A third row per model is the tolerance with the error control's largest rule capped at 256 points
 //! (`max_samples`): most pixels then climb 32, 64, 128 to 256 points and keep the fixed rule's size,
 //! so its build is what the climb of the levels costs by itself, whatever the stopping rule (the
 //! floor of any rule that stops at 256 points with this sequence of levels).
+//!
+//! The Gauss-Legendre rules are computed once per process: every build after the first finds them
+//! (as every build of a fit after its first does); a fresh process's first build pays them once.
 //!
 //! `cargo run --release --example error_cost [-- --radii 1,10 --tolerance 1e-3 --repeat 3]`
 
@@ -26,7 +32,8 @@ use std::time::Instant;
 struct Times {
     build_one: f64,
     build_both: f64,
-    first_grad: f64,
+    first: f64,
+    next: f64,
     grad: f64,
     image: f64,
     samples: usize,
@@ -56,23 +63,29 @@ fn measure<M: BssrdfModel>(
     let build = |models: &[ModelKind]| {
         ForwardModel::build_for(scene, config, m, Progress::hidden(), models).unwrap()
     };
+    let away = Material::new(m.sigma_a * 1.01, m.sigma_s, m.g, m.eta).unwrap();
     let (build_both, _) = best(repeat, || build(&ModelKind::ALL));
     let (build_one, fm) = best(repeat, || build(&[kind]));
-    // The first prediction of a fresh model keeps the lane kernels' geometry: timed on fresh models.
-    let mut first_grad = f64::INFINITY;
+    // The first predictions of a fresh model: timed on fresh models.
+    let (mut first, mut next) = (f64::INFINITY, f64::INFINITY);
     for _ in 0..repeat {
         let fresh = build(&[kind]);
         let start = Instant::now();
         fresh.image_and_jacobian(model, m);
-        first_grad = first_grad.min(start.elapsed().as_secs_f64());
+        first = first.min(start.elapsed().as_secs_f64());
+        let start = Instant::now();
+        fresh.image_and_jacobian(model, &away);
+        next = next.min(start.elapsed().as_secs_f64());
     }
-    let (grad, _) = best(repeat, || fm.image_and_jacobian(model, m));
-    let (image, _) = best(repeat, || fm.image(model, m));
+    fm.image_and_jacobian(model, &away);
+    let (grad, _) = best(repeat, || fm.image_and_jacobian(model, &away));
+    let (image, _) = best(repeat, || fm.image(model, &away));
     let (_, mean_points, max_points) = fm.rule_points_summary();
     Times {
         build_one,
         build_both,
-        first_grad,
+        first,
+        next,
         grad,
         image,
         samples: fm.sample_count(),
@@ -95,9 +108,9 @@ fn main() {
     let repeat: usize = arg(&args, "--repeat").unwrap_or(3);
     let m = Material::new(0.01, 0.3, 0.0, 1.33).unwrap();
     println!(
-        "| R (mm) | model | rule | points/px mean (max) | samples | build, 1 model (s) | build, both (s) | first image+grad (s) | image+grad (s) | image (s) | build + first, x fixed |"
+        "| R (mm) | model | rule | points/px mean (max) | samples | build, 1 model (s) | build, both (s) | first image+grad, at the reference (s) | next, 1% away (s) | image+grad (s) | image (s) | build + first, x fixed | build + first + next, x fixed |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for &radius in &radii {
         let scene = Scene::paper_default(radius).unwrap();
         for kind in ModelKind::ALL {
@@ -113,24 +126,27 @@ fn main() {
                 max_samples: 256,
                 ..IntegratorConfig::with_tolerance(tolerance)
             });
-            let total = |t: &Times| t.build_one + t.first_grad;
+            let predict = |t: &Times| t.build_one + t.first;
+            let start = |t: &Times| t.build_one + t.first + t.next;
             for (name, t) in [
                 ("fixed 256".to_string(), fixed),
                 (format!("tolerance {tolerance:e}"), adaptive),
                 (format!("tolerance {tolerance:e}, at most 256"), capped),
             ] {
                 println!(
-                    "| {radius} | {} | {name} | {:.0} ({}) | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} |",
+                    "| {radius} | {} | {name} | {:.0} ({}) | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |",
                     kind.name(),
                     t.mean_points,
                     t.max_points,
                     t.samples,
                     t.build_one,
                     t.build_both,
-                    t.first_grad,
+                    t.first,
+                    t.next,
                     t.grad,
                     t.image,
-                    total(&t) / total(&fixed)
+                    predict(&t) / predict(&fixed),
+                    start(&t) / start(&fixed),
                 );
             }
         }
