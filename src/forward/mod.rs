@@ -738,8 +738,8 @@ impl ForwardModel {
     /// for a model the control served: the build evaluated these with both gradients to choose the
     /// rules, so the first prediction of a fit or of `sssfit predict` (both at the reference) costs
     /// nothing. The same sample sets as any other evaluation; the sums were made without the kept
-    /// geometry of the lane kernels, so they differ from an evaluation in rounding only (about 1e-15
-    /// relative). `None` otherwise.
+    /// geometry of the lane kernels, so they differ from an evaluation in rounding only (within 1e-13
+    /// of the image's largest value and gradients, tested). `None` otherwise.
     fn at_reference<T: Scalar, M: BssrdfModel>(
         &self,
         model: &M,
