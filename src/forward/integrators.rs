@@ -736,7 +736,7 @@ impl<const W: usize, J: OnLanes> Task for Wide<W, J> {
 
 /// Gauss-Legendre rules on `[-1, 1]` for every size up to a maximum.
 ///
-/// The rules are shared by every forward model of the process ([`SHARED_RULES`] of them): each is
+/// The rules are shared by every forward model of the process (the sizes below 1024): each is
 /// computed once, when first used, since Newton's method on `P_n` costs `O(n^2)` per rule and a build
 /// under error control asks for sizes up to about 360 (computing them all at every build was 10% of
 /// its time, measured 2026-12-18). Larger rules (a rule of more than about 10^5 points per pixel) are

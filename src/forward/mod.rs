@@ -705,7 +705,7 @@ impl ForwardModel {
     ///
     /// Under error control, at exactly the reference material (in f64, or with the gradients seeded
     /// as [`crate::derivatives::seed_sigma`] seeds them) a model the control served gets the values the
-    /// build computed for its kept rules ([`ForwardModel::at_reference`]).
+    /// build computed for its kept rules (to rounding: see `at_reference`).
     pub fn evaluate<T: Scalar, M: BssrdfModel>(&self, model: &M, c: &Coefficients<T>) -> Vec<T> {
         if let Some(values) = self.at_reference(model, c) {
             return values;
