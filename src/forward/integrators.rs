@@ -20,7 +20,7 @@ use crate::fresnel;
 use crate::lanes::{Kernel, Lanes, Task, enter};
 use crate::material::Coefficients;
 use crate::models::refracted_direction;
-use crate::numerics::gauss_legendre;
+use crate::numerics::gauss_legendre_on;
 use crate::rng;
 use crate::scalar::{Real, Vector};
 use crate::scene::{Scene, SurfaceView};
@@ -755,10 +755,9 @@ const SHARED_RULES: usize = 1024;
 static RULES: [std::sync::OnceLock<Vec<(f64, f64)>>; SHARED_RULES] =
     [const { std::sync::OnceLock::new() }; SHARED_RULES];
 
-/// The `n`-point Gauss-Legendre rule as `(node, weight)` pairs.
+/// The `n`-point Gauss-Legendre rule on `[-1, 1]` as `(node, weight)` pairs.
 fn gauss_rule(n: usize) -> Vec<(f64, f64)> {
-    let (x, w) = gauss_legendre(n);
-    x.into_iter().zip(w).collect()
+    gauss_legendre_on(n, -1.0, 1.0)
 }
 
 impl GaussRules {
@@ -797,6 +796,7 @@ impl GaussRules {
 mod tests {
     use super::*;
     use crate::material::Material;
+    use crate::numerics::gauss_legendre;
 
     /// The shared rules and a forward model's own larger ones are the rules of `gauss_legendre`, on
     /// both sides of the size where the sharing ends, and every rule integrates 1 to 2.
