@@ -330,15 +330,107 @@ impl SamplingContext {
     /// [`SamplingContext::switch_root`].
     #[inline(always)]
     fn switch_points<R: Real>(&self, px: &PixelGeometry, t: DVec3, lo: f64, hi: f64) -> Vec<f64> {
-        let (lo, hi) = self.switch_window(lo, hi);
-        if lo >= hi {
+        let (w_lo, w_hi) = self.switch_window(lo, hi);
+        if w_lo >= w_hi {
             return Vec::new();
         }
+        if self.eta > 1.0 {
+            return self.switch_points_closed(px, t, (lo, hi), (w_lo, w_hi));
+        }
+        self.switch_points_grid::<R>(px, t, w_lo, w_hi)
+    }
+
+    /// The switch points in the window `[lo, hi]` by a search: the sign changes on the grid of
+    /// [`SamplingContext::switch_grid`], each refined by [`SamplingContext::switch_root`] (for
+    /// `eta <= 1`, where total internal reflection clamps `cos_t` and the closed form does not hold).
+    #[inline(always)]
+    fn switch_points_grid<R: Real>(
+        &self,
+        px: &PixelGeometry,
+        t: DVec3,
+        lo: f64,
+        hi: f64,
+    ) -> Vec<f64> {
         let grid = self.switch_grid::<R>(px, t, lo, hi);
         grid.windows(2)
             .filter(|w| (w[0].1 > 0.0) != (w[1].1 > 0.0))
             .map(|w| self.switch_root(px, t, w[0], w[1]))
             .collect()
+    }
+
+    /// The switch points for `eta > 1` from their closed form, each refined by a secant step in a
+    /// bracket of two nanoradians around it.
+    ///
+    /// With `A = n_o . w_L`, `B = t . w_L`, `c = n_i . w_L = A cos(theta) + B sin(theta)` and
+    /// `w12 = -w_L / eta - n_i (cos_t - c / eta)`, `cos_t = sqrt(1 - (1 - c^2) / eta^2)`, the switch
+    /// function `n_o . w12` vanishes where `c cos(theta) - A = eta cos(theta) cos_t`; squared, that is
+    ///
+    /// ```text
+    /// (2 A^2 + eta^2 - 1) cos(2 theta) + 2 A B sin(2 theta) = 1 - eta^2,
+    /// ```
+    ///
+    /// whose solutions are `2 theta = atan2(Q, P) +- acos(S / hypot(P, Q))`: at most two in `[0, pi)`.
+    /// Those that solve the square but not the equation (the other sign of the root) are dropped, and
+    /// so is a root the switch function does not change sign across (a tangency, or two roots closer
+    /// than the bracket: neither splits the integrand). The grid search this replaces evaluated the
+    /// switch function at 17 points of the window and about 8 more per root, a sixth of a build under
+    /// error control; this evaluates it twice per root, and the roots are the same to rounding
+    /// (tested against the search and a bisection).
+    fn switch_points_closed(
+        &self,
+        px: &PixelGeometry,
+        t: DVec3,
+        (lo, hi): (f64, f64),
+        (w_lo, w_hi): (f64, f64),
+    ) -> Vec<f64> {
+        let no = px.view.no;
+        let (a, b) = (no.dot(self.w_l), t.dot(self.w_l));
+        let eta2 = self.eta * self.eta;
+        let (p, q, s) = (2.0 * a * a + eta2 - 1.0, 2.0 * a * b, 1.0 - eta2);
+        let r = p.hypot(q);
+        if !(r > 0.0) || s.abs() > r {
+            return Vec::new();
+        }
+        let (alpha, beta) = (q.atan2(p), (s / r).clamp(-1.0, 1.0).acos());
+        let mut candidates = [0.5 * (alpha + beta), 0.5 * (alpha - beta)].map(|x| x.rem_euclid(PI));
+        candidates.sort_by(f64::total_cmp);
+        let f = |theta: f64| self.switch_function::<f64>(no, t, theta);
+        let mut out = Vec::with_capacity(2);
+        for theta in candidates {
+            if !(w_lo..=w_hi).contains(&theta) {
+                continue;
+            }
+            // The root of the square that is not one of the equation: `c cos - A = -eta cos cos_t`.
+            let (sin, cos) = theta.sin_cos();
+            let c = a * cos + b * sin;
+            let lhs = c * cos - a;
+            let rhs = self.eta * cos * (1.0 - (1.0 - c * c) / eta2).max(0.0).sqrt();
+            if (lhs - rhs).abs() > (lhs + rhs).abs() {
+                continue;
+            }
+            // A bracket with a sign change: the closed form is accurate to rounding except near a
+            // tangency (where acos is ill-conditioned), so the bracket widens until it finds one. In
+            // the narrowest the switch function is linear to far below its rounding, and one secant
+            // step is the root; a wider one is refined by the regula falsi.
+            for delta in [1e-9, 1e-6, 1e-3] {
+                let (x0, x1) = ((theta - delta).max(lo), (theta + delta).min(hi));
+                let (f0, f1) = (f(x0), f(x1));
+                if (f0 > 0.0) != (f1 > 0.0) {
+                    let secant = (x0 * f1 - x1 * f0) / (f1 - f0);
+                    let root = if delta == 1e-9 && secant > x0 && secant < x1 {
+                        secant
+                    } else {
+                        self.switch_root(px, t, (x0, f0), (x1, f1))
+                    };
+                    // Both candidates can find the same root only where the bracket has widened.
+                    if out.last().is_none_or(|&last: &f64| root - last > delta) {
+                        out.push(root);
+                    }
+                    break;
+                }
+            }
+        }
+        out
     }
 
     /// The switch point in a cell `(a, b)` of the grid where the switch function changes sign (`f_a`,
@@ -867,11 +959,19 @@ mod tests {
                         scalar.len(),
                         "R {radius} pixel {index} azimuth {k}: {scalar:?}"
                     );
-                    // The grid on lanes finds the same points (to rounding).
-                    let lanes = ctx.switch_points::<crate::lanes::Lanes<4>>(&px, t, lo, hi);
-                    assert_eq!(scalar.len(), lanes.len());
-                    for (a, b) in scalar.iter().zip(&lanes) {
-                        assert!((a - b).abs() <= 1e-14, "{a} {b}");
+                    // The search on a grid, one point at a time and on lanes, finds the same points
+                    // as the closed form (to rounding).
+                    let (w_lo, w_hi) = ctx.switch_window(lo, hi);
+                    for searched in [
+                        ctx.switch_points::<crate::lanes::Lanes<4>>(&px, t, lo, hi),
+                        ctx.switch_points_grid::<f64>(&px, t, w_lo, w_hi),
+                        ctx.switch_points_grid::<crate::lanes::Lanes<4>>(&px, t, w_lo, w_hi),
+                    ] {
+                        let searched = if w_lo < w_hi { searched } else { Vec::new() };
+                        assert_eq!(scalar.len(), searched.len(), "{scalar:?} {searched:?}");
+                        for (a, b) in scalar.iter().zip(&searched) {
+                            assert!((a - b).abs() <= 1e-14, "{a} {b}");
+                        }
                     }
                     for root in scalar {
                         // A bracket of the root, from the grid cell's side: bisect 60 times.
