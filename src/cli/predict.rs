@@ -95,6 +95,16 @@ pub(super) fn run(args: &PredictArgs, quiet: bool) -> Result<(), CliError> {
             config.kind
         )));
     }
+    // Under error control the build evaluates every pixel's rule at this material, and the prediction
+    // (and the error map) are that evaluation served again: the sample sets are never read, so they
+    // are not kept (0.1 GB at R = 10 mm, whose first touch was a tenth of the command).
+    let config = match config.adaptive_tolerance() {
+        Some(_) => IntegratorConfig {
+            cache_bytes: 0,
+            ..config
+        },
+        None => config,
+    };
     let progress = Progress::new(0, "samples", quiet);
     let forward =
         ForwardModel::build_for(&scene, config, &material, progress.clone(), &[args.model])

@@ -32,6 +32,7 @@ use crate::material::{Coefficients, Material};
 use crate::models::{BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind};
 use crate::scalar::{Grad2, grad2_parts};
 use rayon::prelude::*;
+use std::sync::Arc;
 
 /// The default relative tolerance of the quadrature per pixel (of the value; the gradients get
 /// `gradient_factor` times it).
@@ -59,11 +60,21 @@ pub(super) struct Levels {
     /// reference material, as the error control evaluated them (served again by
     /// [`ForwardModel::evaluate`] at the reference; empty when not evaluated).
     pub values: Vec<Vec<[f64; 3]>>,
+    /// The samples of all the rules together (the sets' lengths, summed: known whether or not the
+    /// sets are kept).
+    pub total_samples: usize,
 }
 
 /// What the error control chose for one pixel: the points of its rule, per model the estimated errors
-/// and the values `(L, dL/dsigma_a, dL/dsigma_s)` at the reference, and the rule's sample set.
-type Chosen = (usize, Vec<[f64; 3]>, Vec<[f64; 3]>, Vec<Sample>);
+/// and the values `(L, dL/dsigma_a, dL/dsigma_s)` at the reference, the length of the rule's sample
+/// set, and the set itself when it is kept.
+type Chosen = (
+    usize,
+    Vec<[f64; 3]>,
+    Vec<[f64; 3]>,
+    usize,
+    Option<Vec<Sample>>,
+);
 
 /// The estimated relative error of every pixel of a prediction (0 outside the sphere).
 #[derive(Debug, Clone, PartialEq)]
@@ -224,11 +235,17 @@ impl IntegratorConfig {
 impl ForwardModel {
     /// The quadrature's sample set of one pixel for the rule of `n` points.
     pub(super) fn quadrature_samples(&self, px: &super::PixelGeometry, n: usize) -> Vec<Sample> {
-        let (n_phi, n_theta) = quadrature_split(n, self.optical_radius);
         let mut out = Vec::with_capacity(n + 16);
-        self.context
-            .quadrature(px, n_phi, n_theta, &self.rules, &mut out);
+        self.quadrature_samples_into(px, n, &mut out);
         out
+    }
+
+    /// [`ForwardModel::quadrature_samples`] into `out` (cleared first; its memory is reused).
+    fn quadrature_samples_into(&self, px: &super::PixelGeometry, n: usize, out: &mut Vec<Sample>) {
+        let (n_phi, n_theta) = quadrature_split(n, self.optical_radius);
+        out.clear();
+        self.context
+            .quadrature(px, n_phi, n_theta, &self.rules, out);
     }
 
     /// `(L, dL/dsigma_a, dL/dsigma_s)` of one pixel over `samples` for the model `kind`.
@@ -247,12 +264,18 @@ impl ForwardModel {
 
     /// The error control at build time: for every computed pixel, the rule of the smallest level whose
     /// estimated error (against the level below) is within `tolerance` for every model of `models` at
-    /// the reference material, with its sample set.
+    /// the reference material, with its sample set if `keep` (else `None`: a forward model that only
+    /// serves its own evaluation at the reference never reads them).
+    ///
+    /// The levels of a pixel are placed one after the other in one buffer per worker, whose memory is
+    /// reused (fresh memory for every level, and its page faults, were a seventh of a build in a fresh
+    /// process); the kept rule is copied out of it.
     pub(super) fn choose_levels(
         &self,
         tolerance: f64,
         models: &[ModelKind],
-    ) -> (Levels, Vec<Vec<Sample>>) {
+        keep: bool,
+    ) -> (Levels, Option<Vec<Vec<Sample>>>) {
         let c = seed_sigma(&self.reference).coefficients();
         let sigma = [self.reference.sigma_a, self.reference.sigma_s];
         let top = self.config.top_level();
@@ -261,18 +284,19 @@ impl ForwardModel {
         let chosen: Vec<Chosen> = self
             .pixels
             .par_iter()
-            .map(|px| {
+            .map_init(Vec::new, |buffer: &mut Vec<Sample>, px| {
                 self.progress.inc(1);
-                let values = |samples: &[Sample]| -> Vec<[f64; 3]> {
+                let mut values = |n: usize| -> Vec<[f64; 3]> {
+                    self.quadrature_samples_into(px, n, buffer);
                     models
                         .iter()
-                        .map(|&m| self.pixel_triple(m, &c, px, samples))
+                        .map(|&m| self.pixel_triple(m, &c, px, buffer))
                         .collect()
                 };
                 let mut n = 2 * FIRST_LEVEL;
-                let mut coarse = values(&self.quadrature_samples(px, FIRST_LEVEL));
+                let mut coarse = values(FIRST_LEVEL);
                 // The guard of the first comparison: the difference of the rules of 32 and 64 points.
-                let guard = values(&self.quadrature_samples(px, FIRST_LEVEL / 2));
+                let guard = values(FIRST_LEVEL / 2);
                 let mut previous: Option<Vec<[f64; 3]>> = Some(
                     guard
                         .iter()
@@ -281,8 +305,7 @@ impl ForwardModel {
                         .collect(),
                 );
                 loop {
-                    let samples = self.quadrature_samples(px, n);
-                    let fine = values(&samples);
+                    let fine = values(n);
                     let differences: Vec<[f64; 3]> = coarse
                         .iter()
                         .zip(&fine)
@@ -299,7 +322,8 @@ impl ForwardModel {
                         .map(|e| scaled_worst(*e, self.config.gradient_factor))
                         .fold(0.0, f64::max);
                     if worst <= tolerance || n >= top {
-                        return (n, errors, fine, samples);
+                        let kept = keep.then(|| buffer.to_vec());
+                        return (n, errors, fine, buffer.len(), kept);
                     }
                     n *= 2;
                     coarse = fine;
@@ -312,17 +336,19 @@ impl ForwardModel {
             samples: Vec::with_capacity(chosen.len()),
             estimates: vec![Vec::with_capacity(chosen.len()); models.len()],
             values: vec![Vec::with_capacity(chosen.len()); models.len()],
+            total_samples: 0,
         };
-        let mut sets = Vec::with_capacity(chosen.len());
-        for (n, errors, values, samples) in chosen {
+        let mut sets = Vec::with_capacity(if keep { chosen.len() } else { 0 });
+        for (n, errors, values, length, samples) in chosen {
             levels.samples.push(n);
+            levels.total_samples += length;
             for (m, (e, v)) in errors.into_iter().zip(values).enumerate() {
                 levels.estimates[m].push(e);
                 levels.values[m].push(v);
             }
-            sets.push(samples);
+            sets.extend(samples);
         }
-        (levels, sets)
+        (levels, keep.then_some(sets))
     }
 
     /// The same forward model with every pixel's rule `factor` times as many points (for checks of the
@@ -341,16 +367,17 @@ impl ForwardModel {
         let top = samples.iter().copied().max().unwrap_or(FIRST_LEVEL);
         let (_, n_theta) = quadrature_split(top, self.optical_radius);
         model.rules = super::GaussRules::new(n_theta.max(2) * 2);
-        model.levels = Some(std::sync::Arc::new(Levels {
+        let sets: Vec<Vec<Sample>> = (0..model.pixels.len())
+            .into_par_iter()
+            .map(|k| model.quadrature_samples(&model.pixels[k], samples[k]))
+            .collect();
+        model.levels = Some(Arc::new(Levels {
             models: levels.models.clone(),
             samples,
             estimates: vec![Vec::new(); levels.models.len()],
             values: vec![Vec::new(); levels.models.len()],
+            total_samples: sets.iter().map(Vec::len).sum(),
         }));
-        let sets = (0..model.pixels.len())
-            .into_par_iter()
-            .map(|k| model.quadrature_samples(&model.pixels[k], model.rule_points(k)))
-            .collect();
         model.keep_sets(sets);
         Ok(model)
     }

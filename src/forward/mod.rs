@@ -394,10 +394,10 @@ impl ForwardModel {
             levels: None,
         };
         if let Some(tolerance) = adaptive {
-            let (levels, sets) = model.choose_levels(tolerance, models);
+            let (levels, sets) = model.choose_levels(tolerance, models, config.cache_bytes > 0);
+            let bytes = levels.total_samples * std::mem::size_of::<Sample>();
             model.levels = Some(Arc::new(levels));
-            let bytes = sets.iter().map(Vec::len).sum::<usize>() * std::mem::size_of::<Sample>();
-            if bytes <= config.cache_bytes {
+            if let Some(sets) = sets.filter(|_| bytes <= config.cache_bytes) {
                 model.keep_sets(sets);
             }
             return Ok(model);
@@ -571,9 +571,10 @@ impl ForwardModel {
 
     /// The total number of points of incidence over the computed pixels.
     pub fn sample_count(&self) -> usize {
-        match &self.cache {
-            Some(sets) => sets.iter().map(Vec::len).sum(),
-            None => self
+        match (&self.cache, &self.levels) {
+            (Some(sets), _) => sets.iter().map(Vec::len).sum(),
+            (None, Some(levels)) => levels.total_samples,
+            (None, None) => self
                 .pixels
                 .iter()
                 .enumerate()
