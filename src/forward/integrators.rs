@@ -388,7 +388,9 @@ impl SamplingContext {
         let eta2 = self.eta * self.eta;
         let (p, q, s) = (2.0 * a * a + eta2 - 1.0, 2.0 * a * b, 1.0 - eta2);
         let r = p.hypot(q);
-        if !(r > 0.0) || s.abs() > r {
+        // No root where the sinusoid's amplitude is below |S| (P = 2 A^2 + eta^2 - 1 > 0 for eta > 1,
+        // so r > 0 unless the geometry is not finite).
+        if r.is_nan() || s.abs() > r {
             return Vec::new();
         }
         let (alpha, beta) = (q.atan2(p), (s / r).clamp(-1.0, 1.0).acos());
