@@ -29,8 +29,8 @@ struct GridResult {
     failures: Vec<String>,
 }
 
-fn grid(tolerance: f64) -> GridResult {
-    let config = IntegratorConfig::with_tolerance(tolerance);
+fn grid(config: IntegratorConfig) -> GridResult {
+    let tolerance = config.tolerance.expect("a tolerance");
     let mut g = GridResult::default();
     for case in ordinary_sparse_cases() {
         let r = check_case(&case, config, 8);
@@ -48,15 +48,20 @@ fn grid(tolerance: f64) -> GridResult {
 }
 
 /// The goal: every pixel within the tolerance (no false claims, no stated misses) and the
-/// estimate bounding the achieved error in at least 99% of the pixel values and gradients, at the
-/// default tolerance and at 1e-4. Measured on 2026-12-18: no false claims and no stated misses at
+/// estimate bounding the achieved error in at least 99% of the pixel values and gradients, with the
+/// default integrator (the error control at 1e-3: value within 1e-3, gradients 1e-2) and at 1e-4. Measured on 2026-12-18: no false claims and no stated misses at
 /// either; the worst claimed pixel at 0.78 (1e-3) and 0.72 (1e-4) of the tolerance; the estimate
 /// bounds 99.4% (1e-3) and 99.6% (1e-4). Before the pieces were subdivided and the estimate made more
 /// cautious, 4 and 18 false claims (up to 1.17 and 11.7 times the tolerance), 97.0% and 95.9%.
 #[test]
 fn every_pixel_meets_the_tolerance() {
-    for tolerance in [DEFAULT_TOLERANCE, 1e-4] {
-        let g = grid(tolerance);
+    let default = IntegratorConfig::default();
+    assert_eq!(default.tolerance, Some(DEFAULT_TOLERANCE));
+    assert_eq!(DEFAULT_TOLERANCE, 1e-3);
+    assert_eq!(default.gradient_factor, 10.0);
+    for config in [default, IntegratorConfig::with_tolerance(1e-4)] {
+        let tolerance = config.tolerance.unwrap();
+        let g = grid(config);
         let share = g.bounded.0 as f64 / g.bounded.1 as f64;
         assert!(g.pixels > 500, "{g:?}");
         assert!(

@@ -70,11 +70,8 @@ pub fn integrator_config(
         )));
     }
     let config = IntegratorConfig {
-        kind,
-        samples: samples.unwrap_or(sssfit::cli::default_samples(kind)),
-        tolerance,
         seed: errors::count("seed", seed)?,
-        ..IntegratorConfig::default()
+        ..IntegratorConfig::chosen(kind, samples, tolerance, sssfit::cli::default_samples(kind))
     };
     // 2. The core's checks of every setting (the tolerance's range: positive, finite, 1e-9 to 0.5).
     config.validate().map_err(errors::input)?;

@@ -21,16 +21,18 @@ ERROR_CHANNELS = {"value": "error", "d_sigma_a": "dL/dsigma_a.error", "d_sigma_s
 
 
 @pytest.mark.parametrize("model", ["directional", "dipole"])
-@pytest.mark.parametrize("tolerance", [1e-3, None])
+@pytest.mark.parametrize("rule", [{}, {"tolerance": 1e-3}, {"samples": 256}])
 def test_predict_with_a_tolerance_equals_the_command_line(
-    cli, small_scene_file: Path, small_scene: sssfit.Scene, tmp_path: Path, model: str, tolerance: float | None
+    cli, small_scene_file: Path, small_scene: sssfit.Scene, tmp_path: Path, model: str, rule: dict
 ) -> None:
+    # No rule given is the default, the error control at 1e-3, on the command line and in Python.
+    tolerance = rule.get("tolerance", None if rule else 1e-3)
     out, error_map = tmp_path / "p.exr", tmp_path / "e.exr"
-    rule = ["--tolerance", "1e-3"] if tolerance else []
+    options = [x for key, value in rule.items() for x in (f"--{key}", value)]
     cli("predict", "--scene", small_scene_file, "--model", model, "--sigma-a", 0.01, "--sigma-s", 0.3,
-        *rule, "--gradients", "--error-map", error_map, "--out", out)
+        *options, "--gradients", "--error-map", error_map, "--out", out)
     exr, errors = sssfit.read_exr(out), sssfit.read_exr(error_map)
-    p = sssfit.predict(small_scene, model, 0.01, 0.3, tolerance=tolerance, gradients=True, error=True)
+    p = sssfit.predict(small_scene, model, 0.01, 0.3, **rule, gradients=True, error=True)
     assert_float_equal(p["value"], exr["R"])
     assert_float_equal(p["jacobian"][0], exr["dL/dsigma_a"])
     assert_float_equal(p["jacobian"][1], exr["dL/dsigma_s"])
@@ -44,7 +46,7 @@ def test_predict_with_a_tolerance_equals_the_command_line(
         assert p["error"]["value"][mask].max() <= tolerance
         assert max(p["error"][k][mask].max() for k in ("d_sigma_a", "d_sigma_s")) <= 10 * tolerance
         # It is not the fixed rule.
-        fixed = sssfit.predict(small_scene, model, 0.01, 0.3)
+        fixed = sssfit.predict(small_scene, model, 0.01, 0.3, samples=256)
         assert not np.array_equal(fixed["value"], p["value"])
         # ...but near it: the fixed rule of 256 points reaches about 1e-3 in relative L2 (single pixels
         # may be off by percents, docs/forward-model.md).
@@ -54,10 +56,10 @@ def test_predict_with_a_tolerance_equals_the_command_line(
         assert (p["error"][key][~mask] == 0.0).all() and (p["error"][key][mask] >= 0.0).all()
     # Without `error`, no estimate and the same image (without `gradients`, the f64 pass: it may differ
     # from the dual-number pass's real part in the last bit).
-    plain = sssfit.predict(small_scene, model, 0.01, 0.3, tolerance=tolerance, gradients=True)
+    plain = sssfit.predict(small_scene, model, 0.01, 0.3, **rule, gradients=True)
     assert plain["error"] is None
     np.testing.assert_array_equal(plain["value"], p["value"])
-    values = sssfit.predict(small_scene, model, 0.01, 0.3, tolerance=tolerance)["value"]
+    values = sssfit.predict(small_scene, model, 0.01, 0.3, **rule)["value"]
     np.testing.assert_allclose(values, p["value"], rtol=1e-14, atol=0)
 
 

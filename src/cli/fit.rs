@@ -54,13 +54,13 @@ pub struct FitArgs {
     /// The integrator of the forward model.
     #[arg(long, default_value = "quadrature")]
     pub integrator: IntegratorKind,
-    /// Points of incidence per pixel: a fixed rule (default 256 for the quadrature; for mc and qmc,
-    /// their default counts).
+    /// Points of incidence per pixel: a fixed rule (the quadrature's default is the error control at
+    /// 1e-3, `--tolerance`; for mc and qmc, their default counts).
     #[arg(long, conflicts_with = "tolerance")]
     pub samples: Option<usize>,
     /// The quadrature's error control at this relative tolerance per pixel on the value (the gradients:
-    /// 10 times it), for example 1e-3, instead of a fixed rule: met at every reference the fit
-    /// re-centres on and checked at the optimum.
+    /// 10 times it); the default, at 1e-3, unless `--samples` asks for a fixed rule: met at every
+    /// reference the fit re-centres on and checked at the optimum.
     #[arg(long)]
     pub tolerance: Option<f64>,
     /// Seed of the random streams of `mc`, `qmc` and of the path model's records.

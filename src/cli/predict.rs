@@ -25,12 +25,13 @@ pub struct PredictArgs {
     /// The integrator of the image integral: `quadrature` (default), `qmc` or `mc`.
     #[arg(long, default_value = "quadrature")]
     pub integrator: IntegratorKind,
-    /// Points of incidence per pixel: a fixed rule (default 256 for the quadrature; for mc and qmc,
-    /// their default counts, docs/benchmarks.md).
+    /// Points of incidence per pixel: a fixed rule (the quadrature's default is the error control at
+    /// 1e-3, `--tolerance`; for mc and qmc, their default counts, docs/benchmarks.md).
     #[arg(long, conflicts_with = "tolerance")]
     pub samples: Option<usize>,
     /// The quadrature's error control at this relative tolerance per pixel on the value (the gradients:
-    /// 10 times it), for example 1e-3, instead of a fixed rule (docs/forward-model.md, "Error control").
+    /// 10 times it); the default, at 1e-3, unless `--samples` asks for a fixed rule
+    /// (docs/forward-model.md, "Error control").
     #[arg(long)]
     pub tolerance: Option<f64>,
     /// Also write the quadrature's estimated relative error of every pixel to this OpenEXR file
@@ -57,9 +58,10 @@ pub fn default_samples(kind: IntegratorKind) -> usize {
     }
 }
 
-/// The integrator settings of `--integrator`, `--samples`, `--tolerance` and `--seed`: a fixed rule
-/// unless `--tolerance` is given (always for mc and qmc; `--samples` or the default count), else the
-/// quadrature's error control at `--tolerance`; checked before any work.
+/// The integrator settings of `--integrator`, `--samples`, `--tolerance` and `--seed`: the fixed rule
+/// of `--samples` (always for mc and qmc, `--samples` or their default count), else the quadrature's
+/// error control at `--tolerance` or by default at 1e-3 ([`IntegratorConfig::chosen`]); checked
+/// before any work.
 pub fn integrator_config(
     kind: IntegratorKind,
     samples: Option<usize>,
@@ -72,11 +74,8 @@ pub fn integrator_config(
         )));
     }
     let config = IntegratorConfig {
-        kind,
-        samples: samples.unwrap_or(default_samples(kind)),
-        tolerance,
         seed,
-        ..IntegratorConfig::default()
+        ..IntegratorConfig::chosen(kind, samples, tolerance, default_samples(kind))
     };
     config
         .validate()

@@ -37,9 +37,12 @@ pub struct SensitivityArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// The quadrature's error control at this relative tolerance per pixel of the images and Jacobians
-    /// (value; gradients 10 times it), instead of the fixed rule of 256 points.
+    /// (value; gradients 10 times it); the default, at 1e-3, unless `--samples` asks for a fixed rule.
     #[arg(long)]
     pub tolerance: Option<f64>,
+    /// The quadrature's fixed rule of this many points per pixel instead of the error control.
+    #[arg(long, conflicts_with = "tolerance")]
+    pub samples: Option<usize>,
 }
 
 pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
@@ -63,7 +66,7 @@ pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
     super::scene_material(&first, args.sigma_a, args.sigma_s)?;
     let config = super::predict::integrator_config(
         crate::forward::IntegratorKind::Quadrature,
-        None,
+        args.samples,
         args.tolerance,
         1,
     )?;

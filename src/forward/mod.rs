@@ -101,12 +101,13 @@ impl Default for IntegratorConfig {
     fn default() -> Self {
         Self {
             kind: IntegratorKind::Quadrature,
+            // The points of a fixed rule (`IntegratorConfig::of`, `--samples`), and of mc and qmc.
             samples: 256,
-            // The fixed rule stays the default until the error estimate is reliable (it under-states
-            // the error in 0.6% of the test grid's pixels at 1e-3) and a re-centring under a tolerance
-            // is as cheap as a fixed rule's (it is 3-5 times dearer, which makes fits 3 times slower):
-            // docs/forward-model.md, "Error control".
-            tolerance: None,
+            // The error control at 1e-3: every pixel's rule meets it (value; gradients 1e-2) however
+            // dark the pixel, where a fixed rule is blind (docs/forward-model.md, "Error control"); a
+            // prediction costs 0.9 to 1.4 times the old default of 256 points on the paper's material
+            // (docs/benchmarks.md).
+            tolerance: Some(error_control::DEFAULT_TOLERANCE),
             max_samples: 1 << 14,
             gradient_factor: 10.0,
             seed: 1,
@@ -135,6 +136,29 @@ impl IntegratorConfig {
     pub fn with_tolerance(tolerance: f64) -> Self {
         Self {
             tolerance: Some(tolerance),
+            ..Self::default()
+        }
+    }
+
+    /// The settings of a choice as the command line and Python take it: the fixed rule of `samples`
+    /// points where given (mc and qmc always take a count: `samples`, or `default_samples`), the error
+    /// control at `tolerance` where given, and otherwise the quadrature's default, the error control at
+    /// [`DEFAULT_TOLERANCE`]. (Both given is the caller's error to report.)
+    pub fn chosen(
+        kind: IntegratorKind,
+        samples: Option<usize>,
+        tolerance: Option<f64>,
+        default_samples: usize,
+    ) -> Self {
+        let tolerance = match (kind, samples) {
+            (IntegratorKind::Quadrature, None) => tolerance.or(Some(DEFAULT_TOLERANCE)),
+            (IntegratorKind::Quadrature, Some(_)) => tolerance,
+            _ => None,
+        };
+        Self {
+            kind,
+            samples: samples.unwrap_or(default_samples),
+            tolerance,
             ..Self::default()
         }
     }
@@ -1110,6 +1134,25 @@ mod tests {
     /// build's own, and agrees to rounding with an evaluation of the same rules made from scratch
     /// (`refined(1)`: the same levels, nothing kept of the build's values); a model the control did
     /// not serve, and a material one ulp away, are evaluated afresh.
+    #[test]
+    fn the_default_is_the_error_control_and_a_count_is_a_fixed_rule() {
+        use IntegratorKind::*;
+        let chosen = |kind, samples, tolerance| {
+            let c = IntegratorConfig::chosen(kind, samples, tolerance, 77);
+            (c.adaptive_tolerance(), c.samples)
+        };
+        assert_eq!(IntegratorConfig::default().adaptive_tolerance(), Some(1e-3));
+        assert_eq!(chosen(Quadrature, None, None), (Some(1e-3), 77));
+        assert_eq!(chosen(Quadrature, None, Some(1e-4)), (Some(1e-4), 77));
+        assert_eq!(chosen(Quadrature, Some(512), None), (None, 512));
+        assert_eq!(chosen(Qmc, None, None), (None, 77));
+        assert_eq!(chosen(Mc, Some(64), None), (None, 64));
+        assert_eq!(
+            IntegratorConfig::of(Quadrature, 256).adaptive_tolerance(),
+            None
+        );
+    }
+
     #[test]
     fn the_build_serves_its_own_evaluation_at_the_reference() {
         let reference = Material::new(0.01, 0.3, 0.0, 1.33).unwrap();
