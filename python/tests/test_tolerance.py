@@ -102,8 +102,12 @@ def test_fit_with_a_tolerance_equals_the_command_line(
     value_error, gradient_error = c["estimated_error"]
     assert 0 < value_error <= 1e-3 and 0 < gradient_error <= 1e-2
     assert c["sigma_a"] == pytest.approx(0.02, rel=1e-3) and c["sigma_s"] == pytest.approx(0.5, rel=1e-3)
+    # No rule given is the default, this tolerance.
+    default = sssfit.fit(small_scene, "directional", observed)
+    without_timings(default, ours)
+    assert not differences(default, ours), differences(default, ours)
     # A fixed rule's report has no tolerance and no estimate.
-    fixed = sssfit.fit(small_scene, "directional", observed)
+    fixed = sssfit.fit(small_scene, "directional", observed, samples=256)
     assert fixed["tolerance"] is None and "estimated_error" not in fixed["channels"][0]
 
 
@@ -115,7 +119,9 @@ def test_sensitivity_with_a_tolerance_equals_the_command_line(cli, tmp_path: Pat
     for row in theirs:
         ours = sssfit.sensitivity(scene, row["model"], 0.01, 0.3, tolerance=1e-3)
         assert ours == row
-        assert ours != sssfit.sensitivity(scene, row["model"], 0.01, 0.3)
+        # No rule given is the default, this tolerance; a fixed rule differs.
+        assert ours == sssfit.sensitivity(scene, row["model"], 0.01, 0.3)
+        assert ours != sssfit.sensitivity(scene, row["model"], 0.01, 0.3, samples=256)
 
 
 def _calls(scene: sssfit.Scene, observed: np.ndarray, **settings):
