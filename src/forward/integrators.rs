@@ -324,10 +324,10 @@ impl SamplingContext {
         grid
     }
 
-    /// The breakpoints of the front-lit/back-lit switch in `(lo, hi)` along `t`, in increasing order:
-    /// sign changes on a grid of equal cells of the window where they can be
-    /// ([`SamplingContext::switch_window`], [`SamplingContext::switch_grid`]), refined by
-    /// [`SamplingContext::switch_root`].
+    /// The breakpoints of the front-lit/back-lit switch in `(lo, hi)` along `t`, in increasing order,
+    /// within the window where they can be ([`SamplingContext::switch_window`]): from their closed
+    /// form for `eta > 1` ([`SamplingContext::switch_points_closed`]), else by the search of
+    /// [`SamplingContext::switch_points_grid`].
     #[inline(always)]
     fn switch_points<R: Real>(&self, px: &PixelGeometry, t: DVec3, lo: f64, hi: f64) -> Vec<f64> {
         let (w_lo, w_hi) = self.switch_window(lo, hi);
@@ -495,9 +495,10 @@ impl SamplingContext {
     /// Azimuth: Gauss-Legendre on the two halves split at the directions along the terminator seen from
     /// `x_o` (`t . w_L = 0`): near the terminator the lit interval of an azimuth jumps from nearly
     /// nothing to nearly everything across them, which a periodic rule would resolve only slowly.
-    /// The lit interval is split at the switch points of the directional dipole (found on a grid of
-    /// the window where they can be, with this context's [`Kernel`]: the grid's points one at a time or
-    /// in lanes; the switch points are the same to rounding), and under error control
+    /// The lit interval is split at the switch points of the directional dipole (from their closed
+    /// form for `eta > 1`; for `eta <= 1` found on a grid of the window where they can be, with this
+    /// context's [`Kernel`]: the grid's points one at a time or in lanes, the same to rounding), and
+    /// under error control
     /// ([`SamplingContext::subdivide_pieces`]) every piece into `ceil(n_phi / 8)` equal parts
     /// (`subdivided`), so that every piece gets more radial nodes at every level.
     pub fn azimuths(&self, px: &PixelGeometry, n_phi: usize, rules: &GaussRules) -> Vec<Azimuth> {
