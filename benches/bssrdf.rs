@@ -12,7 +12,7 @@ use sssfit::derivatives::seed_sigma;
 use sssfit::lanes::Kernel;
 use sssfit::material::{Coefficients, Material};
 use sssfit::models::{
-    BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind, Query, bssrdf_wrt_sigma_many,
+    BssrdfKind, BssrdfModel, ClassicDipole, DirectionalDipole, Query, bssrdf_wrt_sigma_many,
     sd_and_s_many,
 };
 use sssfit::scalar::{Grad2, grad2_parts};
@@ -143,26 +143,26 @@ fn bench(crit: &mut Criterion) {
         .build()
         .unwrap();
     for (name, model) in [
-        ("directional", ModelKind::Directional),
-        ("dipole", ModelKind::Dipole),
+        ("directional", BssrdfKind::Directional),
+        ("dipole", BssrdfKind::Dipole),
     ] {
         group.bench_function(format!("{name}/lanes-f64-{kernel}"), |b| {
             b.iter(|| {
                 pool.install(|| match model {
-                    ModelKind::Directional => {
+                    BssrdfKind::Directional => {
                         sd_and_s_many(&DirectionalDipole, black_box(&cases), kernel)
                     }
-                    ModelKind::Dipole => sd_and_s_many(&ClassicDipole, black_box(&cases), kernel),
+                    BssrdfKind::Dipole => sd_and_s_many(&ClassicDipole, black_box(&cases), kernel),
                 })
             })
         });
         group.bench_function(format!("{name}/lanes-grad2-{kernel}"), |b| {
             b.iter(|| {
                 pool.install(|| match model {
-                    ModelKind::Directional => {
+                    BssrdfKind::Directional => {
                         bssrdf_wrt_sigma_many(&DirectionalDipole, black_box(&cases), kernel)
                     }
-                    ModelKind::Dipole => {
+                    BssrdfKind::Dipole => {
                         bssrdf_wrt_sigma_many(&ClassicDipole, black_box(&cases), kernel)
                     }
                 })

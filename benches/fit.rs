@@ -7,20 +7,20 @@
 //! `target/bench/fit/table.md`.
 
 use sssfit::fit::{FitOptions, Method, Observation, fit};
-use sssfit::forward::{ForwardModel, IntegratorConfig};
+use sssfit::forward::{ImageIntegral, IntegratorConfig};
 use sssfit::image::ExrImage;
 use sssfit::material::Material;
-use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::models::{BssrdfKind, ClassicDipole, DirectionalDipole};
 use sssfit::scene::Scene;
 use std::fmt::Write as _;
 
 /// The observation of the forward model at `truth` (stored in f32, as in an EXR file).
-fn observation(scene: &Scene, model: ModelKind, truth: [f64; 2]) -> Observation {
+fn observation(scene: &Scene, model: BssrdfKind, truth: [f64; 2]) -> Observation {
     let m = Material::new(truth[0], truth[1], scene.g, scene.eta).unwrap();
-    let fm = ForwardModel::new(scene, IntegratorConfig::default(), &m).unwrap();
+    let fm = ImageIntegral::new(scene, IntegratorConfig::default(), &m).unwrap();
     let image = match model {
-        ModelKind::Directional => fm.image(&DirectionalDipole, &m),
-        ModelKind::Dipole => fm.image(&ClassicDipole, &m),
+        BssrdfKind::Directional => fm.image(&DirectionalDipole, &m),
+        BssrdfKind::Dipole => fm.image(&ClassicDipole, &m),
     };
     let v: Vec<f32> = image.values.iter().map(|&x| x as f32).collect();
     let exr = ExrImage::grey(128, 128, v, None);
@@ -36,8 +36,14 @@ fn main() {
     // (about 0.1 s, measured), which would otherwise fall on the first row alone (lm's).
     {
         let scene = Scene::paper_default(1.0).unwrap();
-        let obs = observation(&scene, ModelKind::Directional, truth);
-        fit(&scene, ModelKind::Directional, &obs, &FitOptions::default()).unwrap();
+        let obs = observation(&scene, BssrdfKind::Directional, truth);
+        fit(
+            &scene,
+            BssrdfKind::Directional,
+            &obs,
+            &FitOptions::default(),
+        )
+        .unwrap();
     }
     let mut table = String::new();
     writeln!(table, "| R (mm) | model | method | residual evals | Jacobian evals | iterations | phases | wall (s) | relative error |").unwrap();
@@ -45,7 +51,7 @@ fn main() {
     let mut ratios = String::new();
     for radius in [1.0, 10.0, 100.0] {
         let scene = Scene::paper_default(radius).unwrap();
-        for model in ModelKind::ALL {
+        for model in BssrdfKind::ALL {
             let obs = observation(&scene, model, truth);
             let mut rows = Vec::new();
             for method in [Method::Lm, Method::Lbfgs, Method::NelderMead] {

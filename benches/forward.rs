@@ -9,7 +9,7 @@
 //! relative L2 errors of the image and of both gradient images against a converged quadrature
 //! (2^15 points per pixel).
 
-use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::forward::{ImageIntegral, IntegratorConfig, IntegratorKind};
 use sssfit::image::Image;
 use sssfit::material::{Coefficients, Material};
 use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole, Query};
@@ -102,7 +102,7 @@ fn main() {
         // 1. The reference, and its own convergence (2^14 against 2^15).
         let n_ref = if quick { 1 << 13 } else { 1 << 15 };
         let reference = {
-            let fm = ForwardModel::new(
+            let fm = ImageIntegral::new(
                 &scene,
                 IntegratorConfig {
                     cache_bytes: 0,
@@ -114,7 +114,7 @@ fn main() {
             let (image, gradients) = fm.image_and_jacobian(&DirectionalDipole, &m);
             Reference { image, gradients }
         };
-        let half = ForwardModel::new(
+        let half = ImageIntegral::new(
             &scene,
             IntegratorConfig {
                 cache_bytes: 0,
@@ -142,7 +142,7 @@ fn main() {
             for &e in &exponents {
                 let n = 1usize << e;
                 let (build, fm) = time(1, || {
-                    ForwardModel::new(&scene, config(kind, n), &m).unwrap()
+                    ImageIntegral::new(&scene, config(kind, n), &m).unwrap()
                 });
                 let runs = if n >= 4096 { 1 } else { 3 };
                 let (t, (image, gradients)) =
@@ -199,7 +199,7 @@ fn main() {
     // The fixed rule of 256 points (the default before the error control, docs/forward-model.md).
     let default = IntegratorConfig::of(IntegratorKind::Quadrature, 256);
     let scene = Scene::paper_default(10.0).unwrap();
-    let fm = ForwardModel::new(&scene, default, &m).unwrap();
+    let fm = ImageIntegral::new(&scene, default, &m).unwrap();
     let runs = 5;
     let mut skip = String::new();
     writeln!(
@@ -226,7 +226,7 @@ fn main() {
         t_dip_grad / t_dip
     )
     .unwrap();
-    let full = ForwardModel::new(
+    let full = ImageIntegral::new(
         &scene,
         IntegratorConfig {
             use_mirror: false,
@@ -237,7 +237,7 @@ fn main() {
     .unwrap();
     let (t_full, _) = time(runs, || full.image(&DirectionalDipole, &m));
     writeln!(skip, "| without the mirror symmetry (all {} sphere pixels instead of {}) | {t_full:.4} | {:.2} |", full.computed_pixels(), fm.computed_pixels(), t_full / t_f64).unwrap();
-    let whole = ForwardModel::new(
+    let whole = ImageIntegral::new(
         &scene,
         IntegratorConfig {
             lit_cap_only: false,
@@ -250,7 +250,7 @@ fn main() {
     writeln!(skip, "| whole sphere instead of the lit cap, same samples/px (image error {:.1e} vs {:.1e}) | {t_whole:.4} | {:.2} |", whole_image.relative_l2(&image_reference(&scene, &m)), image.relative_l2(&image_reference(&scene, &m)), t_whole / t_f64).unwrap();
     let (t_underived, _) = time(runs, || fm.image(&Underived(DirectionalDipole), &m));
     writeln!(skip, "| coefficients derived at every BSSRDF evaluation instead of once | {t_underived:.4} | {:.2} |", t_underived / t_f64).unwrap();
-    let uncached = ForwardModel::new(
+    let uncached = ImageIntegral::new(
         &scene,
         IntegratorConfig {
             cache_bytes: 0,
@@ -261,11 +261,11 @@ fn main() {
     .unwrap();
     let (t_uncached, _) = time(runs, || uncached.image(&DirectionalDipole, &m));
     writeln!(skip, "| sample sets regenerated at every evaluation instead of cached | {t_uncached:.4} | {:.2} |", t_uncached / t_f64).unwrap();
-    let (t_build, _) = time(3, || ForwardModel::new(&scene, default, &m).unwrap());
+    let (t_build, _) = time(3, || ImageIntegral::new(&scene, default, &m).unwrap());
     writeln!(skip, "| building the forward model (pixel geometry and sample sets, once) | {t_build:.4} | {:.2} |", t_build / t_f64).unwrap();
     let mut wide = scene;
     wide.camera.projection = sssfit::scene::Projection::Orthographic { extent: 4.4 * 10.0 };
-    let fm_wide = ForwardModel::new(&wide, default, &m).unwrap();
+    let fm_wide = ImageIntegral::new(&wide, default, &m).unwrap();
     let (t_wide, _) = time(runs, || fm_wide.image(&DirectionalDipole, &m));
     writeln!(skip, "| extent 4.4 R (a quarter as many sphere pixels: {} computed); background costs nothing | {t_wide:.4} | {:.2} |", fm_wide.computed_pixels(), t_wide / t_f64).unwrap();
     // Throughput of the BSSRDF inside the integral, one thread (to compare with `cargo bench --bench bssrdf`).
@@ -306,7 +306,7 @@ fn image_reference(scene: &Scene, m: &Material) -> Image {
     static CACHE: OnceLock<Image> = OnceLock::new();
     CACHE
         .get_or_init(|| {
-            let fm = ForwardModel::new(
+            let fm = ImageIntegral::new(
                 scene,
                 IntegratorConfig {
                     cache_bytes: 0,

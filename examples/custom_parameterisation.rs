@@ -7,9 +7,9 @@
 
 use num_dual::{Derivative, DualNum, DualStruct};
 use sssfit::fit::FitProblem;
-use sssfit::forward::{ForwardModel, IntegratorConfig};
+use sssfit::forward::{BssrdfImage, ImageIntegral, IntegratorConfig};
 use sssfit::material::Material;
-use sssfit::models::{DirectionalDipole, ModelKind};
+use sssfit::models::{BssrdfKind, DirectionalDipole};
 use sssfit::scalar::{Grad2, grad2_parts};
 use sssfit::scene::Scene;
 
@@ -40,7 +40,7 @@ fn main() {
     scene.camera.height = 48;
     let truth = Material::new(0.03 / 2.0, 0.97 / 2.0, 0.0, scene.eta).expect("a valid material");
     let reference = Material::new(0.01, 0.5, 0.0, scene.eta).expect("a valid material");
-    let forward = ForwardModel::new(&scene, IntegratorConfig::default(), &truth)
+    let forward = ImageIntegral::new(&scene, IntegratorConfig::default(), &truth)
         .expect("a directional light");
     let mut observed = forward.image(&DirectionalDipole, &truth).values;
     for k in (0..observed.len()).step_by(97) {
@@ -49,15 +49,14 @@ fn main() {
     // 2. The library's residuals, with a forward model around the caller's starting point.
     let mask = scene.sphere_mask();
     let pixels: Vec<usize> = (0..mask.len()).filter(|&k| mask[k]).collect();
-    let forward = ForwardModel::new(&scene, IntegratorConfig::default(), &reference)
-        .expect("a directional light");
-    let problem = FitProblem::new(
-        forward,
-        ModelKind::Directional,
-        pixels.clone(),
-        &observed,
-        vec![1.0; pixels.len()],
-    );
+    let image = BssrdfImage::new(
+        &scene,
+        BssrdfKind::Directional,
+        IntegratorConfig::default(),
+        &reference,
+    )
+    .expect("a directional light");
+    let problem = FitProblem::new(image, pixels.clone(), &observed, vec![1.0; pixels.len()]);
     // 3. The caller's loss: Cauchy, sum ln(1 + (r/c)^2), with c a tenth of the mean observation.
     let c = 0.1 * pixels.iter().map(|&k| observed[k]).sum::<f64>() / pixels.len() as f64;
     let loss = |r: &[f64]| r.iter().map(|r| (1.0 + (r / c).powi(2)).ln()).sum::<f64>();

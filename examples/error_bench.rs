@@ -10,10 +10,10 @@
 //! draws it (worst pixel error against time) to `docs/figures/error_control_vs_time.png`;
 //! `-- --plot-from TABLE.md` draws the plot of a table printed before.
 
-use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind, relative_errors};
+use sssfit::forward::{ImageIntegral, IntegratorConfig, IntegratorKind, relative_errors};
 use sssfit::image::Image;
 use sssfit::material::Material;
-use sssfit::models::{DirectionalDipole, ModelKind};
+use sssfit::models::{BssrdfKind, DirectionalDipole};
 use sssfit::plot::{LinePlot, Series, write_line_plot};
 use sssfit::progress::Progress;
 use sssfit::scene::Scene;
@@ -133,7 +133,7 @@ fn main() {
     println!("|---|---|---|---|---|---|---|---|---|");
     for radius in [1.0, 10.0, 100.0] {
         let scene = Scene::paper_default(radius).unwrap();
-        let reference = ForwardModel::new(
+        let reference = ImageIntegral::new(
             &scene,
             IntegratorConfig::of(IntegratorKind::Quadrature, 16384),
             &m,
@@ -157,12 +157,12 @@ fn main() {
         }
         for (name, config) in rules {
             let start = Instant::now();
-            let fm = ForwardModel::build_for(
+            let fm = ImageIntegral::build_for(
                 &scene,
                 config,
                 &m,
                 Progress::hidden(),
-                &[ModelKind::Directional],
+                &[BssrdfKind::Directional],
             )
             .unwrap();
             let build = start.elapsed().as_secs_f64();

@@ -3,7 +3,7 @@
 //! eta = 1.33), at R = 1, 10 and 100 mm, for each model, the fixed 256-point rule and the tolerance
 //! (default 1e-3; `-- --tolerance T`): the samples; the time of the build (the forward model served
 //! for that model, as a fit and `sssfit predict` build it, and for both models, as
-//! `ForwardModel::new` builds it); on a fresh model, the first prediction with both gradient images at
+//! `ImageIntegral::new` builds it); on a fresh model, the first prediction with both gradient images at
 //! the reference material (under error control the build's own evaluation, served again), then the
 //! next one at a material 1% away (which also keeps the lane kernels' geometry); a later one there,
 //! and one image without gradients; each the best of `--repeat` runs (default 3: the machine may be
@@ -20,9 +20,9 @@
 //!
 //! `cargo run --release --example error_cost [-- --radii 1,10 --tolerance 1e-3 --repeat 3]`
 
-use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::forward::{ImageIntegral, IntegratorConfig, IntegratorKind};
 use sssfit::material::Material;
-use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::models::{BssrdfKind, BssrdfModel, ClassicDipole, DirectionalDipole};
 use sssfit::progress::Progress;
 use sssfit::scene::Scene;
 use std::time::Instant;
@@ -54,17 +54,17 @@ fn best<T>(repeat: usize, mut f: impl FnMut() -> T) -> (f64, T) {
 
 fn measure<M: BssrdfModel>(
     model: &M,
-    kind: ModelKind,
+    kind: BssrdfKind,
     scene: &Scene,
     config: IntegratorConfig,
     m: &Material,
     repeat: usize,
 ) -> Times {
-    let build = |models: &[ModelKind]| {
-        ForwardModel::build_for(scene, config, m, Progress::hidden(), models).unwrap()
+    let build = |models: &[BssrdfKind]| {
+        ImageIntegral::build_for(scene, config, m, Progress::hidden(), models).unwrap()
     };
     let away = Material::new(m.sigma_a * 1.01, m.sigma_s, m.g, m.eta).unwrap();
-    let (build_both, _) = best(repeat, || build(&ModelKind::ALL));
+    let (build_both, _) = best(repeat, || build(&BssrdfKind::ALL));
     let (build_one, fm) = best(repeat, || build(&[kind]));
     // The first predictions of a fresh model: timed on fresh models.
     let (mut first, mut next) = (f64::INFINITY, f64::INFINITY);
@@ -113,12 +113,12 @@ fn main() {
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for &radius in &radii {
         let scene = Scene::paper_default(radius).unwrap();
-        for kind in ModelKind::ALL {
+        for kind in BssrdfKind::ALL {
             let run = |config| match kind {
-                ModelKind::Directional => {
+                BssrdfKind::Directional => {
                     measure(&DirectionalDipole, kind, &scene, config, &m, repeat)
                 }
-                ModelKind::Dipole => measure(&ClassicDipole, kind, &scene, config, &m, repeat),
+                BssrdfKind::Dipole => measure(&ClassicDipole, kind, &scene, config, &m, repeat),
             };
             let fixed = run(IntegratorConfig::of(IntegratorKind::Quadrature, 256));
             let adaptive = run(IntegratorConfig::with_tolerance(tolerance));

@@ -8,10 +8,10 @@
 //! `cargo run --release --example limits` (about ten minutes on 2 cores).
 
 use sssfit::fit::{FitOptions, Observation, fit};
-use sssfit::forward::{ForwardModel, IntegratorConfig};
+use sssfit::forward::{ImageIntegral, IntegratorConfig};
 use sssfit::image::ExrImage;
 use sssfit::material::Material;
-use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind, plane_integral};
+use sssfit::models::{BssrdfKind, ClassicDipole, DirectionalDipole, plane_integral};
 use sssfit::render::{RenderSettings, Renderer};
 use sssfit::scene::Scene;
 use std::f64::consts::PI;
@@ -63,7 +63,7 @@ fn main() {
                 .unwrap()
                 .render(&settings, true)
                 .unwrap();
-            let fm = ForwardModel::new(&scene, IntegratorConfig::default(), &m).unwrap();
+            let fm = ImageIntegral::new(&scene, IntegratorConfig::default(), &m).unwrap();
             let sum = |v: &[f64]| v.iter().sum::<f64>();
             let observed = sum(&rendered.radiance.values);
             let dir = sum(&fm.image(&DirectionalDipole, &m).values);
@@ -92,8 +92,8 @@ fn main() {
                 "| {alpha} | {radius} | {:.3} | {:.3} | {} | {} |",
                 observed / dir,
                 observed / dip,
-                errors(ModelKind::Directional),
-                errors(ModelKind::Dipole)
+                errors(BssrdfKind::Directional),
+                errors(BssrdfKind::Dipole)
             );
         }
     }

@@ -14,11 +14,12 @@
 //! Last, the cost of one evaluation of the reweighted model (the image, its Jacobian and its noise) on a
 //! record of 1024 samples per pixel.
 
-use sssfit::fit::{FitModel, FitOptions, Observation, PathFitOptions, fit};
-use sssfit::forward::ImageModel;
+use sssfit::fit::{FitOptions, Observation, PathFitOptions, fit};
 use sssfit::image::ExrImage;
+use sssfit::image_model::ImageModel;
+use sssfit::image_model::ModelKind;
 use sssfit::material::Material;
-use sssfit::models::ModelKind;
+use sssfit::models::BssrdfKind;
 use sssfit::path_model::PathModel;
 use sssfit::path_model::record::RecordSettings;
 use sssfit::progress::Progress;
@@ -76,8 +77,13 @@ fn main() {
     );
 
     let start = Instant::now();
-    let (report, _) = fit(&scene, ModelKind::Directional, &obs, &FitOptions::default())
-        .expect("a directional-dipole fit");
+    let (report, _) = fit(
+        &scene,
+        BssrdfKind::Directional,
+        &obs,
+        &FitOptions::default(),
+    )
+    .expect("a directional-dipole fit");
     let c = &report.channels[0];
     println!(
         "directional dipole: {:.2} s, sigma_a {:+.1}%, sigma_s {:+.1}%\n",
@@ -106,7 +112,7 @@ fn main() {
                 ..FitOptions::default()
             };
             let start = Instant::now();
-            let (report, _) = fit(&scene, FitModel::Path, &obs, &options).expect("a path fit");
+            let (report, _) = fit(&scene, ModelKind::Path, &obs, &options).expect("a path fit");
             let wall = start.elapsed().as_secs_f64();
             total += wall;
             let c = &report.channels[0];

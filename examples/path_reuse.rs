@@ -11,7 +11,7 @@
 //! the image sums) and the ratio of the reweighted model's median per-pixel standard error to the
 //! fresh render's. Then the record's size: contributions and bytes per pixel and sample.
 
-use sssfit::forward::ImageModel;
+use sssfit::image_model::ImageModel;
 use sssfit::material::Material;
 use sssfit::path_model::PathModel;
 use sssfit::path_model::record::RecordSettings;

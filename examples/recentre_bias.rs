@@ -16,10 +16,11 @@
 //! build a forward model.
 
 use sssfit::fit::{FitProblem, LmPoint, LmSettings, Observation, levenberg_marquardt_model};
-use sssfit::forward::{BssrdfImage, ForwardModel, ImageModel, IntegratorConfig, IntegratorKind};
+use sssfit::forward::{BssrdfImage, ImageIntegral, IntegratorConfig, IntegratorKind};
 use sssfit::image::ExrImage;
+use sssfit::image_model::ImageModel;
 use sssfit::material::Material;
-use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::models::{BssrdfKind, ClassicDipole, DirectionalDipole};
 use sssfit::scene::Scene;
 use std::time::Instant;
 
@@ -51,12 +52,12 @@ fn main() {
             let best = (0..5)
                 .map(|_| {
                     let start = Instant::now();
-                    std::hint::black_box(ForwardModel::new(&scene, config, &m).unwrap());
+                    std::hint::black_box(ImageIntegral::new(&scene, config, &m).unwrap());
                     start.elapsed().as_secs_f64()
                 })
                 .fold(f64::INFINITY, f64::min);
             let start_guess = Material::new(0.01, 0.5, scene.g, scene.eta).unwrap();
-            let first = ForwardModel::new(&scene, config, &start_guess).unwrap();
+            let first = ImageIntegral::new(&scene, config, &start_guess).unwrap();
             let recentre = (0..5)
                 .map(|_| {
                     let start = Instant::now();
@@ -80,12 +81,12 @@ fn main() {
         scene.camera.height = size;
         let m = Material::new(truth[0], truth[1], scene.g, scene.eta).unwrap();
         let start = Instant::now();
-        let fm = ForwardModel::new(&scene, config, &m).unwrap();
+        let fm = ImageIntegral::new(&scene, config, &m).unwrap();
         let build = start.elapsed().as_secs_f64();
-        for model in ModelKind::ALL {
+        for model in BssrdfKind::ALL {
             let image = match model {
-                ModelKind::Directional => fm.image(&DirectionalDipole, &m),
-                ModelKind::Dipole => fm.image(&ClassicDipole, &m),
+                BssrdfKind::Directional => fm.image(&DirectionalDipole, &m),
+                BssrdfKind::Dipole => fm.image(&ClassicDipole, &m),
             };
             let v: Vec<f32> = image.values.iter().map(|&x| x as f32).collect();
             let exr = ExrImage::grey(size, size, v, None);
@@ -96,7 +97,7 @@ fn main() {
                 let reference =
                     Material::new(truth[0] * f, truth[1] * f, scene.g, scene.eta).unwrap();
                 let image = BssrdfImage::new(&scene, model, config, &reference).unwrap();
-                let problem = FitProblem::with_model(
+                let problem = FitProblem::new(
                     image,
                     obs.pixels.clone(),
                     &obs.channels[0].values,

@@ -9,7 +9,7 @@
 mod stress;
 
 use sssfit::fit::Method;
-use sssfit::models::ModelKind;
+use sssfit::models::BssrdfKind;
 use std::fmt::Write as _;
 use std::time::Instant;
 use stress::{Grid, bssrdf_findings, forward_findings, robustness};
@@ -21,7 +21,7 @@ fn main() {
     writeln!(out, "Grid: sigma_a {:?} mm^-1; sigma_s {:?} mm^-1; radius {:?} mm; eta {:?}; incidence {:?} deg; separation {:?} rad (three azimuths each).\n", grid.sigma_a, grid.sigma_s, grid.radii, grid.eta, grid.incidence, grid.separation).unwrap();
     writeln!(out, "| model | queries | NaN, inf or negative | derivatives checked | worst FD disagreement | at | skipped (clamp) |").unwrap();
     writeln!(out, "|---|---|---|---|---|---|---|").unwrap();
-    for model in ModelKind::ALL {
+    for model in BssrdfKind::ALL {
         let f = bssrdf_findings(&grid, model);
         writeln!(
             out,

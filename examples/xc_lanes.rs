@@ -7,7 +7,7 @@
 //!
 //! The library evaluates the directional dipole one sample at a time on a scalar (`f64`) or a scalar
 //! dual number (`DualSVec64<2>`). This self-contained experiment evaluates the same image integral, on
-//! the same sample set (`ForwardModel::pixel_samples` of the default quadrature), with the directional
+//! the same sample set (`ImageIntegral::pixel_samples` of the default quadrature), with the directional
 //! dipole's `S_d` rewritten over **8 lanes**: geometry as `[f64; 8]` per component, the coefficient
 //! dependent quantities as a lane type `T` that is either plain lanes (`L`, for the image) or a dual
 //! number over lanes (`D`: value and two derivatives, each `[f64; 8]`, for the image with its Jacobian),
@@ -25,7 +25,7 @@
 
 use rayon::prelude::*;
 use sssfit::derivatives::seed_sigma;
-use sssfit::forward::{ForwardModel, IntegratorConfig};
+use sssfit::forward::{ImageIntegral, IntegratorConfig};
 use sssfit::material::{Coefficients, Material};
 use sssfit::models::DirectionalDipole;
 use sssfit::scalar::{Grad2, grad2_parts};
@@ -731,7 +731,7 @@ struct Batched {
     offsets: Vec<usize>,
 }
 
-fn batch(forward: &ForwardModel) -> Batched {
+fn batch(forward: &ImageIntegral) -> Batched {
     let ctx = forward.context();
     let geometry = Geometry {
         center: ctx.center.to_array(),
@@ -871,7 +871,7 @@ fn main() {
     }
     let scene = Scene::paper_default(radius).unwrap();
     let material = Material::new(0.01, 0.3, scene.g, scene.eta).unwrap();
-    let forward = ForwardModel::new(&scene, IntegratorConfig::default(), &material).unwrap();
+    let forward = ImageIntegral::new(&scene, IntegratorConfig::default(), &material).unwrap();
     let b = batch(&forward);
     let samples = forward.sample_count();
     println!(

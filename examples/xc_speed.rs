@@ -7,9 +7,9 @@
 //! ```
 //!
 //! `DIR` is a folder written by `sssfit export-samples` (the default quadrature, with the mirror). The
-//! example builds the same `ForwardModel` again (the sample set is deterministic), checks that its sample
+//! example builds the same `ImageIntegral` again (the sample set is deterministic), checks that its sample
 //! count and its image with the Jacobian equal the export's `rust.npy` bit for bit, then times
-//! `ForwardModel::image` (f64) and `ForwardModel::image_and_jacobian` (one 2-gradient dual pass) on the
+//! `ImageIntegral::image` (f64) and `ImageIntegral::image_and_jacobian` (one 2-gradient dual pass) on the
 //! rayon pool (all cores unless RAYON_NUM_THREADS is set), with the default kernel (lanes on the best
 //! instruction set of the CPU) and with the scalar kernel (one sample at a time, the reference); and
 //! the bare BSSRDF `S = T12 S_d T21` over the first `--queries` samples of the export as queries (x_i,
@@ -29,7 +29,7 @@
 use rayon::prelude::*;
 use sssfit::derivatives::seed_sigma;
 use sssfit::export::npy_f64;
-use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind, Kernel};
+use sssfit::forward::{ImageIntegral, IntegratorConfig, IntegratorKind, Kernel};
 use sssfit::material::Material;
 use sssfit::models::{
     BssrdfModel, ClassicDipole, DirectionalDipole, OwnedQueryColumns, Query, bssrdf_wrt_sigma_many,
@@ -162,7 +162,7 @@ fn run<M: BssrdfModel>(
         kernel: args.kernel,
         ..IntegratorConfig::of(kind, num("samples_per_pixel") as usize)
     };
-    let forward = ForwardModel::new(&scene, config, &material).unwrap();
+    let forward = ImageIntegral::new(&scene, config, &material).unwrap();
     if let Some(only) = &args.only {
         // For profilers: only the one evaluation, `runs` times, no checks.
         let (n_px, _, pixels) = read_npy(&args.export.join("pixels.npy"));
@@ -245,7 +245,7 @@ fn run<M: BssrdfModel>(
     let threads = rayon::current_num_threads();
     let (t_image, image_runs) = time(args.runs, || forward.image(model, &material));
     let (t_jac, jac_runs) = time(args.runs, || forward.image_and_jacobian(model, &material));
-    let scalar = ForwardModel::new(
+    let scalar = ImageIntegral::new(
         &scene,
         IntegratorConfig {
             kernel: Kernel::Scalar,

@@ -12,7 +12,6 @@
 //! ```
 
 use crate::material::{Coefficients, Material};
-use crate::models::{BssrdfModel, Query};
 use crate::scalar::{Grad2, grad2_parts};
 use num_dual::Derivative;
 
@@ -76,17 +75,4 @@ pub fn wrt_log_sigma(
     f: impl FnOnce(&Coefficients<Grad2>) -> Grad2,
 ) -> ValueAndGradient {
     f(&seed_log_sigma(material).coefficients()).into()
-}
-
-/// `S_d` and `S` of a model at one query, each with its derivatives with respect to
-/// `(sigma_a, sigma_s)`, from one evaluation of `S_d` over [`Grad2`] (the Fresnel factors do not depend
-/// on the coefficients).
-pub fn bssrdf_wrt_sigma<M: BssrdfModel>(
-    model: &M,
-    material: &Material,
-    query: &Query,
-) -> (ValueAndGradient, ValueAndGradient) {
-    let sd = model.sd(&seed_sigma(material).coefficients(), query);
-    let s = sd * model.transmittance(material.eta, query);
-    (sd.into(), s.into())
 }

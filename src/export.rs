@@ -3,7 +3,7 @@
 //! files (little-endian f64, C order) plus a JSON description.
 
 use crate::derivatives::seed_sigma;
-use crate::forward::ForwardModel;
+use crate::forward::ImageIntegral;
 use crate::io::{WriteError, write_bytes_atomic};
 use crate::material::Material;
 use crate::models::BssrdfModel;
@@ -40,7 +40,7 @@ pub fn npy_f64(rows: usize, columns: usize, data: &[f64]) -> Vec<u8> {
 ///   the integrator.
 pub fn write_sample_set<M: BssrdfModel>(
     dir: &Path,
-    forward: &ForwardModel,
+    forward: &ImageIntegral,
     model: &M,
     material: &Material,
 ) -> Result<(usize, usize), WriteError> {

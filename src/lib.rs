@@ -41,6 +41,7 @@ pub mod fit;
 pub mod forward;
 pub mod fresnel;
 pub mod image;
+pub mod image_model;
 pub mod io;
 pub mod lanes;
 pub mod material;
@@ -55,6 +56,7 @@ pub mod rng;
 pub mod scalar;
 pub mod scene;
 pub mod sensitivity;
+pub mod setting;
 
 /// The examples of the README, compiled and run as doctests.
 #[cfg(doctest)]

@@ -7,11 +7,10 @@
 //! output folder, keyed by a hash of the scene, the coefficients, the sample count and seed, and the
 //! renderer's source code.
 
-use crate::fit::{
-    ChannelFit, FitError, FitModel, FitOptions, Method, Observation, PathFitOptions, fit,
-};
+use crate::fit::{ChannelFit, FitError, FitOptions, Method, Observation, PathFitOptions, fit};
 use crate::forward::IntegratorConfig;
 use crate::image::{Image, channel, write_exr};
+use crate::image_model::ModelKind;
 use crate::material::Material;
 use crate::plot::{GridScale, LinePlot, Series, write_image_grid, write_line_plot};
 use crate::progress::Progress;
@@ -128,7 +127,7 @@ impl ReproduceSettings {
 
 /// The forward models of a reproduction, in the order of the tables: the directional dipole (the
 /// paper's Table 2), the classic dipole (Table 3) and the path model.
-pub const MODELS: [FitModel; 3] = FitModel::ALL;
+pub const MODELS: [ModelKind; 3] = ModelKind::ALL;
 
 /// One case: a ground truth at one radius, its observation and the fits of the three models.
 #[derive(Debug, Clone)]
@@ -228,7 +227,7 @@ pub fn run_cases(
                 ..RenderSettings::default()
             };
             let (path, cached, render_seconds) = observation(&cache, &scene, truth, &render, true)?;
-            let obs = Observation::read(&path, &scene, false)?;
+            let obs = Observation::read(&path, &scene, false).map_err(FitError::from)?;
             let options = FitOptions {
                 method: Method::Lm,
                 integrator: settings.integrator,
@@ -242,10 +241,9 @@ pub fn run_cases(
             let mut fits = Vec::new();
             let mut predictions = Vec::new();
             for model in MODELS {
-                let (report, problems) = fit(&scene, model, &obs, &options)?;
-                let c = report.channels[0].clone();
-                predictions.push(problems[0].prediction([c.sigma_a, c.sigma_s]));
-                fits.push(c);
+                let (report, predicted) = fit(&scene, model, &obs, &options)?;
+                predictions.extend(predicted.of(0));
+                fits.push(report.channels[0].clone());
             }
             let observed = Image {
                 width: scene.camera.width,
@@ -308,7 +306,7 @@ pub fn table(cases: &[Case], model: usize) -> String {
     } else {
         "the paper's unweighted squared error, Eq. 6"
     };
-    let errors = if MODELS[model] == FitModel::Path {
+    let errors = if MODELS[model] == ModelKind::Path {
         "standard errors with the path model's own noise, from its records' batches"
     } else {
         "standard errors from s^2 (J^T J)^-1"

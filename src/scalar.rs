@@ -261,7 +261,7 @@ impl<T: DualNum<Primitive = f64> + DualNumCopy> Scalar for T {
 }
 
 /// A scalar of one value at a time: `f64` or a num-dual number over f64, with every function of
-/// num-dual (`ln`, `powi`, ...). The image models ([`crate::forward::ImageModel`]), the fits and the
+/// num-dual (`ln`, `powi`, ...). The image models ([`crate::image_model::ImageModel`]), the fits and the
 /// path model are written over it; the BSSRDF models over the wider [`Scalar`], which includes lanes.
 ///
 /// Both traits name `sqrt`, `exp` and `recip`; on a `T: Single` a method call picks [`Scalar`]'s (it

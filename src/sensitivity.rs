@@ -14,10 +14,12 @@
 //! every set of a few images from a candidate list and ranks them by the worst relative bound over a
 //! range of materials.
 
-use crate::forward::{BssrdfImage, ForwardError, ImageModel, IntegratorConfig};
+use crate::forward::{BssrdfImage, ForwardError, IntegratorConfig, IntegratorKind};
+use crate::image_model::ImageModel;
 use crate::material::{Material, MaterialError};
-use crate::models::ModelKind;
+use crate::models::BssrdfKind;
 use crate::scene::{Scene, SceneError};
+use crate::setting::{Front, Key, Message, SettingError};
 use nalgebra::Matrix2;
 
 /// A sensitivity analysis that cannot be set up.
@@ -32,19 +34,39 @@ pub enum SensitivityError {
     /// The forward model cannot be built.
     #[error(transparent)]
     Forward(#[from] ForwardError),
-    /// The noise level is not a positive number.
-    #[error("the noise must be a positive fraction of the image maximum, not {0}")]
-    Noise(f64),
     /// A set or a design search that cannot be formed.
     #[error("design: {0}")]
     Design(String),
+    /// A setting is out of range.
+    #[error("{0}")]
+    Setting(#[from] SettingError),
+}
+
+impl Message for SensitivityError {
+    fn message(&self, front: Front) -> String {
+        match self {
+            SensitivityError::Forward(e) => e.message(front),
+            SensitivityError::Setting(e) => e.message(front),
+            other => other.to_string(),
+        }
+    }
+}
+
+/// A pixel noise must be a positive fraction of the image maximum.
+fn noise_check(noise_fraction: f64) -> Result<(), SensitivityError> {
+    crate::setting::positive(
+        Key("noise"),
+        noise_fraction,
+        "a positive fraction of the image maximum",
+    )?;
+    Ok(())
 }
 
 /// The information an image carries about the coefficients, at one radius and for one model.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Sensitivity {
     /// The model.
-    pub model: ModelKind,
+    pub model: BssrdfKind,
     /// The sphere's radius (mm).
     pub radius: f64,
     /// The curvature `1/R` (mm^-1).
@@ -77,14 +99,12 @@ pub struct Sensitivity {
 /// noise of `noise_fraction` times the image maximum.
 pub fn analyse(
     scene: &Scene,
-    model: ModelKind,
+    model: BssrdfKind,
     material: &Material,
     noise_fraction: f64,
     integrator: IntegratorConfig,
 ) -> Result<Sensitivity, SensitivityError> {
-    if !(noise_fraction.is_finite() && noise_fraction > 0.0) {
-        return Err(SensitivityError::Noise(noise_fraction));
-    }
+    noise_check(noise_fraction)?;
     let image = BssrdfImage::new(scene, model, integrator, material)?;
     Ok(analyse_model(&image, model, material, noise_fraction))
 }
@@ -93,7 +113,7 @@ pub fn analyse(
 /// pixel noise of `noise_fraction` times the image maximum; `model` labels the result.
 pub fn analyse_model<F: ImageModel>(
     forward: &F,
-    model: ModelKind,
+    model: BssrdfKind,
     material: &Material,
     noise_fraction: f64,
 ) -> Sensitivity {
@@ -187,7 +207,7 @@ pub struct SetSensitivity {
     /// The members' labels (a radius, or a scene file), in order.
     pub members: Vec<String>,
     /// The model.
-    pub model: ModelKind,
+    pub model: BssrdfKind,
     /// `sigma_a` at which the Jacobians are taken (mm^-1).
     pub sigma_a: f64,
     /// `sigma_s` (mm^-1).
@@ -260,16 +280,89 @@ pub fn combine(
     })
 }
 
-/// One candidate image of a design search: a label and its scene.
+/// One candidate image of a design search (or a member of a set): a label and its scene.
 #[derive(Debug, Clone)]
 pub struct Candidate {
-    /// The label in tables (`R = 10 mm`, or a scene file).
+    /// The label in tables (`R10` for a radius, or a scene file's name).
     pub label: String,
     /// The scene (its sphere, camera and light; `eta` and `g` are the material's).
     pub scene: Scene,
 }
 
-/// A design search: every set of `sizes` distinct candidates, evaluated at every material.
+impl Candidate {
+    /// The image of `scene`, labelled `label`: its light must be directional (the BSSRDF models'
+    /// forward model).
+    pub fn new(label: impl Into<String>, scene: Scene) -> Result<Self, SensitivityError> {
+        let label = label.into();
+        if scene.directional_light().is_none() {
+            return Err(SensitivityError::Design(format!(
+                "{label}: the design needs a directional light (the BSSRDF models' forward model)"
+            )));
+        }
+        Ok(Self { label, scene })
+    }
+
+    /// The paper's scene of a sphere of radius `radius` (mm) at `size` x `size` pixels, labelled
+    /// `R<radius>`.
+    pub fn paper(radius: f64, size: usize) -> Result<Self, SensitivityError> {
+        if size == 0 {
+            return Err(SettingError::new(Key("size"), 0, "must be at least 1 pixel").into());
+        }
+        let mut scene = Scene::paper_default(radius).map_err(|e| {
+            SensitivityError::Setting(SettingError::new(Key("radii"), radius, e.to_string()))
+        })?;
+        scene.camera.width = size;
+        scene.camera.height = size;
+        Ok(Self {
+            label: format!("R{radius}"),
+            scene,
+        })
+    }
+}
+
+/// Check that every candidate describes one material: the same `eta` and `g` in every scene.
+fn check_one_material(candidates: &[Candidate]) -> Result<(), SensitivityError> {
+    let Some(first) = candidates.first() else {
+        return Err(SensitivityError::Design(
+            "give at least one candidate image".to_string(),
+        ));
+    };
+    if let Some(c) = candidates
+        .iter()
+        .find(|c| c.scene.eta != first.scene.eta || c.scene.g != first.scene.g)
+    {
+        return Err(SensitivityError::Design(format!(
+            "candidate {} has eta = {}, g = {} but {} has eta = {}, g = {}: a design measures one material",
+            c.label, c.scene.eta, c.scene.g, first.label, first.scene.eta, first.scene.g
+        )));
+    }
+    Ok(())
+}
+
+/// The sensitivity of a set of images of one material as one measurement ([`combine`] of
+/// [`analyse`] of each, at `sigma` (mm^-1), for a pixel noise of `noise_fraction` times each image's
+/// maximum).
+pub fn analyse_set(
+    candidates: &[Candidate],
+    model: BssrdfKind,
+    sigma: [f64; 2],
+    noise_fraction: f64,
+    integrator: IntegratorConfig,
+) -> Result<SetSensitivity, SensitivityError> {
+    check_one_material(candidates)?;
+    let rows = candidates
+        .iter()
+        .map(|c| {
+            let material = Material::new(sigma[0], sigma[1], c.scene.g, c.scene.eta)?;
+            analyse(&c.scene, model, &material, noise_fraction, integrator)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let labels: Vec<String> = candidates.iter().map(|c| c.label.clone()).collect();
+    combine(&rows, &labels, noise_fraction)
+}
+
+/// A design search: every set of `sizes` distinct candidates, evaluated at every material
+/// ([`DesignSearch::new`] checks it).
 #[derive(Debug, Clone)]
 pub struct DesignSearch {
     /// The candidate images.
@@ -281,9 +374,70 @@ pub struct DesignSearch {
     /// The pixel noise of every image, as a fraction of its own maximum.
     pub noise_fraction: f64,
     /// The model whose Jacobian is used.
-    pub model: ModelKind,
+    pub model: BssrdfKind,
     /// The forward model's integrator.
     pub integrator: IntegratorConfig,
+}
+
+impl DesignSearch {
+    /// The search of every set of `sizes` of `candidates` (one material), at every material of
+    /// `materials` (each valid for the candidates' `eta` and `g`), for a pixel noise of
+    /// `noise_fraction` times each image's maximum, with the Jacobians of `model` from the
+    /// quadrature's fixed rule of `samples` points; every setting checked.
+    pub fn new(
+        candidates: Vec<Candidate>,
+        sizes: Vec<usize>,
+        materials: Vec<[f64; 2]>,
+        noise_fraction: f64,
+        model: BssrdfKind,
+        samples: usize,
+    ) -> Result<Self, SensitivityError> {
+        check_one_material(&candidates)?;
+        if let Some(k) = sizes.iter().find(|&&k| k == 0 || k > candidates.len()) {
+            return Err(SettingError::new(
+                Key("sizes"),
+                k,
+                format!(
+                    "a design of {k} images from {} candidates",
+                    candidates.len()
+                ),
+            )
+            .into());
+        }
+        noise_check(noise_fraction)?;
+        if materials.is_empty() {
+            return Err(SensitivityError::Design(
+                "a design search needs at least one material".to_string(),
+            ));
+        }
+        let scene = &candidates[0].scene;
+        for m in &materials {
+            Material::new(m[0], m[1], scene.g, scene.eta)?;
+        }
+        if samples == 0 {
+            return Err(SettingError::new(Key("samples"), 0, "must be at least 1").into());
+        }
+        Ok(Self {
+            candidates,
+            sizes,
+            materials,
+            noise_fraction,
+            model,
+            integrator: IntegratorConfig::of(IntegratorKind::Quadrature, samples),
+        })
+    }
+}
+
+/// The object of `design.json`: the search's model, noise, materials and candidates, and every design
+/// in rank order.
+pub fn design_report(search: &DesignSearch, designs: &[Design]) -> serde_json::Value {
+    serde_json::json!({
+        "model": search.model,
+        "noise_fraction": search.noise_fraction,
+        "materials": search.materials,
+        "candidates": search.candidates.iter().map(|c| &c.label).collect::<Vec<_>>(),
+        "designs": designs,
+    })
 }
 
 /// One design of a search, with its worst relative bound over the materials.
@@ -350,9 +504,7 @@ pub fn design_search(
             search.candidates.len()
         )));
     }
-    if !(search.noise_fraction.is_finite() && search.noise_fraction > 0.0) {
-        return Err(SensitivityError::Noise(search.noise_fraction));
-    }
+    noise_check(search.noise_fraction)?;
     // 1. Every candidate at every material: analyses[c][m].
     let mut analyses = Vec::with_capacity(search.candidates.len());
     for c in &search.candidates {
@@ -403,14 +555,29 @@ pub fn design_search(
     Ok(designs)
 }
 
-/// [`analyse`] for every radius and model, on the paper's default scene of each radius.
-pub fn curvature_sweep(
+/// Check the radii (at least one, each positive) and the noise of a [`sweep`].
+pub fn check_sweep(radii: &[f64], noise_fraction: f64) -> Result<(), SensitivityError> {
+    if radii.is_empty() {
+        return Err(SettingError::new(Key("radii"), "none", "give at least one radius").into());
+    }
+    if let Some(r) = radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
+        return Err(SettingError::new(Key("radii"), r, "is not a positive radius (mm)").into());
+    }
+    noise_check(noise_fraction)
+}
+
+/// [`analyse`] for every radius (mm) and model, on the paper's default scene of each radius, at `sigma`
+/// (mm^-1), for a pixel noise of `noise_fraction` times each image's maximum (the rows of `sssfit
+/// sensitivity`: radius by radius, the models in order); `progress` is called after each analysis.
+pub fn sweep(
     radii: &[f64],
-    models: &[ModelKind],
+    models: &[BssrdfKind],
     sigma: [f64; 2],
     noise_fraction: f64,
     integrator: IntegratorConfig,
+    mut progress: impl FnMut(),
 ) -> Result<Vec<Sensitivity>, SensitivityError> {
+    check_sweep(radii, noise_fraction)?;
     let mut out = Vec::new();
     for &radius in radii {
         let scene = Scene::paper_default(radius)?;
@@ -423,7 +590,31 @@ pub fn curvature_sweep(
                 noise_fraction,
                 integrator,
             )?);
+            progress();
         }
     }
     Ok(out)
+}
+
+/// Every model's set of all the rows of a [`sweep`] as one measurement (`--joint`), labelled
+/// `R<radius>`, in the order of the models' first rows.
+pub fn joint_sets(
+    rows: &[Sensitivity],
+    noise_fraction: f64,
+) -> Result<Vec<SetSensitivity>, SensitivityError> {
+    let mut models: Vec<BssrdfKind> = Vec::new();
+    for r in rows {
+        if !models.contains(&r.model) {
+            models.push(r.model);
+        }
+    }
+    models
+        .iter()
+        .map(|&model| {
+            let members: Vec<Sensitivity> =
+                rows.iter().filter(|r| r.model == model).cloned().collect();
+            let labels: Vec<String> = members.iter().map(|r| format!("R{}", r.radius)).collect();
+            combine(&members, &labels, noise_fraction)
+        })
+        .collect()
 }

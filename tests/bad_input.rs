@@ -2,7 +2,7 @@
 //! panic, a clear error, and no partial output.
 
 use proptest::prelude::*;
-use sssfit::cli::parse_queries;
+use sssfit::models::queries::parse_queries;
 use sssfit::scene::Scene;
 use std::process::Command;
 

@@ -8,9 +8,10 @@ use glam::DVec3;
 use num_dual::{Dual2SVec64, hessian};
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use sssfit::derivatives::{bssrdf_wrt_sigma, wrt_log_sigma, wrt_sigma};
+use sssfit::derivatives::{wrt_log_sigma, wrt_sigma};
 use sssfit::material::Material;
-use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind, Query};
+use sssfit::models::bssrdf_wrt_sigma;
+use sssfit::models::{BssrdfKind, BssrdfModel, ClassicDipole, DirectionalDipole, Query};
 
 /// A random unit vector in the hemisphere around `n`.
 fn hemisphere(rng: &mut Xoshiro256PlusPlus, n: DVec3) -> DVec3 {
@@ -90,7 +91,7 @@ fn tau(m: &Material, q: &Query) -> f64 {
     m.coefficients().sigma_tr * (q.xo - q.xi).length()
 }
 
-fn value(model: ModelKind, m: &Material, q: &Query, full: bool) -> f64 {
+fn value(model: BssrdfKind, m: &Material, q: &Query, full: bool) -> f64 {
     let c = m.coefficients();
     if full {
         model.s(&c, q)
@@ -105,10 +106,10 @@ fn gradients_agree_with_finite_differences() {
     let mut checked = [0usize; 2];
     for _ in 0..3000 {
         let (m, q) = random_case(&mut rng);
-        for (k, model) in ModelKind::ALL.into_iter().enumerate() {
+        for (k, model) in BssrdfKind::ALL.into_iter().enumerate() {
             let (sd, s) = match model {
-                ModelKind::Directional => bssrdf_wrt_sigma(&DirectionalDipole, &m, &q),
-                ModelKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, &m, &q),
+                BssrdfKind::Directional => bssrdf_wrt_sigma(&DirectionalDipole, &m, &q),
+                BssrdfKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, &m, &q),
             };
             // The real part of the dual evaluation is the f64 evaluation, up to the rounding of the
             // dual arithmetic (num-dual divides by multiplying with the reciprocal), amplified where
@@ -129,7 +130,7 @@ fn gradients_agree_with_finite_differences() {
             );
             // Smooth where the clamp is inactive with a margin (the finite difference must not cross
             // it) and where the real and virtual sources do not cancel to the last digits.
-            if model == ModelKind::Directional {
+            if model == BssrdfKind::Directional {
                 let Some(t) = DirectionalDipole::terms(&m.coefficients(), &q) else {
                     continue;
                 };
@@ -206,8 +207,8 @@ fn second_derivatives_are_consistent_with_the_first() {
     let mut checked = 0;
     for _ in 0..400 {
         let (m, q) = random_case(&mut rng);
-        for model in ModelKind::ALL {
-            if model == ModelKind::Directional {
+        for model in BssrdfKind::ALL {
+            if model == BssrdfKind::Directional {
                 let t = DirectionalDipole::terms(&m.coefficients(), &q);
                 let sd = DirectionalDipole.sd(&m.coefficients(), &q);
                 if t.is_none_or(|t| sd < 1e-3 * t.real.abs()) {
@@ -281,7 +282,7 @@ fn derivatives_at_zero_absorption_are_finite() {
     // derivative, which must not turn the other derivatives into NaN.
     let m = Material::new(0.0, 1.0, 0.0, 1.33).unwrap();
     let q = Query::plane_normal_incidence(DVec3::new(1.0, 0.0, 0.0));
-    for model in ModelKind::ALL {
+    for model in BssrdfKind::ALL {
         let g = wrt_sigma(&m, |c| model.s(c, &q));
         assert!(
             g.value > 0.0 && g.gradient.iter().all(|d| d.is_finite()),

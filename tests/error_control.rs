@@ -78,7 +78,7 @@ fn a_fixed_rule_is_not_refined_and_has_an_estimate() {
         sigma: [0.3, 2.5],
         radius: 40.0,
         view: 0,
-        model: sssfit::models::ModelKind::Directional,
+        model: sssfit::models::BssrdfKind::Directional,
     };
     let config = IntegratorConfig::of(sssfit::forward::IntegratorKind::Quadrature, 256);
     let r = check_case(&case, config, 8);

@@ -5,12 +5,14 @@ use crate::common;
 
 use common::{integrator, noisy, predicted, small_scene};
 use sssfit::fit::{
-    FitError, FitModel, FitOptions, JointObservation, Method, Observation, fit, fit_joint,
+    FitError, FitOptions, JointObservation, Method, Observation, fit, fit_bssrdf, fit_joint,
 };
-use sssfit::forward::{ForwardModel, ImageModel, IntegratorConfig};
+use sssfit::forward::{ImageIntegral, IntegratorConfig};
 use sssfit::image::{ExrImage, channel};
+use sssfit::image_model::ImageModel;
+use sssfit::image_model::ModelKind;
 use sssfit::material::Material;
-use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::models::{BssrdfKind, ClassicDipole, DirectionalDipole};
 use sssfit::progress::Progress;
 
 #[test]
@@ -21,7 +23,7 @@ fn self_consistent_fits_recover_the_parameters_from_far_starts() {
     let truth = [0.01, 0.3];
     for radius in [1.0, 10.0, 100.0] {
         let scene = small_scene(radius, 24);
-        for model in ModelKind::ALL {
+        for model in BssrdfKind::ALL {
             let exr = predicted(&scene, model, truth, None);
             let obs = Observation::from_exr(&exr, "prediction", &scene, false).unwrap();
             for (k, init) in [[0.1, 3.0], [0.001, 0.03], [0.5, 0.05]]
@@ -72,7 +74,7 @@ fn self_consistent_fits_recover_the_parameters_from_far_starts() {
 fn reported_standard_errors_cover_the_truth_under_noise() {
     let truth = [0.02, 0.5];
     let scene = small_scene(5.0, 24);
-    let clean = predicted(&scene, ModelKind::Directional, truth, None);
+    let clean = predicted(&scene, BssrdfKind::Directional, truth, None);
     let max = clean
         .channel(channel::R)
         .unwrap()
@@ -88,7 +90,7 @@ fn reported_standard_errors_cover_the_truth_under_noise() {
             integrator: integrator(),
             ..FitOptions::default()
         };
-        let (report, _) = fit(&scene, ModelKind::Directional, &obs, &options).unwrap();
+        let (report, _) = fit(&scene, BssrdfKind::Directional, &obs, &options).unwrap();
         let c = &report.channels[0];
         assert!(c.converged, "seed {seed}: {c:?}");
         // Weighted by 1/stderr^2 with the true noise: the residual variance is about 1.
@@ -124,7 +126,7 @@ fn reported_standard_errors_cover_the_truth_under_noise() {
 #[test]
 fn bad_observations_are_refused_with_a_clear_message() {
     let scene = small_scene(5.0, 16);
-    let clean = predicted(&scene, ModelKind::Directional, [0.02, 0.5], None);
+    let clean = predicted(&scene, BssrdfKind::Directional, [0.02, 0.5], None);
     // The wrong size.
     let other = small_scene(5.0, 20);
     let e = Observation::from_exr(&clean, "obs.exr", &other, false).unwrap_err();
@@ -176,7 +178,7 @@ fn bad_observations_are_refused_with_a_clear_message() {
         ..FitOptions::default()
     };
     assert!(matches!(
-        fit(&scene, ModelKind::Directional, &obs, &options),
+        fit(&scene, BssrdfKind::Directional, &obs, &options),
         Err(FitError::Init(_))
     ));
 }
@@ -185,7 +187,7 @@ fn bad_observations_are_refused_with_a_clear_message() {
 fn an_observation_no_model_can_explain_diverges_clearly() {
     // Fifty times brighter than the brightest image the model can make: sigma_s runs off to infinity.
     let scene = small_scene(5.0, 16);
-    let mut bright = predicted(&scene, ModelKind::Directional, [0.02, 0.5], None);
+    let mut bright = predicted(&scene, BssrdfKind::Directional, [0.02, 0.5], None);
     for (_, v) in bright.channels.iter_mut() {
         v.iter_mut().for_each(|x| *x *= 50.0);
     }
@@ -196,7 +198,7 @@ fn an_observation_no_model_can_explain_diverges_clearly() {
             integrator: integrator(),
             ..FitOptions::default()
         };
-        match fit(&scene, ModelKind::Directional, &obs, &options) {
+        match fit(&scene, BssrdfKind::Directional, &obs, &options) {
             Err(FitError::Diverged { reason, .. }) => {
                 assert!(
                     reason.contains("left the range") || reason.contains("still moving"),
@@ -215,7 +217,7 @@ fn rgb_channels_are_fitted_one_by_one() {
     let truths = [[0.01, 0.5], [0.03, 0.4], [0.1, 0.3]];
     let mut channels = Vec::new();
     for (name, truth) in ["R", "G", "B"].iter().zip(truths) {
-        let exr = predicted(&scene, ModelKind::Dipole, truth, None);
+        let exr = predicted(&scene, BssrdfKind::Dipole, truth, None);
         channels.push((name.to_string(), exr.channel(channel::R).unwrap().to_vec()));
     }
     let exr = ExrImage {
@@ -229,7 +231,7 @@ fn rgb_channels_are_fitted_one_by_one() {
         integrator: integrator(),
         ..FitOptions::default()
     };
-    let (report, _) = fit(&scene, ModelKind::Dipole, &obs, &options).unwrap();
+    let (report, _) = fit(&scene, BssrdfKind::Dipole, &obs, &options).unwrap();
     for (c, truth) in report.channels.iter().zip(truths) {
         assert!(((c.sigma_a - truth[0]) / truth[0]).abs() < 1e-5, "{c:?}");
         assert!(((c.sigma_s - truth[1]) / truth[1]).abs() < 1e-5, "{c:?}");
@@ -247,7 +249,7 @@ fn rgb_channels_are_fitted_one_by_one() {
 /// Observations of several scenes for a joint fit: the forward model's predictions at `truth`.
 fn joint_observations(
     scenes: &[(f64, usize)],
-    model: ModelKind,
+    model: BssrdfKind,
     truth: [f64; 2],
 ) -> Vec<JointObservation> {
     scenes
@@ -270,7 +272,7 @@ fn joint_self_fits_recover_the_coefficients() {
     // Spheres of 2 and 30 mm (and images of different sizes), one view lit from the side: predictions
     // at the truth, fitted from a decade away. f32 observations limit the recovery to about 1e-7.
     let truth = [0.01, 0.3];
-    for model in ModelKind::ALL {
+    for model in BssrdfKind::ALL {
         let mut observations = joint_observations(&[(2.0, 16), (30.0, 20)], model, truth);
         let mut side = small_scene(8.0, 16);
         side.light = sssfit::scene::Light::Directional {
@@ -290,7 +292,7 @@ fn joint_self_fits_recover_the_coefficients() {
             (Method::Lbfgs, [0.1, 3.0], 1e-6),
             (Method::NelderMead, [0.001, 0.05], 1e-4),
         ] {
-            if method != Method::Lm && model == ModelKind::Directional {
+            if method != Method::Lm && model == BssrdfKind::Directional {
                 continue;
             }
             let options = FitOptions {
@@ -299,7 +301,8 @@ fn joint_self_fits_recover_the_coefficients() {
                 integrator: integrator(),
                 ..FitOptions::default()
             };
-            let (report, problems) = fit_joint(&observations, model, &options).unwrap();
+            let fitted = fit_bssrdf(&observations, model, &options).unwrap();
+            let (report, problems) = (&fitted.report, &fitted.problems);
             let c = &report.channels[0];
             let err = ((c.sigma_a - truth[0]) / truth[0])
                 .abs()
@@ -336,20 +339,20 @@ fn joint_self_fits_recover_the_coefficients() {
 fn a_joint_fit_of_one_observation_is_the_single_fit() {
     let truth = [0.02, 0.5];
     let scene = small_scene(5.0, 16);
-    let clean = predicted(&scene, ModelKind::Directional, truth, None);
+    let clean = predicted(&scene, BssrdfKind::Directional, truth, None);
     let noisy_exr = noisy(&clean, &scene, 1e-3, 7);
     let observation = Observation::from_exr(&noisy_exr, "noisy", &scene, false).unwrap();
     let options = FitOptions {
         integrator: integrator(),
         ..FitOptions::default()
     };
-    let (single, _) = fit(&scene, ModelKind::Directional, &observation, &options).unwrap();
+    let (single, _) = fit(&scene, BssrdfKind::Directional, &observation, &options).unwrap();
     let joint = [JointObservation {
         name: "one".into(),
         scene,
         observation,
     }];
-    let (report, _) = fit_joint(&joint, ModelKind::Directional, &options).unwrap();
+    let (report, _) = fit_joint(&joint, BssrdfKind::Directional, &options).unwrap();
     let (a, b) = (&single.channels[0], &report.channels[0]);
     for (x, y) in [
         (a.sigma_a, b.sigma_a),
@@ -373,7 +376,7 @@ fn joint_fits_weight_each_observation_by_its_own_standard_errors() {
     let mut observations = Vec::new();
     for (radius, relative, seed) in [(3.0, 0.002, 11), (20.0, 0.05, 12)] {
         let scene = small_scene(radius, 20);
-        let clean = predicted(&scene, ModelKind::Directional, truth, None);
+        let clean = predicted(&scene, BssrdfKind::Directional, truth, None);
         let max = clean
             .channel(channel::R)
             .unwrap()
@@ -390,7 +393,7 @@ fn joint_fits_weight_each_observation_by_its_own_standard_errors() {
         integrator: integrator(),
         ..FitOptions::default()
     };
-    let (report, _) = fit_joint(&observations, ModelKind::Directional, &options).unwrap();
+    let (report, _) = fit_joint(&observations, BssrdfKind::Directional, &options).unwrap();
     let c = &report.channels[0];
     assert!(c.converged, "{c:?}");
     for o in &c.observations {
@@ -408,19 +411,20 @@ fn joint_fits_weight_each_observation_by_its_own_standard_errors() {
 /// `observations`, each from its own forward model built from scratch for `reference` under `config`.
 fn worst_estimate(
     observations: &[JointObservation],
-    model: ModelKind,
+    model: BssrdfKind,
     config: IntegratorConfig,
     reference: &Material,
     sigma: [f64; 2],
 ) -> [f64; 2] {
     let mut worst = [0.0f64; 2];
     for o in observations {
-        let fm = ForwardModel::build_for(&o.scene, config, reference, Progress::hidden(), &[model])
-            .unwrap();
+        let fm =
+            ImageIntegral::build_for(&o.scene, config, reference, Progress::hidden(), &[model])
+                .unwrap();
         let m = Material::new(sigma[0], sigma[1], o.scene.g, o.scene.eta).unwrap();
         let e = match model {
-            ModelKind::Directional => fm.error_estimate(&DirectionalDipole, &m),
-            ModelKind::Dipole => fm.error_estimate(&ClassicDipole, &m),
+            BssrdfKind::Directional => fm.error_estimate(&DirectionalDipole, &m),
+            BssrdfKind::Dipole => fm.error_estimate(&ClassicDipole, &m),
         }
         .unwrap();
         worst = [
@@ -437,14 +441,15 @@ fn a_joint_fit_under_a_tolerance_reports_the_worst_estimated_error_of_its_images
     // the optimum is within the tolerance (gradients 10 times it) and is the worst of the two images'
     // own estimates there, from forward models built independently for the fit's last reference.
     let truth = [0.02, 0.6];
-    let observations = joint_observations(&[(2.0, 12), (30.0, 14)], ModelKind::Directional, truth);
+    let observations = joint_observations(&[(2.0, 12), (30.0, 14)], BssrdfKind::Directional, truth);
     let config = IntegratorConfig::with_tolerance(1e-3);
     let options = FitOptions {
         init: [0.2, 6.0],
         integrator: config,
         ..FitOptions::default()
     };
-    let (report, problems) = fit_joint(&observations, ModelKind::Directional, &options).unwrap();
+    let fitted = fit_bssrdf(&observations, BssrdfKind::Directional, &options).unwrap();
+    let (report, problems) = (&fitted.report, &fitted.problems);
     assert_eq!(report.tolerance, Some(1e-3));
     let c = &report.channels[0];
     assert!(c.converged, "{c:?}");
@@ -457,7 +462,7 @@ fn a_joint_fit_under_a_tolerance_reports_the_worst_estimated_error_of_its_images
     }
     let want = worst_estimate(
         &observations,
-        ModelKind::Directional,
+        BssrdfKind::Directional,
         config,
         &reference,
         [c.sigma_a, c.sigma_s],
@@ -471,7 +476,7 @@ fn a_joint_fit_under_a_tolerance_reports_the_worst_estimated_error_of_its_images
         integrator: integrator(),
         ..FitOptions::default()
     };
-    let (report, _) = fit_joint(&observations, ModelKind::Directional, &fixed).unwrap();
+    let (report, _) = fit_joint(&observations, BssrdfKind::Directional, &fixed).unwrap();
     assert_eq!(report.tolerance, None);
     assert_eq!(report.channels[0].estimated_error, None);
 }
@@ -484,35 +489,35 @@ fn bad_joint_fits_name_the_observation() {
         ..FitOptions::default()
     };
     // A single non-RGB channel beside an RGB observation.
-    let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], ModelKind::Dipole, truth);
+    let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], BssrdfKind::Dipole, truth);
     let scene = observations[1].scene;
-    let y = predicted(&scene, ModelKind::Dipole, truth, None);
+    let y = predicted(&scene, BssrdfKind::Dipole, truth, None);
     let y = ExrImage {
         channels: vec![("Y".into(), y.channel(channel::R).unwrap().to_vec())],
         ..y
     };
     observations[1].observation = Observation::from_exr(&y, "y", &scene, false).unwrap();
     observations[1].name = "luminance.exr".into();
-    let e = fit_joint(&observations, ModelKind::Dipole, &options).unwrap_err();
+    let e = fit_joint(&observations, BssrdfKind::Dipole, &options).unwrap_err();
     assert!(
         matches!(e, FitError::Observation(_)) && e.to_string().contains("luminance.exr"),
         "{e}"
     );
     // Another material.
-    let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], ModelKind::Dipole, truth);
+    let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], BssrdfKind::Dipole, truth);
     observations[1].scene.eta = 1.5;
     observations[1].name = "glass".into();
-    let e = fit_joint(&observations, ModelKind::Dipole, &options).unwrap_err();
+    let e = fit_joint(&observations, BssrdfKind::Dipole, &options).unwrap_err();
     assert!(
         e.to_string().contains("glass") && e.to_string().contains("eta"),
         "{e}"
     );
     // No observation; path-model settings out of range.
-    assert!(fit_joint(&[], ModelKind::Dipole, &options).is_err());
-    let observations = joint_observations(&[(2.0, 16)], ModelKind::Dipole, truth);
+    assert!(fit_joint(&[], BssrdfKind::Dipole, &options).is_err());
+    let observations = joint_observations(&[(2.0, 16)], BssrdfKind::Dipole, truth);
     let mut odd = options.clone();
     odd.path.spp = 100;
-    let e = fit_joint(&observations, FitModel::Path, &odd).unwrap_err();
+    let e = fit_joint(&observations, ModelKind::Path, &odd).unwrap_err();
     assert!(matches!(e, FitError::Setting(_)), "{e}");
 }
 
@@ -521,9 +526,9 @@ fn a_grey_observation_joins_an_rgb_one_in_every_channel() {
     // The second image has R, G and B that differ (in a background pixel, which is not fitted): the
     // joint fit has three channels, and the grey first image takes part in each of them.
     let truth = [0.02, 0.5];
-    let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], ModelKind::Dipole, truth);
+    let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], BssrdfKind::Dipole, truth);
     let scene = observations[1].scene;
-    let mut rgb = predicted(&scene, ModelKind::Dipole, truth, None);
+    let mut rgb = predicted(&scene, BssrdfKind::Dipole, truth, None);
     let background = scene.sphere_mask().iter().position(|m| !m).unwrap();
     rgb.channels[2].1[background] += 1.0;
     observations[1].observation = Observation::from_exr(&rgb, "rgb", &scene, false).unwrap();
@@ -532,7 +537,7 @@ fn a_grey_observation_joins_an_rgb_one_in_every_channel() {
         integrator: integrator(),
         ..FitOptions::default()
     };
-    let (report, _) = fit_joint(&observations, ModelKind::Dipole, &options).unwrap();
+    let (report, _) = fit_joint(&observations, BssrdfKind::Dipole, &options).unwrap();
     let names: Vec<&str> = report.channels.iter().map(|c| c.name.as_str()).collect();
     assert_eq!(names, ["R", "G", "B"]);
     for c in &report.channels {
@@ -544,9 +549,9 @@ fn a_grey_observation_joins_an_rgb_one_in_every_channel() {
 
 /// An observation brighter than any absorbing sphere of the model can be (the prediction at
 /// `(0.001, 0.3)` times 1.3): the fit ends with `sigma_a` at its lower limit.
-fn boundary_fit() -> (sssfit::fit::FitReport, Vec<sssfit::fit::FitProblem>) {
+fn boundary_fit() -> sssfit::fit::Fitted<sssfit::forward::BssrdfImage> {
     let scene = small_scene(5.0, 20);
-    let exr = predicted(&scene, ModelKind::Dipole, [0.001, 0.3], None);
+    let exr = predicted(&scene, BssrdfKind::Dipole, [0.001, 0.3], None);
     let bright: Vec<f32> = exr
         .channel(channel::R)
         .unwrap()
@@ -560,13 +565,14 @@ fn boundary_fit() -> (sssfit::fit::FitReport, Vec<sssfit::fit::FitProblem>) {
         integrator: integrator(),
         ..FitOptions::default()
     };
-    fit(&scene, ModelKind::Dipole, &obs, &options).unwrap()
+    let one = JointObservation::new("bright", scene, obs);
+    fit_bssrdf(&[one], BssrdfKind::Dipole, &options).unwrap()
 }
 
 #[test]
 fn a_boundary_solution_has_the_free_coefficients_conditional_standard_error() {
-    let (report, problems) = boundary_fit();
-    let c = &report.channels[0];
+    let fitted = boundary_fit();
+    let c = &fitted.report.channels[0];
     assert_eq!(c.at_lower_limit, [true, false], "{c:?}");
     assert!(
         (c.sigma_a / sssfit::fit::SIGMA_RANGE.0 - 1.0).abs() < 1e-12,
@@ -579,7 +585,7 @@ fn a_boundary_solution_has_the_free_coefficients_conditional_standard_error() {
     // Independently: central differences of the residuals in ln sigma_s give J_s; the conditional
     // variance of ln sigma_s is s^2 / (J_s^T J_s) with s^2 = cost / (N - 2), and sigma_s's standard
     // error is sigma_s times its square root (the delta method).
-    let problem = &problems[0];
+    let problem = &fitted.problems[0].members()[0];
     let p = [c.sigma_a.ln(), c.sigma_s.ln()];
     let h = 1e-5;
     let (up, down) = (

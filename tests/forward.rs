@@ -5,10 +5,10 @@ use crate::common;
 
 use common::assert_close;
 use glam::DVec3;
-use sssfit::forward::{ForwardError, ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::forward::{ForwardError, ImageIntegral, IntegratorConfig, IntegratorKind};
 use sssfit::image::{channel, read_exr, write_exr};
 use sssfit::material::Material;
-use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::models::{BssrdfKind, BssrdfModel, ClassicDipole, DirectionalDipole};
 use sssfit::scene::{Scene, SurfaceView};
 
 /// The end-to-end table of the model specification: (sigma_a, sigma_s, R, a in degrees, L_dir, L_J).
@@ -48,8 +48,8 @@ fn forward(
     kind: IntegratorKind,
     samples: usize,
     reference: &Material,
-) -> ForwardModel {
-    ForwardModel::new(
+) -> ImageIntegral {
+    ImageIntegral::new(
         scene,
         IntegratorConfig {
             cache_bytes: 0,
@@ -101,12 +101,12 @@ fn monte_carlo_integrators_agree_within_their_standard_errors() {
         let scene = Scene::paper_default(radius).unwrap();
         for kind in [IntegratorKind::Mc, IntegratorKind::Qmc] {
             let fm = forward(&scene, kind, 8192, &m);
-            for (model, expected) in [(ModelKind::Directional, l_dir), (ModelKind::Dipole, l_j)] {
+            for (model, expected) in [(BssrdfKind::Directional, l_dir), (BssrdfKind::Dipole, l_j)] {
                 let (value, stderr) = match model {
-                    ModelKind::Directional => {
+                    BssrdfKind::Directional => {
                         fm.radiance_and_stderr_at(&DirectionalDipole, &m, view_at(radius, a), k)
                     }
-                    ModelKind::Dipole => {
+                    BssrdfKind::Dipole => {
                         fm.radiance_and_stderr_at(&ClassicDipole, &m, view_at(radius, a), k)
                     }
                 };
@@ -156,16 +156,16 @@ fn gradient_images_agree_with_finite_differences() {
     let m = Material::new(0.02, 0.8, 0.0, 1.33).unwrap();
     for kind in [IntegratorKind::Quadrature, IntegratorKind::Qmc] {
         let fm = forward(&scene, kind, 128, &m);
-        for model in ModelKind::ALL {
+        for model in BssrdfKind::ALL {
             let (image, [d_a, d_s]) = match model {
-                ModelKind::Directional => fm.image_and_jacobian(&DirectionalDipole, &m),
-                ModelKind::Dipole => fm.image_and_jacobian(&ClassicDipole, &m),
+                BssrdfKind::Directional => fm.image_and_jacobian(&DirectionalDipole, &m),
+                BssrdfKind::Dipole => fm.image_and_jacobian(&ClassicDipole, &m),
             };
             let at = |sa: f64, ss: f64| {
                 let mm = Material::new(sa, ss, 0.0, 1.33).unwrap();
                 match model {
-                    ModelKind::Directional => fm.image(&DirectionalDipole, &mm),
-                    ModelKind::Dipole => fm.image(&ClassicDipole, &mm),
+                    BssrdfKind::Directional => fm.image(&DirectionalDipole, &mm),
+                    BssrdfKind::Dipole => fm.image(&ClassicDipole, &mm),
                 }
             };
             // The f64 image is the real part of the dual one.
@@ -218,8 +218,8 @@ fn the_default_scene_image_is_mirror_symmetric() {
         cache_bytes: 0,
         ..IntegratorConfig::of(IntegratorKind::Quadrature, 128)
     };
-    let full = ForwardModel::new(&scene, config, &m).unwrap();
-    let half = ForwardModel::new(
+    let full = ImageIntegral::new(&scene, config, &m).unwrap();
+    let half = ImageIntegral::new(
         &scene,
         IntegratorConfig {
             use_mirror: true,
@@ -254,7 +254,7 @@ fn the_lit_cap_integral_equals_the_whole_sphere_integral() {
     scene.camera.height = 8;
     let m = Material::new(0.01, 1.0, 0.0, 1.33).unwrap();
     let lit = forward(&scene, IntegratorKind::Quadrature, 2048, &m).image(&DirectionalDipole, &m);
-    let whole = ForwardModel::new(
+    let whole = ImageIntegral::new(
         &scene,
         IntegratorConfig {
             lit_cap_only: false,
@@ -286,10 +286,10 @@ fn the_lit_cap_integral_equals_the_whole_sphere_integral() {
 fn a_constant_light_is_refused() {
     let scene = Scene::from_toml("[sphere]\nradius = 1.0\n[light]\nkind = \"constant\"\n").unwrap();
     let m = Material::new(0.01, 1.0, 0.0, 1.33).unwrap();
-    let e = ForwardModel::new(&scene, IntegratorConfig::default(), &m).unwrap_err();
+    let e = ImageIntegral::new(&scene, IntegratorConfig::default(), &m).unwrap_err();
     assert!(matches!(e, ForwardError::UnsupportedLight(_)));
     assert!(e.to_string().contains("directional"));
-    let e = ForwardModel::new(
+    let e = ImageIntegral::new(
         &Scene::paper_default(1.0).unwrap(),
         IntegratorConfig::of(IntegratorKind::Mc, 0),
         &m,
@@ -309,7 +309,7 @@ fn cached_and_regenerated_sample_sets_give_the_same_bytes() {
         IntegratorKind::Qmc,
         IntegratorKind::Quadrature,
     ] {
-        let cached = ForwardModel::new(&scene, IntegratorConfig::of(kind, 64), &m).unwrap();
+        let cached = ImageIntegral::new(&scene, IntegratorConfig::of(kind, 64), &m).unwrap();
         let regenerated = forward(&scene, kind, 64, &m);
         assert_eq!(
             cached.image(&DirectionalDipole, &m),
@@ -372,15 +372,15 @@ fn the_default_integrator_reaches_its_stated_accuracy() {
         let mut scene = Scene::paper_default(radius).unwrap();
         scene.camera.width = 48;
         scene.camera.height = 48;
-        let default = ForwardModel::new(&scene, IntegratorConfig::default(), &m).unwrap();
+        let default = ImageIntegral::new(&scene, IntegratorConfig::default(), &m).unwrap();
         let reference = forward(&scene, IntegratorKind::Quadrature, 4096, &m);
-        for model in ModelKind::ALL {
+        for model in BssrdfKind::ALL {
             let ((i, g), (ri, rg)) = match model {
-                ModelKind::Directional => (
+                BssrdfKind::Directional => (
                     default.image_and_jacobian(&DirectionalDipole, &m),
                     reference.image_and_jacobian(&DirectionalDipole, &m),
                 ),
-                ModelKind::Dipole => (
+                BssrdfKind::Dipole => (
                     default.image_and_jacobian(&ClassicDipole, &m),
                     reference.image_and_jacobian(&ClassicDipole, &m),
                 ),

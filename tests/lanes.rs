@@ -7,12 +7,13 @@ use crate::common;
 
 use common::stress::{Grid, queries};
 use glam::DVec3;
-use sssfit::derivatives::{ValueAndGradient, bssrdf_wrt_sigma, wrt_sigma};
-use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::derivatives::{ValueAndGradient, wrt_sigma};
+use sssfit::forward::{ImageIntegral, IntegratorConfig, IntegratorKind};
 use sssfit::lanes::{self, Isa, Kernel, Lanes, Task, exp_lanes};
 use sssfit::material::Material;
+use sssfit::models::bssrdf_wrt_sigma;
 use sssfit::models::{
-    BssrdfModel, ClassicDipole, DirectionalDipole, Incidence, ModelKind, OwnedQueryColumns, Query,
+    BssrdfKind, BssrdfModel, ClassicDipole, DirectionalDipole, Incidence, OwnedQueryColumns, Query,
     QueryColumns, SWithGradient, bssrdf_wrt_sigma_many, s_columns, s_columns_into,
     s_wrt_sigma_columns, s_wrt_sigma_columns_into, sd_and_s_many,
 };
@@ -340,16 +341,16 @@ fn stress_cases() -> Vec<(Material, Query)> {
 /// contributions of the chain rule, which cancel where `S` hardly depends on a coefficient (at low
 /// albedo, on `sigma_s`): its scale is at least the value's per unit of the coefficient (an error of
 /// `1e-13 S` in the derivative with respect to `ln sigma`).
-fn scale_of(model: ModelKind, m: &Material, q: &Query) -> [f64; 3] {
+fn scale_of(model: BssrdfKind, m: &Material, q: &Query) -> [f64; 3] {
     let [v, a, s] = source_scale(model, m, q);
     let per_unit = |x: f64, sigma: f64| if sigma > 0.0 { x.max(v / sigma) } else { x };
     [v, per_unit(a, m.sigma_a), per_unit(s, m.sigma_s)]
 }
 
 /// The sums of the magnitudes of a model's sources, for the value and the two derivatives.
-fn source_scale(model: ModelKind, m: &Material, q: &Query) -> [f64; 3] {
+fn source_scale(model: BssrdfKind, m: &Material, q: &Query) -> [f64; 3] {
     match model {
-        ModelKind::Directional => {
+        BssrdfKind::Directional => {
             let c = sssfit::derivatives::seed_sigma(m).coefficients();
             match DirectionalDipole::terms(&c, q) {
                 Some(t) => {
@@ -363,7 +364,7 @@ fn source_scale(model: ModelKind, m: &Material, q: &Query) -> [f64; 3] {
                 None => [0.0; 3],
             }
         }
-        ModelKind::Dipole => {
+        BssrdfKind::Dipole => {
             // The two sources of R_d, each with its derivatives.
             let r = (q.xo - q.xi).length();
             let g = wrt_sigma(m, |c| {
@@ -399,13 +400,13 @@ fn disagreement(lane: &ValueAndGradient, scalar: &ValueAndGradient, scale: [f64;
 }
 
 fn bssrdf_many(
-    model: ModelKind,
+    model: BssrdfKind,
     cases: &[(Material, Query)],
     kernel: Kernel,
 ) -> Vec<(ValueAndGradient, ValueAndGradient)> {
     match model {
-        ModelKind::Directional => bssrdf_wrt_sigma_many(&DirectionalDipole, cases, kernel),
-        ModelKind::Dipole => bssrdf_wrt_sigma_many(&ClassicDipole, cases, kernel),
+        BssrdfKind::Directional => bssrdf_wrt_sigma_many(&DirectionalDipole, cases, kernel),
+        BssrdfKind::Dipole => bssrdf_wrt_sigma_many(&ClassicDipole, cases, kernel),
     }
 }
 
@@ -416,12 +417,12 @@ fn the_bare_bssrdf_in_lanes_matches_the_scalar_path_over_the_stress_grid() {
     let n = cases.len();
     let scrambled: Vec<_> = (0..n).map(|i| cases[(i * 7919) % n]).collect();
     cases.extend(scrambled);
-    for model in ModelKind::ALL {
+    for model in BssrdfKind::ALL {
         let scalar: Vec<_> = cases
             .iter()
             .map(|(m, q)| match model {
-                ModelKind::Directional => bssrdf_wrt_sigma(&DirectionalDipole, m, q),
-                ModelKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, m, q),
+                BssrdfKind::Directional => bssrdf_wrt_sigma(&DirectionalDipole, m, q),
+                BssrdfKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, m, q),
             })
             .collect();
         assert_eq!(
@@ -433,10 +434,10 @@ fn the_bare_bssrdf_in_lanes_matches_the_scalar_path_over_the_stress_grid() {
         for isa in Isa::all_available() {
             let lanes = bssrdf_many(model, &cases, Kernel::Lanes(isa));
             let values = match model {
-                ModelKind::Directional => {
+                BssrdfKind::Directional => {
                     sd_and_s_many(&DirectionalDipole, &cases, Kernel::Lanes(isa))
                 }
-                ModelKind::Dipole => sd_and_s_many(&ClassicDipole, &cases, Kernel::Lanes(isa)),
+                BssrdfKind::Dipole => sd_and_s_many(&ClassicDipole, &cases, Kernel::Lanes(isa)),
             };
             let (mut worst, mut at, mut identical) = (0.0f64, 0, 0usize);
             for (k, ((l, s), scale)) in lanes.iter().zip(&scalar).zip(&scales).enumerate() {
@@ -492,29 +493,29 @@ fn the_column_batch_matches_the_scalar_path_over_the_stress_grid() {
         }
     }
     let (mut worst, mut compared) = (0.0f64, 0usize);
-    for model in ModelKind::ALL {
+    for model in BssrdfKind::ALL {
         for (m, qs) in &runs {
             let owned = OwnedQueryColumns::from_queries(qs);
             let columns = owned.view();
             let run = |kernel| match model {
-                ModelKind::Directional => {
+                BssrdfKind::Directional => {
                     s_wrt_sigma_columns(&DirectionalDipole, m, &columns, kernel).unwrap()
                 }
-                ModelKind::Dipole => {
+                BssrdfKind::Dipole => {
                     s_wrt_sigma_columns(&ClassicDipole, m, &columns, kernel).unwrap()
                 }
             };
             let values = |kernel| match model {
-                ModelKind::Directional => {
+                BssrdfKind::Directional => {
                     s_columns(&DirectionalDipole, m, &columns, kernel).unwrap()
                 }
-                ModelKind::Dipole => s_columns(&ClassicDipole, m, &columns, kernel).unwrap(),
+                BssrdfKind::Dipole => s_columns(&ClassicDipole, m, &columns, kernel).unwrap(),
             };
             let scalar: Vec<ValueAndGradient> = qs
                 .iter()
                 .map(|q| match model {
-                    ModelKind::Directional => bssrdf_wrt_sigma(&DirectionalDipole, m, q).1,
-                    ModelKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, m, q).1,
+                    BssrdfKind::Directional => bssrdf_wrt_sigma(&DirectionalDipole, m, q).1,
+                    BssrdfKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, m, q).1,
                 })
                 .collect();
             let as_values = |g: &SWithGradient| -> Vec<ValueAndGradient> {
@@ -600,15 +601,15 @@ fn the_column_batch_with_one_light_direction_is_the_batch_with_its_columns() {
     let mut kernels = vec![Kernel::Scalar];
     kernels.extend(Isa::all_available().into_iter().map(Kernel::Lanes));
     for kernel in kernels {
-        for model in ModelKind::ALL {
+        for model in BssrdfKind::ALL {
             let (want, got, want_f64, got_f64) = match model {
-                ModelKind::Directional => (
+                BssrdfKind::Directional => (
                     s_wrt_sigma_columns(&DirectionalDipole, &m, &columns, kernel).unwrap(),
                     s_wrt_sigma_columns(&DirectionalDipole, &m, &shared, kernel).unwrap(),
                     s_columns(&DirectionalDipole, &m, &columns, kernel).unwrap(),
                     s_columns(&DirectionalDipole, &m, &shared, kernel).unwrap(),
                 ),
-                ModelKind::Dipole => (
+                BssrdfKind::Dipole => (
                     s_wrt_sigma_columns(&ClassicDipole, &m, &columns, kernel).unwrap(),
                     s_wrt_sigma_columns(&ClassicDipole, &m, &shared, kernel).unwrap(),
                     s_columns(&ClassicDipole, &m, &columns, kernel).unwrap(),
@@ -740,17 +741,17 @@ fn forward(
     radius: f64,
     config: IntegratorConfig,
     kernel: Kernel,
-) -> (Scene, Material, ForwardModel) {
+) -> (Scene, Material, ImageIntegral) {
     let scene = common::small_scene(radius, 24);
     let m = Material::new(0.01, 0.3, scene.g, scene.eta).unwrap();
-    let fm = ForwardModel::new(&scene, IntegratorConfig { kernel, ..config }, &m).unwrap();
+    let fm = ImageIntegral::new(&scene, IntegratorConfig { kernel, ..config }, &m).unwrap();
     (scene, m, fm)
 }
 
 /// Per pixel of the computed pixels: `T21 sum_k w_k |dS_d,k / dsigma|`, the scale of the Jacobian's
 /// sums (a derivative image crosses 0 where its terms cancel).
 fn jacobian_scale<M: BssrdfModel>(
-    fm: &ForwardModel,
+    fm: &ImageIntegral,
     model: &M,
     m: &Material,
 ) -> Vec<(usize, [f64; 3])> {
@@ -844,10 +845,10 @@ fn every_memory_budget_gives_the_same_lane_results() {
     let config = IntegratorConfig::of(IntegratorKind::Quadrature, 128);
     let (_, m, kept) = forward(10.0, config, Kernel::best());
     let samples_only = kept.sample_count() * std::mem::size_of::<sssfit::forward::Sample>();
-    for model in ModelKind::ALL {
-        let run = |fm: &ForwardModel| match model {
-            ModelKind::Directional => fm.image_and_jacobian(&DirectionalDipole, &m),
-            ModelKind::Dipole => fm.image_and_jacobian(&ClassicDipole, &m),
+    for model in BssrdfKind::ALL {
+        let run = |fm: &ImageIntegral| match model {
+            BssrdfKind::Directional => fm.image_and_jacobian(&DirectionalDipole, &m),
+            BssrdfKind::Dipole => fm.image_and_jacobian(&ClassicDipole, &m),
         };
         let want = run(&kept);
         for cache_bytes in [samples_only, 0] {
@@ -920,7 +921,7 @@ fn a_kernel_the_cpu_lacks_is_refused_with_a_clear_message() {
             kernel: Kernel::Lanes(isa),
             ..IntegratorConfig::default()
         };
-        match ForwardModel::new(&scene, config, &m) {
+        match ImageIntegral::new(&scene, config, &m) {
             Ok(_) => assert!(isa.available()),
             Err(e) => {
                 assert!(!isa.available());

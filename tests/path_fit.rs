@@ -4,10 +4,10 @@
 //! the error cases.
 
 use sssfit::fit::{
-    FitError, FitModel, FitOptions, JointObservation, Observation, PathFitOptions, PathStart, fit,
-    fit_joint,
+    FitError, FitOptions, JointObservation, Observation, PathFitOptions, PathStart, fit, fit_path,
 };
 use sssfit::image::ExrImage;
+use sssfit::image_model::ModelKind;
 use sssfit::material::Material;
 use sssfit::render::{RenderSettings, Renderer};
 use sssfit::scene::Scene;
@@ -72,7 +72,7 @@ fn a_path_fit_recovers_the_material_of_a_render_and_its_errors_are_honest() {
     // Fits with independent records: their spread is the model's share of the standard error.
     let mut estimates = Vec::new();
     for seed in 0..4 {
-        let (report, _) = fit(&s, FitModel::Path, &obs, &options(256, 100 + seed)).unwrap();
+        let (report, _) = fit(&s, ModelKind::Path, &obs, &options(256, 100 + seed)).unwrap();
         let c = &report.channels[0];
         let p = c.path.as_ref().unwrap();
         let (z, rel) = errors(c, truth);
@@ -124,7 +124,7 @@ fn a_constant_environment_at_eta_1_33_is_fitted_from_the_initial_guess() {
     );
     let truth = [0.03, 0.6];
     let obs = Observation::from_exr(&observed(&s, truth, 2048, 3), "render", &s, false).unwrap();
-    let (report, _) = fit(&s, FitModel::Path, &obs, &options(256, 7)).unwrap();
+    let (report, _) = fit(&s, ModelKind::Path, &obs, &options(256, 7)).unwrap();
     let c = &report.channels[0];
     let (z, rel) = errors(c, truth);
     println!(
@@ -164,7 +164,7 @@ fn rgb_channels_are_fitted_one_by_one() {
         weighted: false,
         ..options(256, 5)
     };
-    let (report, _) = fit(&s, FitModel::Path, &obs, &o).unwrap();
+    let (report, _) = fit(&s, ModelKind::Path, &obs, &o).unwrap();
     assert_eq!(report.channels.len(), 3);
     for (c, truth) in report.channels.iter().zip(truths) {
         let (z, rel) = errors(c, truth);
@@ -192,8 +192,8 @@ fn bad_settings_are_clear_errors() {
         },
         ..FitOptions::default()
     };
-    match fit(&s, FitModel::Path, &obs, &tiny) {
-        Err(FitError::Path(m)) => assert!(m.contains("above the limit"), "{m}"),
+    match fit(&s, ModelKind::Path, &obs, &tiny) {
+        Err(FitError::Path(m)) => assert!(m.to_string().contains("above the limit"), "{m}"),
         other => panic!("expected a memory error, got {other:?}"),
     }
     // eta < 1.
@@ -202,14 +202,14 @@ fn bad_settings_are_clear_errors() {
     );
     let obs_below =
         Observation::from_exr(&observed(&s, [0.02, 0.8], 16, 1), "render", &below, false).unwrap();
-    match fit(&below, FitModel::Path, &obs_below, &options(64, 1)) {
-        Err(FitError::Path(m)) => assert!(m.contains("eta"), "{m}"),
+    match fit(&below, ModelKind::Path, &obs_below, &options(64, 1)) {
+        Err(FitError::Path(m)) => assert!(m.to_string().contains("eta"), "{m}"),
         other => panic!("expected an eta error, got {other:?}"),
     }
     // Samples that are not a multiple of the batches.
     let odd = options(100, 1);
     assert!(matches!(
-        fit(&s, FitModel::Path, &obs, &odd),
+        fit(&s, ModelKind::Path, &obs, &odd),
         Err(FitError::Setting(_))
     ));
 }
@@ -235,7 +235,8 @@ fn a_joint_path_fit_of_two_spheres_recovers_the_material_of_their_renders() {
             }
         })
         .collect();
-    let (report, problems) = fit_joint(&observations, FitModel::Path, &options(256, 3)).unwrap();
+    let fitted = fit_path(&observations, &options(256, 3)).unwrap();
+    let (report, problems) = (&fitted.report, &fitted.problems);
     let c = &report.channels[0];
     let p = c.path.as_ref().unwrap();
     let (z, rel) = errors(c, truth);
@@ -253,7 +254,7 @@ fn a_joint_path_fit_of_two_spheres_recovers_the_material_of_their_renders() {
     }
     // The joint standard errors are smaller than either image's alone.
     for o in &observations {
-        let (single, _) = fit(&o.scene, FitModel::Path, &o.observation, &options(256, 3)).unwrap();
+        let (single, _) = fit(&o.scene, ModelKind::Path, &o.observation, &options(256, 3)).unwrap();
         let s = &single.channels[0];
         println!(
             "{}: ({:.5} +- {:.1e}, {:.5} +- {:.1e})",

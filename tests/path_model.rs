@@ -7,7 +7,7 @@
 use crate::render_support;
 
 use render_support::{ZStats, to_sphere};
-use sssfit::forward::ImageModel;
+use sssfit::image_model::ImageModel;
 use sssfit::material::Material;
 use sssfit::numerics::gauss_legendre_on;
 use sssfit::path_model::PathModel;

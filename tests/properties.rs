@@ -3,8 +3,8 @@
 
 use glam::DVec3;
 use proptest::prelude::*;
-use sssfit::derivatives::bssrdf_wrt_sigma;
 use sssfit::material::Material;
+use sssfit::models::bssrdf_wrt_sigma;
 use sssfit::models::{ClassicDipole, DirectionalDipole, Query};
 
 fn unit_vector() -> impl Strategy<Value = DVec3> {

@@ -5,7 +5,7 @@ use crate::common;
 use common::assert_close;
 use glam::DVec3;
 use sssfit::material::Material;
-use sssfit::models::{ModelKind, Query};
+use sssfit::models::{BssrdfKind, Query};
 
 fn scaled(q: &Query, k: f64) -> Query {
     Query {
@@ -44,7 +44,7 @@ fn bssrdf_scales_with_the_square_of_the_coefficients() {
         for k in [0.5, 2.0, 10.0, 1e3] {
             let scaled_m = Material::new(k * sigma_a, k * sigma_s, 0.0, 1.33).unwrap();
             for q in &queries {
-                for model in ModelKind::ALL {
+                for model in BssrdfKind::ALL {
                     let s = model.s(&base.coefficients(), q);
                     let sk = model.s(&scaled_m.coefficients(), &scaled(q, k));
                     assert_close(sk, k * k * s, 1e-12, 1e-300, &format!("{model} k = {k}"));

@@ -5,10 +5,11 @@ use crate::common;
 use common::cli::{assert_success, sssfit};
 use common::{integrator, noisy, predicted, small_scene};
 use sssfit::fit::{FitOptions, FitProblem, JointProblem, Observation, fit};
-use sssfit::forward::{BssrdfImage, ImageModel};
+use sssfit::forward::BssrdfImage;
 use sssfit::image::channel;
+use sssfit::image_model::ImageModel;
 use sssfit::material::Material;
-use sssfit::models::ModelKind;
+use sssfit::models::BssrdfKind;
 use sssfit::scene::Scene;
 use sssfit::sensitivity::{
     Candidate, DesignSearch, Sensitivity, analyse, combine, design_search, subsets,
@@ -22,13 +23,13 @@ fn the_cramer_rao_bound_matches_the_spread_of_noisy_fits() {
     let noise_fraction = 0.02;
     let bound = analyse(
         &scene,
-        ModelKind::Directional,
+        BssrdfKind::Directional,
         &m,
         noise_fraction,
         integrator(),
     )
     .unwrap();
-    let clean = predicted(&scene, ModelKind::Directional, truth, None);
+    let clean = predicted(&scene, BssrdfKind::Directional, truth, None);
     let max = clean
         .channel(channel::R)
         .unwrap()
@@ -49,7 +50,7 @@ fn the_cramer_rao_bound_matches_the_spread_of_noisy_fits() {
             integrator: integrator(),
             ..FitOptions::default()
         };
-        let (report, _) = fit(&scene, ModelKind::Directional, &obs, &options).unwrap();
+        let (report, _) = fit(&scene, BssrdfKind::Directional, &obs, &options).unwrap();
         estimates.push([report.channels[0].sigma_a, report.channels[0].sigma_s]);
     }
     // The sample standard deviation of the estimates has a relative sampling error of about
@@ -106,7 +107,7 @@ fn bad_settings_are_refused() {
     let scene = small_scene(5.0, 8);
     let m = Material::new(0.02, 0.5, 0.0, 1.33).unwrap();
     for noise in [0.0, -1.0, f64::NAN] {
-        assert!(analyse(&scene, ModelKind::Dipole, &m, noise, integrator()).is_err());
+        assert!(analyse(&scene, BssrdfKind::Dipole, &m, noise, integrator()).is_err());
     }
 }
 
@@ -118,13 +119,13 @@ fn joint_fisher(scenes: &[Scene], sigma: [f64; 2], noise_fraction: f64) -> nalge
         .iter()
         .map(|scene| {
             let m = Material::new(sigma[0], sigma[1], scene.g, scene.eta).unwrap();
-            let image = BssrdfImage::new(scene, ModelKind::Directional, integrator(), &m).unwrap();
+            let image = BssrdfImage::new(scene, BssrdfKind::Directional, integrator(), &m).unwrap();
             let values = image.evaluate(&m);
             let mask = scene.sphere_mask();
             let pixels: Vec<usize> = (0..values.len()).filter(|&k| mask[k]).collect();
             let max = pixels.iter().fold(0.0f64, |a, &k| a.max(values[k]));
             let w = vec![1.0 / (noise_fraction * max); pixels.len()];
-            FitProblem::with_model(image, pixels, &values, w)
+            FitProblem::new(image, pixels, &values, w)
         })
         .collect();
     let names = (0..scenes.len()).map(|i| i.to_string()).collect();
@@ -164,7 +165,7 @@ fn the_information_of_a_set_is_the_sum_of_its_members_and_never_worse_than_the_b
             .iter()
             .map(|s| {
                 let m = Material::new(sigma[0], sigma[1], s.g, s.eta).unwrap();
-                analyse(s, ModelKind::Directional, &m, noise, integrator()).unwrap()
+                analyse(s, BssrdfKind::Directional, &m, noise, integrator()).unwrap()
             })
             .collect();
         for k in 1..=3 {
@@ -214,7 +215,7 @@ fn the_design_search_reproduces_a_brute_force_evaluation() {
         sizes: vec![1, 2, 3],
         materials: materials.to_vec(),
         noise_fraction: noise,
-        model: ModelKind::Directional,
+        model: BssrdfKind::Directional,
         integrator: integrator(),
     };
     let designs = design_search(&search, || {}).unwrap();

@@ -4,12 +4,12 @@
 use crate::common;
 
 use common::stress::{Grid, bssrdf_findings, forward_findings};
-use sssfit::models::ModelKind;
+use sssfit::models::BssrdfKind;
 
 #[test]
 fn models_are_finite_and_their_derivatives_exact_over_the_whole_space() {
     let grid = Grid::bounded();
-    for model in ModelKind::ALL {
+    for model in BssrdfKind::ALL {
         let f = bssrdf_findings(&grid, model);
         assert_eq!(f.bad, 0, "{model}: {:?}", f.first_bad);
         assert!(f.evaluated > 2000 && f.fd_checked > 1000, "{model}: {f:?}");
@@ -71,7 +71,7 @@ fn the_edges_of_the_accepted_domain_give_finite_values_and_derivatives() {
                         wi,
                         ..Query::plane_normal_incidence(glam::DVec3::new(r, 0.0, 0.0))
                     };
-                    for model in ModelKind::ALL {
+                    for model in BssrdfKind::ALL {
                         let s = wrt_sigma(&m, |c| model.s(c, &q));
                         let at =
                             format!("{model} {sigma_a:e} {sigma_s:e} g {g} eta {eta} r {r:e} {wi}");

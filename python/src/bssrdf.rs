@@ -6,11 +6,8 @@ use numpy::{IntoPyArray, PyArray1};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use serde_json::Value;
-use sssfit::cli::{QueryError, parse_queries};
-use sssfit::derivatives::ValueAndGradient;
-use sssfit::lanes::Kernel;
-use sssfit::material::Material;
-use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind, Query, bssrdf_wrt_sigma_many};
+use sssfit::models::BssrdfKind;
+use sssfit::models::queries::{QueryError, QueryResult, evaluate, parse_queries};
 
 /// One query as JSON; a value with no JSON form is reported as the queries parser reports a bad
 /// field (`query 3: field `sigma_a`: NaN is not a finite number`).
@@ -54,7 +51,7 @@ pub fn bssrdf<'py>(
     queries: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyDict>> {
     // 1. Every query, checked by the command line's parser.
-    let model: ModelKind = parse(model)?;
+    let model: BssrdfKind = parse(model)?;
     let json = match queries.try_iter() {
         Ok(items) if !queries.is_instance_of::<PyDict>() => {
             let mut json = Vec::new();
@@ -66,29 +63,18 @@ pub fn bssrdf<'py>(
         _ => Value::Null,
     };
     let queries = parse_queries(&json.to_string()).map_err(errors::input)?;
-    // 2. The evaluation, in parallel without the GIL.
-    //    The command line's batch, in lanes on the best instruction set: the same bytes as `sssfit bssrdf`.
-    let results: Vec<(ValueAndGradient, ValueAndGradient)> = py.detach(|| {
-        let cases: Vec<(Material, Query)> =
-            queries.iter().map(|mq| (mq.material, mq.query)).collect();
-        match model {
-            ModelKind::Directional => {
-                bssrdf_wrt_sigma_many(&DirectionalDipole, &cases, Kernel::best())
-            }
-            ModelKind::Dipole => bssrdf_wrt_sigma_many(&ClassicDipole, &cases, Kernel::best()),
-        }
-    });
+    // 2. The evaluation, in parallel without the GIL: the command line's, the same bytes.
+    let results: Vec<QueryResult> = py.detach(|| evaluate(model, &queries));
     // 3. One array per output field.
-    let column =
-        |f: &dyn Fn(&(ValueAndGradient, ValueAndGradient)) -> f64| -> Bound<'py, PyArray1<f64>> {
-            results.iter().map(f).collect::<Vec<f64>>().into_pyarray(py)
-        };
+    let column = |f: &dyn Fn(&QueryResult) -> f64| -> Bound<'py, PyArray1<f64>> {
+        results.iter().map(f).collect::<Vec<f64>>().into_pyarray(py)
+    };
     let d = PyDict::new(py);
-    d.set_item("sd", column(&|r| r.0.value))?;
-    d.set_item("s", column(&|r| r.1.value))?;
-    d.set_item("dsd_dsigma_a", column(&|r| r.0.gradient[0]))?;
-    d.set_item("dsd_dsigma_s", column(&|r| r.0.gradient[1]))?;
-    d.set_item("ds_dsigma_a", column(&|r| r.1.gradient[0]))?;
-    d.set_item("ds_dsigma_s", column(&|r| r.1.gradient[1]))?;
+    d.set_item("sd", column(&|r| r.sd))?;
+    d.set_item("s", column(&|r| r.s))?;
+    d.set_item("dsd_dsigma_a", column(&|r| r.dsd_dsigma_a))?;
+    d.set_item("dsd_dsigma_s", column(&|r| r.dsd_dsigma_s))?;
+    d.set_item("ds_dsigma_a", column(&|r| r.ds_dsigma_a))?;
+    d.set_item("ds_dsigma_s", column(&|r| r.ds_dsigma_s))?;
     Ok(d)
 }

@@ -1,15 +1,23 @@
 //! The Python exception of each kind of failure, as on the command line: bad input (exit code 2 there)
 //! is a `ValueError`, a computation that failed (exit code 1) a `RuntimeError`, an output that cannot
-//! be written an `OSError`. The messages are the core's `Display`.
+//! be written an `OSError`. The messages are the core's, with the settings they name spelled as
+//! Python's keyword arguments ([`Message`]).
 
 use pyo3::PyErr;
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
+use sssfit::setting::{Front, Message};
 use std::fmt::Display;
 use std::str::FromStr;
 
 /// Bad input: a `ValueError` with the core's message.
 pub fn input(e: impl Display) -> PyErr {
     PyValueError::new_err(e.to_string())
+}
+
+/// Bad input with the core's message in Python's words: the settings it names spelled as keyword
+/// arguments (`time_limit = -1`, `ignore_nonfinite=True`), not as the command line's options.
+pub fn core(e: impl Message) -> PyErr {
+    PyValueError::new_err(e.message(Front::Python))
 }
 
 /// A computation that failed (a fit that diverged, threads that cannot start): a `RuntimeError`.

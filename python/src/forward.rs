@@ -13,13 +13,11 @@ use numpy::ndarray::{ArrayD, ArrayViewD, IxDyn};
 use numpy::{AllowTypeChange, IntoPyArray, PyArrayDyn, PyArrayLikeDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use sssfit::fit::FitModel;
-use sssfit::forward::{
-    BssrdfImage, ForwardModel, ImageModel, IntegratorConfig, IntegratorKind, Prediction,
-};
+use sssfit::forward::{BssrdfImage, ImageIntegral, IntegratorConfig, IntegratorKind, Prediction};
 use sssfit::image::Image;
+use sssfit::image_model::{ImageModel, ModelKind};
 use sssfit::material::Material;
-use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::models::{BssrdfKind, ClassicDipole, DirectionalDipole};
 use sssfit::path_model::PathModel;
 use sssfit::path_model::record::RecordSettings;
 use sssfit::progress::Progress;
@@ -30,11 +28,11 @@ use std::sync::atomic::{AtomicU64, Ordering};
 macro_rules! with_model {
     ($kind:expr, $m:ident => $body:expr) => {
         match $kind {
-            ModelKind::Directional => {
+            BssrdfKind::Directional => {
                 let $m = &DirectionalDipole;
                 $body
             }
-            ModelKind::Dipole => {
+            BssrdfKind::Dipole => {
                 let $m = &ClassicDipole;
                 $body
             }
@@ -42,11 +40,12 @@ macro_rules! with_model {
     };
 }
 
-/// The integrator settings of the command line's `--integrator`, `--samples`, `--tolerance` and
-/// `--seed`, checked as it checks them, before any work: a fixed rule unless `tolerance` is given
+/// The integrator settings of `integrator`, `samples`, `tolerance` and `seed`, checked by the core as
+/// the command line's `--integrator`, `--samples`, `--tolerance` and `--seed` ([`IntegratorConfig::chosen`]),
+/// before any work, with the messages in Python's words: a fixed rule unless `tolerance` is given
 /// (`samples` or the integrator's default count), else the quadrature's error control at `tolerance`
-/// (relative, per pixel, on the value; the gradients 10 times it). `samples` and `tolerance` exclude each
-/// other, and mc and qmc take no tolerance, as on the command line.
+/// (relative, per pixel, on the value; the gradients 10 times it). `samples` and `tolerance` exclude
+/// each other, and mc and qmc take no tolerance.
 pub fn integrator_config(
     integrator: &str,
     samples: Option<i64>,
@@ -57,31 +56,14 @@ pub fn integrator_config(
     let samples = samples
         .map(|n| errors::count("samples", n).map(|n| n as usize))
         .transpose()?;
-    // 1. The command line's own checks (clap's `conflicts_with`, then `predict::integrator_config`),
-    // with the Python argument names.
-    if let (Some(n), Some(t)) = (samples, tolerance) {
-        return Err(errors::input(format!(
-            "samples = {n} cannot be used with tolerance = {t}: samples is a fixed rule, tolerance the quadrature's error control"
-        )));
-    }
-    if tolerance.is_some() && kind != IntegratorKind::Quadrature {
-        return Err(errors::input(format!(
-            "tolerance applies to the quadrature only; {kind} takes samples (its standard errors are its error estimate)"
-        )));
-    }
-    let config = IntegratorConfig {
-        seed: errors::count("seed", seed)?,
-        ..IntegratorConfig::chosen(kind, samples, tolerance, sssfit::cli::default_samples(kind))
-    };
-    // 2. The core's checks of every setting (the tolerance's range: positive, finite, 1e-9 to 0.5).
-    config.validate().map_err(errors::input)?;
-    Ok(config)
+    IntegratorConfig::chosen(kind, samples, tolerance, errors::count("seed", seed)?)
+        .map_err(errors::core)
 }
 
-/// The default number of samples per pixel of an integrator (the command line's).
+/// The default number of samples per pixel of an integrator's fixed rule (the command line's).
 #[pyfunction]
 pub fn default_samples(integrator: &str) -> PyResult<usize> {
-    Ok(sssfit::cli::default_samples(parse(integrator)?))
+    Ok(parse::<IntegratorKind>(integrator)?.default_samples())
 }
 
 /// The shape that two array shapes broadcast to (numpy's rule).
@@ -160,7 +142,7 @@ impl<M: ImageModel> ModelInfo for M {
 #[pyclass(name = "ForwardModel", module = "sssfit", frozen, weakref)]
 pub struct PyForwardModel {
     model: Model,
-    kind: FitModel,
+    kind: ModelKind,
     scene: PyScene,
     reference: Material,
     token: u64,
@@ -244,7 +226,7 @@ impl PyForwardModel {
         max_memory: f64,
     ) -> PyResult<Self> {
         // 1. Every input.
-        let kind: FitModel = parse(model)?;
+        let kind: ModelKind = parse(model)?;
         let reference = scene
             .checked_material(reference.0, reference.1)
             .map_err(|e| errors::input(format!("reference: {e}")))?;
@@ -385,7 +367,7 @@ impl PyForwardModel {
     fn __repr__(&self) -> String {
         let settings = match &self.model {
             Model::Bssrdf(m) => {
-                let config = m.forward().config();
+                let config = m.integral().config();
                 match config.adaptive_tolerance() {
                     Some(t) => format!("integrator={:?}, tolerance={t:?}", config.kind.name()),
                     None => format!(
@@ -462,7 +444,7 @@ pub fn predict<'py>(
     error: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     // 1. Validate every input before any work, in the command line's order.
-    let model: ModelKind = parse(model)?;
+    let model: BssrdfKind = parse(model)?;
     let material = scene.material(sigma_a, sigma_s)?;
     let config = integrator_config(integrator, samples, tolerance, seed)?;
     if error && config.kind != IntegratorKind::Quadrature {
@@ -478,7 +460,7 @@ pub fn predict<'py>(
     let p = py
         .detach(|| {
             let forward =
-                ForwardModel::build_for(&s, config, &material, Progress::hidden(), &[model])?;
+                ImageIntegral::build_for(&s, config, &material, Progress::hidden(), &[model])?;
             Ok::<_, sssfit::forward::ForwardError>(with_model!(model, b => if error {
                 forward.predict_with_error(b, &material, gradients)
             } else {

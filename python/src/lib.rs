@@ -13,8 +13,8 @@
 //! | [`forward`] | `ForwardModel` (a fixed sample set: values and exact Jacobians, batched) and `predict` |
 //! | [`bssrdf`] | `bssrdf`: a model and its derivatives at a list of queries |
 //! | [`render`] | `render`: the ground-truth path tracer with standard errors |
-//! | [`fit`] | `fit`: the least-squares fit, its report as a dict |
-//! | [`sensitivity`] | `sensitivity`: Fisher information and Cramer-Rao bounds |
+//! | [`fit`] | `fit` and `fit_joint`: the least-squares fit of one image or several, its report as a dict |
+//! | [`sensitivity`] | `sensitivity`, `sensitivity_sweep`, `sensitivity_set`, `design`: Fisher information and Cramer-Rao bounds, and which images to take |
 //! | [`exr`] | `read_exr`, `write_exr` in the scene format's channels |
 //! | [`convert`], [`errors`] | Python values to TOML and JSON and back; the exception of each error |
 
@@ -42,7 +42,11 @@ fn _sssfit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bssrdf::bssrdf, m)?)?;
     m.add_function(wrap_pyfunction!(render::render, m)?)?;
     m.add_function(wrap_pyfunction!(fit::fit, m)?)?;
+    m.add_function(wrap_pyfunction!(fit::fit_joint, m)?)?;
     m.add_function(wrap_pyfunction!(sensitivity::sensitivity, m)?)?;
+    m.add_function(wrap_pyfunction!(sensitivity::sensitivity_sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(sensitivity::sensitivity_set, m)?)?;
+    m.add_function(wrap_pyfunction!(sensitivity::design, m)?)?;
     m.add_function(wrap_pyfunction!(exr::read_exr, m)?)?;
     m.add_function(wrap_pyfunction!(exr::write_exr, m)?)?;
     Ok(())

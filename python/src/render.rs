@@ -6,8 +6,7 @@ use crate::scene::{PyScene, image_array};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use sssfit::render::{RenderSettings, Renderer};
-use sssfit::scene::Light;
-use std::time::Duration;
+use sssfit::setting::{self, Key};
 
 /// Render `scene` with the coefficients `(sigma_a, sigma_s)` (mm^-1): a dict with the radiance `value`,
 /// its `stderr`, the sphere `mask`, `max_share` (the largest single sample as a share of its pixel's
@@ -36,31 +35,10 @@ pub fn render<'py>(
     threads: Option<i64>,
     progress: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
-    // 1. Every input, as the command line checks it, before any work.
+    // 1. Every input, as the command line checks it (the core's checks), before any work.
     let material = scene.material(sigma_a, sigma_s)?;
-    let time_limit = match time_limit {
-        None => None,
-        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
-        Some(t) => {
-            return Err(errors::input(format!(
-                "time_limit = {t}: must be a positive number of seconds"
-            )));
-        }
-    };
-    let threads = match threads {
-        None => None,
-        Some(n) if n >= 1 => Some(n as usize),
-        Some(n) => {
-            return Err(errors::input(format!(
-                "threads = {n}: at least one thread is needed"
-            )));
-        }
-    };
-    if unscattered && jitter && matches!(scene.scene.light, Light::Directional { .. }) {
-        return Err(errors::input(
-            "unscattered with a directional light and jitter: the glint and the beams leaving the sphere are points of the image, whose pixel-area average is not implemented (along centre rays they are 0)",
-        ));
-    }
+    let time_limit = setting::time_limit(Key("time_limit"), time_limit).map_err(errors::core)?;
+    let threads = setting::threads(Key("threads"), threads).map_err(errors::core)?;
     let settings = RenderSettings {
         spp: errors::count("spp", spp)?,
         batches: errors::count("batches", batches)?,
@@ -76,10 +54,8 @@ pub fn render<'py>(
         unscattered,
         gradients,
     };
-    // The core names its settings as the command line does (`max-order`); here they are arguments.
-    settings
-        .validate()
-        .map_err(|e| errors::input(e.to_string().replacen("max-order", "max_order", 1)))?;
+    settings.validate().map_err(errors::core)?;
+    settings.check_light(&scene.scene).map_err(errors::core)?;
     let renderer = Renderer::new(&scene.scene, &material).map_err(errors::input)?;
     // 2. The render, without the GIL, in the requested number of threads.
     let quiet = !progress;

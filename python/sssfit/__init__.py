@@ -13,7 +13,11 @@ raises ``ValueError`` with the command line's message; the GIL is released while
 ``predict``               ``sssfit predict``: the image (and Jacobian images) of a scene
 ``render``                ``sssfit render``: the ground truth by path tracing, with standard errors
 ``fit``                   ``sssfit fit``: the fit of ``(sigma_a, sigma_s)``, its report as a dict
+``fit_joint``             ``sssfit fit`` of several images of one material at once
 ``sensitivity``           Fisher information and Cramer-Rao bounds of one scene
+``sensitivity_sweep``     ``sssfit sensitivity``: the bounds against the radius (``joint=True``: of all)
+``sensitivity_set``       the bounds of a set of images as one measurement
+``design``                ``sssfit design``: which images to take, ranked by their worst bound
 ``bssrdf``                ``sssfit bssrdf``: a model and its derivatives at given queries
 ``read_exr``/``write_exr``  OpenEXR files in the scene format's channels
 ``sssfit.jax``            ``predict`` as a JAX function (``jit``, ``grad``, ``jacfwd``, ``vmap``)
@@ -34,11 +38,15 @@ from ._sssfit import (
     Scene,
     __version__,
     default_samples,
+    design,
     fit,
+    fit_joint,
     predict,
     read_exr,
     render,
     sensitivity,
+    sensitivity_set,
+    sensitivity_sweep,
     write_exr,
 )
 from ._sssfit import bssrdf as _bssrdf
@@ -50,11 +58,15 @@ __all__ = [
     "__version__",
     "bssrdf",
     "default_samples",
+    "design",
     "fit",
+    "fit_joint",
     "predict",
     "read_exr",
     "render",
     "sensitivity",
+    "sensitivity_set",
+    "sensitivity_sweep",
     "write_exr",
 ]
 

@@ -18,7 +18,11 @@ __all__ = [
     "bssrdf",
     "render",
     "fit",
+    "fit_joint",
     "sensitivity",
+    "sensitivity_sweep",
+    "sensitivity_set",
+    "design",
     "read_exr",
     "write_exr",
 ]
@@ -196,6 +200,35 @@ def fit(
     max_memory: float = 2.0,
     start: Literal["directional", "init"] = "directional",
     progress: bool = False,
+    prediction: bool = False,
+) -> dict[str, Any]: ...
+_JointObservation = Union[
+    tuple[Scene, _PathLike | ArrayLike],
+    tuple[Scene, _PathLike | ArrayLike, ArrayLike | None],
+    Mapping[str, Any],
+]
+def fit_joint(
+    observations: Sequence[_JointObservation],
+    model: _FitModelName,
+    *,
+    method: _MethodName = "lm",
+    init: tuple[float, float] | None = None,
+    multistart: bool = False,
+    extra_starts: Sequence[tuple[float, float]] | None = None,
+    integrator: _IntegratorName = "quadrature",
+    samples: int | None = None,
+    tolerance: float | None = None,
+    seed: int = 1,
+    max_iterations: int = 200,
+    ignore_nonfinite: bool = False,
+    weighted: bool = True,
+    spp: int = 1024,
+    batches: int = 16,
+    time_limit: float | None = None,
+    max_memory: float = 2.0,
+    start: Literal["directional", "init"] = "directional",
+    progress: bool = False,
+    prediction: bool = False,
 ) -> dict[str, Any]: ...
 def sensitivity(
     scene: Scene,
@@ -211,3 +244,37 @@ def sensitivity(
 ) -> dict[str, Any]: ...
 def read_exr(path: _PathLike) -> dict[str, NDArray[np.float32]]: ...
 def write_exr(path: _PathLike, channels: Mapping[str, ArrayLike] | ArrayLike) -> None: ...
+def sensitivity_sweep(
+    radii: Sequence[float] = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0),
+    sigma_a: float = 0.01,
+    sigma_s: float = 0.3,
+    *,
+    noise: float = 0.01,
+    joint: bool = False,
+    samples: int | None = None,
+    tolerance: float | None = None,
+) -> dict[str, Any]: ...
+def sensitivity_set(
+    scenes: Sequence[Scene],
+    model: _ModelName,
+    sigma_a: float,
+    sigma_s: float,
+    *,
+    noise: float = 0.01,
+    labels: Sequence[str] | None = None,
+    samples: int | None = None,
+    tolerance: float | None = None,
+) -> dict[str, Any]: ...
+def design(
+    radii: Sequence[float] = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0),
+    scenes: Sequence[Scene] = (),
+    *,
+    labels: Sequence[str] | None = None,
+    size: int = 128,
+    sizes: Sequence[int] = (1, 2, 3),
+    sigma_a: Sequence[float] = (0.001, 0.01),
+    sigma_s: Sequence[float] = (0.3,),
+    noise: float = 0.01,
+    model: _ModelName = "directional",
+    samples: int = 256,
+) -> dict[str, Any]: ...

@@ -5,12 +5,11 @@
 use super::CliError;
 use super::sensitivity::csv_number;
 use crate::fit::describe::finite_or;
-use crate::forward::{IntegratorConfig, IntegratorKind};
-use crate::models::ModelKind;
+use crate::models::BssrdfKind;
 use crate::plot::{LinePlot, Series, write_line_plot};
 use crate::progress::Progress;
 use crate::scene::Scene;
-use crate::sensitivity::{Candidate, Design, DesignSearch, design_search};
+use crate::sensitivity::{Candidate, Design, DesignSearch, design_report, design_search};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -56,7 +55,7 @@ pub struct DesignArgs {
     pub noise: f64,
     /// The model whose Jacobian is used: `directional` or `dipole`.
     #[arg(long, default_value = "directional")]
-    pub model: ModelKind,
+    pub model: BssrdfKind,
     /// Quadrature points per pixel of the forward model.
     #[arg(long, default_value_t = 256)]
     pub samples: usize,
@@ -68,93 +67,47 @@ pub struct DesignArgs {
     pub out: PathBuf,
 }
 
-/// The candidates: the radii at `--size` pixels, then the scene files; every input checked.
+/// The candidates: the radii at `--size` pixels, then the scene files.
 fn candidates(args: &DesignArgs) -> Result<Vec<Candidate>, CliError> {
-    if args.size == 0 {
-        return Err(CliError::Input("--size: must be at least 1 pixel".into()));
-    }
+    let input = |e: &dyn std::fmt::Display| CliError::Input(e.to_string());
     let mut out = Vec::new();
     for &r in &args.radii {
-        let mut scene =
-            Scene::paper_default(r).map_err(|e| CliError::Input(format!("--radii: {r}: {e}")))?;
-        scene.camera.width = args.size;
-        scene.camera.height = args.size;
-        out.push(Candidate {
-            label: format!("R{r}"),
-            scene,
-        });
+        out.push(Candidate::paper(r, args.size).map_err(|e| input(&e))?);
     }
     for path in &args.scenes {
-        let scene = Scene::from_file(path).map_err(|e| CliError::Input(e.to_string()))?;
-        if scene.directional_light().is_none() {
-            return Err(CliError::Input(format!(
-                "{}: the design needs a directional light (the BSSRDF models' forward model)",
-                path.display()
-            )));
-        }
-        out.push(Candidate {
-            label: path.file_stem().map_or_else(
-                || path.display().to_string(),
-                |s| s.to_string_lossy().into(),
-            ),
-            scene,
-        });
-    }
-    if out.is_empty() {
-        return Err(CliError::Input(
-            "give at least one candidate (--radii or --scene)".into(),
-        ));
-    }
-    let first = &out[0];
-    if let Some(c) = out
-        .iter()
-        .find(|c| c.scene.eta != first.scene.eta || c.scene.g != first.scene.g)
-    {
-        return Err(CliError::Input(format!(
-            "candidate {} has eta = {}, g = {} but {} has eta = {}, g = {}: a design measures one material",
-            c.label, c.scene.eta, c.scene.g, first.label, first.scene.eta, first.scene.g
-        )));
+        let scene = Scene::from_file(path).map_err(|e| input(&e))?;
+        let label = path.file_stem().map_or_else(
+            || path.display().to_string(),
+            |s| s.to_string_lossy().into(),
+        );
+        out.push(
+            Candidate::new(label, scene)
+                .map_err(|e| CliError::Input(format!("{}: {e}", path.display())))?,
+        );
     }
     Ok(out)
 }
 
 pub(super) fn run(args: &DesignArgs, quiet: bool) -> Result<(), CliError> {
-    // 1. Every input before any work.
-    let candidates = candidates(args)?;
-    if let Some(k) = args.sizes.iter().find(|&&k| k == 0 || k > candidates.len()) {
-        return Err(CliError::Input(format!(
-            "--sizes: a design of {k} images from {} candidates",
-            candidates.len()
-        )));
-    }
-    if !(args.noise.is_finite() && args.noise > 0.0) {
-        return Err(CliError::Input(format!(
-            "--noise: {} must be a positive fraction of the image maximum",
-            args.noise
-        )));
-    }
-    let mut materials = Vec::new();
-    for &a in &args.sigma_a {
-        for &s in &args.sigma_s {
-            super::scene_material(&candidates[0].scene, a, s)?;
-            materials.push([a, s]);
-        }
-    }
-    if args.samples == 0 {
-        return Err(CliError::Input("--samples: must be at least 1".into()));
-    }
+    // 1. Every input before any work ([`DesignSearch::new`] checks the search).
+    let materials: Vec<[f64; 2]> = args
+        .sigma_a
+        .iter()
+        .flat_map(|&a| args.sigma_s.iter().map(move |&s| [a, s]))
+        .collect();
+    let search = DesignSearch::new(
+        candidates(args)?,
+        args.sizes.clone(),
+        materials,
+        args.noise,
+        args.model,
+        args.samples,
+    )
+    .map_err(|e| CliError::Input(e.to_string()))?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| CliError::Failure(format!("cannot create {}: {e}", args.out.display())))?;
     // 2. The search.
-    let progress = Progress::new(candidates.len() as u64, "design", quiet);
-    let search = DesignSearch {
-        candidates,
-        sizes: args.sizes.clone(),
-        materials,
-        noise_fraction: args.noise,
-        model: args.model,
-        integrator: IntegratorConfig::of(IntegratorKind::Quadrature, args.samples),
-    };
+    let progress = Progress::new(search.candidates.len() as u64, "design", quiet);
     let designs =
         design_search(&search, || progress.inc(1)).map_err(|e| CliError::Input(e.to_string()))?;
     progress.finish();
@@ -257,14 +210,8 @@ fn write_outputs(
         csv += "\n";
     }
     write("design.csv", csv.as_bytes())?;
-    let mut json = serde_json::to_string_pretty(&serde_json::json!({
-        "model": search.model,
-        "noise_fraction": search.noise_fraction,
-        "materials": search.materials,
-        "candidates": search.candidates.iter().map(|c| &c.label).collect::<Vec<_>>(),
-        "designs": designs,
-    }))
-    .map_err(|e| e.to_string())?;
+    let mut json =
+        serde_json::to_string_pretty(&design_report(search, designs)).map_err(|e| e.to_string())?;
     json.push('\n');
     write("design.json", json.as_bytes())?;
     // The bound against the design: each size's designs in rank order.

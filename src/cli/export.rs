@@ -1,8 +1,8 @@
 //! `sssfit export-samples`: hand the forward model's exact work to another implementation.
 
 use super::{CliError, SceneArgs, scene_material};
-use crate::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
-use crate::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use crate::forward::{ImageIntegral, IntegratorConfig, IntegratorKind};
+use crate::models::{BssrdfKind, ClassicDipole, DirectionalDipole};
 use std::path::PathBuf;
 
 /// Arguments of `sssfit export-samples`.
@@ -13,7 +13,7 @@ pub struct ExportArgs {
     pub scene: SceneArgs,
     /// The model whose values and derivatives are exported.
     #[arg(long)]
-    pub model: ModelKind,
+    pub model: BssrdfKind,
     /// Absorption coefficient (mm^-1).
     #[arg(long, allow_negative_numbers = true)]
     pub sigma_a: f64,
@@ -42,24 +42,22 @@ pub(super) fn run(args: &ExportArgs, quiet: bool) -> Result<(), CliError> {
     let material = scene_material(&scene, args.sigma_a, args.sigma_s)?;
     let config = IntegratorConfig {
         kind: args.integrator,
-        samples: args
-            .samples
-            .unwrap_or(super::predict::default_samples(args.integrator)),
+        samples: args.samples.unwrap_or(args.integrator.default_samples()),
         seed: args.seed,
         use_mirror: !args.no_mirror,
         // The cross-checks compare fixed rules: the same number of points in every pixel.
         tolerance: None,
         ..IntegratorConfig::default()
     };
-    let forward =
-        ForwardModel::new(&scene, config, &material).map_err(|e| CliError::Input(e.to_string()))?;
+    let forward = ImageIntegral::new(&scene, config, &material)
+        .map_err(|e| CliError::Input(e.to_string()))?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| CliError::Failure(format!("cannot create {}: {e}", args.out.display())))?;
     let (pixels, samples) = match args.model {
-        ModelKind::Directional => {
+        BssrdfKind::Directional => {
             crate::export::write_sample_set(&args.out, &forward, &DirectionalDipole, &material)
         }
-        ModelKind::Dipole => {
+        BssrdfKind::Dipole => {
             crate::export::write_sample_set(&args.out, &forward, &ClassicDipole, &material)
         }
     }?;

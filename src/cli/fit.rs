@@ -4,14 +4,15 @@
 use super::CliError;
 use crate::fit::describe::{finite_or, fixed_or_none, sci_or_none};
 use crate::fit::{
-    FitError, FitModel, FitOptions, FitProblem, FitReport, JointObservation, Method, Observation,
-    PathFitOptions, PathStart, fit, fit_joint,
+    CORNERS, DEFAULT_INIT, FitError, FitOptions, FitReport, JointObservation, Method, Observation,
+    PathFitOptions, PathStart, fit_joint,
 };
-use crate::forward::IntegratorKind;
+use crate::forward::{IntegratorConfig, IntegratorKind};
 use crate::image::{Image, channel, preview_path, write_exr, write_png_preview};
+use crate::image_model::ModelKind;
 use crate::scene::Scene;
+use crate::setting::{Key, gigabytes, time_limit};
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 /// Arguments of `sssfit fit`.
 #[derive(Debug, clap::Args)]
@@ -40,7 +41,7 @@ pub struct FitArgs {
     /// The model: `directional` (Frisvad et al. 2014), `dipole` (Jensen et al. 2001), or `path` (the
     /// path tracer's own paths, reweighted: no model error; docs/fitting.md).
     #[arg(long)]
-    pub model: FitModel,
+    pub model: ModelKind,
     /// The solver: `lm` (default), `lbfgs`, or `nelder-mead` (the paper's method).
     #[arg(long, default_value = "lm")]
     pub method: Method,
@@ -56,7 +57,7 @@ pub struct FitArgs {
     pub integrator: IntegratorKind,
     /// Points of incidence per pixel: a fixed rule (the quadrature's default is the error control at
     /// 1e-3, `--tolerance`; for mc and qmc, their default counts).
-    #[arg(long, conflicts_with = "tolerance")]
+    #[arg(long)]
     pub samples: Option<usize>,
     /// The quadrature's error control at this relative tolerance per pixel on the value (the gradients:
     /// 10 times it); the default, at 1e-3, unless `--samples` asks for a fixed rule: met at every
@@ -228,10 +229,13 @@ fn read_observations(args: &FitArgs, quiet: bool) -> Result<Vec<JointObservation
         }
         .map_err(|e| label(&e))?;
         let observation =
-            Observation::read(&s.observed, &scene, args.ignore_nonfinite).map_err(|e| match e {
+            Observation::read(&s.observed, &scene, args.ignore_nonfinite).map_err(|e| {
                 // Named by the label; one observation alone keeps the library's `observation: ...`.
-                FitError::Observation(m) if several || args.manifest.is_some() => label(&m),
-                other => label(&other),
+                if several || args.manifest.is_some() {
+                    label(&e)
+                } else {
+                    label(&FitError::from(e))
+                }
             })?;
         if observation.skipped > 0 && !quiet {
             eprintln!(
@@ -267,52 +271,26 @@ fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     Ok([a, b])
 }
 
-/// The path model's settings from the command line, checked.
+/// The path model's settings from the command line, checked ([`PathFitOptions::validate`]).
 fn path_options(args: &FitArgs, quiet: bool) -> Result<PathFitOptions, CliError> {
-    let time_limit = match args.time_limit {
-        None => None,
-        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
-        Some(t) => {
-            return Err(CliError::Input(format!(
-                "--time-limit {t}: must be a positive number of seconds"
-            )));
-        }
-    };
-    if !(args.max_memory.is_finite() && args.max_memory > 0.0) {
-        return Err(CliError::Input(format!(
-            "--max-memory {}: must be a positive number of GB",
-            args.max_memory
-        )));
-    }
-    if args.batches < 2 || args.spp == 0 || !args.spp.is_multiple_of(args.batches) {
-        return Err(CliError::Input(format!(
-            "--spp {} with --batches {}: the samples per pixel must be a positive multiple of the batches, and there must be at least 2 batches",
-            args.spp, args.batches
-        )));
-    }
-    let start = match args.start.as_str() {
-        "directional" => PathStart::Directional,
-        "init" => PathStart::Init,
-        other => {
-            return Err(CliError::Input(format!(
-                "--start {other}: expected `directional` or `init`"
-            )));
-        }
-    };
-    Ok(PathFitOptions {
+    let input = |e: &dyn std::fmt::Display| CliError::Input(e.to_string());
+    let start: PathStart = args
+        .start
+        .parse()
+        .map_err(|e: String| CliError::Input(format!("--start {}: {e}", args.start)))?;
+    let options = PathFitOptions {
         spp: args.spp,
         batches: args.batches,
         seed: args.seed,
-        time_limit,
-        max_bytes: (args.max_memory * 1e9) as usize,
+        time_limit: time_limit(Key("time_limit"), args.time_limit).map_err(|e| input(&e))?,
+        max_bytes: gigabytes(Key("max_memory"), args.max_memory).map_err(|e| input(&e))?,
         start,
         show_progress: !quiet,
         ..PathFitOptions::default()
-    })
+    };
+    options.validate().map_err(|e| input(&e))?;
+    Ok(options)
 }
-
-/// The extra starts of `--multistart`.
-const CORNERS: [[f64; 2]; 4] = [[0.001, 0.1], [0.001, 3.0], [0.1, 0.1], [0.1, 3.0]];
 
 fn error(e: FitError) -> CliError {
     match e {
@@ -335,56 +313,35 @@ pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
             observations.len()
         );
     }
-    let kind = args.integrator;
     let path = path_options(args, quiet)?;
+    let integrator =
+        IntegratorConfig::chosen(args.integrator, args.samples, args.tolerance, args.seed)
+            .map_err(|e| CliError::Input(e.to_string()))?;
     let options = FitOptions {
         method: args.method,
-        init: args.init.unwrap_or(crate::fit::DEFAULT_INIT),
+        init: args.init.unwrap_or(DEFAULT_INIT),
         extra_starts: if args.multistart {
             CORNERS.to_vec()
         } else {
             Vec::new()
         },
-        integrator: super::predict::integrator_config(
-            kind,
-            args.samples,
-            args.tolerance,
-            args.seed,
-        )?,
+        integrator,
         max_iterations: args.max_iterations,
         ignore_nonfinite: args.ignore_nonfinite,
         weighted: !args.unweighted,
         path,
         ..FitOptions::default()
     };
-    // 2. The fit: of one observation, or joint. The predictions: per channel, per observation.
-    let (report, predictions): (FitReport, Vec<Vec<Image>>) = match observations.as_slice() {
-        [one] => {
-            let (report, problems) =
-                fit(&one.scene, args.model, &one.observation, &options).map_err(error)?;
-            let images = predictions(&problems, &report);
-            (report, vec![images])
-        }
-        _ => {
-            let (report, problems) =
-                fit_joint(&observations, args.model, &options).map_err(error)?;
-            let images = (0..observations.len())
-                .map(|i| {
-                    let members: Vec<FitProblem> =
-                        problems.iter().map(|p| p.members()[i].clone()).collect();
-                    predictions(&members, &report)
-                })
-                .collect();
-            (report, images)
-        }
-    };
+    // 2. The fit, of one observation or several (a fit of one is the joint fit of one).
+    let (report, predictions) = fit_joint(&observations, args.model, &options).map_err(error)?;
     // 3. The outputs: the report, then the predictions.
     let mut json = serde_json::to_string_pretty(&report)
         .map_err(|e| CliError::Failure(format!("cannot encode the report: {e}")))?;
     json.push('\n');
     if let Some(path) = &args.prediction {
-        for (k, images) in predictions.iter().enumerate() {
-            let path = if predictions.len() == 1 {
+        let all = predictions.all();
+        for (k, images) in all.iter().enumerate() {
+            let path = if all.len() == 1 {
                 path.clone()
             } else {
                 numbered(path, k + 1)
@@ -395,15 +352,6 @@ pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
     crate::io::write_bytes_atomic(&args.report, json.as_bytes())?;
     print!("{}", summary(&report));
     Ok(())
-}
-
-/// The predicted image of every channel at its estimate.
-fn predictions(problems: &[FitProblem], report: &FitReport) -> Vec<Image> {
-    problems
-        .iter()
-        .zip(&report.channels)
-        .map(|(p, c)| p.prediction([c.sigma_a, c.sigma_s]))
-        .collect()
 }
 
 /// `STEM-k.EXT` beside `path`.

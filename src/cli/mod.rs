@@ -19,11 +19,11 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-pub use bssrdf::{BssrdfArgs, QueryError, parse_queries};
+pub use bssrdf::BssrdfArgs;
 pub use design::DesignArgs;
 pub use export::ExportArgs;
 pub use fit::{FitArgs, summary};
-pub use predict::{PredictArgs, default_samples};
+pub use predict::PredictArgs;
 pub use render::RenderArgs;
 pub use reproduce::ReproduceArgs;
 pub use sensitivity::SensitivityArgs;

@@ -1,9 +1,9 @@
 //! `sssfit predict`: the forward model's image of a scene, with its derivative images.
 
 use super::{CliError, SceneArgs, scene_material};
-use crate::forward::{ErrorEstimate, ForwardModel, IntegratorConfig, IntegratorKind, Prediction};
+use crate::forward::{ErrorEstimate, ImageIntegral, IntegratorConfig, IntegratorKind, Prediction};
 use crate::image::{channel, preview_path, write_exr, write_png_preview};
-use crate::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use crate::models::{BssrdfKind, ClassicDipole, DirectionalDipole};
 use crate::progress::Progress;
 use std::path::PathBuf;
 
@@ -15,7 +15,7 @@ pub struct PredictArgs {
     pub scene: SceneArgs,
     /// The model: `directional` (Frisvad et al. 2014) or `dipole` (Jensen et al. 2001).
     #[arg(long)]
-    pub model: ModelKind,
+    pub model: BssrdfKind,
     /// Absorption coefficient (mm^-1).
     #[arg(long, allow_negative_numbers = true)]
     pub sigma_a: f64,
@@ -27,7 +27,7 @@ pub struct PredictArgs {
     pub integrator: IntegratorKind,
     /// Points of incidence per pixel: a fixed rule (the quadrature's default is the error control at
     /// 1e-3, `--tolerance`; for mc and qmc, their default counts, docs/benchmarks.md).
-    #[arg(long, conflicts_with = "tolerance")]
+    #[arg(long)]
     pub samples: Option<usize>,
     /// The quadrature's error control at this relative tolerance per pixel on the value (the gradients:
     /// 10 times it); the default, at 1e-3, unless `--samples` asks for a fixed rule
@@ -49,45 +49,12 @@ pub struct PredictArgs {
     pub out: PathBuf,
 }
 
-/// The default number of samples per pixel of each integrator (docs/benchmarks.md).
-pub fn default_samples(kind: IntegratorKind) -> usize {
-    match kind {
-        IntegratorKind::Quadrature => IntegratorConfig::default().samples,
-        IntegratorKind::Qmc => 1024,
-        IntegratorKind::Mc => 4096,
-    }
-}
-
-/// The integrator settings of `--integrator`, `--samples`, `--tolerance` and `--seed`: the fixed rule
-/// of `--samples` (always for mc and qmc, `--samples` or their default count), else the quadrature's
-/// error control at `--tolerance` or by default at 1e-3 ([`IntegratorConfig::chosen`]); checked
-/// before any work.
-pub fn integrator_config(
-    kind: IntegratorKind,
-    samples: Option<usize>,
-    tolerance: Option<f64>,
-    seed: u64,
-) -> Result<IntegratorConfig, CliError> {
-    if tolerance.is_some() && kind != IntegratorKind::Quadrature {
-        return Err(CliError::Input(format!(
-            "--tolerance applies to the quadrature only; {kind} takes --samples (its standard errors are its error estimate)"
-        )));
-    }
-    let config = IntegratorConfig {
-        seed,
-        ..IntegratorConfig::chosen(kind, samples, tolerance, default_samples(kind))
-    };
-    config
-        .validate()
-        .map_err(|e| CliError::Input(e.to_string()))?;
-    Ok(config)
-}
-
 pub(super) fn run(args: &PredictArgs, quiet: bool) -> Result<(), CliError> {
     // 1. Validate every input before any work.
     let scene = args.scene.load()?;
     let material = scene_material(&scene, args.sigma_a, args.sigma_s)?;
-    let config = integrator_config(args.integrator, args.samples, args.tolerance, args.seed)?;
+    let config = IntegratorConfig::chosen(args.integrator, args.samples, args.tolerance, args.seed)
+        .map_err(|e| CliError::Input(e.to_string()))?;
     if args.error_map.is_some() && config.kind != IntegratorKind::Quadrature {
         return Err(CliError::Input(format!(
             "--error-map needs the quadrature; {} writes its standard errors (channel `stderr`) instead",
@@ -106,19 +73,19 @@ pub(super) fn run(args: &PredictArgs, quiet: bool) -> Result<(), CliError> {
     };
     let progress = Progress::new(0, "samples", quiet);
     let forward =
-        ForwardModel::build_for(&scene, config, &material, progress.clone(), &[args.model])
+        ImageIntegral::build_for(&scene, config, &material, progress.clone(), &[args.model])
             .map_err(|e| CliError::Input(e.to_string()))?;
     // 2. The prediction, with the error estimate where asked.
     let start = std::time::Instant::now();
     let prediction = match (args.model, args.error_map.is_some()) {
-        (ModelKind::Directional, false) => {
+        (BssrdfKind::Directional, false) => {
             forward.predict(&DirectionalDipole, &material, args.gradients)
         }
-        (ModelKind::Directional, true) => {
+        (BssrdfKind::Directional, true) => {
             forward.predict_with_error(&DirectionalDipole, &material, args.gradients)
         }
-        (ModelKind::Dipole, false) => forward.predict(&ClassicDipole, &material, args.gradients),
-        (ModelKind::Dipole, true) => {
+        (BssrdfKind::Dipole, false) => forward.predict(&ClassicDipole, &material, args.gradients),
+        (BssrdfKind::Dipole, true) => {
             forward.predict_with_error(&ClassicDipole, &material, args.gradients)
         }
     };
@@ -141,7 +108,7 @@ pub(super) fn run(args: &PredictArgs, quiet: bool) -> Result<(), CliError> {
 }
 
 /// The rule in words: the tolerance, the points per pixel and the worst estimated error.
-fn rule_summary(forward: &ForwardModel, error: Option<&ErrorEstimate>) -> String {
+fn rule_summary(forward: &ImageIntegral, error: Option<&ErrorEstimate>) -> String {
     let config = forward.config();
     let (least, mean, most) = forward.rule_points_summary();
     let worst = error

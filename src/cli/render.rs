@@ -4,9 +4,8 @@
 use super::{CliError, SceneArgs, scene_material};
 use crate::image::{Image, channel, preview_path, write_exr, write_png_preview};
 use crate::render::{RenderSettings, Rendered, Renderer};
-use crate::scene::Light;
+use crate::setting::{Key, threads, time_limit};
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 /// Arguments of `sssfit render`.
 #[derive(Debug, clap::Args)]
@@ -84,31 +83,15 @@ fn check_output(path: &Path, option: &str) -> Result<(), CliError> {
 fn prepare(args: &RenderArgs) -> Result<(Renderer, RenderSettings), CliError> {
     let scene = args.scene.load()?;
     let material = scene_material(&scene, args.sigma_a, args.sigma_s)?;
-    let time_limit = match args.time_limit {
-        None => None,
-        Some(t) if t.is_finite() && t > 0.0 => Some(Duration::from_secs_f64(t)),
-        Some(t) => {
-            return Err(CliError::Input(format!(
-                "--time-limit {t}: must be a positive number of seconds"
-            )));
-        }
-    };
-    if args.threads == Some(0) {
-        return Err(CliError::Input(
-            "--threads 0: at least one thread is needed".into(),
-        ));
-    }
+    let input = |e: &dyn std::fmt::Display| CliError::Input(e.to_string());
+    let time_limit = time_limit(Key("time_limit"), args.time_limit).map_err(|e| input(&e))?;
+    threads(Key("threads"), args.threads.map(|n| n as i64)).map_err(|e| input(&e))?;
     check_output(&args.out, "--out")?;
     if let Some(u) = &args.unscattered {
         check_output(u, "--unscattered")?;
         if u == &args.out {
             return Err(CliError::Input(
                 "--unscattered must be another file than --out".into(),
-            ));
-        }
-        if matches!(scene.light, Light::Directional { .. }) && args.jitter {
-            return Err(CliError::Input(
-                "--unscattered with a directional light and --jitter: the glint and the beams leaving the sphere are points of the image, whose pixel-area average is not implemented (along centre rays they are 0)".into(),
             ));
         }
     }
@@ -122,9 +105,8 @@ fn prepare(args: &RenderArgs) -> Result<(Renderer, RenderSettings), CliError> {
         unscattered: args.unscattered.is_some(),
         gradients: args.gradients,
     };
-    settings
-        .validate()
-        .map_err(|e| CliError::Input(format!("--{e}")))?;
+    settings.validate().map_err(|e| input(&e))?;
+    settings.check_light(&scene).map_err(|e| input(&e))?;
     let renderer = Renderer::new(&scene, &material).map_err(|e| CliError::Input(e.to_string()))?;
     Ok((renderer, settings))
 }

@@ -2,10 +2,11 @@
 
 use super::CliError;
 use crate::fit::describe::finite_or;
-use crate::models::ModelKind;
+use crate::forward::{IntegratorConfig, IntegratorKind};
+use crate::models::BssrdfKind;
 use crate::plot::{LinePlot, Series, write_line_plot};
 use crate::progress::Progress;
-use crate::sensitivity::{Sensitivity, SetSensitivity, analyse, combine};
+use crate::sensitivity::{Sensitivity, SetSensitivity, check_sweep, joint_sets, sweep};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -41,58 +42,40 @@ pub struct SensitivityArgs {
     #[arg(long)]
     pub tolerance: Option<f64>,
     /// The quadrature's fixed rule of this many points per pixel instead of the error control.
-    #[arg(long, conflicts_with = "tolerance")]
+    #[arg(long)]
     pub samples: Option<usize>,
 }
 
 pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
-    // 1. Every input before any work.
-    if args.radii.is_empty() {
-        return Err(CliError::Input("--radii: give at least one radius".into()));
-    }
-    if let Some(r) = args.radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
-        return Err(CliError::Input(format!(
-            "--radii: {r} is not a positive radius (mm)"
-        )));
-    }
-    if !(args.noise.is_finite() && args.noise > 0.0) {
-        return Err(CliError::Input(format!(
-            "--noise: {} must be a positive fraction of the image maximum",
-            args.noise
-        )));
-    }
-    let first = crate::scene::Scene::paper_default(args.radii[0])
-        .map_err(|e| CliError::Input(e.to_string()))?;
+    let input = |e: &dyn std::fmt::Display| CliError::Input(e.to_string());
+    // 1. Every input before any work (the sweep checks the radii and the noise).
+    let first = crate::scene::Scene::paper_default(args.radii.first().copied().unwrap_or(1.0))
+        .map_err(|e| input(&e))?;
     super::scene_material(&first, args.sigma_a, args.sigma_s)?;
-    let config = super::predict::integrator_config(
-        crate::forward::IntegratorKind::Quadrature,
-        args.samples,
-        args.tolerance,
-        1,
-    )?;
+    let config =
+        IntegratorConfig::chosen(IntegratorKind::Quadrature, args.samples, args.tolerance, 1)
+            .map_err(|e| input(&e))?;
+    let sigma = [args.sigma_a, args.sigma_s];
+    check_sweep(&args.radii, args.noise).map_err(|e| input(&e))?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| CliError::Failure(format!("cannot create {}: {e}", args.out.display())))?;
     // 2. The analyses.
     let progress = Progress::new((args.radii.len() * 2) as u64, "sensitivity", quiet);
-    let mut rows = Vec::new();
-    for &radius in &args.radii {
-        let scene = crate::scene::Scene::paper_default(radius)
-            .map_err(|e| CliError::Input(e.to_string()))?;
-        let material = super::scene_material(&scene, args.sigma_a, args.sigma_s)?;
-        for model in ModelKind::ALL {
-            rows.push(
-                analyse(&scene, model, &material, args.noise, config)
-                    .map_err(|e| CliError::Input(e.to_string()))?,
-            );
-            progress.inc(1);
-        }
-    }
+    let rows = sweep(
+        &args.radii,
+        &BssrdfKind::ALL,
+        sigma,
+        args.noise,
+        config,
+        || progress.inc(1),
+    )
+    .map_err(|e| input(&e))?;
     progress.finish();
     // 3. The outputs.
     write_outputs(&args.out, &rows, args.noise).map_err(CliError::Failure)?;
     print!("{}", table(&rows, args.noise));
     if args.joint {
-        let sets = joint_sets(&rows, args.noise)?;
+        let sets = joint_sets(&rows, args.noise).map_err(|e| CliError::Failure(e.to_string()))?;
         let text = joint_table(&sets);
         let mut json =
             serde_json::to_string_pretty(&sets).map_err(|e| CliError::Failure(e.to_string()))?;
@@ -102,19 +85,6 @@ pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
         print!("\n{text}");
     }
     Ok(())
-}
-
-/// The set of all radii, per model.
-fn joint_sets(rows: &[Sensitivity], noise: f64) -> Result<Vec<SetSensitivity>, CliError> {
-    ModelKind::ALL
-        .iter()
-        .map(|&model| {
-            let members: Vec<Sensitivity> =
-                rows.iter().filter(|r| r.model == model).cloned().collect();
-            let labels: Vec<String> = members.iter().map(|r| format!("R{}", r.radius)).collect();
-            combine(&members, &labels, noise).map_err(|e| CliError::Failure(e.to_string()))
-        })
-        .collect()
 }
 
 /// A bound in scientific notation with `digits` decimals, or `unbounded` where the Fisher information
@@ -224,7 +194,7 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
     json.push('\n');
     write("sensitivity.json", &json)?;
     // Plots against the curvature.
-    let series = |f: &dyn Fn(&Sensitivity) -> f64, model: ModelKind, label: &str, color: usize| {
+    let series = |f: &dyn Fn(&Sensitivity) -> f64, model: BssrdfKind, label: &str, color: usize| {
         Series::new(
             label,
             rows.iter()
@@ -243,19 +213,19 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
     crb.log_y = true;
     crb.series.push(series(
         &|r| r.relative_crb[0],
-        ModelKind::Directional,
+        BssrdfKind::Directional,
         "sigma_a, directional dipole",
         0,
     ));
     crb.series.push(series(
         &|r| r.relative_crb[1],
-        ModelKind::Directional,
+        BssrdfKind::Directional,
         "sigma_s, directional dipole",
         1,
     ));
     let mut dashed = series(
         &|r| r.relative_crb[0],
-        ModelKind::Dipole,
+        BssrdfKind::Dipole,
         "sigma_a, classic dipole",
         0,
     );
@@ -263,7 +233,7 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
     crb.series.push(dashed);
     let mut dashed = series(
         &|r| r.relative_crb[1],
-        ModelKind::Dipole,
+        BssrdfKind::Dipole,
         "sigma_s, classic dipole",
         1,
     );
@@ -278,13 +248,13 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
     corr.log_x = true;
     corr.series.push(series(
         &|r| r.correlation,
-        ModelKind::Directional,
+        BssrdfKind::Directional,
         "directional dipole",
         0,
     ));
     corr.series.push(series(
         &|r| r.correlation,
-        ModelKind::Dipole,
+        BssrdfKind::Dipole,
         "classic dipole",
         1,
     ));
@@ -298,13 +268,13 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
     cond.log_y = true;
     cond.series.push(series(
         &|r| r.condition_number,
-        ModelKind::Directional,
+        BssrdfKind::Directional,
         "directional dipole",
         0,
     ));
     cond.series.push(series(
         &|r| r.condition_number,
-        ModelKind::Dipole,
+        BssrdfKind::Dipole,
         "classic dipole",
         1,
     ));

@@ -9,7 +9,7 @@
 //! | the other at its limit | `3.000000e-1 +- 2.00e-3 (conditional on sigma_a at its limit)` | (as above) |
 //! | `J^T J` singular | `1.234567e-2 (no standard error: the data do not determine it)` | `no correlation: the data do not determine it` |
 
-use super::ChannelFit;
+use super::report::ChannelFit;
 
 /// The coefficients' names, in the order of the fit's parameters.
 pub const NAMES: [&str; 2] = ["sigma_a", "sigma_s"];

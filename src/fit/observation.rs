@@ -1,6 +1,6 @@
 //! The observed image of a fit: its channels, the fitted pixels and their weights.
 
-use super::FitError;
+use super::options::ObservationError;
 use crate::image::{ExrImage, channel, read_exr};
 use crate::scene::Scene;
 use std::path::Path;
@@ -34,8 +34,12 @@ pub struct Observation {
 impl Observation {
     /// Read an observation EXR for `scene`, check it, and select the fitted pixels. Non-finite values
     /// in sphere pixels are an error unless `ignore_nonfinite`, in which case those pixels are left out.
-    pub fn read(path: &Path, scene: &Scene, ignore_nonfinite: bool) -> Result<Self, FitError> {
-        let exr = read_exr(path).map_err(|e| FitError::Observation(e.to_string()))?;
+    pub fn read(
+        path: &Path,
+        scene: &Scene,
+        ignore_nonfinite: bool,
+    ) -> Result<Self, ObservationError> {
+        let exr = read_exr(path).map_err(|e| ObservationError::Other(e.to_string()))?;
         Self::from_exr(&exr, &path.display().to_string(), scene, ignore_nonfinite)
     }
 
@@ -45,10 +49,10 @@ impl Observation {
         what: &str,
         scene: &Scene,
         ignore_nonfinite: bool,
-    ) -> Result<Self, FitError> {
+    ) -> Result<Self, ObservationError> {
         let (w, h) = (scene.camera.width, scene.camera.height);
         if (exr.width, exr.height) != (w, h) {
-            return Err(FitError::Observation(format!(
+            return Err(ObservationError::Other(format!(
                 "{what} is {} x {} pixels but the scene's camera is {w} x {h}",
                 exr.width, exr.height
             )));
@@ -86,7 +90,7 @@ impl Observation {
                 }],
                 _ => {
                     let names: Vec<&str> = exr.channels.iter().map(|(n, _)| n.as_str()).collect();
-                    return Err(FitError::Observation(format!(
+                    return Err(ObservationError::Other(format!(
                         "{what} has no R, G, B channels nor a single radiance channel (it has: {})",
                         names.join(", ")
                     )));
@@ -107,22 +111,21 @@ impl Observation {
         if let Some(&first) = bad.first()
             && !ignore_nonfinite
         {
-            return Err(FitError::Observation(format!(
-                "{what} has {} sphere pixels with a non-finite value or standard error (the first at row {}, column {}); pass --ignore-nonfinite to leave them out",
-                bad.len(),
-                first / w,
-                first % w
-            )));
+            return Err(ObservationError::NonFinite {
+                what: what.to_string(),
+                count: bad.len(),
+                first: (first / w, first % w),
+            });
         }
         let pixels: Vec<usize> = sphere.into_iter().filter(|&k| finite(k)).collect();
         if pixels.is_empty() {
-            return Err(FitError::Observation(format!(
+            return Err(ObservationError::Other(format!(
                 "{what} has no pixel to fit: no sphere pixel has a finite observation"
             )));
         }
         for c in &channels {
             if pixels.iter().all(|&k| c.values[k] == 0.0) {
-                return Err(FitError::Observation(format!(
+                return Err(ObservationError::Other(format!(
                     "{what}: channel {} is zero in every sphere pixel; there is nothing to fit",
                     c.name
                 )));

@@ -1,78 +1,44 @@
-//! The least-squares problem of one channel, over any forward model ([`ImageModel`]).
+//! The least-squares problem of one channel of one image, over any forward model ([`ImageModel`]), and
+//! the solvers' view of a problem ([`LeastSquares`]): the objective in `p = (ln sigma_a, ln sigma_s)`
+//! and the box in which the model is trusted.
 
-use crate::forward::{BssrdfImage, Evaluation, ForwardModel, ImageModel};
+use super::options::SIGMA_RANGE;
 use crate::image::Image;
+use crate::image_model::{Evaluation, ImageModel};
 use crate::material::Material;
-use crate::models::ModelKind;
-use crate::path_model::PathModel;
 use crate::scalar::Single;
-use crate::scene::Scene;
 use nalgebra::Matrix2;
 use std::sync::{Arc, Mutex};
 
-/// The forward models a fit can use, behind one type: the image integral of a BSSRDF model, and the
-/// renderer's reweighted paths.
-// The variants differ in size by about 200 bytes (the forward model's settings grew with the error
-// control); there is one per fit problem, so boxing either would only add an indirection.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
-pub enum AnyModel {
-    /// The directional or the classic dipole, through the image integral.
-    Bssrdf(BssrdfImage),
-    /// The path tracer's paths, recorded at a reference and reweighted ([`crate::path_model`]).
-    Path(PathModel),
+/// A box in parameter space: `(lower, upper)` for `(ln sigma_a, ln sigma_s)`.
+pub type Bounds = ([f64; 2], [f64; 2]);
+
+/// The limits of `ln sigma` ([`SIGMA_RANGE`]).
+pub(crate) fn ln_bounds() -> (f64, f64) {
+    (SIGMA_RANGE.0.ln(), SIGMA_RANGE.1.ln())
 }
 
-/// `match` over the variants of [`AnyModel`], binding the model to `$m`.
-macro_rules! each_model {
-    ($self:expr, $m:ident => $body:expr) => {
-        match $self {
-            AnyModel::Bssrdf($m) => $body,
-            AnyModel::Path($m) => $body,
-        }
-    };
+/// The box in which a solve around the model's reference may move: the model's trust box, within the
+/// physical range.
+pub(crate) fn trust_bounds<M: ImageModel>(model: &M) -> Bounds {
+    let (lo, hi) = ln_bounds();
+    let reference = model.reference();
+    let centre = [reference.sigma_a.ln(), reference.sigma_s.ln()];
+    let half = model.trust_box();
+    (
+        [(centre[0] - half[0]).max(lo), (centre[1] - half[1]).max(lo)],
+        [(centre[0] + half[0]).min(hi), (centre[1] + half[1]).min(hi)],
+    )
 }
 
-impl ImageModel for AnyModel {
-    fn scene(&self) -> &Scene {
-        each_model!(self, m => m.scene())
-    }
-
-    fn name(&self) -> &'static str {
-        each_model!(self, m => m.name())
-    }
-
-    fn evaluate<T: Single>(&self, material: &Material<T>) -> Vec<T> {
-        each_model!(self, m => m.evaluate(material))
-    }
-
-    fn value_and_jacobian(&self, material: &Material) -> (Vec<f64>, Vec<[f64; 2]>) {
-        each_model!(self, m => m.value_and_jacobian(material))
-    }
-
-    fn evaluation(&self, material: &Material) -> Evaluation {
-        each_model!(self, m => m.evaluation(material))
-    }
-
-    fn values_and_variance(&self, material: &Material) -> (Vec<f64>, Option<Vec<f64>>) {
-        each_model!(self, m => m.values_and_variance(material))
-    }
-
-    fn step_tolerance(&self) -> f64 {
-        each_model!(self, m => m.step_tolerance())
-    }
-
-    fn reference(&self) -> &Material {
-        each_model!(self, m => m.reference())
-    }
-
-    fn trust_box(&self) -> [f64; 2] {
-        each_model!(self, m => m.trust_box())
-    }
-
-    fn trusts(&self, material: &Material) -> bool {
-        each_model!(self, m => m.trusts(material))
-    }
+/// Whether `p` lies on a face of `bounds` that is not a face of the physical range (a solve that ends
+/// there wants to go further than the model is trusted).
+pub(crate) fn on_trust_face(p: [f64; 2], bounds: &Bounds) -> bool {
+    let (lo, hi) = ln_bounds();
+    (0..2).any(|i| {
+        (p[i] <= bounds.0[i] + 1e-12 && bounds.0[i] > lo)
+            || (p[i] >= bounds.1[i] - 1e-12 && bounds.1[i] < hi)
+    })
 }
 
 /// The objective of a fit at one point, with its Gauss-Newton model.
@@ -117,7 +83,7 @@ impl Objective {
 /// fitted pixels, as functions of `p = (ln sigma_a, ln sigma_s)` (or of any material a caller builds),
 /// with the forward model `M`.
 #[derive(Debug, Clone)]
-pub struct FitProblem<M: ImageModel = AnyModel> {
+pub struct FitProblem<M: ImageModel> {
     model: M,
     eta: f64,
     g: f64,
@@ -127,6 +93,9 @@ pub struct FitProblem<M: ImageModel = AnyModel> {
     observed: Vec<f64>,
     /// `sqrt(w_k)` of the fitted pixels.
     sqrt_weights: Vec<f64>,
+    /// The standard errors of the observed values of the fitted pixels, where the observation has them:
+    /// the observation's share of the estimate's covariance for a Monte Carlo model.
+    observed_stderr: Option<Vec<f64>>,
     /// The last evaluation of [`FitProblem::objective`].
     last: LastEvaluation,
 }
@@ -165,36 +134,10 @@ impl Clone for LastEvaluation {
     }
 }
 
-impl FitProblem<AnyModel> {
-    /// The problem of fitting the BSSRDF `model` to the observed `values` (row-major, every pixel) at
-    /// `pixels`, with `sqrt_weights` per fitted pixel, using the image integral `forward` (whose scene
-    /// gives `eta` and `g`, and whose reference material its trust).
-    pub fn new(
-        forward: ForwardModel,
-        model: ModelKind,
-        pixels: Vec<usize>,
-        values: &[f64],
-        sqrt_weights: Vec<f64>,
-    ) -> Self {
-        let reference = *forward.reference();
-        FitProblem::with_model(
-            AnyModel::Bssrdf(BssrdfImage::from_forward(forward, model, &reference)),
-            pixels,
-            values,
-            sqrt_weights,
-        )
-    }
-}
-
 impl<M: ImageModel> FitProblem<M> {
     /// The problem of fitting the forward model `model` to the observed `values` (row-major, every
     /// pixel) at `pixels`, with `sqrt_weights` per fitted pixel.
-    pub fn with_model(
-        model: M,
-        pixels: Vec<usize>,
-        values: &[f64],
-        sqrt_weights: Vec<f64>,
-    ) -> Self {
+    pub fn new(model: M, pixels: Vec<usize>, values: &[f64], sqrt_weights: Vec<f64>) -> Self {
         let observed = pixels.iter().map(|&k| values[k]).collect();
         let (eta, g) = (model.scene().eta, model.scene().g);
         Self {
@@ -204,8 +147,20 @@ impl<M: ImageModel> FitProblem<M> {
             pixels,
             observed,
             sqrt_weights,
+            observed_stderr: None,
             last: LastEvaluation::default(),
         }
+    }
+
+    /// The problem with the standard errors `stderr` of the observation (row-major, every pixel).
+    pub fn with_stderr(mut self, stderr: &[f64]) -> Self {
+        self.observed_stderr = Some(self.pixels.iter().map(|&k| stderr[k]).collect());
+        self
+    }
+
+    /// The standard errors of the observed values of the fitted pixels, where the observation has them.
+    pub fn observed_stderr(&self) -> Option<&[f64]> {
+        self.observed_stderr.as_deref()
     }
 
     /// The forward model.
@@ -320,11 +275,7 @@ impl<M: ImageModel> FitProblem<M> {
     /// The objective at `p = (ln sigma_a, ln sigma_s)` with its Gauss-Newton model ([`Objective`]).
     pub fn objective(&self, p: [f64; 2]) -> Objective {
         let material = self.material_at(p);
-        let e = self.last.at(&material).unwrap_or_else(|| {
-            let e = Arc::new(self.model.evaluation(&material));
-            self.last.keep(&material, &e);
-            e
-        });
+        let e = self.evaluation(&material);
         let sigma = [material.sigma_a, material.sigma_s];
         let mut o = Objective {
             cost: 0.0,
@@ -384,6 +335,16 @@ impl<M: ImageModel> FitProblem<M> {
         o
     }
 
+    /// The model's evaluation at `material` with its derivatives and noise: the last one, where it was
+    /// at `material`, else a new one, kept as the last.
+    pub fn evaluation(&self, material: &Material) -> Arc<Evaluation> {
+        self.last.at(material).unwrap_or_else(|| {
+            let e = Arc::new(self.model.evaluation(material));
+            self.last.keep(material, &e);
+            e
+        })
+    }
+
     /// The predicted values of every pixel at `p = (ln sigma_a, ln sigma_s)` (row-major): those of
     /// the last evaluation where it was at `p` (the values of the dual pass, equal to the f64 pass's
     /// to rounding), else an f64 evaluation.
@@ -409,7 +370,7 @@ impl<M: ImageModel> FitProblem<M> {
 
 /// A least-squares problem in `p = (ln sigma_a, ln sigma_s)` as the solvers see it: the objective with
 /// its Gauss-Newton model, the cost alone, the residuals and their Jacobian, and the region where the
-/// forward model (or models) may be trusted. [`FitProblem`] (one image) and [`JointProblem`](super::JointProblem) (several
+/// forward model (or models) may be trusted. [`FitProblem`] (one image) and [`JointProblem`](super::joint::JointProblem) (several
 /// images of one material) implement it, and every solver (`lm`, `lbfgs`, `nelder-mead`) runs on
 /// either.
 pub trait LeastSquares: Sync {
@@ -427,7 +388,7 @@ pub trait LeastSquares: Sync {
     fn step_tolerance(&self) -> f64;
     /// The box around the reference in which a solve may move: the model's trust box within the
     /// physical range.
-    fn trust_bounds(&self) -> super::Bounds;
+    fn trust_bounds(&self) -> Bounds;
     /// The reference material of the forward model, `(ln sigma_a, ln sigma_s)`.
     fn reference_at(&self) -> [f64; 2];
 }
@@ -457,8 +418,8 @@ impl<M: ImageModel> LeastSquares for FitProblem<M> {
         self.model.step_tolerance()
     }
 
-    fn trust_bounds(&self) -> super::Bounds {
-        super::trust_bounds(&self.model)
+    fn trust_bounds(&self) -> Bounds {
+        trust_bounds(&self.model)
     }
 
     fn reference_at(&self) -> [f64; 2] {

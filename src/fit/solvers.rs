@@ -5,7 +5,8 @@
 //! counted: cost-only evaluations (f64) as residual evaluations, gradient evaluations (one 2-gradient
 //! dual pass, which also gives the cost, kept for the next request at the same point) as both.
 
-use super::{Bounds, LeastSquares, Solve};
+use super::problem::{Bounds, LeastSquares};
+use super::report::{ArgminStop, Solve, SolverStop};
 use argmin::core::{
     CostFunction, Error, Executor, Gradient, State, TerminationReason, TerminationStatus,
 };
@@ -22,7 +23,7 @@ type Evaluated = ([f64; 2], f64, [f64; 2]);
 struct Counters(Cell<usize>, Cell<usize>);
 
 /// The fit problem as an argmin problem, with counters and a one-point cache.
-struct Objective<'a, P: LeastSquares> {
+struct ArgminCost<'a, P: LeastSquares> {
     problem: &'a P,
     /// The box: the model is evaluated at the projection of the parameters onto it, plus a quadratic
     /// penalty on the distance to it, which keeps the cost continuous for the line search.
@@ -37,7 +38,7 @@ struct Objective<'a, P: LeastSquares> {
     cost_with_gradient: bool,
 }
 
-impl<'a, P: LeastSquares> Objective<'a, P> {
+impl<'a, P: LeastSquares> ArgminCost<'a, P> {
     fn new(
         problem: &'a P,
         scale: f64,
@@ -95,7 +96,7 @@ impl<'a, P: LeastSquares> Objective<'a, P> {
 /// The weight of the penalty outside the box, per unit of normalised cost and squared excess.
 const PENALTY: f64 = 1e3;
 
-impl<P: LeastSquares> CostFunction for Objective<'_, P> {
+impl<P: LeastSquares> CostFunction for ArgminCost<'_, P> {
     type Param = Vec<f64>;
     type Output = f64;
     fn cost(&self, p: &Self::Param) -> Result<f64, Error> {
@@ -115,7 +116,7 @@ impl<P: LeastSquares> CostFunction for Objective<'_, P> {
     }
 }
 
-impl<P: LeastSquares> Gradient for Objective<'_, P> {
+impl<P: LeastSquares> Gradient for ArgminCost<'_, P> {
     type Param = Vec<f64>;
     type Gradient = Vec<f64>;
     fn gradient(&self, p: &Self::Param) -> Result<Vec<f64>, Error> {
@@ -134,16 +135,17 @@ impl<P: LeastSquares> Gradient for Objective<'_, P> {
     }
 }
 
-fn termination(status: &TerminationStatus) -> (String, bool) {
+fn stop_of(status: &TerminationStatus) -> ArgminStop {
     match status {
-        TerminationStatus::Terminated(TerminationReason::SolverConverged) => {
-            ("SolverConverged".into(), true)
-        }
-        TerminationStatus::Terminated(TerminationReason::MaxItersReached) => {
-            ("MaxIterations".into(), false)
-        }
-        TerminationStatus::Terminated(other) => (format!("{other:?}"), false),
-        TerminationStatus::NotTerminated => ("NotTerminated".into(), false),
+        TerminationStatus::Terminated(reason) => match reason {
+            TerminationReason::SolverConverged => ArgminStop::SolverConverged,
+            TerminationReason::MaxItersReached => ArgminStop::MaxIterations,
+            TerminationReason::TargetCostReached => ArgminStop::TargetCostReached,
+            TerminationReason::Interrupt => ArgminStop::Interrupt,
+            TerminationReason::Timeout => ArgminStop::Timeout,
+            TerminationReason::SolverExit(why) => ArgminStop::SolverExit(why.clone()),
+        },
+        TerminationStatus::NotTerminated => ArgminStop::NotTerminated,
     }
 }
 
@@ -156,7 +158,7 @@ pub(super) fn lbfgs<P: LeastSquares>(
     max_iterations: usize,
 ) -> Result<Solve, String> {
     let counters = Counters::default();
-    let objective = Objective::new(problem, scale, bounds, true, &counters);
+    let objective = ArgminCost::new(problem, scale, bounds, true, &counters);
     let solver = LBFGS::new(MoreThuenteLineSearch::new(), 7)
         .with_tolerance_grad(1e-13)
         .and_then(|s| s.with_tolerance_cost(0.0))
@@ -179,18 +181,18 @@ pub(super) fn lbfgs<P: LeastSquares>(
     // The More-Thuente line search gives up (and argmin reports an exit, not convergence) when the
     // gradient is at rounding level and no further decrease exists: check the gradient at the best
     // point, and accept that stop as convergence when it is below 1e-8 of the cost scale.
-    if !solve.converged {
+    if let SolverStop::Argmin(stop) = &solve.stop
+        && *stop != ArgminStop::SolverConverged
+    {
         let o = problem.objective_at(solve.p);
         solve.residual_evaluations += 1;
         solve.jacobian_evaluations += 1;
         let g = (2.0 * o.gradient[0].abs()).max(2.0 * o.gradient[1].abs());
         if g <= 1e-8 * scale {
-            solve.converged = true;
-            solve.termination = format!(
-                "{} (gradient {:.1e} of the cost scale)",
-                solve.termination,
-                g / scale
-            );
+            solve.stop = SolverStop::RoundingGradient {
+                stop: stop.clone(),
+                gradient: g / scale,
+            };
         }
     }
     Ok(solve)
@@ -207,7 +209,7 @@ pub(super) fn nelder_mead<P: LeastSquares>(
     max_iterations: usize,
 ) -> Result<Solve, String> {
     let counters = Counters::default();
-    let objective = Objective::new(problem, scale, bounds, false, &counters);
+    let objective = ArgminCost::new(problem, scale, bounds, false, &counters);
     let simplex = vec![
         p0.to_vec(),
         vec![p0[0] + size, p0[1]],
@@ -243,7 +245,6 @@ fn finish(
 ) -> Result<Solve, String> {
     let (best, iterations, status) = result.map_err(|e| e.to_string())?;
     let p = best.unwrap_or_else(|| p0.to_vec());
-    let (termination, converged) = termination(&status);
     Ok(Solve {
         p: [
             p[0].clamp(bounds.0[0], bounds.1[0]),
@@ -252,8 +253,7 @@ fn finish(
         iterations: iterations as usize,
         residual_evaluations: counters.0.get(),
         jacobian_evaluations: counters.1.get(),
-        termination,
-        converged,
+        stop: SolverStop::Argmin(stop_of(&status)),
         left_trust: false,
         damping: None,
     })

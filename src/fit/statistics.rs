@@ -1,8 +1,18 @@
 //! What a fit reports at its optimum: the cost, the residual variance, the standard errors and the
-//! correlation of the estimates (from the Gauss-Newton covariance), and the paper's error `E'`.
+//! correlation of the estimates, each observation's share, and the paper's error `E'`.
+//!
+//! For a deterministic model (the dipoles) the covariance of `p = (ln sigma_a, ln sigma_s)` is the
+//! Gauss-Newton one, `s^2 (J^T J)^-1` with `s^2 = cost / (N - 2)`. For a Monte Carlo model (the path
+//! model) it includes the model's own noise: to first order the estimate moves by `(J^T J)^-1 J^T
+//! (delta r)` for a perturbation `delta r` of the weighted residuals, whose covariance is the
+//! observation's (its `stderr` channel, or the residuals' spread less the model's share) plus the
+//! model's ([`ImageModel::noise_covariance`]), so the covariance is the sandwich `A (M_obs + M_model) A`
+//! with `A` the inverse of the expected normal matrix `J^T J - cov(J)`, and its two shares are reported.
 
-use super::problem::{FitProblem, LeastSquares};
-use crate::forward::ImageModel;
+use super::joint::JointProblem;
+use super::problem::{FitProblem, LeastSquares, ln_bounds};
+use super::report::ObservationFit;
+use crate::image_model::ImageModel;
 use nalgebra::Matrix2;
 
 /// The statistics of a fit at its optimum `p = (ln sigma_a, ln sigma_s)`.
@@ -59,37 +69,6 @@ pub(crate) fn conditional_stderr(jtj_free: f64, residual_variance: f64) -> f64 {
     }
 }
 
-/// The statistics of `problem` at `p`, whose lower limit in `ln sigma` is `lower`: `s^2 (J^T J)^-1`
-/// in log space (no standard error for a coefficient at its lower limit, where the cost has no curvature
-/// across the limit; the other's conditional on it; none where `J^T J` is singular), and `E' = (1/N) sum_k |L_obs,k - L_pred,k| / max_k L_obs,k` (unweighted).
-pub(crate) fn at_optimum<M: ImageModel>(
-    problem: &FitProblem<M>,
-    p: [f64; 2],
-    lower: f64,
-) -> Statistics {
-    let mut stats = covariance_at(problem, p, lower);
-    stats.e_prime = e_prime(problem, p);
-    stats
-}
-
-/// The paper's Eq. 7 for one image at `p`: `(1/N) sum_k |L_obs,k - L_pred,k| / max_k L_obs,k`.
-pub(crate) fn e_prime<M: ImageModel>(problem: &FitProblem<M>, p: [f64; 2]) -> f64 {
-    e_prime_of(problem, &problem.values_at(p))
-}
-
-/// [`e_prime`] of the predicted values `prediction` (every pixel, row-major).
-pub(crate) fn e_prime_of<M: ImageModel>(problem: &FitProblem<M>, prediction: &[f64]) -> f64 {
-    let obs_max = problem.observed().iter().fold(0.0f64, |m, v| m.max(*v));
-    problem
-        .pixels()
-        .iter()
-        .zip(problem.observed())
-        .map(|(&k, &o)| (o - prediction[k]).abs())
-        .sum::<f64>()
-        / problem.len() as f64
-        / obs_max
-}
-
 /// The statistics of any least-squares problem at `p` but `E'` (left NaN): the cost, `s^2` and the
 /// covariance `s^2 (J^T J)^-1` of the stacked residuals.
 pub(crate) fn covariance_at<P: LeastSquares>(problem: &P, p: [f64; 2], lower: f64) -> Statistics {
@@ -121,12 +100,285 @@ pub(crate) fn covariance_at<P: LeastSquares>(problem: &P, p: [f64; 2], lower: f6
     }
 }
 
-/// The termination in words for a solution at a lower limit (`None` inside).
-pub(crate) fn boundary_termination(at_lower: [bool; 2]) -> Option<&'static str> {
-    match at_lower {
-        [true, true] => Some("sigma_a and sigma_s at their lower limit"),
-        [true, false] => Some("sigma_a at its lower limit"),
-        [false, true] => Some("sigma_s at its lower limit"),
-        [false, false] => None,
+/// The covariance of a Monte Carlo model's estimate in log space: the standard errors and correlation,
+/// and the two shares of the standard errors.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Noise {
+    /// The statistics with the total standard errors and correlation.
+    pub stats: Statistics,
+    /// Standard errors of `ln sigma` from the model's noise alone.
+    pub model: [f64; 2],
+    /// From the observation's noise alone.
+    pub observation: [f64; 2],
+}
+
+/// Everything a fit reports at its optimum.
+#[derive(Debug, Clone)]
+pub(crate) struct Optimum {
+    /// The statistics: for a Monte Carlo model with the sandwich's standard errors.
+    pub stats: Statistics,
+    /// The two shares of the standard errors of `ln sigma` (model, observation), for a Monte Carlo
+    /// model.
+    pub shares: Option<([f64; 2], [f64; 2])>,
+    /// Each observation's share of the fit.
+    pub observations: Vec<ObservationFit>,
+}
+
+/// The statistics of `problem` at `p` (module documentation), each observation's share, and `E'` over
+/// all pixels (each image's residuals relative to its own brightest pixel, as in Eq. 7).
+pub(crate) fn at_optimum<M: ImageModel>(problem: &JointProblem<M>, p: [f64; 2]) -> Optimum {
+    let mut stats = covariance_at(problem, p, ln_bounds().0);
+    let observations: Vec<ObservationFit> = problem
+        .members()
+        .iter()
+        .zip(problem.names())
+        .map(|(m, name)| observation_fit(m, name, p))
+        .collect();
+    stats.e_prime = match observations.as_slice() {
+        [one] => one.e_prime,
+        all => all.iter().map(|s| s.e_prime * s.pixels as f64).sum::<f64>() / stats.pixels as f64,
+    };
+    let noise = noise_at(problem, p, &stats);
+    let shares = noise.as_ref().map(|n| (n.model, n.observation));
+    if let Some(n) = noise {
+        stats.se_log = n.stats.se_log;
+        stats.correlation = n.stats.correlation;
+    }
+    Optimum {
+        stats,
+        shares,
+        observations,
+    }
+}
+
+/// The covariance with a Monte Carlo model's own noise at `p`, from the classic statistics `stats`
+/// there: every image's two meats summed, and the joint expected normal matrix. `None` for a
+/// deterministic model.
+pub(crate) fn noise_at<M: ImageModel>(
+    problem: &JointProblem<M>,
+    p: [f64; 2],
+    stats: &Statistics,
+) -> Option<Noise> {
+    let (mut observation, mut model) = (Matrix2::zeros(), Matrix2::zeros());
+    for member in problem.members() {
+        let (mo, mm) = meats(member, p)?;
+        observation += mo;
+        model += mm;
+    }
+    let expected = problem.objective(p).expected_normal.unwrap_or(stats.jtj);
+    Some(sandwich(stats, expected, observation, model))
+}
+
+/// The two meats of one image at `p`: the covariance of `J^T W delta r` from the observation's noise
+/// and from the model's (`None` for a deterministic model). Without standard errors the observation's
+/// noise is the residuals' spread less the model's expected share.
+fn meats<M: ImageModel>(
+    member: &FitProblem<M>,
+    p: [f64; 2],
+) -> Option<(Matrix2<f64>, Matrix2<f64>)> {
+    let material = member.material_at(p);
+    let evaluation = member.evaluation(&material);
+    let (r, j) = member.residuals_and_jacobian(p);
+    let sw = member.sqrt_weights();
+    // 1. The model's share, from the gradient's coefficients c_k = w_k dr_k/dp.
+    let coefficients: Vec<[f64; 2]> = j
+        .iter()
+        .zip(sw)
+        .map(|(row, &s)| [s * row[0], s * row[1]])
+        .collect();
+    let meat_model =
+        member
+            .model()
+            .noise_covariance(&evaluation, member.pixels(), &coefficients)?;
+    // 2. The observation's share: its standard errors, or the residuals' spread less the model's share.
+    let meat_observation = match member.observed_stderr() {
+        Some(se) => {
+            let mut m = Matrix2::zeros();
+            for ((row, &s), &e) in j.iter().zip(sw).zip(se) {
+                let v = s * s * e * e;
+                for a in 0..2 {
+                    for b in 0..2 {
+                        m[(a, b)] += v * row[a] * row[b];
+                    }
+                }
+            }
+            m
+        }
+        None => {
+            let noise = evaluation.noise.as_deref().unwrap_or(&[]);
+            let model_cost: f64 = member
+                .pixels()
+                .iter()
+                .zip(sw)
+                .map(|(&k, &s)| s * s * noise.get(k).map_or(0.0, |n| n.variance))
+                .sum();
+            let cost: f64 = r.iter().map(|x| x * x).sum();
+            let n = (member.len() as f64 - 2.0).max(1.0);
+            // The residual variance less the model's expected share; a variance is at least 0.
+            let s2 = ((cost - model_cost) / n).max(0.0);
+            normal_matrix(&j) * s2
+        }
+    };
+    Some((meat_observation, meat_model))
+}
+
+/// The sandwich of the free coefficient `free` alone, the other held at its lower limit:
+/// `(M_obs + M_model)_ff / E_ff^2` with `E` the expected normal matrix (the 1 x 1 blocks), and its two
+/// shares; none for the coefficient at the limit, and no correlation. None either where `E_ff` is not
+/// positive (the noise hides the curvature).
+fn conditional_sandwich(
+    stats: &Statistics,
+    free: usize,
+    expected: Matrix2<f64>,
+    [meat_observation, meat_model]: [Matrix2<f64>; 2],
+) -> Noise {
+    let e = expected[(free, free)];
+    let se = |meat: f64| {
+        let mut out = [f64::INFINITY; 2];
+        if e > 0.0 {
+            // A meat is a covariance: its diagonal is non-negative; the clamp only guards rounding.
+            out[free] = meat.max(0.0).sqrt() / e;
+        }
+        out
+    };
+    let (mo, mm) = (meat_observation[(free, free)], meat_model[(free, free)]);
+    let mut out = stats.clone();
+    out.se_log = se(mo + mm);
+    out.correlation = f64::NAN;
+    Noise {
+        stats: out,
+        model: se(mm),
+        observation: se(mo),
+    }
+}
+
+/// The covariance `A (M_obs + M_model) A` with `A` the inverse of the expected normal matrix, and its
+/// two shares. Where that matrix is not positive definite the data cannot separate the coefficients at
+/// this noise: no standard error.
+fn sandwich(
+    stats: &Statistics,
+    expected: Matrix2<f64>,
+    meat_observation: Matrix2<f64>,
+    meat_model: Matrix2<f64>,
+) -> Noise {
+    if let [bound_a, bound_s] = stats.at_lower
+        && bound_a != bound_s
+    {
+        return conditional_sandwich(
+            stats,
+            usize::from(bound_a),
+            expected,
+            [meat_observation, meat_model],
+        );
+    }
+    let mut out = stats.clone();
+    let definite = expected[(0, 0)] > 0.0 && expected.determinant() > 0.0;
+    let Some(a) = expected
+        .try_inverse()
+        .filter(|_| definite && !stats.at_lower.contains(&true))
+    else {
+        out.se_log = [f64::INFINITY; 2];
+        out.correlation = f64::NAN;
+        return Noise {
+            stats: out,
+            model: [f64::INFINITY; 2],
+            observation: [f64::INFINITY; 2],
+        };
+    };
+    let (se, correlation) = spread(&(a * (meat_observation + meat_model) * a));
+    out.se_log = se;
+    out.correlation = correlation;
+    Noise {
+        stats: out,
+        model: spread(&(a * meat_model * a)).0,
+        observation: spread(&(a * meat_observation * a)).0,
+    }
+}
+
+/// The share of `member` (named `name`) at `p`.
+fn observation_fit<M: ImageModel>(
+    member: &FitProblem<M>,
+    name: &str,
+    p: [f64; 2],
+) -> ObservationFit {
+    // One evaluation for the residuals and the differences (the last one's, when it was at `p`).
+    let prediction = member.values_at(p);
+    let cost: f64 = member
+        .pixels()
+        .iter()
+        .zip(member.observed())
+        .zip(member.sqrt_weights())
+        .map(|((&k, &o), &w)| ((prediction[k] - o) * w).powi(2))
+        .sum();
+    let n = member.len();
+    let obs_max = member.observed().iter().fold(0.0f64, |m, v| m.max(*v));
+    let diffs: Vec<f64> = member
+        .pixels()
+        .iter()
+        .zip(member.observed())
+        .map(|(&k, &o)| (prediction[k] - o) / obs_max)
+        .collect();
+    ObservationFit {
+        name: name.to_string(),
+        pixels: n,
+        cost,
+        residual_variance: cost / (n as f64 - 2.0).max(1.0),
+        e_prime: e_prime_of(member, &prediction),
+        mean_relative_residual: diffs.iter().sum::<f64>() / n as f64,
+        max_relative_residual: diffs.iter().fold(0.0f64, |m, d| m.max(d.abs())),
+    }
+}
+
+/// The paper's Eq. 7 of one image for the predicted values `prediction` (every pixel, row-major):
+/// `(1/N) sum_k |L_obs,k - L_pred,k| / max_k L_obs,k`.
+pub(crate) fn e_prime_of<M: ImageModel>(problem: &FitProblem<M>, prediction: &[f64]) -> f64 {
+    let obs_max = problem.observed().iter().fold(0.0f64, |m, v| m.max(*v));
+    problem
+        .pixels()
+        .iter()
+        .zip(problem.observed())
+        .map(|(&k, &o)| (o - prediction[k]).abs())
+        .sum::<f64>()
+        / problem.len() as f64
+        / obs_max
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The statistics of a made-up optimum with `sigma_a` at its lower limit.
+    fn at_limit() -> Statistics {
+        Statistics {
+            cost: 1.0,
+            residual_variance: 0.5,
+            se_log: [f64::INFINITY, 0.1],
+            correlation: f64::NAN,
+            at_lower: [true, false],
+            e_prime: 0.0,
+            jtj: Matrix2::new(4.0, 1.0, 1.0, 2.0),
+            pixels: 4,
+        }
+    }
+
+    #[test]
+    fn the_conditional_sandwich_is_that_of_the_free_coefficient_alone() {
+        // With E = [[4, 1], [1, 2]] the free sigma_s alone has curvature 2: its variance in log space
+        // is (M_obs + M_model)_ss / 2^2 = (0.3 + 0.1) / 4, whatever the sigma_a rows hold.
+        let expected = Matrix2::new(4.0, 1.0, 1.0, 2.0);
+        let obs = Matrix2::new(9.0, 5.0, 5.0, 0.3);
+        let model = Matrix2::new(7.0, 3.0, 3.0, 0.1);
+        let noise = sandwich(&at_limit(), expected, obs, model);
+        assert_eq!(noise.stats.se_log[0], f64::INFINITY);
+        assert!((noise.stats.se_log[1] - (0.4f64 / 4.0).sqrt()).abs() < 1e-15);
+        assert!((noise.observation[1] - 0.3f64.sqrt() / 2.0).abs() < 1e-15);
+        assert!((noise.model[1] - 0.1f64.sqrt() / 2.0).abs() < 1e-15);
+        assert!(noise.stats.correlation.is_nan());
+        // A curvature hidden by the noise: no standard error at all.
+        let flat = Matrix2::new(4.0, 1.0, 1.0, -0.5);
+        assert_eq!(
+            sandwich(&at_limit(), flat, obs, model).stats.se_log,
+            [f64::INFINITY; 2]
+        );
     }
 }

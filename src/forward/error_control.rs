@@ -22,14 +22,16 @@
 //! are built, every pixel climbs the levels from `Q(64), Q(128)` until `e(N)` is within the tolerance
 //! (value; gradients `gradient_factor` times it) for the reference material and every model the forward
 //! model serves, and keeps the rule of `N` points; the sample set stays fixed afterwards (common random
-//! numbers: the estimate is a smooth function of the coefficients). [`ForwardModel::error_estimate`]
+//! numbers: the estimate is a smooth function of the coefficients). [`ImageIntegral::error_estimate`]
 //! estimates the error again at any other material.
 
-use super::{ForwardModel, IntegratorConfig, IntegratorKind, Prediction, Sample, quadrature_split};
+use super::{
+    ImageIntegral, IntegratorConfig, IntegratorKind, Prediction, Sample, quadrature_split,
+};
 use crate::derivatives::seed_sigma;
 use crate::image::Image;
 use crate::material::{Coefficients, Material};
-use crate::models::{BssrdfModel, ClassicDipole, DirectionalDipole, ModelKind};
+use crate::models::{BssrdfKind, BssrdfModel, ClassicDipole, DirectionalDipole};
 use crate::scalar::{Grad2, grad2_parts};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -50,7 +52,7 @@ const GRADIENT_FLOOR: f64 = 1e-3;
 #[derive(Debug, Clone)]
 pub(super) struct Levels {
     /// The models whose value and gradients the rules were chosen for.
-    pub models: Vec<ModelKind>,
+    pub models: Vec<BssrdfKind>,
     /// The points of every computed pixel's rule (the `samples` of its split).
     pub samples: Vec<usize>,
     /// Per model (in the order of `models`), per computed pixel: the estimated relative errors of the
@@ -58,7 +60,7 @@ pub(super) struct Levels {
     pub estimates: Vec<Vec<[f64; 3]>>,
     /// Per model, per computed pixel: `(L, dL/dsigma_a, dL/dsigma_s)` of the kept rule at the
     /// reference material, as the error control evaluated them (served again by
-    /// [`ForwardModel::evaluate`] at the reference; empty when not evaluated).
+    /// [`ImageIntegral::evaluate`] at the reference; empty when not evaluated).
     pub values: Vec<Vec<[f64; 3]>>,
     /// The samples of all the rules together (the sets' lengths, summed: known whether or not the
     /// sets are kept).
@@ -232,7 +234,7 @@ impl IntegratorConfig {
     }
 }
 
-impl ForwardModel {
+impl ImageIntegral {
     /// The quadrature's sample set of one pixel for the rule of `n` points.
     pub(super) fn quadrature_samples(&self, px: &super::PixelGeometry, n: usize) -> Vec<Sample> {
         let mut out = Vec::with_capacity(n + 16);
@@ -240,7 +242,7 @@ impl ForwardModel {
         out
     }
 
-    /// [`ForwardModel::quadrature_samples`] into `out` (cleared first; its memory is reused).
+    /// [`ImageIntegral::quadrature_samples`] into `out` (cleared first; its memory is reused).
     fn quadrature_samples_into(&self, px: &super::PixelGeometry, n: usize, out: &mut Vec<Sample>) {
         let (n_phi, n_theta) = quadrature_split(n, self.optical_radius);
         out.clear();
@@ -251,14 +253,14 @@ impl ForwardModel {
     /// `(L, dL/dsigma_a, dL/dsigma_s)` of one pixel over `samples` for the model `kind`.
     fn pixel_triple(
         &self,
-        kind: ModelKind,
+        kind: BssrdfKind,
         c: &Coefficients<Grad2>,
         px: &super::PixelGeometry,
         samples: &[Sample],
     ) -> [f64; 3] {
         triple(&match kind {
-            ModelKind::Directional => self.pixel_value(&DirectionalDipole, c, px, samples),
-            ModelKind::Dipole => self.pixel_value(&ClassicDipole, c, px, samples),
+            BssrdfKind::Directional => self.pixel_value(&DirectionalDipole, c, px, samples),
+            BssrdfKind::Dipole => self.pixel_value(&ClassicDipole, c, px, samples),
         })
     }
 
@@ -273,7 +275,7 @@ impl ForwardModel {
     pub(super) fn choose_levels(
         &self,
         tolerance: f64,
-        models: &[ModelKind],
+        models: &[BssrdfKind],
         keep: bool,
     ) -> (Levels, Option<Vec<Vec<Sample>>>) {
         let c = seed_sigma(&self.reference).coefficients();
@@ -475,8 +477,8 @@ impl ForwardModel {
             .collect()
     }
 
-    /// [`ForwardModel::predict`] with the quadrature's estimate of its error per pixel
-    /// ([`ForwardModel::error_estimate`]; `None` for mc and qmc).
+    /// [`ImageIntegral::predict`] with the quadrature's estimate of its error per pixel
+    /// ([`ImageIntegral::error_estimate`]; `None` for mc and qmc).
     pub fn predict_with_error<M: BssrdfModel>(
         &self,
         model: &M,

@@ -43,6 +43,16 @@ pub enum IntegratorKind {
 }
 
 impl IntegratorKind {
+    /// The default number of samples per pixel of a fixed rule (docs/benchmarks.md): the quadrature's
+    /// fixed rule (its default is the error control), 1024 for qmc, 4096 for mc.
+    pub fn default_samples(self) -> usize {
+        match self {
+            IntegratorKind::Quadrature => 256,
+            IntegratorKind::Qmc => 1024,
+            IntegratorKind::Mc => 4096,
+        }
+    }
+
     /// The command-line name.
     pub fn name(self) -> &'static str {
         match self {

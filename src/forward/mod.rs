@@ -6,35 +6,38 @@
 //! ```
 //!
 //! for every pixel whose centre ray hits the sphere, with any [`BssrdfModel`], over any [`Scalar`]:
-//! `f64` gives the image, a dual number its derivatives (for example [`ForwardModel::image_and_jacobian`]
+//! `f64` gives the image, a dual number its derivatives (for example [`ImageIntegral::image_and_jacobian`]
 //! with respect to `sigma_a` and `sigma_s`).
 //!
-//! A [`ForwardModel`] is built once per scene and integrator: the sample set of every pixel (points of
+//! A [`ImageIntegral`] is built once per scene and integrator: the sample set of every pixel (points of
 //! incidence and their weights, which depend on the geometry and a fixed reference material only) is
 //! generated then, kept in memory when it fits the budget, and every evaluation is then just the sums of
 //! the BSSRDF over it. What the scene does not need is skipped: background pixels have no samples, only
 //! the lit cap is sampled, the coefficients are derived once per evaluation, and where the scene has a
 //! mirror plane only half of the pixels are computed.
 
+mod bssrdf_image;
 mod error_control;
-mod image_model;
 mod integrators;
 mod kernels;
+mod lane_kernels;
 
 pub use crate::lanes::{Isa, Kernel};
+pub use bssrdf_image::{BSSRDF_TRUST, BssrdfImage};
 pub use error_control::{DEFAULT_TOLERANCE, ErrorEstimate, relative_errors};
-pub use image_model::{BSSRDF_TRUST, BssrdfImage, Evaluation, ImageModel, PixelNoise};
 pub use integrators::{
     Azimuth, GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
 };
+pub use lane_kernels::ImageKernels;
 
 use crate::image::Image;
 use crate::lanes::{self, Lanes, Widen};
 use crate::material::{Coefficients, Material};
-use crate::models::{BssrdfModel, ModelKind, Query};
+use crate::models::{BssrdfKind, BssrdfModel, Query};
 use crate::progress::Progress;
 use crate::scalar::{Grad2, Scalar, Vector, grad2_from_parts, grad2_parts};
 use crate::scene::{Mirror, Scene};
+use crate::setting::{ConflictError, Front, Key, Message, SettingError};
 use kernels::{
     BuildGeometry, ChunkedGeometry, GeometryCache, KeptSum, SampleSum, SampleTerms, query,
 };
@@ -52,7 +55,22 @@ pub enum ForwardError {
     UnsupportedLight(&'static str),
     /// An integrator setting is out of range.
     #[error("invalid integrator setting: {0}")]
-    Setting(String),
+    Setting(SettingError),
+    /// Two integrator settings that exclude each other.
+    #[error("invalid integrator setting: {0}")]
+    Conflict(ConflictError),
+}
+
+impl Message for ForwardError {
+    fn message(&self, front: Front) -> String {
+        match self {
+            ForwardError::Setting(e) => format!("invalid integrator setting: {}", e.message(front)),
+            ForwardError::Conflict(e) => {
+                format!("invalid integrator setting: {}", e.message(front))
+            }
+            other => other.to_string(),
+        }
+    }
 }
 
 /// The settings of the image integral.
@@ -140,27 +158,50 @@ impl IntegratorConfig {
         }
     }
 
-    /// The settings of a choice as the command line and Python take it: the fixed rule of `samples`
-    /// points where given (mc and qmc always take a count: `samples`, or `default_samples`), the error
-    /// control at `tolerance` where given, and otherwise the quadrature's default, the error control at
-    /// [`DEFAULT_TOLERANCE`]. (Both given is the caller's error to report.)
+    /// The settings of a choice as the command line and Python take it, checked: the fixed rule of
+    /// `samples` points where given (mc and qmc always take a count: `samples`, or their default,
+    /// [`IntegratorKind::default_samples`]), the error control at `tolerance` where given (the
+    /// quadrature only), and otherwise the quadrature's default, the error control at
+    /// [`DEFAULT_TOLERANCE`]; `seed` seeds mc's and qmc's streams. `samples` and `tolerance` exclude
+    /// each other.
     pub fn chosen(
         kind: IntegratorKind,
         samples: Option<usize>,
         tolerance: Option<f64>,
-        default_samples: usize,
-    ) -> Self {
+        seed: u64,
+    ) -> Result<Self, ForwardError> {
+        if let (Some(n), Some(t)) = (samples, tolerance) {
+            return Err(ForwardError::Conflict(ConflictError {
+                first: (Key("samples"), n.to_string()),
+                second: (Key("tolerance"), t.to_string()),
+                why: "samples is a fixed rule, tolerance the quadrature's error control".into(),
+            }));
+        }
+        if let Some(t) = tolerance
+            && kind != IntegratorKind::Quadrature
+        {
+            return Err(ForwardError::Setting(SettingError::new(
+                Key("tolerance"),
+                t,
+                format!(
+                    "applies to the quadrature only; {kind} takes a count of samples (its standard errors are its error estimate)"
+                ),
+            )));
+        }
         let tolerance = match (kind, samples) {
             (IntegratorKind::Quadrature, None) => tolerance.or(Some(DEFAULT_TOLERANCE)),
             (IntegratorKind::Quadrature, Some(_)) => tolerance,
             _ => None,
         };
-        Self {
+        let config = Self {
             kind,
-            samples: samples.unwrap_or(default_samples),
+            samples: samples.unwrap_or(kind.default_samples()),
             tolerance,
+            seed,
             ..Self::default()
-        }
+        };
+        config.validate()?;
+        Ok(config)
     }
 
     /// The tolerance of the error control, where it applies (the quadrature with a tolerance).
@@ -177,59 +218,76 @@ impl IntegratorConfig {
         }
     }
 
-    /// Check every setting (as building a [`ForwardModel`] does), with a message naming the bad one.
+    /// Check every setting (as building a [`ImageIntegral`] does), with a message naming the bad one.
     pub fn validate(&self) -> Result<(), ForwardError> {
         let minimum = match self.kind {
             IntegratorKind::Mc => 2,
             IntegratorKind::Qmc => 2 * self.qmc_batches.max(1),
             IntegratorKind::Quadrature => 8,
         };
+        let setting = |key, value: &dyn std::fmt::Display, problem: String| {
+            Err(ForwardError::Setting(SettingError::new(
+                Key(key),
+                value,
+                problem,
+            )))
+        };
         if self.samples < minimum || self.samples > 1 << 24 {
-            return Err(ForwardError::Setting(format!(
-                "{} needs between {minimum} and {} samples per pixel, not {}",
-                self.kind,
-                1 << 24,
-                self.samples
-            )));
+            return setting(
+                "samples",
+                &self.samples,
+                format!(
+                    "{} needs between {minimum} and {} samples per pixel",
+                    self.kind,
+                    1 << 24
+                ),
+            );
         }
         if let Some(t) = self.adaptive_tolerance() {
             // Below 1e-9 the rules' own rounding (about 1e-13 relative per sample, summed over up to
             // 1e4 samples) and the differences of two rules are no longer meaningful.
             if !(t.is_finite() && (1e-9..=0.5).contains(&t)) {
-                return Err(ForwardError::Setting(format!(
-                    "the tolerance must be between 1e-9 and 0.5, not {t}"
-                )));
+                return setting("tolerance", &t, "must be between 1e-9 and 0.5".into());
             }
             if !(self.gradient_factor.is_finite() && self.gradient_factor >= 1.0) {
-                return Err(ForwardError::Setting(format!(
-                    "the gradients' tolerance factor must be at least 1, not {}",
-                    self.gradient_factor
-                )));
+                return setting(
+                    "gradient_factor",
+                    &self.gradient_factor,
+                    "the gradients' tolerance factor must be at least 1".into(),
+                );
             }
             if self.max_samples < 2 * error_control::FIRST_LEVEL || self.max_samples > 1 << 20 {
-                return Err(ForwardError::Setting(format!(
-                    "the error control needs between {} and {} points per pixel at most, not {}",
-                    2 * error_control::FIRST_LEVEL,
-                    1 << 20,
-                    self.max_samples
-                )));
+                return setting(
+                    "max_samples",
+                    &self.max_samples,
+                    format!(
+                        "the error control needs between {} and {} points per pixel at most",
+                        2 * error_control::FIRST_LEVEL,
+                        1 << 20
+                    ),
+                );
             }
         }
         if self.kind == IntegratorKind::Qmc && self.qmc_batches < 2 {
-            return Err(ForwardError::Setting(
+            return setting(
+                "qmc_batches",
+                &self.qmc_batches,
                 "qmc needs at least 2 batches for its standard error".into(),
-            ));
+            );
         }
         if !self.kernel.available() {
-            return Err(ForwardError::Setting(format!(
-                "the {} kernel needs an instruction set this CPU does not have (available: {})",
-                self.kernel,
-                Kernel::all_available()
-                    .iter()
-                    .map(|k| k.name())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )));
+            return setting(
+                "kernel",
+                &self.kernel,
+                format!(
+                    "needs an instruction set this CPU does not have (available: {})",
+                    Kernel::all_available()
+                        .iter()
+                        .map(|k| k.name())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            );
         }
         Ok(())
     }
@@ -265,13 +323,13 @@ pub struct Prediction {
     /// The standard error of each pixel of a Monte Carlo estimate (None for the quadrature).
     pub stderr: Option<Image>,
     /// The quadrature's estimate of its relative error per pixel, where asked
-    /// ([`ForwardModel::predict_with_error`]).
+    /// ([`ImageIntegral::predict_with_error`]).
     pub error: Option<ErrorEstimate>,
 }
 
 /// The forward model of one scene with one integrator and its fixed sample set.
 #[derive(Clone)]
-pub struct ForwardModel {
+pub struct ImageIntegral {
     scene: Scene,
     config: IntegratorConfig,
     context: SamplingContext,
@@ -294,16 +352,16 @@ pub struct ForwardModel {
     /// The reference material the sample set was built for.
     reference: Material,
     /// The quadrature's azimuths of every computed pixel, with the switch points of their lit intervals
-    /// (kept with the sample sets, for [`ForwardModel::recentred`]).
+    /// (kept with the sample sets, for [`ImageIntegral::recentred`]).
     azimuths: Option<Arc<Vec<Vec<Azimuth>>>>,
     /// The error control's choices, when the quadrature has a tolerance.
     levels: Option<Arc<error_control::Levels>>,
 }
 
-impl std::fmt::Debug for ForwardModel {
+impl std::fmt::Debug for ImageIntegral {
     /// A summary: the scene, the settings and the size of the sample set (not the samples).
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ForwardModel")
+        f.debug_struct("ImageIntegral")
             .field("scene", &self.scene)
             .field("config", &self.config)
             .field("map", &self.context.map)
@@ -319,7 +377,7 @@ impl std::fmt::Debug for ForwardModel {
     }
 }
 
-impl ForwardModel {
+impl ImageIntegral {
     /// Build the forward model of `scene`: the pixel geometry and the sample sets, whose radial map
     /// follows the profile of `reference` (usually the material to be evaluated, or the starting point
     /// of a fit). The sample set does not change afterwards.
@@ -331,7 +389,7 @@ impl ForwardModel {
         Self::build(scene, config, reference, Progress::hidden())
     }
 
-    /// As [`ForwardModel::new`], reporting the generation of the sample sets, and later every
+    /// As [`ImageIntegral::new`], reporting the generation of the sample sets, and later every
     /// evaluation, pixel by pixel to `progress`.
     pub fn build(
         scene: &Scene,
@@ -339,10 +397,10 @@ impl ForwardModel {
         reference: &Material,
         progress: Progress,
     ) -> Result<Self, ForwardError> {
-        Self::build_for(scene, config, reference, progress, &ModelKind::ALL)
+        Self::build_for(scene, config, reference, progress, &BssrdfKind::ALL)
     }
 
-    /// As [`ForwardModel::build`], with the error control (if the quadrature has a tolerance) for the
+    /// As [`ImageIntegral::build`], with the error control (if the quadrature has a tolerance) for the
     /// models `models` only (for example the one a fit uses: the other's rules may need more points).
     /// Without error control the models do not matter.
     pub fn build_for(
@@ -350,13 +408,15 @@ impl ForwardModel {
         config: IntegratorConfig,
         reference: &Material,
         progress: Progress,
-        models: &[ModelKind],
+        models: &[BssrdfKind],
     ) -> Result<Self, ForwardError> {
         config.validate()?;
         if models.is_empty() {
-            return Err(ForwardError::Setting(
-                "the error control needs at least one model".into(),
-            ));
+            return Err(ForwardError::Setting(SettingError::new(
+                Key("models"),
+                "none",
+                "the error control needs at least one model",
+            )));
         }
         let (w_l, irradiance) = scene
             .directional_light()
@@ -449,7 +509,7 @@ impl ForwardModel {
     /// and only the radial nodes are placed again by the new reference's radial map (unless the new
     /// reference changes the split into azimuths and radial nodes). The switch points' grid does not
     /// depend on the material either, so a build from scratch finds the same points. Otherwise (Monte
-    /// Carlo, QMC, sample sets not kept) it is [`ForwardModel::new`].
+    /// Carlo, QMC, sample sets not kept) it is [`ImageIntegral::new`].
     pub fn recentred(&self, reference: &Material) -> Result<Self, ForwardError> {
         if let Some(levels) = &self.levels {
             // The error control chooses the rules again for the new reference.
@@ -477,10 +537,10 @@ impl ForwardModel {
         Ok(model)
     }
 
-    /// [`ForwardModel::recentred`] in place: the new radial nodes and, on first use, the models' kept
+    /// [`ImageIntegral::recentred`] in place: the new radial nodes and, on first use, the models' kept
     /// geometry are written into the memory of the old ones (fresh memory for the 1.4 million samples
     /// of the default scene, 44 MB and up to 120 MB of geometry, cost its page faults at every
-    /// re-centring of a fit). The same sample sets as [`ForwardModel::recentred`], bit for bit.
+    /// re-centring of a fit). The same sample sets as [`ImageIntegral::recentred`], bit for bit.
     pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
         let optical_radius = reference.coefficients().sigma_t_p * self.scene.sphere.radius;
         let same_split = self.config.quadrature_split(optical_radius)
@@ -512,7 +572,7 @@ impl ForwardModel {
         Ok(())
     }
 
-    /// A copy that shares nothing of the sample sets (for [`ForwardModel::recentred`]).
+    /// A copy that shares nothing of the sample sets (for [`ImageIntegral::recentred`]).
     fn clone_without_samples(&self) -> Self {
         Self {
             scene: self.scene,
@@ -738,10 +798,10 @@ impl ForwardModel {
         if let Kernel::Lanes(isa) = self.config.kernel {
             let any: &dyn Any = c;
             if let Some(c) = any.downcast_ref::<Coefficients<f64>>() {
-                return same_type(model.lane_kernels().evaluate_f64(self, c, isa));
+                return same_type(lane_kernels::kernels_of(model).evaluate_f64(self, c, isa));
             }
             if let Some(c) = any.downcast_ref::<Coefficients<Grad2>>() {
-                return same_type(model.lane_kernels().evaluate_grad2(self, c, isa));
+                return same_type(lane_kernels::kernels_of(model).evaluate_grad2(self, c, isa));
             }
         }
         self.progress.restart(self.pixels.len() as u64, "pixels");
@@ -798,8 +858,8 @@ impl ForwardModel {
         Some(self.expand(computed))
     }
 
-    /// [`ForwardModel::evaluate`] in lanes on `isa` (the body of
-    /// [`crate::models::LaneKernels::evaluate_f64`] and its [`Grad2`] twin).
+    /// [`ImageIntegral::evaluate`] in lanes on `isa` (the body of
+    /// [`lane_kernels::ImageKernels::evaluate_f64`] and its [`Grad2`] twin).
     pub(crate) fn evaluate_lanes<S: Widen, M: BssrdfModel>(
         &self,
         model: &M,
@@ -809,7 +869,7 @@ impl ForwardModel {
         crate::with_width!(isa.width(), W => self.evaluate_width::<S, M, W>(model, c, isa))
     }
 
-    /// [`ForwardModel::evaluate`] in `W` lanes on `isa`: from the kept geometry where there is one.
+    /// [`ImageIntegral::evaluate`] in `W` lanes on `isa`: from the kept geometry where there is one.
     fn evaluate_width<S: Widen, M: BssrdfModel, const W: usize>(
         &self,
         model: &M,
@@ -903,17 +963,21 @@ impl ForwardModel {
         if let Kernel::Lanes(isa) = self.config.kernel {
             let any: &dyn Any = c;
             if let Some(c) = any.downcast_ref::<Coefficients<f64>>() {
-                return same_type(model.lane_kernels().pixel_f64(self, c, px, samples, isa));
+                return same_type(
+                    lane_kernels::kernels_of(model).pixel_f64(self, c, px, samples, isa),
+                );
             }
             if let Some(c) = any.downcast_ref::<Coefficients<Grad2>>() {
-                return same_type(model.lane_kernels().pixel_grad2(self, c, px, samples, isa));
+                return same_type(
+                    lane_kernels::kernels_of(model).pixel_grad2(self, c, px, samples, isa),
+                );
             }
         }
         self.pixel_sum(model, c, px, samples)
     }
 
     /// One pixel's `T21 sum_k weight_k S_d,k` in lanes on `isa` (the body of
-    /// [`crate::models::LaneKernels::pixel_f64`] and its [`Grad2`] twin).
+    /// [`lane_kernels::ImageKernels::pixel_f64`] and its [`Grad2`] twin).
     pub(crate) fn pixel_lanes<S: Widen, M: BssrdfModel>(
         &self,
         model: &M,
@@ -944,7 +1008,9 @@ impl ForwardModel {
         samples: &[Sample],
     ) -> Vec<f64> {
         match self.config.kernel {
-            Kernel::Lanes(isa) => model.lane_kernels().sample_terms(self, c, px, samples, isa),
+            Kernel::Lanes(isa) => {
+                lane_kernels::kernels_of(model).sample_terms(self, c, px, samples, isa)
+            }
             Kernel::Scalar => samples
                 .iter()
                 .map(|s| model.sd(c, &query(&self.context, px, s)) * s.weight)
@@ -952,8 +1018,8 @@ impl ForwardModel {
         }
     }
 
-    /// [`ForwardModel::sample_terms`] in lanes on `isa` (the body of
-    /// [`crate::models::LaneKernels::sample_terms`]).
+    /// [`ImageIntegral::sample_terms`] in lanes on `isa` (the body of
+    /// [`lane_kernels::ImageKernels::sample_terms`]).
     pub(crate) fn sample_terms_lanes<M: BssrdfModel>(
         &self,
         model: &M,
@@ -1138,15 +1204,29 @@ mod tests {
     fn the_default_is_the_error_control_and_a_count_is_a_fixed_rule() {
         use IntegratorKind::*;
         let chosen = |kind, samples, tolerance| {
-            let c = IntegratorConfig::chosen(kind, samples, tolerance, 77);
-            (c.adaptive_tolerance(), c.samples)
+            let c = IntegratorConfig::chosen(kind, samples, tolerance, 5).unwrap();
+            (c.adaptive_tolerance(), c.samples, c.seed)
         };
         assert_eq!(IntegratorConfig::default().adaptive_tolerance(), Some(1e-3));
-        assert_eq!(chosen(Quadrature, None, None), (Some(1e-3), 77));
-        assert_eq!(chosen(Quadrature, None, Some(1e-4)), (Some(1e-4), 77));
-        assert_eq!(chosen(Quadrature, Some(512), None), (None, 512));
-        assert_eq!(chosen(Qmc, None, None), (None, 77));
-        assert_eq!(chosen(Mc, Some(64), None), (None, 64));
+        assert_eq!(chosen(Quadrature, None, None), (Some(1e-3), 256, 5));
+        assert_eq!(chosen(Quadrature, None, Some(1e-4)), (Some(1e-4), 256, 5));
+        assert_eq!(chosen(Quadrature, Some(512), None), (None, 512, 5));
+        assert_eq!(chosen(Qmc, None, None), (None, 1024, 5));
+        assert_eq!(chosen(Mc, Some(64), None), (None, 64, 5));
+        // Both a count and a tolerance, a tolerance for mc, a tolerance out of range: refused, in the
+        // words of each front end.
+        let both = IntegratorConfig::chosen(Quadrature, Some(64), Some(1e-3), 1).unwrap_err();
+        assert_eq!(
+            both.message(Front::Python),
+            "invalid integrator setting: samples = 64 cannot be used with tolerance = 0.001: samples is a fixed rule, tolerance the quadrature's error control"
+        );
+        let mc = IntegratorConfig::chosen(Mc, None, Some(1e-3), 1).unwrap_err();
+        assert!(
+            mc.to_string()
+                .contains("--tolerance 0.001: applies to the quadrature only"),
+            "{mc}"
+        );
+        assert!(IntegratorConfig::chosen(Quadrature, None, Some(0.7), 1).is_err());
         assert_eq!(
             IntegratorConfig::of(Quadrature, 256).adaptive_tolerance(),
             None
@@ -1160,12 +1240,12 @@ mod tests {
         scene.camera.width = 24;
         scene.camera.height = 24;
         let config = IntegratorConfig::with_tolerance(1e-3);
-        let fm = ForwardModel::build_for(
+        let fm = ImageIntegral::build_for(
             &scene,
             config,
             &reference,
             Progress::hidden(),
-            &[ModelKind::Directional],
+            &[BssrdfKind::Directional],
         )
         .unwrap();
         let again = fm.refined(1).unwrap();
@@ -1215,8 +1295,8 @@ mod tests {
             scene.camera.height = 24;
             for kind in [IntegratorKind::Quadrature, IntegratorKind::Mc] {
                 let config = IntegratorConfig::of(kind, 128);
-                let fresh = ForwardModel::new(&scene, config, &other).unwrap();
-                let moved = ForwardModel::new(&scene, config, &first)
+                let fresh = ImageIntegral::new(&scene, config, &other).unwrap();
+                let moved = ImageIntegral::new(&scene, config, &first)
                     .unwrap()
                     .recentred(&other)
                     .unwrap();
@@ -1246,7 +1326,7 @@ mod tests {
     }
 
     /// An in-place re-centring (the fits' re-centring, which reuses the memory of the sample sets and
-    /// of the kept geometry) gives the sample sets and images of [`ForwardModel::recentred`], bit for
+    /// of the kept geometry) gives the sample sets and images of [`ImageIntegral::recentred`], bit for
     /// bit, also the second time (when the geometry is written into the first one's memory) and for
     /// a model whose geometry was not built before.
     #[test]
@@ -1258,8 +1338,8 @@ mod tests {
         scene.camera.width = 24;
         scene.camera.height = 24;
         let config = IntegratorConfig::of(IntegratorKind::Quadrature, 128);
-        let mut in_place = ForwardModel::new(&scene, config, &first).unwrap();
-        let mut copied = ForwardModel::new(&scene, config, &first).unwrap();
+        let mut in_place = ImageIntegral::new(&scene, config, &first).unwrap();
+        let mut copied = ImageIntegral::new(&scene, config, &first).unwrap();
         // Build the directional dipole's geometry before the first re-centring only.
         let _ = in_place.image(&DirectionalDipole, &first);
         for reference in [second, third] {
@@ -1290,7 +1370,7 @@ mod tests {
             kernel: Kernel::Scalar,
             ..IntegratorConfig::of(IntegratorKind::Quadrature, 64)
         };
-        let fm = ForwardModel::new(&scene, config, &m).unwrap();
+        let fm = ImageIntegral::new(&scene, config, &m).unwrap();
         let c = crate::derivatives::seed_sigma(&m).coefficients();
         let want_d: Vec<Grad2> = fm.evaluate(&DirectionalDipole, &c);
         let want_c: Vec<Grad2> = fm.evaluate(&ClassicDipole, &c);

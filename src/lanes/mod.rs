@@ -23,6 +23,7 @@
 
 mod dual;
 mod exp;
+mod number;
 mod real;
 mod trig;
 

@@ -34,7 +34,7 @@ pub fn sd_and_s_many<M: BssrdfModel>(
 }
 
 /// `S_d` and `S` of `model` at every `(material, query)`, each with its derivatives with respect to
-/// `(sigma_a, sigma_s)` (the batch form of [`crate::derivatives::bssrdf_wrt_sigma`]), with `kernel`.
+/// `(sigma_a, sigma_s)` (the batch form of [`bssrdf_wrt_sigma`]), with `kernel`.
 pub fn bssrdf_wrt_sigma_many<M: BssrdfModel>(
     model: &M,
     cases: &[(Material, Query)],
@@ -169,4 +169,17 @@ fn coefficients<S: Widen, const W: usize>(
         eta: materials[0].eta,
     }
     .coefficients()
+}
+
+/// `S_d` and `S` of a model at one query, each with its derivatives with respect to
+/// `(sigma_a, sigma_s)`, from one evaluation of `S_d` over [`Grad2`] (the Fresnel factors do not depend
+/// on the coefficients).
+pub fn bssrdf_wrt_sigma<M: BssrdfModel>(
+    model: &M,
+    material: &Material,
+    query: &Query,
+) -> (ValueAndGradient, ValueAndGradient) {
+    let sd = model.sd(&seed_sigma(material).coefficients(), query);
+    let s = sd * model.transmittance(material.eta, query);
+    (sd.into(), s.into())
 }

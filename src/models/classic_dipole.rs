@@ -71,6 +71,7 @@ impl ClassicDipole {
 impl BssrdfModel for ClassicDipole {
     /// The distance `r = |x_o - x_i|` (mm).
     type Geometry<R: Real> = R;
+    const OWN: Option<super::Own> = Some(super::Own(super::BssrdfKind::Dipole));
 
     super::own_lane_kernels!();
 

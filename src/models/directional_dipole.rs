@@ -133,6 +133,7 @@ impl DirectionalDipole {
 
 impl BssrdfModel for DirectionalDipole {
     type Geometry<R: Real> = DipoleGeometry<R>;
+    const OWN: Option<super::Own> = Some(super::Own(super::BssrdfKind::Directional));
 
     super::own_lane_kernels!();
 

@@ -1,26 +1,28 @@
-//! The lane kernels of a model, compiled once, where the model is implemented.
+//! The lane kernels of a model for many queries at once (the batch and column functions), compiled once,
+//! where the model is implemented.
 //!
-//! The forward model and the batch functions are generic over the model, and a generic function is
-//! compiled again in every crate that calls it with a concrete model (at the optimisation levels the
-//! tests and releases use, rustc does not share generic instances between crates). For the lane
-//! kernels that is expensive: each is built for every lane width and instruction set, over `f64` and
-//! [`Grad2`], with everything inlined into it. Measured on the test build (2 cores): four test
-//! crates that call `ForwardModel::image` spent 2 to 5 minutes each compiling their own copy.
+//! The batch functions are generic over the model, and a generic function is compiled again in every
+//! crate that calls it with a concrete model (at the optimisation levels the tests and releases use,
+//! rustc does not share generic instances between crates). For the lane kernels that is expensive: each
+//! is built for every lane width and instruction set, over `f64` and [`Grad2`], with everything inlined
+//! into it. Measured on the test build (2 cores): four test crates that called the forward model spent 2
+//! to 5 minutes each compiling their own copy.
 //!
 //! So the generic code reaches the lane kernels through [`BssrdfModel::lane_kernels`], a trait object:
 //! the library's own models override that method with a non-generic one (the [`own_lane_kernels`]
 //! macro), so that their kernels are instantiated once, in this crate, and every other crate calls
 //! them. A model defined elsewhere keeps the provided method and gets its kernels compiled where it is
-//! used, as any generic code; the results are the same either way.
+//! used, as any generic code; the results are the same either way. The image integral's kernels are
+//! reached the same way from `crate::forward` (its `lane_kernels` module), through
+//! [`BssrdfModel::OWN`].
 
 use super::columns::{ColumnsTask, QueryColumns, assert_outputs, put_f64, put_grad2};
 use super::{BssrdfModel, Query, batch};
-use crate::forward::{ForwardModel, PixelGeometry, Sample};
 use crate::lanes::{self, Isa, Widen};
 use crate::material::{Coefficients, Material};
 use crate::scalar::Grad2;
 
-/// The lane kernels of one model: what the forward model and the batch functions evaluate in lanes,
+/// The lane kernels of one model: what the batch and column functions evaluate in lanes,
 /// on the instruction set `isa`, over `f64` and [`Grad2`]. Implemented for every [`BssrdfModel`];
 /// obtained with [`BssrdfModel::lane_kernels`].
 pub trait LaneKernels: Sync {
@@ -38,37 +40,6 @@ pub trait LaneKernels: Sync {
         out: [&mut [f64]; 3],
         isa: Isa,
     );
-    /// Every image pixel's value ([`ForwardModel::evaluate`] in lanes).
-    fn evaluate_f64(&self, fm: &ForwardModel, c: &Coefficients<f64>, isa: Isa) -> Vec<f64>;
-    /// Every image pixel's value and derivatives.
-    fn evaluate_grad2(&self, fm: &ForwardModel, c: &Coefficients<Grad2>, isa: Isa) -> Vec<Grad2>;
-    /// One pixel's value from its sample set.
-    fn pixel_f64(
-        &self,
-        fm: &ForwardModel,
-        c: &Coefficients<f64>,
-        px: &PixelGeometry,
-        samples: &[Sample],
-        isa: Isa,
-    ) -> f64;
-    /// One pixel's value and derivatives from its sample set.
-    fn pixel_grad2(
-        &self,
-        fm: &ForwardModel,
-        c: &Coefficients<Grad2>,
-        px: &PixelGeometry,
-        samples: &[Sample],
-        isa: Isa,
-    ) -> Grad2;
-    /// `weight_k S_d,k` of every sample of one pixel, in order.
-    fn sample_terms(
-        &self,
-        fm: &ForwardModel,
-        c: &Coefficients,
-        px: &PixelGeometry,
-        samples: &[Sample],
-        isa: Isa,
-    ) -> Vec<f64>;
 }
 
 impl<M: BssrdfModel> LaneKernels for M {
@@ -112,42 +83,6 @@ impl<M: BssrdfModel> LaneKernels for M {
                 put_grad2(&mut out, k, v, count)
             },
         }))
-    }
-    fn evaluate_f64(&self, fm: &ForwardModel, c: &Coefficients<f64>, isa: Isa) -> Vec<f64> {
-        fm.evaluate_lanes(self, c, isa)
-    }
-    fn evaluate_grad2(&self, fm: &ForwardModel, c: &Coefficients<Grad2>, isa: Isa) -> Vec<Grad2> {
-        fm.evaluate_lanes(self, c, isa)
-    }
-    fn pixel_f64(
-        &self,
-        fm: &ForwardModel,
-        c: &Coefficients<f64>,
-        px: &PixelGeometry,
-        samples: &[Sample],
-        isa: Isa,
-    ) -> f64 {
-        fm.pixel_lanes(self, c, px, samples, isa)
-    }
-    fn pixel_grad2(
-        &self,
-        fm: &ForwardModel,
-        c: &Coefficients<Grad2>,
-        px: &PixelGeometry,
-        samples: &[Sample],
-        isa: Isa,
-    ) -> Grad2 {
-        fm.pixel_lanes(self, c, px, samples, isa)
-    }
-    fn sample_terms(
-        &self,
-        fm: &ForwardModel,
-        c: &Coefficients,
-        px: &PixelGeometry,
-        samples: &[Sample],
-        isa: Isa,
-    ) -> Vec<f64> {
-        fm.sample_terms_lanes(self, c, px, samples, isa)
     }
 }
 

@@ -15,8 +15,9 @@ mod classic_dipole;
 mod columns;
 mod directional_dipole;
 mod lane_kernels;
+pub mod queries;
 
-pub use batch::{bssrdf_wrt_sigma_many, sd_and_s_many};
+pub use batch::{bssrdf_wrt_sigma, bssrdf_wrt_sigma_many, sd_and_s_many};
 pub use classic_dipole::ClassicDipole;
 pub use columns::{
     ColumnLengthError, Incidence, OwnedQueryColumns, QueryColumns, SWithGradient, s_columns,
@@ -103,6 +104,12 @@ pub trait BssrdfModel: Send + Sync + 'static {
     /// What `S_d` needs of a query that does not depend on the coefficients.
     type Geometry<R: Real>: Copy + Send + Sync + std::fmt::Debug;
 
+    /// Which of this crate's own models this is; `None` (the default) for any other model (only this
+    /// crate can make an [`Own`]). The image integral reaches the lane kernels of this crate's models
+    /// through it, compiled once here, and compiles another model's where it is used
+    /// (`crate::forward`, module `lane_kernels`).
+    const OWN: Option<Own> = None;
+
     /// A short name (`"directional"`, `"dipole"`).
     fn name(&self) -> &'static str;
 
@@ -186,57 +193,69 @@ pub fn plane_integral<M: BssrdfModel>(model: &M, c: &Coefficients, theta_i: f64)
         .sum()
 }
 
+/// The mark of one of this crate's own models ([`BssrdfModel::OWN`]): which one it is. Only this crate
+/// can make one, so that no other model is taken for one of these.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Own(pub(crate) BssrdfKind);
+
+impl Own {
+    /// The model.
+    pub fn kind(self) -> BssrdfKind {
+        self.0
+    }
+}
+
 /// The models that ship with sssfit, chosen by name on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum ModelKind {
+pub enum BssrdfKind {
     /// The directional dipole of Frisvad, Hachisuka and Kjeldsen (2014).
     Directional,
     /// The classic dipole of Jensen, Marschner, Levoy and Hanrahan (2001).
     Dipole,
 }
 
-impl ModelKind {
+impl BssrdfKind {
     /// Every shipped model.
-    pub const ALL: [ModelKind; 2] = [ModelKind::Directional, ModelKind::Dipole];
+    pub const ALL: [BssrdfKind; 2] = [BssrdfKind::Directional, BssrdfKind::Dipole];
 
     /// The command-line name of the model.
     pub fn name(self) -> &'static str {
         match self {
-            ModelKind::Directional => DirectionalDipole.name(),
-            ModelKind::Dipole => ClassicDipole.name(),
+            BssrdfKind::Directional => DirectionalDipole.name(),
+            BssrdfKind::Dipole => ClassicDipole.name(),
         }
     }
 
     /// `S_d` of the chosen model.
     pub fn sd<T: Scalar>(self, c: &Coefficients<T>, q: &Query<T::Real>) -> T {
         match self {
-            ModelKind::Directional => DirectionalDipole.sd(c, q),
-            ModelKind::Dipole => ClassicDipole.sd(c, q),
+            BssrdfKind::Directional => DirectionalDipole.sd(c, q),
+            BssrdfKind::Dipole => ClassicDipole.sd(c, q),
         }
     }
 
     /// `S` of the chosen model.
     pub fn s<T: Scalar>(self, c: &Coefficients<T>, q: &Query<T::Real>) -> T {
         match self {
-            ModelKind::Directional => DirectionalDipole.s(c, q),
-            ModelKind::Dipole => ClassicDipole.s(c, q),
+            BssrdfKind::Directional => DirectionalDipole.s(c, q),
+            BssrdfKind::Dipole => ClassicDipole.s(c, q),
         }
     }
 }
 
-impl std::fmt::Display for ModelKind {
+impl std::fmt::Display for BssrdfKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
     }
 }
 
-impl std::str::FromStr for ModelKind {
+impl std::str::FromStr for BssrdfKind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
-            "directional" => Ok(ModelKind::Directional),
-            "dipole" => Ok(ModelKind::Dipole),
+            "directional" => Ok(BssrdfKind::Directional),
+            "dipole" => Ok(BssrdfKind::Dipole),
             other => Err(format!(
                 "unknown model `{other}`: expected `directional` or `dipole`"
             )),

@@ -22,12 +22,13 @@
 pub mod record;
 pub mod reweight;
 
-use crate::forward::{Evaluation, ImageModel, PixelNoise};
+use crate::image_model::{Evaluation, ImageModel, PixelNoise};
 use crate::material::Material;
 use crate::progress::Progress;
 use crate::render::{RenderError, Renderer};
 use crate::scalar::Single;
 use crate::scene::{Mirror, Scene};
+use nalgebra::Matrix2;
 use rayon::prelude::*;
 use record::{PixelRecord, RecordError, RecordSettings, RecordStatistics, record_pixels};
 use reweight::{Reweighted, Shift, reweight, reweight_scalar};
@@ -325,6 +326,34 @@ impl ImageModel for PathModel {
 
     fn trust_box(&self) -> [f64; 2] {
         [TRUST_BOX; 2]
+    }
+
+    /// The covariance from the record's noise: the coefficients of the mirror copies of a computed
+    /// pixel summed (their estimates are one), each computed pixel's variance times their outer product.
+    fn noise_covariance(
+        &self,
+        evaluation: &Evaluation,
+        pixels: &[usize],
+        coefficients: &[[f64; 2]],
+    ) -> Option<Matrix2<f64>> {
+        let noise = evaluation.noise.as_ref()?;
+        let mut g = vec![[0.0f64; 2]; self.pixels.len()];
+        for (&pixel, c) in pixels.iter().zip(coefficients) {
+            if let Some(k) = self.source[pixel] {
+                g[k][0] += c[0];
+                g[k][1] += c[1];
+            }
+        }
+        let mut meat = Matrix2::zeros();
+        for (gk, &pixel) in g.iter().zip(&self.pixels) {
+            let variance = noise[pixel].variance;
+            for a in 0..2 {
+                for b in 0..2 {
+                    meat[(a, b)] += variance * gk[a] * gk[b];
+                }
+            }
+        }
+        Some(meat)
     }
 
     fn trusts(&self, material: &Material) -> bool {

@@ -25,6 +25,7 @@ use crate::material::Material;
 use crate::progress::Progress;
 use crate::rng::stream2;
 use crate::scene::{Light, Projection, Scene};
+use crate::setting::{Front, Key, Message, SettingError};
 use beam::{Beam, Truncation};
 use importance::Importance;
 use phase::Phase;
@@ -51,15 +52,25 @@ pub enum RenderError {
     )]
     EtaBelowOne(f64),
     /// A setting is out of its domain.
-    #[error("{name} = {value}: {problem}")]
-    Setting {
-        /// The setting, as its command-line name.
-        name: &'static str,
-        /// Its value, as given.
-        value: String,
-        /// What is wrong with it.
-        problem: &'static str,
-    },
+    #[error(transparent)]
+    Setting(#[from] SettingError),
+    /// The unscattered light of a directional light with jittered pixels (not implemented).
+    #[error("{}", self.message(Front::Cli))]
+    UnscatteredJitter,
+}
+
+impl Message for RenderError {
+    fn message(&self, front: Front) -> String {
+        match self {
+            RenderError::Setting(e) => e.message(front),
+            RenderError::UnscatteredJitter => format!(
+                "{} with a directional light and {}: the glint and the beams leaving the sphere are points of the image, whose pixel-area average is not implemented (along centre rays they are 0)",
+                Key("unscattered").name(front),
+                Key("jitter").name(front)
+            ),
+            other => other.to_string(),
+        }
+    }
 }
 
 /// How many samples, in how many batches, with which seed and sampling of the pixel.
@@ -103,36 +114,46 @@ impl Default for RenderSettings {
 impl RenderSettings {
     /// Check every setting.
     pub fn validate(&self) -> Result<(), RenderError> {
-        let setting = |name, value: String, problem| {
-            Err(RenderError::Setting {
-                name,
+        let setting = |key, value: &dyn std::fmt::Display, problem: &str| {
+            Err(RenderError::Setting(SettingError::new(
+                Key(key),
                 value,
                 problem,
-            })
+            )))
         };
         if self.batches < 2 {
             return setting(
                 "batches",
-                self.batches.to_string(),
+                &self.batches,
                 "at least 2 batches are needed for a standard error (16 or more recommended)",
             );
         }
         if self.spp == 0 {
-            return setting("spp", "0".into(), "at least one sample per pixel is needed");
+            return setting("spp", &0, "at least one sample per pixel is needed");
         }
         if !self.spp.is_multiple_of(self.batches) {
             return setting(
                 "spp",
-                self.spp.to_string(),
+                &self.spp,
                 "must be a multiple of the number of batches",
             );
         }
         if self.max_order == Some(0) {
             return setting(
-                "max-order",
-                "0".into(),
+                "max_order",
+                &0,
                 "must be at least 1 (the image holds light scattered at least once)",
             );
+        }
+        Ok(())
+    }
+
+    /// Check the settings against the scene: the unscattered light of a directional light is points of
+    /// the image (the glint, the beams leaving the sphere), whose pixel-area average (`jitter`) is not
+    /// implemented.
+    pub fn check_light(&self, scene: &Scene) -> Result<(), RenderError> {
+        if self.unscattered && self.jitter && matches!(scene.light, Light::Directional { .. }) {
+            return Err(RenderError::UnscatteredJitter);
         }
         Ok(())
     }

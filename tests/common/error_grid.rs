@@ -2,9 +2,9 @@
 //! `examples/error_control.rs` (the full grid and its table).
 
 use glam::DVec3;
-use sssfit::forward::{ForwardModel, IntegratorConfig, relative_errors};
+use sssfit::forward::{ImageIntegral, IntegratorConfig, relative_errors};
 use sssfit::material::Material;
-use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::models::{BssrdfKind, ClassicDipole, DirectionalDipole};
 use sssfit::progress::Progress;
 use sssfit::scene::{Light, Scene};
 
@@ -19,7 +19,7 @@ pub struct Case {
     /// 2 back-lit (light 135 degrees from the camera).
     pub view: usize,
     /// The model.
-    pub model: ModelKind,
+    pub model: BssrdfKind,
 }
 
 /// The paper's scene at `size` x `size` with the light of `view`.
@@ -49,7 +49,7 @@ pub fn full_cases() -> Vec<Case> {
         for &sa in &[1e-3, 1e-2, 0.1, 1.0] {
             for &ss in &[0.01, 0.1, 1.0, 10.0] {
                 for view in 0..3 {
-                    for model in ModelKind::ALL {
+                    for model in BssrdfKind::ALL {
                         cases.push(Case {
                             sigma: [sa, ss],
                             radius,
@@ -92,7 +92,7 @@ pub fn sparse_cases() -> Vec<Case> {
                 sigma,
                 radius,
                 view,
-                model: ModelKind::ALL[(i + view) % 2],
+                model: BssrdfKind::ALL[(i + view) % 2],
             });
         }
     }
@@ -127,10 +127,10 @@ pub struct CaseResult {
 }
 
 /// `(L, dL/dsigma_a, dL/dsigma_s)` of every pixel.
-fn triples(fm: &ForwardModel, model: ModelKind, m: &Material) -> Vec<[f64; 3]> {
+fn triples(fm: &ImageIntegral, model: BssrdfKind, m: &Material) -> Vec<[f64; 3]> {
     let (i, [a, s]) = match model {
-        ModelKind::Directional => fm.image_and_jacobian(&DirectionalDipole, m),
-        ModelKind::Dipole => fm.image_and_jacobian(&ClassicDipole, m),
+        BssrdfKind::Directional => fm.image_and_jacobian(&DirectionalDipole, m),
+        BssrdfKind::Dipole => fm.image_and_jacobian(&ClassicDipole, m),
     };
     (0..i.values.len())
         .map(|k| [i.values[k], a.values[k], s.values[k]])
@@ -143,15 +143,15 @@ pub fn check_case(case: &Case, config: IntegratorConfig, size: usize) -> CaseRes
     let scene = scene(case.radius, case.view, size);
     let m = Material::new(case.sigma[0], case.sigma[1], scene.g, scene.eta).unwrap();
     let fm =
-        ForwardModel::build_for(&scene, config, &m, Progress::hidden(), &[case.model]).unwrap();
+        ImageIntegral::build_for(&scene, config, &m, Progress::hidden(), &[case.model]).unwrap();
     let reference = fm.refined(4).unwrap();
     let (got, want) = (
         triples(&fm, case.model, &m),
         triples(&reference, case.model, &m),
     );
     let estimate = match case.model {
-        ModelKind::Directional => fm.error_estimate(&DirectionalDipole, &m),
-        ModelKind::Dipole => fm.error_estimate(&ClassicDipole, &m),
+        BssrdfKind::Directional => fm.error_estimate(&DirectionalDipole, &m),
+        BssrdfKind::Dipole => fm.error_estimate(&ClassicDipole, &m),
     }
     .unwrap();
     let mut r = CaseResult {

@@ -5,10 +5,10 @@ pub mod cli;
 pub mod error_grid;
 pub mod stress;
 
-use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::forward::{ImageIntegral, IntegratorConfig, IntegratorKind};
 use sssfit::image::{ExrImage, channel};
 use sssfit::material::Material;
-use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use sssfit::models::{BssrdfKind, ClassicDipole, DirectionalDipole};
 use sssfit::scene::Scene;
 
 /// The paper's scene with a smaller image.
@@ -27,15 +27,15 @@ pub fn integrator() -> IntegratorConfig {
 /// The image predicted by the forward model, as an observation (R = G = B, optional stderr).
 pub fn predicted(
     scene: &Scene,
-    model: ModelKind,
+    model: BssrdfKind,
     sigma: [f64; 2],
     stderr: Option<f64>,
 ) -> ExrImage {
     let m = Material::new(sigma[0], sigma[1], scene.g, scene.eta).unwrap();
-    let fm = ForwardModel::new(scene, integrator(), &m).unwrap();
+    let fm = ImageIntegral::new(scene, integrator(), &m).unwrap();
     let image = match model {
-        ModelKind::Directional => fm.image(&DirectionalDipole, &m),
-        ModelKind::Dipole => fm.image(&ClassicDipole, &m),
+        BssrdfKind::Directional => fm.image(&DirectionalDipole, &m),
+        BssrdfKind::Dipole => fm.image(&ClassicDipole, &m),
     };
     let v: Vec<f32> = image.values.iter().map(|&x| x as f32).collect();
     let stderr = stderr.map(|s| vec![s as f32; image.values.len()]);

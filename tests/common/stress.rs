@@ -2,10 +2,11 @@
 //! `tests/stress.rs` (a bounded grid) and `examples/stress.rs` (the full grid and its table).
 
 use glam::DVec3;
-use sssfit::derivatives::{bssrdf_wrt_sigma, wrt_log_sigma};
-use sssfit::forward::{ForwardModel, IntegratorConfig, IntegratorKind};
+use sssfit::derivatives::wrt_log_sigma;
+use sssfit::forward::{ImageIntegral, IntegratorConfig, IntegratorKind};
 use sssfit::material::Material;
-use sssfit::models::{ClassicDipole, DirectionalDipole, ModelKind, Query};
+use sssfit::models::bssrdf_wrt_sigma;
+use sssfit::models::{BssrdfKind, ClassicDipole, DirectionalDipole, Query};
 use sssfit::scene::Scene;
 
 /// The axes of the grid.
@@ -165,7 +166,7 @@ fn finite_difference(f: impl Fn(f64) -> f64, x: f64, tau: f64, ratio: f64) -> f6
 }
 
 /// Evaluate one model over the grid.
-pub fn bssrdf_findings(grid: &Grid, model: ModelKind) -> Findings {
+pub fn bssrdf_findings(grid: &Grid, model: BssrdfKind) -> Findings {
     let mut f = Findings::default();
     for &radius in &grid.radii {
         let qs = queries(grid, radius);
@@ -178,8 +179,8 @@ pub fn bssrdf_findings(grid: &Grid, model: ModelKind) -> Findings {
                     for (what, q) in &qs {
                         f.evaluated += 1;
                         let (sd, s) = match model {
-                            ModelKind::Directional => bssrdf_wrt_sigma(&DirectionalDipole, &m, q),
-                            ModelKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, &m, q),
+                            BssrdfKind::Directional => bssrdf_wrt_sigma(&DirectionalDipole, &m, q),
+                            BssrdfKind::Dipole => bssrdf_wrt_sigma(&ClassicDipole, &m, q),
                         };
                         let log = wrt_log_sigma(&m, |c| model.s(c, q));
                         let all = [
@@ -208,7 +209,7 @@ pub fn bssrdf_findings(grid: &Grid, model: ModelKind) -> Findings {
                         let ratio = (s.value
                             / (sa * s.gradient[0].abs() + ss * s.gradient[1].abs()))
                         .min(1.0);
-                        if model == ModelKind::Directional {
+                        if model == BssrdfKind::Directional {
                             let c = m.coefficients();
                             match DirectionalDipole::terms(&c, q) {
                                 Some(t) if sd.value >= 1e-3 * t.real.abs() && ratio >= 1e-4 => {}
@@ -268,17 +269,17 @@ pub fn forward_findings(grid: &Grid, size: usize) -> (usize, usize, Option<Strin
                 let Ok(m) = Material::new(sa, ss, 0.0, scene.eta) else {
                     continue;
                 };
-                let fm = ForwardModel::new(
+                let fm = ImageIntegral::new(
                     &scene,
                     IntegratorConfig::of(IntegratorKind::Quadrature, 64),
                     &m,
                 )
                 .unwrap();
-                for model in ModelKind::ALL {
+                for model in BssrdfKind::ALL {
                     cases += 1;
                     let (image, [da, ds]) = match model {
-                        ModelKind::Directional => fm.image_and_jacobian(&DirectionalDipole, &m),
-                        ModelKind::Dipole => fm.image_and_jacobian(&ClassicDipole, &m),
+                        BssrdfKind::Directional => fm.image_and_jacobian(&DirectionalDipole, &m),
+                        BssrdfKind::Dipole => fm.image_and_jacobian(&ClassicDipole, &m),
                     };
                     for k in 0..image.values.len() {
                         let v = [image.values[k], da.values[k], ds.values[k]];
@@ -324,7 +325,7 @@ pub fn robustness(
     scene.camera.height = size;
     let integrator = IntegratorConfig::of(IntegratorKind::Quadrature, 128);
     let m = Material::new(truth[0], truth[1], scene.g, scene.eta).unwrap();
-    let image = ForwardModel::new(&scene, integrator, &m)
+    let image = ImageIntegral::new(&scene, integrator, &m)
         .unwrap()
         .image(&DirectionalDipole, &m);
     let v: Vec<f32> = image.values.iter().map(|&x| x as f32).collect();
@@ -352,7 +353,7 @@ pub fn robustness(
             integrator,
             ..FitOptions::default()
         };
-        match fit(&scene, ModelKind::Directional, &obs, &options) {
+        match fit(&scene, BssrdfKind::Directional, &obs, &options) {
             Err(_) => out.reported_failure += 1,
             Ok((report, _)) => {
                 let c = &report.channels[0];

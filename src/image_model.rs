@@ -1,20 +1,22 @@
-//! The one interface between a forward model and what uses it (the fits, the sensitivity analysis):
-//! the predicted value of every pixel of the image as a function of the material, over any scalar, with
-//! its Jacobian, and the reference material around which the model is built and trusted.
+//! The one interface between a model of the image and what uses it (the fits, the sensitivity
+//! analysis, Python): the predicted value of every pixel of the image as a function of the material,
+//! over any scalar, with its Jacobian and, for a Monte Carlo model, its own noise; and the reference
+//! material around which the model is built and trusted.
 //!
 //! | implementation | what it predicts | trusted |
 //! |---|---|---|
-//! | [`BssrdfImage`] | the image integral of an analytic BSSRDF (directional or classic dipole) over a sample set built for a reference material | within a factor `e^1.5` of the reference in each coefficient |
+//! | `forward::BssrdfImage` | the image integral of an analytic BSSRDF (directional or classic dipole) over a sample set built for a reference material | within a factor `e^1.5` of the reference in each coefficient |
 //! | `path_model::PathModel` | the renderer's own paths, recorded at a reference material and reweighted to any other | where the effective sample size of the reweighted paths stays high |
 //!
-//! Every model is a deterministic function of the coefficients between two re-centrings (the sample
-//! set or the recorded paths are fixed), so a solver sees a smooth objective with an exact Jacobian.
+//! Every model is a deterministic function of the coefficients between two rebuilds (the sample set or
+//! the recorded paths are fixed), so a solver sees a smooth objective with an exact Jacobian. The
+//! models are named on the command line and in Python by [`ModelKind`].
 
-use super::{ForwardError, ForwardModel, IntegratorConfig};
 use crate::material::Material;
-use crate::models::{ClassicDipole, DirectionalDipole, ModelKind};
+use crate::models::BssrdfKind;
 use crate::scalar::{Grad2, Single, grad2_parts};
 use crate::scene::Scene;
+use nalgebra::Matrix2;
 
 /// The Monte Carlo noise of one pixel of a forward model's estimate: its variance, and its covariance
 /// with the estimates of `dL/dsigma_a` and `dL/dsigma_s` made from the same samples.
@@ -102,101 +104,85 @@ pub trait ImageModel: Send + Sync {
         (material.sigma_a.ln() - reference.sigma_a.ln()).abs() <= half[0]
             && (material.sigma_s.ln() - reference.sigma_s.ln()).abs() <= half[1]
     }
-}
 
-/// The image of an analytic BSSRDF model: the image integral ([`ForwardModel`]) of the directional or
-/// the classic dipole over a sample set built for a reference material.
-#[derive(Debug, Clone)]
-pub struct BssrdfImage {
-    forward: ForwardModel,
-    kind: ModelKind,
-    reference: Material,
-}
-
-/// The half-width of the trust box of a BSSRDF image, in `ln sigma`: within a factor `e^1.5 = 4.5` of the
-/// reference material the sample set stays accurate (docs/fitting.md).
-pub const BSSRDF_TRUST: f64 = 1.5;
-
-impl BssrdfImage {
-    /// The image of `kind` for `scene`, with the sample set of `config` built for `reference`.
-    pub fn new(
-        scene: &Scene,
-        kind: ModelKind,
-        config: IntegratorConfig,
-        reference: &Material,
-    ) -> Result<Self, ForwardError> {
-        Ok(Self::from_forward(
-            ForwardModel::build_for(
-                scene,
-                config,
-                reference,
-                crate::progress::Progress::hidden(),
-                &[kind],
-            )?,
-            kind,
-            reference,
-        ))
-    }
-
-    /// The image of `kind` over an existing forward model built for `reference`.
-    pub fn from_forward(forward: ForwardModel, kind: ModelKind, reference: &Material) -> Self {
-        Self {
-            forward,
-            kind,
-            reference: *reference,
-        }
-    }
-
-    /// The image integral and its sample set.
-    pub fn forward(&self) -> &ForwardModel {
-        &self.forward
-    }
-
-    /// The BSSRDF model.
-    pub fn kind(&self) -> ModelKind {
-        self.kind
-    }
-
-    /// The quadrature's estimate of its relative error per pixel at `material`
-    /// ([`ForwardModel::error_estimate`]; `None` for mc and qmc).
-    pub fn error_estimate(&self, material: &Material) -> Option<super::ErrorEstimate> {
-        match self.kind {
-            ModelKind::Directional => self.forward.error_estimate(&DirectionalDipole, material),
-            ModelKind::Dipole => self.forward.error_estimate(&ClassicDipole, material),
-        }
-    }
-
-    /// Rebuild the sample set around a new reference material (same scene and integrator settings;
-    /// the quadrature keeps what does not depend on the material, [`ForwardModel::recentred`]).
-    pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
-        self.forward.recentre(reference)?;
-        self.reference = *reference;
-        Ok(())
+    /// For a Monte Carlo model, the covariance of `sum_k c_k L_k`, the estimates of the pixels
+    /// `pixels[k]` (image indices) of `evaluation` (this model's, with its noise) weighted by the rows
+    /// `coefficients[k]`, from the model's own noise: how the model's noise moves a fit's gradient
+    /// (`c_k = w_k dr_k/dp`). Pixels whose estimates share samples (the mirror copies of one computed
+    /// pixel) are correlated. `None` (the default) for a deterministic model.
+    fn noise_covariance(
+        &self,
+        evaluation: &Evaluation,
+        pixels: &[usize],
+        coefficients: &[[f64; 2]],
+    ) -> Option<Matrix2<f64>> {
+        let _ = (evaluation, pixels, coefficients);
+        None
     }
 }
 
-impl ImageModel for BssrdfImage {
-    fn scene(&self) -> &Scene {
-        self.forward.scene()
-    }
+/// The models of the image, chosen by name on the command line and in Python: an analytic BSSRDF
+/// through the image integral, or the path tracer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// The directional dipole (Frisvad et al. 2014).
+    Directional,
+    /// The classic dipole (Jensen et al. 2001).
+    Dipole,
+    /// The path tracer's own paths, reweighted (`crate::path_model`): no model error.
+    Path,
+}
 
-    fn name(&self) -> &'static str {
-        self.kind.name()
-    }
+impl ModelKind {
+    /// Every model.
+    pub const ALL: [ModelKind; 3] = [ModelKind::Directional, ModelKind::Dipole, ModelKind::Path];
 
-    fn evaluate<T: Single>(&self, material: &Material<T>) -> Vec<T> {
-        let c = material.coefficients();
-        match self.kind {
-            ModelKind::Directional => self.forward.evaluate(&DirectionalDipole, &c),
-            ModelKind::Dipole => self.forward.evaluate(&ClassicDipole, &c),
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Directional => BssrdfKind::Directional.name(),
+            ModelKind::Dipole => BssrdfKind::Dipole.name(),
+            ModelKind::Path => "path",
         }
     }
 
-    fn reference(&self) -> &Material {
-        &self.reference
+    /// The BSSRDF model, if it is one.
+    pub fn bssrdf(self) -> Option<BssrdfKind> {
+        match self {
+            ModelKind::Directional => Some(BssrdfKind::Directional),
+            ModelKind::Dipole => Some(BssrdfKind::Dipole),
+            ModelKind::Path => None,
+        }
     }
+}
 
-    fn trust_box(&self) -> [f64; 2] {
-        [BSSRDF_TRUST; 2]
+impl From<BssrdfKind> for ModelKind {
+    fn from(kind: BssrdfKind) -> Self {
+        match kind {
+            BssrdfKind::Directional => ModelKind::Directional,
+            BssrdfKind::Dipole => ModelKind::Dipole,
+        }
+    }
+}
+
+impl std::fmt::Display for ModelKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ModelKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "path" => Ok(ModelKind::Path),
+            other => other
+                .parse::<BssrdfKind>()
+                .map(ModelKind::from)
+                .map_err(|_| {
+                    format!("unknown model `{other}`: expected `directional`, `dipole` or `path`")
+                }),
+        }
     }
 }

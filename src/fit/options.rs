@@ -1,0 +1,349 @@
+//! The settings of a fit, each checked here, and the errors of a fit.
+
+use crate::forward::{ForwardError, IntegratorConfig};
+use crate::material::{Material, MaterialError};
+use crate::setting::{Front, Key, Message, SettingError};
+use std::time::Duration;
+
+/// The default initial guess `(sigma_a, sigma_s)` (mm^-1): in the middle, in log space, of the range of
+/// the paper's materials (sigma_a 1e-3 to 0.1, sigma_s 0.1 to 3), from which lm converges over that
+/// range (tests/fit.rs).
+pub const DEFAULT_INIT: [f64; 2] = [0.01, 0.5];
+
+/// The extra starts of a multistart fit (`--multistart`): the four corners of the paper's range
+/// (sigma_a 1e-3 to 0.1, sigma_s 0.1 to 3).
+pub const CORNERS: [[f64; 2]; 4] = [[0.001, 0.1], [0.001, 3.0], [0.1, 0.1], [0.1, 3.0]];
+
+/// The lower and upper limits of both coefficients during a fit (mm^-1). Reaching the lower limit of
+/// either is reported as a boundary solution (the data prefer no absorption, or no scattering: the
+/// paper's own fits report 0.0000 for some radii); reaching the upper limit is a divergence.
+pub const SIGMA_RANGE: (f64, f64) = (1e-9, 1e6);
+
+/// A fit that cannot be set up or that failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FitError {
+    /// The observation cannot be used (missing file, wrong size, no fitted pixels, non-finite values).
+    #[error("observation: {}", .0.message(Front::Cli))]
+    Observation(ObservationError),
+    /// The forward model cannot be built.
+    #[error(transparent)]
+    Forward(#[from] ForwardError),
+    /// The initial guess is not a valid material.
+    #[error("initial guess: {0}")]
+    Init(MaterialError),
+    /// A setting is out of range.
+    #[error("invalid fit setting: {0}")]
+    Setting(SettingError),
+    /// The path model cannot be recorded (the renderer refuses the scene, or the record does not fit in
+    /// memory, or the time limit left too few samples).
+    #[error("path model: {}", .0.message(Front::Cli))]
+    Path(PathError),
+    /// The fit left the physical range or produced non-finite values.
+    #[error("the fit of channel {channel} diverged: {reason}")]
+    Diverged {
+        /// The channel.
+        channel: String,
+        /// What happened.
+        reason: String,
+    },
+}
+
+impl Message for FitError {
+    fn message(&self, front: Front) -> String {
+        match self {
+            FitError::Observation(e) => format!("observation: {}", e.message(front)),
+            FitError::Setting(e) => format!("invalid fit setting: {}", e.message(front)),
+            FitError::Path(e) => format!("path model: {}", e.message(front)),
+            other => other.to_string(),
+        }
+    }
+}
+
+impl From<ObservationError> for FitError {
+    fn from(e: ObservationError) -> Self {
+        FitError::Observation(e)
+    }
+}
+
+impl From<SettingError> for FitError {
+    fn from(e: SettingError) -> Self {
+        FitError::Setting(e)
+    }
+}
+
+impl From<PathError> for FitError {
+    fn from(e: PathError) -> Self {
+        FitError::Path(e)
+    }
+}
+
+/// An observation that cannot be fitted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}", self.message(Front::Cli))]
+pub enum ObservationError {
+    /// Sphere pixels with a non-finite value or standard error, and no leave to leave them out.
+    NonFinite {
+        /// The observation (its file, or `observed`).
+        what: String,
+        /// How many.
+        count: usize,
+        /// The first one's row and column.
+        first: (usize, usize),
+    },
+    /// Anything else, in words (the image's size, its channels, no pixel to fit).
+    Other(String),
+}
+
+impl Message for ObservationError {
+    fn message(&self, front: Front) -> String {
+        match self {
+            ObservationError::NonFinite { what, count, first } => format!(
+                "{what} has {count} sphere pixels with a non-finite value or standard error (the first at row {}, column {}); pass {} to leave them out",
+                first.0,
+                first.1,
+                Key("ignore_nonfinite").flag(front)
+            ),
+            ObservationError::Other(m) => m.clone(),
+        }
+    }
+}
+
+/// A path model that cannot be recorded, or a record the time limit left too small.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}", self.message(Front::Cli))]
+pub enum PathError {
+    /// The renderer refuses the scene, or the record does not fit in memory (in words).
+    Record(String),
+    /// The time limit stopped a record with fewer samples in each batch than the model's standard
+    /// errors need.
+    TooFewSamples {
+        /// The observation, in a joint fit.
+        observation: Option<String>,
+        /// The time limit (s).
+        limit: f64,
+        /// Samples per pixel planned.
+        planned: u64,
+        /// Samples per pixel made.
+        held: u64,
+        /// Batches.
+        batches: u64,
+        /// Samples needed in each batch.
+        needed: u64,
+    },
+}
+
+impl Message for PathError {
+    fn message(&self, front: Front) -> String {
+        match self {
+            PathError::Record(m) => m.clone(),
+            PathError::TooFewSamples {
+                observation,
+                limit,
+                planned,
+                held,
+                batches,
+                needed,
+            } => format!(
+                "{}the time limit ({limit} s) stopped a record of {planned} samples per pixel after {held} ({} in each of {batches} batches): the model's standard errors need at least {needed} in each batch; raise {}, or lower {}",
+                observation
+                    .as_ref()
+                    .map_or_else(String::new, |o| format!("observation `{o}`: ")),
+                held / batches,
+                Key("time_limit").name(front),
+                Key("batches").name(front)
+            ),
+        }
+    }
+}
+
+/// The solver of a fit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// Levenberg-Marquardt with the exact Jacobian.
+    Lm,
+    /// L-BFGS (argmin) with the exact gradient and a More-Thuente line search.
+    Lbfgs,
+    /// Nelder-Mead (argmin) on cost values alone: the paper's method, the baseline.
+    NelderMead,
+}
+
+impl Method {
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Lm => "lm",
+            Method::Lbfgs => "lbfgs",
+            Method::NelderMead => "nelder-mead",
+        }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "lm" => Ok(Method::Lm),
+            "lbfgs" => Ok(Method::Lbfgs),
+            "nelder-mead" => Ok(Method::NelderMead),
+            other => Err(format!(
+                "unknown method `{other}`: expected `lm`, `lbfgs` or `nelder-mead`"
+            )),
+        }
+    }
+}
+
+/// The settings of a fit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitOptions {
+    /// The solver.
+    pub method: Method,
+    /// The initial guess `(sigma_a, sigma_s)` (mm^-1).
+    pub init: [f64; 2],
+    /// Additional starting points: the best of all is kept.
+    pub extra_starts: Vec<[f64; 2]>,
+    /// The forward model's integrator.
+    pub integrator: IntegratorConfig,
+    /// Iteration limit of each solve.
+    pub max_iterations: usize,
+    /// Re-centring phases of the forward model's sample set (at least 1).
+    pub max_phases: usize,
+    /// Leave out sphere pixels with a non-finite observation instead of refusing the observation.
+    pub ignore_nonfinite: bool,
+    /// Weight the residuals by `1 / stderr^2` when the observation has standard errors (the default);
+    /// `false` fits the plain squared error of the paper's Eq. 6.
+    pub weighted: bool,
+    /// The settings of the path model (`ModelKind::Path` only).
+    pub path: PathFitOptions,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        Self {
+            method: Method::Lm,
+            init: DEFAULT_INIT,
+            extra_starts: Vec::new(),
+            integrator: IntegratorConfig::default(),
+            max_iterations: 200,
+            max_phases: 20,
+            ignore_nonfinite: false,
+            weighted: true,
+            path: PathFitOptions::default(),
+        }
+    }
+}
+
+impl FitOptions {
+    /// Every start: the initial guess, then the extra starts.
+    pub fn starts(&self) -> impl Iterator<Item = [f64; 2]> + '_ {
+        std::iter::once(self.init).chain(self.extra_starts.iter().copied())
+    }
+
+    /// Check that every start is a valid material of the scene's `g` and `eta`.
+    pub fn check_starts(&self, g: f64, eta: f64) -> Result<(), FitError> {
+        for s in self.starts() {
+            Material::new(s[0], s[1], g, eta).map_err(FitError::Init)?;
+        }
+        Ok(())
+    }
+}
+
+/// How a path fit starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PathStart {
+    /// From the directional-dipole fit of the same image (the initial guess where it does not apply).
+    Directional,
+    /// From the initial guess.
+    Init,
+}
+
+impl std::str::FromStr for PathStart {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "directional" => Ok(PathStart::Directional),
+            "init" => Ok(PathStart::Init),
+            other => Err(format!(
+                "unknown start `{other}`: expected `directional` or `init`"
+            )),
+        }
+    }
+}
+
+/// The settings of a fit with the path model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathFitOptions {
+    /// Samples per pixel of the final record.
+    pub spp: u64,
+    /// Batches of every record (the model's standard errors come from their spread).
+    pub batches: u64,
+    /// The seed of the records' random streams (mixed, so that a record never repeats the streams of a
+    /// `sssfit render` with the same seed).
+    pub seed: u64,
+    /// Stop recording and re-recording after this much time from the fit's start: a record stops at it
+    /// (its batches then hold fewer samples), and a record that would end past it is not started (the
+    /// fit then reports that it did not converge).
+    pub time_limit: Option<Duration>,
+    /// The most memory one record may take (bytes).
+    pub max_bytes: usize,
+    /// Where the fit starts.
+    pub start: PathStart,
+    /// The most records one fit makes.
+    pub max_records: usize,
+    /// Show the records' progress on stderr.
+    pub show_progress: bool,
+}
+
+impl Default for PathFitOptions {
+    fn default() -> Self {
+        Self {
+            spp: 1024,
+            batches: 16,
+            seed: 1,
+            time_limit: None,
+            max_bytes: 2 << 30,
+            start: PathStart::Directional,
+            max_records: 12,
+            show_progress: false,
+        }
+    }
+}
+
+impl PathFitOptions {
+    /// Check every setting: at least 2 batches, the samples a positive multiple of them, at least one
+    /// record, and some memory.
+    pub fn validate(&self) -> Result<(), SettingError> {
+        if self.batches < 2 || self.spp == 0 || !self.spp.is_multiple_of(self.batches) {
+            return Err(SettingError::new(
+                Key("spp"),
+                self.spp,
+                format!(
+                    "must be a positive multiple of the batches ({}), of which there must be at least 2",
+                    self.batches
+                ),
+            ));
+        }
+        if self.max_records == 0 {
+            return Err(SettingError::new(
+                Key("max_records"),
+                0,
+                "at least one record is needed",
+            ));
+        }
+        if self.max_bytes == 0 {
+            return Err(SettingError::new(
+                Key("max_memory"),
+                0,
+                "must be a positive number of GB",
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,234 @@
+//! The dipoles' rule: re-centre the sample sets on the estimate until it no longer moves, then check
+//! the quadrature's error at the optimum.
+//!
+//! **Common random numbers, re-centred.** The image integral's sample set follows a fixed reference
+//! material (docs/forward-model.md), so that within one solve the objective is a smooth deterministic
+//! function. A fit starts with the initial guess as the reference; when the solver stops, the sample
+//! sets are rebuilt around the estimate and the solver is run again from it, until the estimate no
+//! longer moves ([`settles`]; at most [`FitOptions::max_phases`] phases). Each solve is confined to a
+//! box of a factor 4.5 around its reference, within which the sample set stays accurate; a solve that
+//! ends on a face of the box is re-centred there and continued. The final estimate is then the optimum
+//! of an objective whose sample set is matched to it.
+//!
+//! **The error control at the optimum**, under a tolerance (with a fixed rule the user chose the rule,
+//! and the estimate would cost the rules of N/2 and N/4 points with gradients, 25-35% of an lm fit:
+//! `predict --error-map` gives it): the error is estimated again at the optimum, the worst over the
+//! problem's images; if it misses the tolerance (the last sample set was chosen at another
+//! reference), the sample sets are re-centred on the optimum, where the rules are chosen for it, the
+//! phases run again from there, and the error is estimated at their optimum.
+
+use super::joint::{JointObservation, JointProblem};
+use super::options::{FitError, FitOptions};
+use super::problem::on_trust_face;
+use super::rebuild::{AtOptimum, Next, Phase, Rebuild};
+use super::report::{ChannelFit, End};
+use super::statistics::Optimum;
+use crate::forward::BssrdfImage;
+use crate::image_model::ModelKind;
+use crate::material::Material;
+use crate::models::BssrdfKind;
+
+/// The re-centring of a BSSRDF model's sample sets over one fit.
+#[derive(Debug, Clone)]
+pub(crate) struct Recentring {
+    kind: BssrdfKind,
+    /// The move of the phase before the last (for the contraction of the re-centrings).
+    previous_move: f64,
+    /// Whether the error control at the optimum has re-centred there once.
+    retried: bool,
+    /// The quadrature's worst estimated error at the optimum, `[value, gradients]`.
+    estimate: Option<[f64; 2]>,
+}
+
+impl Recentring {
+    /// The rule of the BSSRDF `kind`.
+    pub(crate) fn new(kind: BssrdfKind) -> Self {
+        Self {
+            kind,
+            previous_move: f64::INFINITY,
+            retried: false,
+            estimate: None,
+        }
+    }
+
+    /// The quadrature's worst estimated relative error `[value, gradients]` at `p` over every image
+    /// ([`crate::forward::ImageIntegral::error_estimate`]); `None` if any image has none (mc, qmc).
+    fn error_at(problem: &JointProblem<BssrdfImage>, p: [f64; 2]) -> Option<[f64; 2]> {
+        let material = problem.material_at(p);
+        let mut worst: Option<[f64; 2]> = None;
+        for m in problem.members() {
+            let e = m.model().error_estimate(&material)?;
+            let e = [e.worst_value(), e.worst_gradient()];
+            worst = Some(worst.map_or(e, |w| [w[0].max(e[0]), w[1].max(e[1])]));
+        }
+        worst
+    }
+}
+
+/// Whether the re-centrings have settled after one that moved the estimate by `moved` (in `ln sigma`),
+/// the one before by `previous` (infinite after the first re-centring).
+///
+/// Settled when the move is below 1e-9, or when the re-centrings contract (each move at most a tenth of
+/// the one before, the rate `c = moved / previous`) and the distance to their fixed point that the rate
+/// predicts, `moved c / (1 - c)`, is below 1e-8, a hundredth of the accuracy of a self-fit. Measured on
+/// the fit benchmark (2026-12-17): the moves fall by about 1e-3 per re-centring (5e-1, 2e-3, 2e-6 at
+/// R = 1 mm), so the second rule saves the last re-centring, whose solve did not move the estimate at all
+/// (0.2 of 1.4 s at R = 1 mm).
+fn settles(moved: f64, previous: f64) -> bool {
+    let c = moved / previous;
+    moved < 1e-9 || (previous.is_finite() && c <= 0.1 && moved * c / (1.0 - c) < 1e-8)
+}
+
+impl Rebuild for Recentring {
+    type Model = BssrdfImage;
+    const CARRY_DAMPING: bool = true;
+
+    fn kind(&self) -> ModelKind {
+        self.kind.into()
+    }
+
+    fn describe(&self, options: &FitOptions) -> (String, usize, Option<f64>) {
+        let config = &options.integrator;
+        let tolerance = config.adaptive_tolerance();
+        let samples = match tolerance {
+            Some(_) => config.max_samples,
+            None => config.samples,
+        };
+        (config.kind.name().to_string(), samples, tolerance)
+    }
+
+    fn check(&self, _options: &FitOptions) -> Result<(), FitError> {
+        Ok(())
+    }
+
+    fn start(
+        &mut self,
+        _observations: &[JointObservation],
+        _channel: &str,
+        _options: &FitOptions,
+        init: [f64; 2],
+    ) -> Result<[f64; 2], FitError> {
+        Ok(init)
+    }
+
+    fn build(
+        &mut self,
+        observations: &[JointObservation],
+        reference: &Material,
+        options: &FitOptions,
+    ) -> Result<Vec<BssrdfImage>, FitError> {
+        observations
+            .iter()
+            .map(|o| {
+                Ok(BssrdfImage::new(
+                    &o.scene,
+                    self.kind,
+                    options.integrator,
+                    reference,
+                )?)
+            })
+            .collect()
+    }
+
+    /// Settled when the estimate is inside the box and (after the first phase) the re-centred sample
+    /// set no longer moves it ([`settles`]); otherwise re-centre on the estimate, up to
+    /// [`FitOptions::max_phases`] phases.
+    fn next(
+        &mut self,
+        _problem: &JointProblem<BssrdfImage>,
+        phase: Phase,
+        p: [f64; 2],
+        options: &FitOptions,
+    ) -> Result<Next, FitError> {
+        if phase.index == 0 {
+            self.previous_move = f64::INFINITY;
+        }
+        let on_face = on_trust_face(p, &phase.bounds);
+        let r = phase.reference;
+        let moved = (p[0] - r[0]).abs().max((p[1] - r[1]).abs());
+        if !on_face && phase.index > 0 && settles(moved, self.previous_move) {
+            return Ok(Next::Settled);
+        }
+        if phase.index > 0 {
+            self.previous_move = moved;
+        }
+        if phase.index + 1 < options.max_phases.max(1) {
+            return Ok(Next::Rebuild);
+        }
+        // The last phase: still moving is a divergence; a move below 1e-6 is reported as it is.
+        if on_face || moved > 1e-6 {
+            return Ok(Next::Diverged(format!(
+                "after {} re-centrings the estimate (sigma_a, sigma_s) = ({:.3e}, {:.3e}) mm^-1 was still moving (by {moved:.1e} in ln sigma in the last one)",
+                phase.index + 1,
+                p[0].exp(),
+                p[1].exp()
+            )));
+        }
+        Ok(Next::Stop(End::NotSettled { last_move: moved }))
+    }
+
+    fn rebuild(
+        &mut self,
+        problem: &mut JointProblem<BssrdfImage>,
+        reference: &Material,
+        _options: &FitOptions,
+    ) -> Result<(), FitError> {
+        for member in problem.members_mut() {
+            member.model_mut().recentre(reference)?;
+        }
+        Ok(())
+    }
+
+    /// The error control (module documentation): once re-centred on the optimum and run again where
+    /// the estimate there misses the tolerance.
+    fn at_optimum(
+        &mut self,
+        problem: &mut JointProblem<BssrdfImage>,
+        p: [f64; 2],
+        options: &FitOptions,
+    ) -> Result<AtOptimum, FitError> {
+        let Some(tolerance) = options.integrator.adaptive_tolerance() else {
+            return Ok(AtOptimum::Done);
+        };
+        self.estimate = Self::error_at(problem, p);
+        let factor = options.integrator.gradient_factor;
+        let misses = |e: [f64; 2]| e[0].max(e[1] / factor) > tolerance;
+        if self.retried || !self.estimate.is_some_and(misses) {
+            return Ok(AtOptimum::Done);
+        }
+        self.retried = true;
+        let optimum = problem.material_at(p);
+        self.rebuild(problem, &optimum, options)?;
+        Ok(AtOptimum::Again)
+    }
+
+    fn report(
+        &self,
+        _problem: &JointProblem<BssrdfImage>,
+        _p: [f64; 2],
+        _optimum: &Optimum,
+        fit: &mut ChannelFit,
+    ) {
+        fit.estimated_error = self.estimate;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::settles;
+
+    #[test]
+    fn re_centrings_settle_on_a_small_move_or_a_fast_contraction() {
+        // A move below 1e-9 settles at once.
+        assert!(settles(5e-10, f64::INFINITY));
+        assert!(!settles(2e-9, f64::INFINITY));
+        // R = 1 mm of the fit benchmark: 1.9e-3 then 2.0e-6, a rate of 1e-3: 2e-9 left.
+        assert!(settles(2.043e-6, 1.925e-3));
+        // A slow contraction (0.5) is not extrapolated, however small the move.
+        assert!(!settles(2e-8, 4e-8));
+        // A fast one with too much left (1e-6 predicted) goes on.
+        assert!(!settles(1e-4, 1e-2));
+        // A move that grew is never settled by the rate.
+        assert!(!settles(1e-7, 1e-8));
+    }
+}

@@ -1,0 +1,92 @@
+//! One solve: a solver run from a point on a fixed problem, within a box.
+
+use super::lm::{LmPoint, LmSettings, LmTermination, levenberg_marquardt_model};
+use super::options::{FitError, Method, SIGMA_RANGE};
+use super::problem::{Bounds, LeastSquares, ln_bounds};
+use super::report::{Solve, SolverStop};
+use super::solvers;
+use nalgebra::{DMatrix, DVector};
+
+/// How a solve starts: in the first phase of a fit, or in a later one, which continues the minimisation
+/// on a re-centred model from the estimate of the phase before.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Start {
+    /// The first phase (Nelder-Mead starts with a larger simplex there).
+    pub(crate) first: bool,
+    /// Levenberg-Marquardt's damping at the end of the phase before, where it starts again (at most
+    /// the cold start's): the phases minimise nearly the same cost from nearly its minimum, where the
+    /// cold start's damping would cut each Gauss-Newton step to about 1e-3 of its length and cost two
+    /// or three evaluations per phase (measured: 5 and 3 evaluations in the second and third phases of
+    /// the R = 1 mm dipole fit of `cargo bench --bench fit`).
+    pub(crate) damping: Option<f64>,
+}
+
+/// Run one solver from `p0` on a fixed problem, within `bounds`; `scale` normalises the cost for the
+/// argmin solvers, and `start` says which phase this is ([`Start`]). Levenberg-Marquardt also rejects
+/// trial points where the model is not trusted ([`ImageModel::trusts`]).
+pub(crate) fn solve<P: LeastSquares>(
+    problem: &P,
+    method: Method,
+    p0: [f64; 2],
+    scale: f64,
+    start: Start,
+    bounds: Bounds,
+    max_iterations: usize,
+) -> Result<Solve, String> {
+    match method {
+        Method::Lm => {
+            let cold = LmSettings::default().initial_damping;
+            let settings = LmSettings {
+                max_iterations,
+                x_tol: problem.step_tolerance(),
+                initial_damping: start.damping.map_or(cold, |d| d.min(cold)),
+                ..LmSettings::default()
+            };
+            let out = levenberg_marquardt_model(&p0, &bounds.0, &bounds.1, &settings, |p| {
+                let p = [p[0], p[1]];
+                let o = problem.objective_at(p);
+                if !problem.trusts_at(p) || !o.is_finite() {
+                    return None;
+                }
+                Some(LmPoint {
+                    cost: o.cost,
+                    gradient: DVector::from_column_slice(&o.gradient),
+                    normal: DMatrix::from_fn(2, 2, |i, k| o.normal[(i, k)]),
+                })
+            })
+            .ok_or("the residuals at the starting point are not finite")?;
+            Ok(Solve {
+                p: [out.params[0], out.params[1]],
+                iterations: out.iterations,
+                residual_evaluations: out.evaluations,
+                jacobian_evaluations: out.evaluations,
+                stop: SolverStop::Lm(out.termination),
+                left_trust: out.termination == LmTermination::Infeasible,
+                damping: Some(out.damping),
+            })
+        }
+        Method::Lbfgs => solvers::lbfgs(problem, p0, scale, bounds, max_iterations),
+        Method::NelderMead => {
+            let size = if start.first { 0.5 } else { 0.05 };
+            solvers::nelder_mead(problem, p0, scale, size, bounds, max_iterations)
+        }
+    }
+}
+
+/// An estimate that is not finite or reached the upper limit is a divergence.
+pub(crate) fn check_range(
+    p: [f64; 2],
+    diverged: &impl Fn(String) -> FitError,
+) -> Result<(), FitError> {
+    let hi = ln_bounds().1;
+    if p.iter().any(|x| !x.is_finite()) || p[0] >= hi - 1e-12 || p[1] >= hi - 1e-12 {
+        return Err(diverged(format!(
+            "the estimate (sigma_a, sigma_s) = ({:.3e}, {:.3e}) mm^-1 left the range [{:e}, {:e}]",
+            p[0].exp(),
+            p[1].exp(),
+            SIGMA_RANGE.0,
+            SIGMA_RANGE.1
+        )));
+    }
+    Ok(())
+}

@@ -1,0 +1,108 @@
+//! The image of an analytic BSSRDF: the image integral ([`ImageIntegral`]) of the directional or the
+//! classic dipole over a sample set built for a reference material, behind the image-model interface
+//! ([`ImageModel`]). Trusted within a factor `e^1.5` of the reference in each coefficient
+//! ([`BSSRDF_TRUST`]); re-centred on a new reference by [`BssrdfImage::recentre`].
+
+use super::{ForwardError, ImageIntegral, IntegratorConfig};
+use crate::image_model::ImageModel;
+use crate::material::Material;
+use crate::models::{BssrdfKind, ClassicDipole, DirectionalDipole};
+use crate::scalar::Single;
+use crate::scene::Scene;
+
+/// The image of an analytic BSSRDF model: the image integral ([`ImageIntegral`]) of the directional or
+/// the classic dipole over a sample set built for a reference material.
+#[derive(Debug, Clone)]
+pub struct BssrdfImage {
+    integral: ImageIntegral,
+    kind: BssrdfKind,
+    reference: Material,
+}
+
+/// The half-width of the trust box of a BSSRDF image, in `ln sigma`: within a factor `e^1.5 = 4.5` of the
+/// reference material the sample set stays accurate (docs/fitting.md).
+pub const BSSRDF_TRUST: f64 = 1.5;
+
+impl BssrdfImage {
+    /// The image of `kind` for `scene`, with the sample set of `config` built for `reference`.
+    pub fn new(
+        scene: &Scene,
+        kind: BssrdfKind,
+        config: IntegratorConfig,
+        reference: &Material,
+    ) -> Result<Self, ForwardError> {
+        Ok(Self::from_integral(
+            ImageIntegral::build_for(
+                scene,
+                config,
+                reference,
+                crate::progress::Progress::hidden(),
+                &[kind],
+            )?,
+            kind,
+            reference,
+        ))
+    }
+
+    /// The image of `kind` over an existing forward model built for `reference`.
+    pub fn from_integral(integral: ImageIntegral, kind: BssrdfKind, reference: &Material) -> Self {
+        Self {
+            integral,
+            kind,
+            reference: *reference,
+        }
+    }
+
+    /// The image integral and its sample set.
+    pub fn integral(&self) -> &ImageIntegral {
+        &self.integral
+    }
+
+    /// The BSSRDF model.
+    pub fn kind(&self) -> BssrdfKind {
+        self.kind
+    }
+
+    /// The quadrature's estimate of its relative error per pixel at `material`
+    /// ([`ImageIntegral::error_estimate`]; `None` for mc and qmc).
+    pub fn error_estimate(&self, material: &Material) -> Option<super::ErrorEstimate> {
+        match self.kind {
+            BssrdfKind::Directional => self.integral.error_estimate(&DirectionalDipole, material),
+            BssrdfKind::Dipole => self.integral.error_estimate(&ClassicDipole, material),
+        }
+    }
+
+    /// Rebuild the sample set around a new reference material (same scene and integrator settings;
+    /// the quadrature keeps what does not depend on the material, [`ImageIntegral::recentred`]).
+    pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
+        self.integral.recentre(reference)?;
+        self.reference = *reference;
+        Ok(())
+    }
+}
+
+impl ImageModel for BssrdfImage {
+    fn scene(&self) -> &Scene {
+        self.integral.scene()
+    }
+
+    fn name(&self) -> &'static str {
+        self.kind.name()
+    }
+
+    fn evaluate<T: Single>(&self, material: &Material<T>) -> Vec<T> {
+        let c = material.coefficients();
+        match self.kind {
+            BssrdfKind::Directional => self.integral.evaluate(&DirectionalDipole, &c),
+            BssrdfKind::Dipole => self.integral.evaluate(&ClassicDipole, &c),
+        }
+    }
+
+    fn reference(&self) -> &Material {
+        &self.reference
+    }
+
+    fn trust_box(&self) -> [f64; 2] {
+        [BSSRDF_TRUST; 2]
+    }
+}
