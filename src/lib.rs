@@ -4,22 +4,26 @@
 //! directional light, estimate its absorption and scattering coefficients (`sigma_a`, `sigma_s`, in
 //! mm^-1) by inverse rendering with analytic BSSRDF models.
 //!
-//! The crate reads like the pipeline:
+//! The crate reads like the pipeline, bottom up; a module uses only modules of the rows above it
+//! (docs/design.md, checked by `.ci/shape.py`):
 //!
 //! | module | what it holds |
 //! |---|---|
-//! | [`scalar`] | the number trait every model is generic over (f64 or a num-dual dual number) |
-//! | [`material`] | the coefficients, their validation and the derived constants of both models |
-//! | [`fresnel`] | Fresnel reflectance and transmittance, the moments 2C1, 3C2 and F_dr |
-//! | [`models`] | the BSSRDF trait and the two models: directional dipole and classic dipole |
-//! | [`derivatives`] | exact derivatives of a model with respect to (sigma_a, sigma_s) or their logs |
-//! | [`scene`] | the scene TOML: sphere, light, camera, pixel mapping, mirror symmetry |
-//! | [`image`] | images with their sphere mask; OpenEXR and PNG files |
-//! | [`forward`] | the forward-model interface ([`forward::ImageModel`]); the BSSRDF image integral and its Jacobian, three integrators |
+//! | [`numerics`], [`rng`], [`io`], [`progress`], [`setting`] | quadrature rules, seeded streams, atomic writes, progress bars, the settings' names and checks |
+//! | [`scalar`], [`lanes`] | the number trait every model is generic over (f64 or a num-dual dual number), and lanes of them with a vectorisable `exp` |
+//! | [`fresnel`], [`material`] | Fresnel reflectance and transmittance, the moments 2C1, 3C2 and F_dr; the coefficients, their validation and derived constants |
+//! | [`derivatives`] | exact derivatives with respect to (sigma_a, sigma_s) or their logs, by seeding the material |
+//! | [`models`] | the BSSRDF trait and the two models, directional and classic dipole; many queries at once; the queries format |
+//! | [`scene`], [`image`] | the scene TOML: sphere, light, camera, pixel mapping, mirror symmetry; images, OpenEXR and PNG files |
+//! | [`image_model`] | the one interface of a model of the image ([`image_model::ImageModel`]) and the models by name |
+//! | [`forward`] | the BSSRDF image integral and its Jacobian ([`forward::ImageIntegral`], [`forward::BssrdfImage`]), three integrators, the error control |
 //! | [`render`] | the ground-truth renderer: a volumetric path tracer of the sphere with the refracted beam, and the derivatives of its estimate |
-//! | [`path_model`] | the renderer as a forward model: paths recorded at a reference material, reweighted to any other |
+//! | [`path_model`] | the renderer as a model of the image: paths recorded at a reference material, reweighted to any other |
+//! | [`fit`] | the least-squares problems, the solvers, and one fit driver for every model |
+//! | [`sensitivity`] | Fisher information against curvature, of sets of images, and the design search |
+//! | [`export`], [`plot`] | `.npy` export for the cross-checks; PNG plots |
+//! | [`reproduce`] | the paper's experiment: renders, fits, tables and figures |
 //! | [`cli`] | the `sssfit` command line |
-//! | [`io`], [`rng`], [`progress`], [`numerics`] | atomic writes, seeded streams, progress bars, quadrature rules |
 //!
 //! ## Example
 //!

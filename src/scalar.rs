@@ -347,12 +347,6 @@ pub fn grad2_parts(x: &Grad2) -> [f64; 2] {
     }
 }
 
-/// Seed `value` as the variable number `index` (0 or 1) of a [`Grad2`].
-#[inline]
-pub fn grad2_seed(value: f64, index: usize) -> Grad2 {
-    Grad2::from_re(value).derivative(index)
-}
-
 /// A [`Grad2`] from its value and its two derivatives.
 #[inline]
 pub fn grad2_from_parts(value: f64, gradient: [f64; 2]) -> Grad2 {

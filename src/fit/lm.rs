@@ -138,87 +138,152 @@ pub fn levenberg_marquardt_model(
     settings: &LmSettings,
     mut evaluate: impl FnMut(&[f64]) -> Option<LmPoint>,
 ) -> Option<LmOutcome> {
-    let n = p0.len();
-    let project =
-        |v: DVector<f64>| DVector::from_iterator(n, (0..n).map(|i| v[i].clamp(lower[i], upper[i])));
-    let mut p = project(DVector::from_column_slice(p0));
+    let domain = Domain {
+        lower,
+        upper,
+        n: p0.len(),
+    };
+    let p = domain.project(DVector::from_column_slice(p0));
     let first = evaluate(p.as_slice())?;
-    let mut evaluations = 1;
-    let mut cost = first.cost;
-    let mut a = first.normal;
-    let mut g = first.gradient;
-    // Initial damping (Nielsen's tau = 1e-3 from a cold start). With Marquardt's scaling the damping is
-    // relative to the curvature already, so it is dimensionless.
-    let mut lambda = settings.initial_damping;
-    let mut nu = 2.0;
-    let mut iterations = 0;
-    let mut infeasible = 0;
-    let done = |termination, p: &DVector<f64>, cost, iterations, evaluations, damping| {
-        Some(LmOutcome {
-            params: p.as_slice().to_vec(),
-            cost,
-            iterations,
-            evaluations,
-            termination,
-            damping,
-        })
+    let mut lm = Iteration {
+        p,
+        cost: first.cost,
+        a: first.normal,
+        g: first.gradient,
+        // Initial damping (Nielsen's tau = 1e-3 from a cold start). With Marquardt's scaling the
+        // damping is relative to the curvature already, so it is dimensionless.
+        lambda: settings.initial_damping,
+        nu: 2.0,
+        iterations: 0,
+        evaluations: 1,
+        infeasible: 0,
     };
     loop {
-        if cost == 0.0 {
-            return done(
-                LmTermination::ZeroResidual,
-                &p,
-                cost,
-                iterations,
-                evaluations,
-                lambda,
-            );
+        if let Some(termination) = lm.step(&domain, settings, &mut evaluate) {
+            return Some(lm.outcome(termination));
         }
-        // Parameters on a face of the box whose gradient pushes outward are held (the active set); the
-        // step is taken in the others.
-        let active: Vec<bool> = (0..n)
-            .map(|i| (p[i] <= lower[i] && g[i] > 0.0) || (p[i] >= upper[i] && g[i] < 0.0))
-            .collect();
+    }
+}
+
+/// The box of a minimisation: trial points are projected onto it.
+struct Domain<'a> {
+    lower: &'a [f64],
+    upper: &'a [f64],
+    n: usize,
+}
+
+impl Domain<'_> {
+    /// `v` projected onto the box.
+    fn project(&self, v: DVector<f64>) -> DVector<f64> {
+        DVector::from_iterator(
+            self.n,
+            (0..self.n).map(|i| v[i].clamp(self.lower[i], self.upper[i])),
+        )
+    }
+
+    /// The parameters on a face of the box whose gradient pushes outward (the active set): they are
+    /// held, and the step is taken in the others.
+    fn active(&self, p: &DVector<f64>, g: &DVector<f64>) -> Vec<bool> {
+        (0..self.n)
+            .map(|i| (p[i] <= self.lower[i] && g[i] > 0.0) || (p[i] >= self.upper[i] && g[i] < 0.0))
+            .collect()
+    }
+}
+
+/// The state of a minimisation between iterations: the point with its Gauss-Newton model, Nielsen's
+/// damping `lambda` and its growth `nu`, and the counts.
+struct Iteration {
+    p: DVector<f64>,
+    cost: f64,
+    a: DMatrix<f64>,
+    g: DVector<f64>,
+    lambda: f64,
+    nu: f64,
+    iterations: usize,
+    evaluations: usize,
+    /// Trial points in a row that could not be evaluated.
+    infeasible: usize,
+}
+
+impl Iteration {
+    fn outcome(&self, termination: LmTermination) -> LmOutcome {
+        LmOutcome {
+            params: self.p.as_slice().to_vec(),
+            cost: self.cost,
+            iterations: self.iterations,
+            evaluations: self.evaluations,
+            termination,
+            damping: self.lambda,
+        }
+    }
+
+    /// One iteration: the tests, the damped step, the trial point and its gain ratio; `Some` where the
+    /// minimisation stops.
+    fn step(
+        &mut self,
+        domain: &Domain,
+        settings: &LmSettings,
+        evaluate: &mut impl FnMut(&[f64]) -> Option<LmPoint>,
+    ) -> Option<LmTermination> {
+        if self.cost == 0.0 {
+            return Some(LmTermination::ZeroResidual);
+        }
+        let n = domain.n;
+        let active = domain.active(&self.p, &self.g);
         let free_gradient =
-            DVector::from_iterator(n, (0..n).map(|i| if active[i] { 0.0 } else { g[i] }));
-        if free_gradient.amax() <= settings.g_tol * cost.abs() {
-            return done(
-                LmTermination::SmallGradient,
-                &p,
-                cost,
-                iterations,
-                evaluations,
-                lambda,
-            );
+            DVector::from_iterator(n, (0..n).map(|i| if active[i] { 0.0 } else { self.g[i] }));
+        if free_gradient.amax() <= settings.g_tol * self.cost.abs() {
+            return Some(LmTermination::SmallGradient);
         }
-        if iterations >= settings.max_iterations {
-            return done(
-                LmTermination::MaxIterations,
-                &p,
-                cost,
-                iterations,
-                evaluations,
-                lambda,
-            );
+        if self.iterations >= settings.max_iterations {
+            return Some(LmTermination::MaxIterations);
         }
         // Damping beyond 1e16 times the curvature: steps below rounding, no decrease possible.
-        let scale = (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
-        if lambda > 1e16 {
-            return done(
-                LmTermination::NoProgress,
-                &p,
-                cost,
-                iterations,
-                evaluations,
-                lambda,
-            );
+        if self.lambda > 1e16 {
+            return Some(LmTermination::NoProgress);
         }
-        iterations += 1;
-        // 1. The damped step, with Marquardt's diagonal scaling (a zero diagonal entry is floored so that
-        //    the damped matrix stays positive definite).
+        self.iterations += 1;
+        // 1. The damped step (no step where the damped matrix is not positive definite: more damping).
+        let Some(step) = self.damped_step(&active, &free_gradient) else {
+            self.reject();
+            return None;
+        };
+        // The trial point, projected onto the box; the step actually taken.
+        let trial = domain.project(&self.p + &step);
+        let delta = &trial - &self.p;
+        if delta.norm() <= settings.x_tol * (self.p.norm() + settings.x_tol) {
+            return Some(LmTermination::SmallStep);
+        }
+        // 2. The gain ratio at the trial point.
+        let evaluated = evaluate(trial.as_slice());
+        self.evaluations += 1;
+        self.infeasible = if evaluated.is_none() {
+            self.infeasible + 1
+        } else {
+            0
+        };
+        if self.infeasible >= settings.max_infeasible {
+            return Some(LmTermination::Infeasible);
+        }
+        match evaluated.and_then(|point| self.gain(point, &delta)) {
+            Some((point, rho)) => self.accept(trial, point, rho, settings),
+            None => {
+                self.reject();
+                None
+            }
+        }
+    }
+
+    /// `(J^T J + lambda diag(J^T J)) delta = -J^T r` in the free parameters, with Marquardt's diagonal
+    /// scaling (a zero diagonal entry is floored so that the damped matrix stays positive definite);
+    /// `None` where its Cholesky factorisation fails.
+    fn damped_step(&self, active: &[bool], free_gradient: &DVector<f64>) -> Option<DVector<f64>> {
+        let n = active.len();
+        let a = &self.a;
+        let scale = (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
         let mut damped = a.clone();
         for i in 0..n {
-            damped[(i, i)] += lambda * a[(i, i)].max(1e-30 * scale.max(f64::MIN_POSITIVE));
+            damped[(i, i)] += self.lambda * a[(i, i)].max(1e-30 * scale.max(f64::MIN_POSITIVE));
         }
         for i in (0..n).filter(|&i| active[i]) {
             for k in 0..n {
@@ -227,73 +292,41 @@ pub fn levenberg_marquardt_model(
             }
             damped[(i, i)] = 1.0;
         }
-        let Some(step) = damped.cholesky().map(|c| c.solve(&(-&free_gradient))) else {
-            lambda *= nu;
-            nu *= 2.0;
-            continue;
-        };
-        // The trial point, projected onto the box; the step actually taken.
-        let trial = project(&p + &step);
-        let delta = &trial - &p;
-        if delta.norm() <= settings.x_tol * (p.norm() + settings.x_tol) {
-            return done(
-                LmTermination::SmallStep,
-                &p,
-                cost,
-                iterations,
-                evaluations,
-                lambda,
-            );
-        }
-        // 2. The gain ratio.
-        let evaluated = evaluate(trial.as_slice());
-        evaluations += 1;
-        infeasible = if evaluated.is_none() {
-            infeasible + 1
-        } else {
-            0
-        };
-        if infeasible >= settings.max_infeasible {
-            return done(
-                LmTermination::Infeasible,
-                &p,
-                cost,
-                iterations,
-                evaluations,
-                lambda,
-            );
-        }
-        let accepted = evaluated.and_then(|point| {
-            // Predicted decrease of the cost by its Gauss-Newton model: -(2 g.delta + delta^T A delta).
-            let predicted = -(2.0 * g.dot(&delta) + delta.dot(&(&a * &delta)));
-            let rho = (cost - point.cost) / predicted;
-            (point.cost.is_finite() && predicted > 0.0 && rho > 0.0).then_some((point, rho))
-        });
-        match accepted {
-            Some((point, rho)) => {
-                let decrease = (cost - point.cost) / cost.abs();
-                p = trial;
-                cost = point.cost;
-                a = point.normal;
-                g = point.gradient;
-                lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
-                nu = 2.0;
-                if decrease < settings.f_tol {
-                    return done(
-                        LmTermination::SmallCostDecrease,
-                        &p,
-                        cost,
-                        iterations,
-                        evaluations,
-                        lambda,
-                    );
-                }
-            }
-            None => {
-                lambda *= nu;
-                nu *= 2.0;
-            }
-        }
+        damped.cholesky().map(|c| c.solve(&(-free_gradient)))
+    }
+
+    /// The trial `point` with the gain ratio `rho` of the actual to the predicted decrease of the cost,
+    /// if the step decreased it.
+    fn gain(&self, point: LmPoint, delta: &DVector<f64>) -> Option<(LmPoint, f64)> {
+        // Predicted decrease of the cost by its Gauss-Newton model: -(2 g.delta + delta^T A delta).
+        let predicted = -(2.0 * self.g.dot(delta) + delta.dot(&(&self.a * delta)));
+        let rho = (self.cost - point.cost) / predicted;
+        (point.cost.is_finite() && predicted > 0.0 && rho > 0.0).then_some((point, rho))
+    }
+
+    /// Move to the trial point, and lower the damping by Nielsen's rule; `Some` where the decrease was
+    /// below the tolerance.
+    fn accept(
+        &mut self,
+        trial: DVector<f64>,
+        point: LmPoint,
+        rho: f64,
+        settings: &LmSettings,
+    ) -> Option<LmTermination> {
+        let decrease = (self.cost - point.cost) / self.cost.abs();
+        self.p = trial;
+        self.cost = point.cost;
+        self.a = point.normal;
+        self.g = point.gradient;
+        self.lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
+        self.nu = 2.0;
+        (decrease < settings.f_tol).then_some(LmTermination::SmallCostDecrease)
+    }
+
+    /// A rejected step: more damping, faster each time.
+    fn reject(&mut self) {
+        self.lambda *= self.nu;
+        self.nu *= 2.0;
     }
 }
 

@@ -104,21 +104,6 @@ impl ErrorEstimate {
     pub fn worst(&self) -> f64 {
         self.worst_value().max(self.worst_gradient())
     }
-
-    /// The largest of the three estimates in every pixel.
-    pub fn per_pixel_worst(&self) -> Image {
-        let values = (0..self.value.values.len())
-            .map(|i| {
-                self.value.values[i]
-                    .max(self.d_sigma_a.values[i])
-                    .max(self.d_sigma_s.values[i])
-            })
-            .collect();
-        Image {
-            values,
-            ..self.value.clone()
-        }
-    }
 }
 
 /// The largest value over the sphere pixels (NaN counts as infinite: a failed estimate is a miss).

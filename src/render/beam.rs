@@ -345,11 +345,6 @@ impl Beam {
         self.truncation
     }
 
-    /// The index-matched case (`eta = 1`): one straight ray through every point.
-    pub fn is_index_matched(&self) -> bool {
-        self.eta == 1.0
-    }
-
     /// The extinction coefficient `sigma_t`.
     pub fn sigma_t(&self) -> f64 {
         self.sigma_t
@@ -376,23 +371,6 @@ impl Beam {
             e_u: w / u,
             rho: r.length(),
         })
-    }
-
-    /// The distance from the point `y` (inside or on the sphere) to the lit hemisphere, the part of the
-    /// surface where the beam enters.
-    #[inline]
-    pub fn distance_to_lit(&self, y: DVec3) -> f64 {
-        let r = y - self.center;
-        let z = r.dot(self.light);
-        let rho = r.length();
-        if z >= 0.0 {
-            // Inside, R - rho >= 0 up to rounding; a rounding error below 0 means 0.
-            (self.radius - rho).max(0.0)
-        } else {
-            // |z| <= rho; the clamp only guards rounding.
-            let u = (rho * rho - z * z).max(0.0).sqrt();
-            ((self.radius - u).powi(2) + z * z).sqrt()
-        }
     }
 
     /// A lower bound on the path length from entry of chord `k` to the point `m`: `k` chords of at least
