@@ -17,7 +17,7 @@ use sssfit::forward::IntegratorConfig;
 use sssfit::image::{ExrImage, Image, channel};
 use sssfit::image_model::ModelKind;
 use sssfit::scene::Scene;
-use sssfit::setting::{Key, gigabytes, time_limit};
+use sssfit::setting::{Front, Key, Message, gigabytes, time_limit};
 use std::path::PathBuf;
 
 /// The exception of a fit's error, as the command line's exit codes: divergence is a failure of the
@@ -117,13 +117,14 @@ fn observation_of(
 }
 
 /// The observation `observed` of `scene`: a path to an OpenEXR file (its standard errors its `stderr`
-/// channel), or an array with optional standard errors.
+/// channel), or an array with optional standard errors. The outer error is Python's (an argument of
+/// the wrong type), the inner the core's.
 fn read_observed<'py>(
     observed: &Bound<'py, PyAny>,
     stderr: Option<&Bound<'py, PyAny>>,
     scene: &Scene,
     ignore_nonfinite: bool,
-) -> PyResult<Observation> {
+) -> PyResult<Result<Observation, ObservationError>> {
     let is_path =
         observed.is_instance_of::<pyo3::types::PyString>() || observed.hasattr("__fspath__")?;
     if is_path {
@@ -133,20 +134,19 @@ fn read_observed<'py>(
             ));
         }
         let path: PathBuf = observed.extract()?;
-        return Observation::read(&path, scene, ignore_nonfinite).map_err(|e| error(e.into()));
+        return Ok(Observation::read(&path, scene, ignore_nonfinite));
     }
     let values: PyArrayLikeDyn<'py, f64, AllowTypeChange> = observed.extract()?;
     let stderr: Option<PyArrayLikeDyn<'py, f64, AllowTypeChange>> = match stderr {
         Some(s) if !s.is_none() => Some(s.extract()?),
         _ => None,
     };
-    observation_of(
+    Ok(observation_of(
         values.as_array(),
         stderr.as_ref().map(|se| se.as_array()),
         scene,
         ignore_nonfinite,
-    )
-    .map_err(|e| error(e.into()))
+    ))
 }
 
 /// The settings of a fit from Python's keyword arguments, each checked by the core's option type, with
@@ -341,7 +341,8 @@ pub fn fit<'py>(
     };
     parse::<ModelKind>(model)?;
     let s = scene.scene;
-    let observation = read_observed(observed, stderr, &s, ignore_nonfinite)?;
+    let observation =
+        read_observed(observed, stderr, &s, ignore_nonfinite)?.map_err(|e| error(e.into()))?;
     let one = JointObservation::new("observed", s, observation);
     // 2. The fit, and its report.
     run(py, vec![one], model, &settings, prediction, false)
@@ -404,12 +405,12 @@ fn joint_observation<'py>(
         }
         (None, false) => format!("observation {}", k + 1),
     };
-    let observation = read_observed(&observed, stderr.as_ref(), &scene.scene, ignore_nonfinite)
+    let observation = read_observed(&observed, stderr.as_ref(), &scene.scene, ignore_nonfinite)?
         .map_err(|e| {
             errors::input(format!(
                 "observation {} (`{name}`): {}",
                 k + 1,
-                e.value(item.py())
+                e.message(Front::Python)
             ))
         })?;
     Ok(JointObservation::new(name, scene.scene, observation))

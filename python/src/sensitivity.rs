@@ -85,6 +85,18 @@ pub fn sensitivity_sweep<'py>(
     convert::to_py(py, &serde_json::json!({ "rows": rows, "joint": sets }))
 }
 
+/// The labels of `n` scenes: those given (one per scene), else `what 1`, `what 2`, ...
+fn labels_of(given: Option<Vec<String>>, n: usize, what: &str) -> PyResult<Vec<String>> {
+    match given {
+        Some(l) if l.len() != n => Err(errors::input(format!(
+            "labels: {} labels for {n} scenes",
+            l.len()
+        ))),
+        Some(l) => Ok(l),
+        None => Ok((1..=n).map(|k| format!("{what} {k}")).collect()),
+    }
+}
+
 /// The bounds of a set of images of one material (several radii, views or light directions) as one
 /// measurement: the images' noises are independent, so their Fisher information adds. `scenes` are the
 /// images' scenes (`labels` names them, by default `image 1`, `image 2`, ...), each with a pixel noise of
@@ -105,17 +117,7 @@ pub fn sensitivity_set<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let model: BssrdfKind = parse(model)?;
     let config = quadrature(samples, tolerance)?;
-    let labels = match labels {
-        Some(l) if l.len() != scenes.len() => {
-            return Err(errors::input(format!(
-                "labels: {} labels for {} scenes",
-                l.len(),
-                scenes.len()
-            )));
-        }
-        Some(l) => l,
-        None => (1..=scenes.len()).map(|k| format!("image {k}")).collect(),
-    };
+    let labels = labels_of(labels, scenes.len(), "image")?;
     let candidates = scenes
         .into_iter()
         .zip(labels)
@@ -158,17 +160,7 @@ pub fn design<'py>(
         .map(|&r| Candidate::paper(r, size))
         .collect::<Result<Vec<_>, _>>()
         .map_err(errors::core)?;
-    let labels = match labels {
-        Some(l) if l.len() != scenes.len() => {
-            return Err(errors::input(format!(
-                "labels: {} labels for {} scenes",
-                l.len(),
-                scenes.len()
-            )));
-        }
-        Some(l) => l,
-        None => (1..=scenes.len()).map(|k| format!("scene {k}")).collect(),
-    };
+    let labels = labels_of(labels, scenes.len(), "scene")?;
     for (s, label) in scenes.into_iter().zip(labels) {
         candidates.push(Candidate::new(label, s.scene).map_err(errors::core)?);
     }

@@ -8,6 +8,7 @@ SSSFIT_REQUIRE_BIN=1 (as in .ci/run), where its absence is a failure.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 from pathlib import Path
 
@@ -19,6 +20,18 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: A small scene: the paper's scene at R = 5 mm, 24 x 24 pixels (a mirror plane: 12 computed rows).
 SMALL_TOML = "[sphere]\nradius = 5.0\n\n[camera]\nwidth = 24\nheight = 24\n"
+
+
+#: The settings that the core names by key: Python's `spp = 3` is the command line's `--spp 3`.
+_KEYS = ("spp", "batches", "samples", "tolerance", "time_limit", "max_memory", "max_order", "threads",
+         "noise", "seed", "radii", "sizes", "size", "start")
+
+
+def cli_words(message: str) -> str:
+    """A core message in Python's words as the command line says it: every setting it names spelled as
+    the option (`time_limit = -1` -> `--time-limit -1`, `ignore_nonfinite=True` -> `--ignore-nonfinite`)."""
+    message = re.sub(r"\b(" + "|".join(_KEYS) + r") = ", lambda m: "--" + m.group(1).replace("_", "-") + " ", message)
+    return re.sub(r"\b(\w+)=True\b", lambda m: "--" + m.group(1).replace("_", "-"), message)
 
 
 def _find_bin() -> Path | None:

@@ -14,7 +14,7 @@ import pytest
 
 import sssfit
 
-from conftest import ROOT, SMALL_TOML
+from conftest import ROOT, SMALL_TOML, cli_words
 
 
 def differences(a, b, path: str = "") -> list[str]:
@@ -256,8 +256,8 @@ def test_the_messages_are_the_command_lines(sssfit_bin: Path, small_scene_file: 
         with pytest.raises(ValueError) as error:
             call()
         message = str(error.value)
-        # The command line prefixes options with `--`; the message is otherwise the same.
-        assert message.replace("spp =", "--spp =") in done.stderr, (message, done.stderr)
+        # The command line spells the settings as its options; the message is otherwise the same.
+        assert cli_words(message) in done.stderr, (message, done.stderr)
 
 
 # ---- BSSRDF queries ---------------------------------------------------------------------------------
@@ -372,7 +372,7 @@ def test_path_fit_equals_the_command_line(cli, small_scene_file: Path, small_sce
     assert not differences(ours, theirs), differences(ours, theirs)
     records = ours["channels"][0]["path"]["records"]
     assert ours["model"] == "path" and records and all(0 < spp <= 64 for spp in records)
-    with pytest.raises(ValueError, match="spp = 60 with batches = 16: the samples per pixel must be a positive multiple"):
+    with pytest.raises(ValueError, match=r"spp = 60: must be a positive multiple of the batches \(16\)"):
         sssfit.fit(small_scene, "path", observed, spp=60)
 
 
@@ -398,6 +398,14 @@ def test_fit_errors(small_scene: sssfit.Scene) -> None:
     nan[12, 12] = np.nan
     with pytest.raises(ValueError, match="1 sphere pixels with a non-finite value .* row 12, column 12"):
         sssfit.fit(small_scene, "dipole", nan)
+    # The way out, in Python's keyword (the command line's is --ignore-nonfinite).
+    with pytest.raises(ValueError, match="pass ignore_nonfinite=True to leave them out"):
+        sssfit.fit(small_scene, "dipole", nan)
+    assert sssfit.fit(small_scene, "dipole", nan, ignore_nonfinite=True)["channels"][0]["pixels"] > 0
+    with pytest.raises(ValueError, match="time_limit = -1: must be a positive number of seconds"):
+        sssfit.fit(small_scene, "path", image, time_limit=-1.0)
+    with pytest.raises(ValueError, match="max_memory = 0: must be a positive number of GB"):
+        sssfit.fit(small_scene, "path", image, max_memory=0.0)
     with pytest.raises(ValueError, match="unknown method `newton`"):
         sssfit.fit(small_scene, "dipole", image, method="newton")
     with pytest.raises(ValueError, match="initial guess: material: sigma_s = -2 is out of range"):
@@ -413,7 +421,7 @@ def test_sensitivity_equals_the_command_line(cli, tmp_path: Path) -> None:
     for row in theirs:
         ours = sssfit.sensitivity(scene, row["model"], 0.01, 0.3)
         assert ours == row
-    with pytest.raises(ValueError, match="noise must be a positive fraction"):
+    with pytest.raises(ValueError, match="noise = 0: must be a positive fraction"):
         sssfit.sensitivity(scene, "dipole", 0.01, 0.3, noise=0.0)
 
 

@@ -33,7 +33,8 @@ def test_type_information_is_installed() -> None:
     assert (package / "py.typed").is_file()
     stubs = (package / "_sssfit.pyi").read_text()
     for name in ("class Scene", "class Material", "class ForwardModel", "def predict", "def render", "def fit",
-                 "def sensitivity", "def bssrdf", "def read_exr", "def write_exr"):
+                 "def fit_joint", "def sensitivity", "def sensitivity_sweep", "def sensitivity_set", "def design",
+                 "def bssrdf", "def read_exr", "def write_exr"):
         assert name in stubs, name
     assert sssfit.__version__ == "0.1.0"
 

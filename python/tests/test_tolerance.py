@@ -15,6 +15,7 @@ import pytest
 
 import sssfit
 
+from conftest import cli_words
 from test_core import assert_float_equal, differences, without_timings
 
 ERROR_CHANNELS = {"value": "error", "d_sigma_a": "dL/dsigma_a.error", "d_sigma_s": "dL/dsigma_s.error"}
@@ -148,7 +149,9 @@ def test_a_bad_tolerance_is_the_command_lines_value_error(
     for name, call in _calls(small_scene, observed, tolerance=tolerance).items():
         with pytest.raises(ValueError, match="tolerance") as error:
             call()
-        assert str(error.value) in done.stderr, (name, str(error.value), done.stderr)
+        # The command line spells the setting as its option: `--tolerance 0` for `tolerance = 0`.
+        theirs = cli_words(str(error.value))
+        assert theirs in done.stderr, (name, str(error.value), done.stderr)
 
 
 @pytest.mark.parametrize(
@@ -176,8 +179,8 @@ def test_tolerance_and_other_integrator_settings_are_refused_as_on_the_command_l
             # clap's own message for `conflicts_with`; ours names both arguments.
             assert "samples = 64 cannot be used with tolerance = 0.001" in message, (name, message)
         else:
-            # The command line prefixes options with `--`; the message is otherwise the same.
-            theirs = message.replace("tolerance applies", "--tolerance applies").replace("takes samples", "takes --samples")
+            # The command line spells the setting as its option; the message is otherwise the same.
+            theirs = cli_words(message)
             assert theirs in done.stderr, (name, message, done.stderr)
 
 
