@@ -230,6 +230,11 @@ impl Tracer {
 
     /// Follow one path (or copy of a path) to its end, scoring into `score`; copies made by splitting go
     /// on `copies` while `budget` lasts. Returns the scattering vertices of this path.
+    ///
+    /// Each turn of the loop is one event, in the steps of the module documentation: the free flight
+    /// (step 2, [`Tracer::free_flight`]), then either a scattering vertex (step 3, scored by
+    /// [`Tracer::score_vertex`]) with its weight window (step 5, [`Tracer::split_or_thin`]), or an
+    /// internal boundary hit (step 4, [`Tracer::reflect`]) with its Russian roulette (step 5).
     fn walk<S: Score>(
         &self,
         mut s: PathState,
@@ -243,7 +248,6 @@ impl Tracer {
             center,
             radius,
             eta,
-            sigma_t,
             albedo,
             phase,
             ..
@@ -251,34 +255,9 @@ impl Tracer {
         let eta2 = eta * eta;
         let mut vertices = 0;
         loop {
-            // 2. Free flight and distance to the boundary. Where the segment is optically thin the
-            //    collision is forced: the path scatters on it with weight times P = 1 - exp(-sigma_t t_b),
-            //    and a copy of weight times 1 - P goes on to the boundary.
+            // 2. Free flight and distance to the boundary.
             let t_b = exit_distance(s.p - center, s.d, radius);
-            let t = match s.pending_flight.take() {
-                Some(t) => t,
-                None => {
-                    let optical = sigma_t * t_b;
-                    // 1 - exp(-optical) < force_below <= 1/2 needs optical < ln 2: skip the exponential.
-                    let scatter = if optical < std::f64::consts::LN_2 {
-                        -(-optical).exp_m1()
-                    } else {
-                        1.0
-                    };
-                    if scatter < self.force_below && *budget > 0 {
-                        *budget -= 1;
-                        copies.push(PathState {
-                            beta: s.beta * (1.0 - scatter),
-                            pending_flight: Some(f64::INFINITY),
-                            ..s
-                        });
-                        s.beta *= scatter;
-                        -(-rng.random::<f64>() * scatter).ln_1p() / sigma_t
-                    } else {
-                        -(-rng.random::<f64>()).ln_1p() / sigma_t
-                    }
-                }
-            };
+            let t = self.free_flight(&mut s, t_b, copies, budget, rng);
             if t < t_b {
                 // 3. A scattering vertex.
                 s.vertices += 1;
@@ -289,67 +268,17 @@ impl Tracer {
                 s.p += t * s.d;
                 s.length += t;
                 s.beta *= albedo;
-                if let Source::Beam(beam) = &self.source {
-                    let (beta, n, length) = (s.beta, s.vertices, s.length);
-                    self.connect(beam, s.p, -s.d, rng, |c, path_length| {
-                        score.add(beta * c, n, length + path_length);
-                    });
-                }
+                self.score_vertex(&s, score, rng);
                 // 5. The weight window: split a path whose weight times importance has grown, thin one
                 //    whose weight times importance has fallen.
-                let window = s.beta * eta2 * self.importance(s.p) / reference;
-                if window > SPLIT_WEIGHT && *budget > 0 {
-                    let split = (window.floor() as usize).min(MAX_SPLIT).min(*budget + 1);
-                    *budget -= split - 1;
-                    s.beta /= split as f64;
-                    for _ in 1..split {
-                        let mut copy = s;
-                        copy.d = phase.sample(s.d, rng.random(), rng.random());
-                        copies.push(copy);
-                    }
-                } else if !roulette(&mut s.beta, window, rng) {
+                if !self.split_or_thin(&mut s, reference, copies, budget, rng) {
                     return vertices;
                 }
                 s.d = phase.sample(s.d, rng.random(), rng.random());
             } else {
-                // 4. An internal boundary hit; back onto the surface against drift.
-                let hit = s.p + t_b * s.d - center;
-                let n = hit / hit.length();
-                s.p = center + radius * n;
-                s.length += t_b;
-                // d points outward here up to rounding; a cosine below 0 by rounding is grazing.
-                let cos_i = s.d.dot(n).max(0.0);
-                let f_i = fresnel::reflectance_internal(eta, cos_i);
-                if let Source::Environment(radiance) = self.source
-                    && s.vertices >= 1
-                {
-                    // L_inside = T eta^2 L_env.
-                    score.add(s.beta * (1.0 - f_i) * eta2 * radiance, s.vertices, s.length);
-                }
-                s.beta *= f_i;
-                if s.beta == 0.0 {
+                // 4. An internal boundary hit.
+                if !self.reflect(&mut s, t_b, score, rng) {
                     return vertices;
-                }
-                s.d -= 2.0 * cos_i * n;
-                if f_i == 1.0 {
-                    // Total internal reflection: every chord of this orbit ends in another one at the
-                    // same angle, so whole chords are skipped in one rotation (a grazing orbit would
-                    // otherwise take ~1/cos chords per turn).
-                    let flight = -(1.0 - rng.random::<f64>()).ln() / sigma_t;
-                    let chord = 2.0 * radius * cos_i;
-                    if flight >= chord && cos_i < 1.0 {
-                        let chords = (flight / chord).floor();
-                        let axis = n.cross(s.d).normalize();
-                        let angle = (chords * (PI - 2.0 * cos_i.acos())).rem_euclid(2.0 * PI);
-                        let (sin_a, cos_a) = angle.sin_cos();
-                        let rotate = |v: DVec3| v * cos_a + axis.cross(v) * sin_a;
-                        s.p = center + radius * rotate(n).normalize();
-                        s.d = rotate(s.d).normalize();
-                        s.length += chords * chord;
-                        s.pending_flight = Some(flight - chords * chord);
-                    } else {
-                        s.pending_flight = Some(flight);
-                    }
                 }
                 // 5. Russian roulette on the weight as radiance in air times the relative importance.
                 let window = s.beta * eta2 * self.importance(s.p) / reference;
@@ -357,6 +286,159 @@ impl Tracer {
                     return vertices;
                 }
             }
+        }
+    }
+
+    /// Step 2: the free flight `t` of the path `s` on a segment of length `t_b` to the boundary (or the
+    /// flight left pending by a skip of total internal reflections). Where the segment is optically thin
+    /// the collision is forced: the path scatters on it with weight times P = 1 - exp(-sigma_t t_b), and
+    /// a copy of weight times 1 - P goes on to the boundary (on `copies`, while `budget` lasts).
+    #[inline(always)]
+    fn free_flight(
+        &self,
+        s: &mut PathState,
+        t_b: f64,
+        copies: &mut Vec<PathState>,
+        budget: &mut usize,
+        rng: &mut Rng,
+    ) -> f64 {
+        let sigma_t = self.medium.sigma_t;
+        match s.pending_flight.take() {
+            Some(t) => t,
+            None => {
+                let optical = sigma_t * t_b;
+                // 1 - exp(-optical) < force_below <= 1/2 needs optical < ln 2: skip the exponential.
+                let scatter = if optical < std::f64::consts::LN_2 {
+                    -(-optical).exp_m1()
+                } else {
+                    1.0
+                };
+                if scatter < self.force_below && *budget > 0 {
+                    *budget -= 1;
+                    copies.push(PathState {
+                        beta: s.beta * (1.0 - scatter),
+                        pending_flight: Some(f64::INFINITY),
+                        ..*s
+                    });
+                    s.beta *= scatter;
+                    -(-rng.random::<f64>() * scatter).ln_1p() / sigma_t
+                } else {
+                    -(-rng.random::<f64>()).ln_1p() / sigma_t
+                }
+            }
+        }
+    }
+
+    /// Step 3: score the scattering vertex of the path `s` (its weight already multiplied by the
+    /// albedo): with a directional light, the beam connection ([`Tracer::connect`]), each term with the
+    /// path's scattering events and its length plus the beam ray's.
+    #[inline(always)]
+    fn score_vertex<S: Score>(&self, s: &PathState, score: &mut S, rng: &mut Rng) {
+        if let Source::Beam(beam) = &self.source {
+            let (beta, n, length) = (s.beta, s.vertices, s.length);
+            self.connect(beam, s.p, -s.d, rng, |c, path_length| {
+                score.add(beta * c, n, length + path_length);
+            });
+        }
+    }
+
+    /// Step 5 at a scattering vertex: the weight window `beta eta^2 I(y) / I(x_o)` of the path `s`
+    /// (`reference` is `I(x_o)`). Above [`SPLIT_WEIGHT`] the path is split into copies of a fraction of
+    /// its weight each, every copy but the path itself with its next direction sampled from the phase
+    /// function and put on `copies` (as many as `budget` allows); otherwise it goes through the Russian
+    /// roulette. Returns whether the path goes on.
+    #[inline(always)]
+    fn split_or_thin(
+        &self,
+        s: &mut PathState,
+        reference: f64,
+        copies: &mut Vec<PathState>,
+        budget: &mut usize,
+        rng: &mut Rng,
+    ) -> bool {
+        let eta = self.medium.eta;
+        let eta2 = eta * eta;
+        let window = s.beta * eta2 * self.importance(s.p) / reference;
+        if window > SPLIT_WEIGHT && *budget > 0 {
+            let split = (window.floor() as usize).min(MAX_SPLIT).min(*budget + 1);
+            *budget -= split - 1;
+            s.beta /= split as f64;
+            for _ in 1..split {
+                let mut copy = *s;
+                copy.d = self.medium.phase.sample(s.d, rng.random(), rng.random());
+                copies.push(copy);
+            }
+            true
+        } else {
+            roulette(&mut s.beta, window, rng)
+        }
+    }
+
+    /// Step 4: the path `s` hits the boundary after `t_b`. It is put back onto the surface (against
+    /// drift); with a constant environment the transmitted branch is scored,
+    /// `beta (1 - F_i) eta^2 L_env` (after at least one scattering); then `beta *= F_i` and the path is
+    /// reflected, skipping whole chords under total internal reflection ([`Tracer::skip_orbit`]).
+    /// Returns whether the path goes on (`false` when its weight is 0).
+    #[inline(always)]
+    fn reflect<S: Score>(&self, s: &mut PathState, t_b: f64, score: &mut S, rng: &mut Rng) -> bool {
+        let Medium {
+            center,
+            radius,
+            eta,
+            ..
+        } = self.medium;
+        let eta2 = eta * eta;
+        let hit = s.p + t_b * s.d - center;
+        let n = hit / hit.length();
+        s.p = center + radius * n;
+        s.length += t_b;
+        // d points outward here up to rounding; a cosine below 0 by rounding is grazing.
+        let cos_i = s.d.dot(n).max(0.0);
+        let f_i = fresnel::reflectance_internal(eta, cos_i);
+        if let Source::Environment(radiance) = self.source
+            && s.vertices >= 1
+        {
+            // L_inside = T eta^2 L_env.
+            score.add(s.beta * (1.0 - f_i) * eta2 * radiance, s.vertices, s.length);
+        }
+        s.beta *= f_i;
+        if s.beta == 0.0 {
+            return false;
+        }
+        s.d -= 2.0 * cos_i * n;
+        if f_i == 1.0 {
+            self.skip_orbit(s, n, cos_i, rng);
+        }
+        true
+    }
+
+    /// Total internal reflection of the path `s` at the surface point of normal `n`, with the incidence
+    /// cosine `cos_i` (its direction already reflected): every chord of this orbit ends in another one at
+    /// the same angle, so the next free flight is sampled here and the whole chords it spans are skipped
+    /// in one rotation about the orbit's axis (a grazing orbit would otherwise take ~1/cos chords per
+    /// turn). The rest of the flight is left pending.
+    #[inline]
+    fn skip_orbit(&self, s: &mut PathState, n: DVec3, cos_i: f64, rng: &mut Rng) {
+        let Medium {
+            center,
+            radius,
+            sigma_t,
+            ..
+        } = self.medium;
+        let flight = -(1.0 - rng.random::<f64>()).ln() / sigma_t;
+        let chord = 2.0 * radius * cos_i;
+        if flight >= chord && cos_i < 1.0 {
+            let chords = (flight / chord).floor();
+            let axis = n.cross(s.d).normalize();
+            let angle = (chords * (PI - 2.0 * cos_i.acos())).rem_euclid(2.0 * PI);
+            let (sin_a, cos_a) = angle.sin_cos();
+            let rotate = |v: DVec3| v * cos_a + axis.cross(v) * sin_a;
+            s.p = center + radius * rotate(n).normalize();
+            s.d = rotate(s.d).normalize();
+            s.length += chords * chord;
+            s.pending_flight = Some(flight - chords * chord);
+        } else {
+            s.pending_flight = Some(flight);
         }
     }
 
