@@ -493,48 +493,81 @@ fn pixels(key: &str, n: Option<i64>) -> Result<usize, SceneError> {
 }
 
 impl SceneFile {
+    /// The scene the file describes, each section checked in the order of the file format: the sphere,
+    /// the light, the camera (whose defaults depend on the radius), then the material constants. The
+    /// first invalid key is the error.
     fn validate(self) -> Result<Scene, SceneError> {
-        // Sphere.
+        let sphere = self.sphere.validate()?;
+        let light = self.light.validate()?;
+        let camera = self.camera.validate(sphere.radius)?;
+        let (eta, g) = self.material.validate()?;
+        Ok(Scene {
+            sphere,
+            light,
+            camera,
+            eta,
+            g,
+        })
+    }
+}
+
+impl SphereFile {
+    /// The sphere: a radius that is required and `> 0`, and a finite centre (the origin by default).
+    fn validate(self) -> Result<Sphere, SceneError> {
         let radius = positive(
             "sphere.radius",
-            self.sphere
-                .radius
+            self.radius
                 .ok_or_else(|| invalid("sphere.radius", "is missing"))?,
         )?;
-        let center = point("sphere.center", self.sphere.center.unwrap_or([0.0; 3]))?;
-        let sphere = Sphere { center, radius };
-        // Light.
-        let l = self.light;
-        let light = match l.kind.as_deref().unwrap_or("directional") {
+        let center = point("sphere.center", self.center.unwrap_or([0.0; 3]))?;
+        Ok(Sphere { center, radius })
+    }
+}
+
+impl LightFile {
+    /// The light of its `kind` (directional by default), with the keys of the other kind refused.
+    fn validate(self) -> Result<Light, SceneError> {
+        match self.kind.as_deref().unwrap_or("directional") {
             "directional" => {
-                not_for("light.radiance", l.radiance, "directional")?;
-                Light::Directional {
+                not_for("light.radiance", self.radiance, "directional")?;
+                Ok(Light::Directional {
                     direction: direction(
                         "light.direction",
-                        l.direction.unwrap_or(PAPER_LIGHT.to_array()),
+                        self.direction.unwrap_or(PAPER_LIGHT.to_array()),
                     )?,
-                    irradiance: positive("light.irradiance", l.irradiance.unwrap_or(1.0))?,
-                }
+                    irradiance: positive("light.irradiance", self.irradiance.unwrap_or(1.0))?,
+                })
             }
             "constant" => {
-                not_for("light.direction", l.direction, "constant")?;
-                not_for("light.irradiance", l.irradiance, "constant")?;
-                Light::Constant {
-                    radiance: positive("light.radiance", l.radiance.unwrap_or(1.0))?,
-                }
+                not_for("light.direction", self.direction, "constant")?;
+                not_for("light.irradiance", self.irradiance, "constant")?;
+                Ok(Light::Constant {
+                    radiance: positive("light.radiance", self.radiance.unwrap_or(1.0))?,
+                })
             }
-            other => {
-                return Err(invalid(
-                    "light.kind",
-                    format!("= \"{other}\" is unknown (expected \"directional\" or \"constant\")"),
-                ));
-            }
-        };
-        // Camera.
-        let c = self.camera;
+            other => Err(invalid(
+                "light.kind",
+                format!("= \"{other}\" is unknown (expected \"directional\" or \"constant\")"),
+            )),
+        }
+    }
+}
+
+impl CameraFile {
+    /// The camera of a sphere of radius `radius`, in three steps:
+    ///
+    /// 1. The frame: `back` from `direction`, `right = normalize(up x back)` and `up' = back x right`,
+    ///    refused where `up` is parallel to `direction`.
+    /// 2. The image size, `width` and `height`.
+    /// 3. The projection of its `kind` ([`CameraFile::projection`]).
+    fn validate(self, radius: f64) -> Result<Camera, SceneError> {
+        // 1. The frame.
         let s45 = std::f64::consts::FRAC_1_SQRT_2;
-        let back = direction("camera.direction", c.direction.unwrap_or([s45, 0.0, s45]))?;
-        let up_in = direction("camera.up", c.up.unwrap_or([0.0, 1.0, 0.0]))?;
+        let back = direction(
+            "camera.direction",
+            self.direction.unwrap_or([s45, 0.0, s45]),
+        )?;
+        let up_in = direction("camera.up", self.up.unwrap_or([0.0, 1.0, 0.0]))?;
         let right = up_in.cross(back);
         // `up` within 1e-6 rad of `direction` leaves the image's horizontal axis undefined.
         if right.length() < 1e-6 {
@@ -545,23 +578,40 @@ impl SceneFile {
         }
         let right = right.normalize();
         let up = back.cross(right);
+        // 2. The image size.
         let (width, height) = (
-            pixels("camera.width", c.width)?,
-            pixels("camera.height", c.height)?,
+            pixels("camera.width", self.width)?,
+            pixels("camera.height", self.height)?,
         );
-        let projection = match c.kind.as_deref().unwrap_or("orthographic") {
+        // 3. The projection.
+        let projection = self.projection(radius)?;
+        Ok(Camera {
+            projection,
+            back,
+            right,
+            up,
+            width,
+            height,
+        })
+    }
+
+    /// The projection of its `kind` (orthographic by default), with the keys of the other kind refused:
+    /// an orthographic extent `> 0` (`2.2 R` by default), or a pinhole camera's distance (required,
+    /// outside the sphere of radius `radius`) and field of view (required, in (0, 180) degrees).
+    fn projection(&self, radius: f64) -> Result<Projection, SceneError> {
+        match self.kind.as_deref().unwrap_or("orthographic") {
             "orthographic" => {
-                not_for("camera.distance", c.distance, "orthographic")?;
-                not_for("camera.fov_deg", c.fov_deg, "orthographic")?;
-                Projection::Orthographic {
-                    extent: positive("camera.extent", c.extent.unwrap_or(2.2 * radius))?,
-                }
+                not_for("camera.distance", self.distance, "orthographic")?;
+                not_for("camera.fov_deg", self.fov_deg, "orthographic")?;
+                Ok(Projection::Orthographic {
+                    extent: positive("camera.extent", self.extent.unwrap_or(2.2 * radius))?,
+                })
             }
             "pinhole" => {
-                not_for("camera.extent", c.extent, "pinhole")?;
+                not_for("camera.extent", self.extent, "pinhole")?;
                 let distance = positive(
                     "camera.distance",
-                    c.distance.ok_or_else(|| {
+                    self.distance.ok_or_else(|| {
                         invalid("camera.distance", "is required for a pinhole camera")
                     })?,
                 )?;
@@ -573,7 +623,7 @@ impl SceneFile {
                 }
                 let fov_deg = finite(
                     "camera.fov_deg",
-                    c.fov_deg.ok_or_else(|| {
+                    self.fov_deg.ok_or_else(|| {
                         invalid("camera.fov_deg", "is required for a pinhole camera")
                     })?,
                 )?;
@@ -583,34 +633,25 @@ impl SceneFile {
                         format!("= {fov_deg} must be in (0, 180)"),
                     ));
                 }
-                Projection::Pinhole { distance, fov_deg }
+                Ok(Projection::Pinhole { distance, fov_deg })
             }
-            other => {
-                return Err(invalid(
-                    "camera.kind",
-                    format!("= \"{other}\" is unknown (expected \"orthographic\" or \"pinhole\")"),
-                ));
-            }
-        };
-        // Material constants.
-        let eta = positive("material.eta", self.material.eta.unwrap_or(1.33))?;
-        let g = finite("material.g", self.material.g.unwrap_or(0.0))?;
+            other => Err(invalid(
+                "camera.kind",
+                format!("= \"{other}\" is unknown (expected \"orthographic\" or \"pinhole\")"),
+            )),
+        }
+    }
+}
+
+impl MaterialFile {
+    /// The material constants `(eta, g)`: an index of refraction `eta > 0` (1.33 by default) and a
+    /// mean cosine `g` in (-1, 1) (0 by default).
+    fn validate(self) -> Result<(f64, f64), SceneError> {
+        let eta = positive("material.eta", self.eta.unwrap_or(1.33))?;
+        let g = finite("material.g", self.g.unwrap_or(0.0))?;
         if g.abs() >= 1.0 {
             return Err(invalid("material.g", format!("= {g} must be in (-1, 1)")));
         }
-        Ok(Scene {
-            sphere,
-            light,
-            camera: Camera {
-                projection,
-                back,
-                right,
-                up,
-                width,
-                height,
-            },
-            eta,
-            g,
-        })
+        Ok((eta, g))
     }
 }
