@@ -4,6 +4,7 @@
 //! so no system font is needed; the PNG is encoded by [`crate::image`] and written atomically.
 
 use crate::image::{Image, ImageError, write_png_rgb};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 use std::path::Path;
@@ -343,6 +344,13 @@ pub enum GridScale {
 }
 
 /// A grid of images: `rows` of `(label, images)`, one image per column, with column labels on top.
+///
+/// 1. The layout: square cells of 200 pixels, a margin for the row labels on the left and the column
+///    labels on top, and room for the colour bar on the right with a shared scale.
+/// 2. The title and the column labels.
+/// 3. Each row: its label, then its images ([`draw_grid_cell`]); a grey column is scaled to the
+///    maximum of the first row's image in that column.
+/// 4. With a shared scale, the colour bar ([`draw_grid_bar`]).
 pub fn write_image_grid(
     path: &Path,
     title: &str,
@@ -352,6 +360,7 @@ pub fn write_image_grid(
     bar_label: &str,
 ) -> Result<(), ImageError> {
     register_fonts();
+    // 1. The layout.
     let cell = 200u32;
     let (left, top, gap) = (130u32, 70u32, 12u32);
     let bar = if matches!(scale, GridScale::Shared(_)) {
@@ -365,13 +374,11 @@ pub fn write_image_grid(
     {
         let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| draw_error(path, e))?;
-        let text = |s: &str, x: i32, y: i32, size: u32| {
-            Text::new(s.to_string(), (x, y), ("sans-serif", size).into_font())
-        };
-        root.draw(&text(title, 12, 8, 20))
+        // 2. The title and the column labels.
+        root.draw(&grid_text(title, 12, 8, 20))
             .map_err(|e| draw_error(path, e))?;
         for (c, label) in columns.iter().enumerate() {
-            root.draw(&text(
+            root.draw(&grid_text(
                 label,
                 (left + c as u32 * (cell + gap)) as i32,
                 42,
@@ -379,9 +386,10 @@ pub fn write_image_grid(
             ))
             .map_err(|e| draw_error(path, e))?;
         }
+        // 3. The rows.
         for (r, (label, images)) in rows.iter().enumerate() {
             let y0 = (top + r as u32 * (cell + gap)) as i32;
-            root.draw(&text(label, 8, y0 + cell as i32 / 2 - 8, 15))
+            root.draw(&grid_text(label, 8, y0 + cell as i32 / 2 - 8, 15))
                 .map_err(|e| draw_error(path, e))?;
             for (c, image) in images.iter().enumerate() {
                 let x0 = (left + c as u32 * (cell + gap)) as i32;
@@ -390,61 +398,101 @@ pub fn write_image_grid(
                     .get(c)
                     .map_or(1.0, |i| i.max())
                     .max(f64::MIN_POSITIVE);
-                for py in 0..cell {
-                    for px in 0..cell {
-                        let column = (px as usize * image.width) / cell as usize;
-                        let row = (py as usize * image.height) / cell as usize;
-                        let k = row * image.width + column;
-                        let color = if !image.mask[k] {
-                            match scale {
-                                GridScale::GreyPerColumn => BLACK,
-                                GridScale::Shared(_) => WHITE,
-                            }
-                        } else {
-                            match scale {
-                                GridScale::GreyPerColumn => {
-                                    let x = (image.values[k] / column_max).clamp(0.0, 1.0);
-                                    let srgb = if x <= 0.0031308 {
-                                        12.92 * x
-                                    } else {
-                                        1.055 * x.powf(1.0 / 2.4) - 0.055
-                                    };
-                                    let g = (srgb * 255.0).round() as u8;
-                                    RGBColor(g, g, g)
-                                }
-                                GridScale::Shared(max) => viridis(image.values[k] / max),
-                            }
-                        };
-                        root.draw_pixel((x0 + px as i32, y0 + py as i32), &color)
-                            .map_err(|e| draw_error(path, e))?;
-                    }
-                }
+                draw_grid_cell(&root, path, image, (x0, y0), cell, column_max, scale)?;
             }
         }
+        // 4. The colour bar.
         if let GridScale::Shared(max) = scale {
             let bx = (w - bar + 16) as i32;
             let span = (rows.len() as u32 * (cell + gap) - gap) as i32;
-            for py in 0..span {
-                let t = 1.0 - py as f64 / (span as f64 - 1.0);
-                for px in 0..18 {
-                    root.draw_pixel((bx + px, top as i32 + py), &viridis(t))
-                        .map_err(|e| draw_error(path, e))?;
-                }
-            }
-            for (t, y) in [
-                (1.0, top as i32),
-                (0.5, top as i32 + span / 2),
-                (0.0, top as i32 + span - 14),
-            ] {
-                root.draw(&text(&format_tick(t * max), bx + 22, y, 13))
-                    .map_err(|e| draw_error(path, e))?;
-            }
-            root.draw(&text(bar_label, bx - 10, 42, 13))
-                .map_err(|e| draw_error(path, e))?;
+            draw_grid_bar(&root, path, (bx, top as i32), span, max, bar_label)?;
         }
         root.present().map_err(|e| draw_error(path, e))?;
     }
     write_png_rgb(path, w as usize, h as usize, &buffer)
+}
+
+/// A label of an image grid: the text `s` at `(x, y)` in the sans-serif font of this size.
+fn grid_text(s: &str, x: i32, y: i32, size: u32) -> Text<'static, (i32, i32), String> {
+    Text::new(s.to_string(), (x, y), ("sans-serif", size).into_font())
+}
+
+/// Draw `image` into the square cell of `cell` pixels whose top left corner is `origin`, each pixel of
+/// the cell taking the colour of the image pixel under it ([`grid_color`]).
+fn draw_grid_cell(
+    root: &DrawingArea<BitMapBackend<'_>, Shift>,
+    path: &Path,
+    image: &Image,
+    origin: (i32, i32),
+    cell: u32,
+    column_max: f64,
+    scale: GridScale,
+) -> Result<(), ImageError> {
+    let (x0, y0) = origin;
+    for py in 0..cell {
+        for px in 0..cell {
+            let column = (px as usize * image.width) / cell as usize;
+            let row = (py as usize * image.height) / cell as usize;
+            let k = row * image.width + column;
+            let color = grid_color(image, k, scale, column_max);
+            root.draw_pixel((x0 + px as i32, y0 + py as i32), &color)
+                .map_err(|e| draw_error(path, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// The colour of pixel `k` of `image` in a grid: a background pixel is black on the grey scale and
+/// white on the shared one; a sphere pixel is its value over `column_max` through the sRGB curve (grey),
+/// or over the shared maximum through [`viridis`].
+fn grid_color(image: &Image, k: usize, scale: GridScale, column_max: f64) -> RGBColor {
+    if !image.mask[k] {
+        match scale {
+            GridScale::GreyPerColumn => BLACK,
+            GridScale::Shared(_) => WHITE,
+        }
+    } else {
+        match scale {
+            GridScale::GreyPerColumn => {
+                let x = (image.values[k] / column_max).clamp(0.0, 1.0);
+                let srgb = if x <= 0.0031308 {
+                    12.92 * x
+                } else {
+                    1.055 * x.powf(1.0 / 2.4) - 0.055
+                };
+                let g = (srgb * 255.0).round() as u8;
+                RGBColor(g, g, g)
+            }
+            GridScale::Shared(max) => viridis(image.values[k] / max),
+        }
+    }
+}
+
+/// The colour bar of a grid on the shared scale `[0, max]`: a viridis strip `span` pixels high whose
+/// top left corner is `origin`, ticks at its top, middle and bottom, and `bar_label` above it.
+fn draw_grid_bar(
+    root: &DrawingArea<BitMapBackend<'_>, Shift>,
+    path: &Path,
+    origin: (i32, i32),
+    span: i32,
+    max: f64,
+    bar_label: &str,
+) -> Result<(), ImageError> {
+    let (bx, top) = origin;
+    for py in 0..span {
+        let t = 1.0 - py as f64 / (span as f64 - 1.0);
+        for px in 0..18 {
+            root.draw_pixel((bx + px, top + py), &viridis(t))
+                .map_err(|e| draw_error(path, e))?;
+        }
+    }
+    for (t, y) in [(1.0, top), (0.5, top + span / 2), (0.0, top + span - 14)] {
+        root.draw(&grid_text(&format_tick(t * max), bx + 22, y, 13))
+            .map_err(|e| draw_error(path, e))?;
+    }
+    root.draw(&grid_text(bar_label, bx - 10, 42, 13))
+        .map_err(|e| draw_error(path, e))?;
+    Ok(())
 }
 
 #[cfg(test)]
