@@ -418,7 +418,14 @@ fn tag(truth: [f64; 2]) -> String {
     }
 }
 
-/// Write the tables, figures and summary of the cases into `out`.
+/// Write the tables, figures and summary of the cases into `out`; returns the names of the files
+/// written, in order:
+///
+/// 1. The three tables, as Markdown, CSV and JSON ([`write_tables`]).
+/// 2. Fig. 3, the profiles of each radius ([`write_profiles`]).
+/// 3. Figs. 4 and 5 of each ground truth: the images ([`write_images`]) and the error maps
+///    ([`write_error_maps`]).
+/// 4. The summary, which links every file above ([`write_summary`]).
 pub fn write_results(
     out: &Path,
     settings: &ReproduceSettings,
@@ -426,22 +433,53 @@ pub fn write_results(
     wall: Duration,
     quick: bool,
 ) -> Result<Vec<String>, ReproduceError> {
-    let e = |e: crate::image::ImageError| ReproduceError::Output(e.to_string());
-    let write = |name: &str, text: &str| {
-        crate::io::write_bytes_atomic(&out.join(name), text.as_bytes())
-            .map_err(|e| ReproduceError::Output(e.to_string()))
-    };
+    // 1. The tables.
+    let mut files = write_tables(out, cases)?;
+    // 2. Fig. 3.
+    files.extend(write_profiles(out, settings, cases)?);
+    // 3. Figs. 4 and 5, per ground truth.
+    for truth in &settings.truths {
+        let row: Vec<&Case> = settings
+            .radii
+            .iter()
+            .filter_map(|r| cases.iter().find(|c| c.radius == *r && c.truth == *truth))
+            .collect();
+        let columns: Vec<String> = row.iter().map(|c| format!("R = {} mm", c.radius)).collect();
+        files.push(write_images(out, *truth, &row, &columns)?);
+        files.push(write_error_maps(out, *truth, &row, &columns)?);
+    }
+    // 4. The summary.
+    files.push(write_summary(out, settings, cases, wall, quick, &files)?);
+    Ok(files)
+}
+
+/// Write `text` to the file `name` of `out` (atomically).
+fn write_text(out: &Path, name: &str, text: &str) -> Result<(), ReproduceError> {
+    crate::io::write_bytes_atomic(&out.join(name), text.as_bytes())
+        .map_err(|e| ReproduceError::Output(e.to_string()))
+}
+
+/// A figure that could not be written, as an output error.
+fn figure_error(e: crate::image::ImageError) -> ReproduceError {
+    ReproduceError::Output(e.to_string())
+}
+
+/// Write each model's table (`table2` for the directional dipole, `table3` for the classic dipole,
+/// `table_path` for the path model) as Markdown ([`table`]), CSV ([`csv`]) and JSON (the truth, the
+/// radius and the fit of each case); returns the names of the files.
+fn write_tables(out: &Path, cases: &[Case]) -> Result<Vec<String>, ReproduceError> {
     let mut files = Vec::new();
     for (model, stem) in [(0, "table2"), (1, "table3"), (2, "table_path")] {
-        write(&format!("{stem}.md"), &table(cases, model))?;
-        write(&format!("{stem}.csv"), &csv(cases, model))?;
+        write_text(out, &format!("{stem}.md"), &table(cases, model))?;
+        write_text(out, &format!("{stem}.csv"), &csv(cases, model))?;
         let rows: Vec<_> = cases
             .iter()
             .map(
                 |c| serde_json::json!({"truth": c.truth, "radius": c.radius, "fit": c.fits[model]}),
             )
             .collect();
-        write(
+        write_text(
+            out,
             &format!("{stem}.json"),
             &(serde_json::to_string_pretty(&rows).expect("plain JSON") + "\n"),
         )?;
@@ -451,7 +489,18 @@ pub fn write_results(
             format!("{stem}.json"),
         ]);
     }
-    // Fig. 3: profiles along the row in the plane of light and camera.
+    Ok(files)
+}
+
+/// Fig. 3: for each radius, the pixel values along the row in the plane of light and camera
+/// ([`profile_row`]), observed and fitted, for every ground truth ([`profile_series`]); returns the
+/// names of the files.
+fn write_profiles(
+    out: &Path,
+    settings: &ReproduceSettings,
+    cases: &[Case],
+) -> Result<Vec<String>, ReproduceError> {
+    let mut files = Vec::new();
     for &radius in &settings.radii {
         let scene = settings.scene(radius)?;
         let row = profile_row(&scene);
@@ -467,141 +516,170 @@ pub fn write_results(
             else {
                 continue;
             };
-            let color = 2 * t;
-            let mut obs = Series::new(
-                format!("observed, sigma_a = {}", truth[0]),
-                row.iter()
-                    .map(|&(k, a)| (a, c.observed.values[k]))
-                    .collect(),
-                color,
-            );
-            obs.markers = true;
-            plot.series.push(obs);
-            let mut dir = Series::new(
-                format!("directional fit, sigma_a = {}", truth[0]),
-                row.iter()
-                    .map(|&(k, a)| (a, c.predictions[0].values[k]))
-                    .collect(),
-                color + 1,
-            );
-            dir.markers = false;
-            plot.series.push(dir);
-            let mut dip = Series::new(
-                format!("dipole fit, sigma_a = {}", truth[0]),
-                row.iter()
-                    .map(|&(k, a)| (a, c.predictions[1].values[k]))
-                    .collect(),
-                color + 1,
-            );
-            dip.markers = false;
-            dip.dashed = true;
-            plot.series.push(dip);
-            let mut path = Series::new(
-                format!("path fit, sigma_a = {}", truth[0]),
-                row.iter()
-                    .map(|&(k, a)| (a, c.predictions[2].values[k]))
-                    .collect(),
-                color,
-            );
-            path.markers = false;
-            plot.series.push(path);
+            plot.series.extend(profile_series(c, 2 * t, &row));
         }
         let name = format!("fig3_profiles_R{radius}.png");
-        write_line_plot(&out.join(&name), &plot).map_err(e)?;
+        write_line_plot(&out.join(&name), &plot).map_err(figure_error)?;
         files.push(name);
     }
-    // Figs. 4 and 5, per ground truth.
-    for truth in &settings.truths {
-        let row: Vec<&Case> = settings
-            .radii
-            .iter()
-            .filter_map(|r| cases.iter().find(|c| c.radius == *r && c.truth == *truth))
-            .collect();
-        let columns: Vec<String> = row.iter().map(|c| format!("R = {} mm", c.radius)).collect();
-        let rows = vec![
-            (
-                "observed".to_string(),
-                row.iter().map(|c| &c.observed).collect(),
-            ),
-            (
-                "directional".to_string(),
-                row.iter().map(|c| &c.predictions[0]).collect(),
-            ),
-            (
-                "dipole".to_string(),
-                row.iter().map(|c| &c.predictions[1]).collect(),
-            ),
-            (
-                "path".to_string(),
-                row.iter().map(|c| &c.predictions[2]).collect(),
-            ),
-        ];
-        let name = format!("fig4_images{}.png", tag(*truth));
-        write_image_grid(
-            &out.join(&name),
-            &format!(
-                "Observed and regenerated images, truth ({}, {}) mm^-1",
-                truth[0], truth[1]
-            ),
-            &columns,
-            &rows,
-            GridScale::GreyPerColumn,
-            "",
-        )
-        .map_err(e)?;
-        files.push(name);
-        let error_maps: Vec<[Image; 3]> = row
-            .iter()
-            .map(|c| {
-                let max = c.observed.max();
-                [0, 1, 2].map(|m| Image {
-                    values: c
-                        .observed
-                        .values
-                        .iter()
-                        .zip(&c.predictions[m].values)
-                        .map(|(o, p)| (o - p).abs() / max)
-                        .collect(),
-                    ..c.observed.clone()
-                })
+    Ok(files)
+}
+
+/// The four series of one case in Fig. 3, along the pixels `row` (`(pixel, polar angle)`): the
+/// observation (markers, colour `color`), the directional and dipole fits (lines of colour
+/// `color + 1`, the dipole's dashed), and the path fit (a line of colour `color`).
+fn profile_series(c: &Case, color: usize, row: &[(usize, f64)]) -> [Series; 4] {
+    let truth = c.truth;
+    let mut obs = Series::new(
+        format!("observed, sigma_a = {}", truth[0]),
+        row.iter()
+            .map(|&(k, a)| (a, c.observed.values[k]))
+            .collect(),
+        color,
+    );
+    obs.markers = true;
+    let mut dir = Series::new(
+        format!("directional fit, sigma_a = {}", truth[0]),
+        row.iter()
+            .map(|&(k, a)| (a, c.predictions[0].values[k]))
+            .collect(),
+        color + 1,
+    );
+    dir.markers = false;
+    let mut dip = Series::new(
+        format!("dipole fit, sigma_a = {}", truth[0]),
+        row.iter()
+            .map(|&(k, a)| (a, c.predictions[1].values[k]))
+            .collect(),
+        color + 1,
+    );
+    dip.markers = false;
+    dip.dashed = true;
+    let mut path = Series::new(
+        format!("path fit, sigma_a = {}", truth[0]),
+        row.iter()
+            .map(|&(k, a)| (a, c.predictions[2].values[k]))
+            .collect(),
+        color,
+    );
+    path.markers = false;
+    [obs, dir, dip, path]
+}
+
+/// Fig. 4 of the ground truth `truth`: the observed and regenerated images of the cases `row` (one
+/// column per radius, labelled `columns`), each column on the grey scale of its observation; returns
+/// the name of the file.
+fn write_images(
+    out: &Path,
+    truth: [f64; 2],
+    row: &[&Case],
+    columns: &[String],
+) -> Result<String, ReproduceError> {
+    let rows = vec![
+        (
+            "observed".to_string(),
+            row.iter().map(|c| &c.observed).collect(),
+        ),
+        (
+            "directional".to_string(),
+            row.iter().map(|c| &c.predictions[0]).collect(),
+        ),
+        (
+            "dipole".to_string(),
+            row.iter().map(|c| &c.predictions[1]).collect(),
+        ),
+        (
+            "path".to_string(),
+            row.iter().map(|c| &c.predictions[2]).collect(),
+        ),
+    ];
+    let name = format!("fig4_images{}.png", tag(truth));
+    write_image_grid(
+        &out.join(&name),
+        &format!(
+            "Observed and regenerated images, truth ({}, {}) mm^-1",
+            truth[0], truth[1]
+        ),
+        columns,
+        &rows,
+        GridScale::GreyPerColumn,
+        "",
+    )
+    .map_err(figure_error)?;
+    Ok(name)
+}
+
+/// Fig. 5 of the ground truth `truth`: the maps `|observed - regenerated| / max(observed)` of each
+/// model for the cases `row` (one column per radius, labelled `columns`), on one shared scale; returns
+/// the name of the file.
+fn write_error_maps(
+    out: &Path,
+    truth: [f64; 2],
+    row: &[&Case],
+    columns: &[String],
+) -> Result<String, ReproduceError> {
+    let error_maps: Vec<[Image; 3]> = row
+        .iter()
+        .map(|c| {
+            let max = c.observed.max();
+            [0, 1, 2].map(|m| Image {
+                values: c
+                    .observed
+                    .values
+                    .iter()
+                    .zip(&c.predictions[m].values)
+                    .map(|(o, p)| (o - p).abs() / max)
+                    .collect(),
+                ..c.observed.clone()
             })
-            .collect();
-        let shared = error_maps
-            .iter()
-            .flatten()
-            .map(Image::max)
-            .fold(0.0, f64::max)
-            .max(f64::MIN_POSITIVE);
-        let rows = vec![
-            (
-                "directional".to_string(),
-                error_maps.iter().map(|m| &m[0]).collect(),
-            ),
-            (
-                "dipole".to_string(),
-                error_maps.iter().map(|m| &m[1]).collect(),
-            ),
-            (
-                "path".to_string(),
-                error_maps.iter().map(|m| &m[2]).collect(),
-            ),
-        ];
-        let name = format!("fig5_error_maps{}.png", tag(*truth));
-        write_image_grid(
-            &out.join(&name),
-            &format!(
-                "|observed - regenerated| / max(observed), truth ({}, {}) mm^-1",
-                truth[0], truth[1]
-            ),
-            &columns,
-            &rows,
-            GridScale::Shared(shared),
-            "relative error",
-        )
-        .map_err(e)?;
-        files.push(name);
-    }
-    // The summary.
+        })
+        .collect();
+    let shared = error_maps
+        .iter()
+        .flatten()
+        .map(Image::max)
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let rows = vec![
+        (
+            "directional".to_string(),
+            error_maps.iter().map(|m| &m[0]).collect(),
+        ),
+        (
+            "dipole".to_string(),
+            error_maps.iter().map(|m| &m[1]).collect(),
+        ),
+        (
+            "path".to_string(),
+            error_maps.iter().map(|m| &m[2]).collect(),
+        ),
+    ];
+    let name = format!("fig5_error_maps{}.png", tag(truth));
+    write_image_grid(
+        &out.join(&name),
+        &format!(
+            "|observed - regenerated| / max(observed), truth ({}, {}) mm^-1",
+            truth[0], truth[1]
+        ),
+        columns,
+        &rows,
+        GridScale::Shared(shared),
+        "relative error",
+    )
+    .map_err(figure_error)?;
+    Ok(name)
+}
+
+/// The summary `summary.md`: the mode and settings of the run with its wall time `wall`, the ground
+/// truths, the three tables, and links to the other `files`; returns its name.
+fn write_summary(
+    out: &Path,
+    settings: &ReproduceSettings,
+    cases: &[Case],
+    wall: Duration,
+    quick: bool,
+    files: &[String],
+) -> Result<String, ReproduceError> {
     let mut s = String::from("# Reproduction of the paper's experiment\n\n");
     let _ = writeln!(
         s,
@@ -630,11 +708,11 @@ pub fn write_results(
     s += "\n## The path model (no model error)\n\n";
     s += &table(cases, 2);
     s += "\n## Files\n\n";
-    for f in &files {
+    for f in files {
         let _ = writeln!(s, "- [{f}]({f})");
     }
     s += "\nRendered observations are cached in `cache/` (keyed by scene, coefficients, samples, seed and renderer code); delete it to render again.\n";
-    write("summary.md", &s)?;
-    files.push("summary.md".into());
-    Ok(files)
+    let name = "summary.md";
+    write_text(out, name, &s)?;
+    Ok(name.into())
 }
