@@ -162,11 +162,33 @@ pub fn table(rows: &[Sensitivity], noise: f64) -> String {
     s
 }
 
+/// Write the outputs of a sweep into `dir`:
+///
+/// 1. The Markdown table `sensitivity.md` ([`table`]).
+/// 2. The CSV `sensitivity.csv` ([`csv`]) and the JSON `sensitivity.json` of the rows.
+/// 3. The plots against the curvature: the relative bounds ([`write_crb_plot`]), the correlation
+///    ([`write_correlation_plot`]) and the condition number ([`write_condition_plot`]).
 fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), String> {
-    let write = |name: &str, text: &str| {
-        crate::io::write_bytes_atomic(&dir.join(name), text.as_bytes()).map_err(|e| e.to_string())
-    };
-    write("sensitivity.md", &table(rows, noise))?;
+    // 1. The table.
+    write_text(dir, "sensitivity.md", &table(rows, noise))?;
+    // 2. The rows as CSV and JSON.
+    write_text(dir, "sensitivity.csv", &csv(rows))?;
+    let mut json = serde_json::to_string_pretty(rows).map_err(|e| e.to_string())?;
+    json.push('\n');
+    write_text(dir, "sensitivity.json", &json)?;
+    // 3. Plots against the curvature.
+    write_crb_plot(dir, rows)?;
+    write_correlation_plot(dir, rows)?;
+    write_condition_plot(dir, rows)
+}
+
+/// Write `text` to the file `name` of `dir` (atomically).
+fn write_text(dir: &Path, name: &str, text: &str) -> Result<(), String> {
+    crate::io::write_bytes_atomic(&dir.join(name), text.as_bytes()).map_err(|e| e.to_string())
+}
+
+/// The rows of a sweep as CSV; undefined bounds, correlations and condition numbers are empty fields.
+fn csv(rows: &[Sensitivity]) -> String {
     let mut csv = String::from(
         "radius_mm,curvature_per_mm,model,pixels,sigma_a,sigma_s,noise,crb_sigma_a,crb_sigma_s,relative_crb_sigma_a,relative_crb_sigma_s,correlation,condition_number\n",
     );
@@ -189,21 +211,30 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
             csv_number(r.condition_number)
         );
     }
-    write("sensitivity.csv", &csv)?;
-    let mut json = serde_json::to_string_pretty(rows).map_err(|e| e.to_string())?;
-    json.push('\n');
-    write("sensitivity.json", &json)?;
-    // Plots against the curvature.
-    let series = |f: &dyn Fn(&Sensitivity) -> f64, model: BssrdfKind, label: &str, color: usize| {
-        Series::new(
-            label,
-            rows.iter()
-                .filter(|r| r.model == model)
-                .map(|r| (r.curvature, f(r)))
-                .collect(),
-            color,
-        )
-    };
+    csv
+}
+
+/// The series `(curvature, f(row))` of the rows of one model, with its label and colour.
+fn curvature_series(
+    rows: &[Sensitivity],
+    f: &dyn Fn(&Sensitivity) -> f64,
+    model: BssrdfKind,
+    label: &str,
+    color: usize,
+) -> Series {
+    Series::new(
+        label,
+        rows.iter()
+            .filter(|r| r.model == model)
+            .map(|r| (r.curvature, f(r)))
+            .collect(),
+        color,
+    )
+}
+
+/// `crb_vs_curvature.png`: the relative bounds of `sigma_a` and `sigma_s` against the curvature, on
+/// logarithmic axes (the directional dipole's solid, the classic dipole's dashed).
+fn write_crb_plot(dir: &Path, rows: &[Sensitivity]) -> Result<(), String> {
     let mut crb = LinePlot::new(
         "Cramer-Rao bound on the relative error against curvature",
         "curvature 1/R (mm^-1)",
@@ -211,19 +242,22 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
     );
     crb.log_x = true;
     crb.log_y = true;
-    crb.series.push(series(
+    crb.series.push(curvature_series(
+        rows,
         &|r| r.relative_crb[0],
         BssrdfKind::Directional,
         "sigma_a, directional dipole",
         0,
     ));
-    crb.series.push(series(
+    crb.series.push(curvature_series(
+        rows,
         &|r| r.relative_crb[1],
         BssrdfKind::Directional,
         "sigma_s, directional dipole",
         1,
     ));
-    let mut dashed = series(
+    let mut dashed = curvature_series(
+        rows,
         &|r| r.relative_crb[0],
         BssrdfKind::Dipole,
         "sigma_a, classic dipole",
@@ -231,7 +265,8 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
     );
     dashed.dashed = true;
     crb.series.push(dashed);
-    let mut dashed = series(
+    let mut dashed = curvature_series(
+        rows,
         &|r| r.relative_crb[1],
         BssrdfKind::Dipole,
         "sigma_s, classic dipole",
@@ -239,26 +274,38 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
     );
     dashed.dashed = true;
     crb.series.push(dashed);
-    write_line_plot(&dir.join("crb_vs_curvature.png"), &crb).map_err(|e| e.to_string())?;
+    write_line_plot(&dir.join("crb_vs_curvature.png"), &crb).map_err(|e| e.to_string())
+}
+
+/// `correlation_vs_curvature.png`: the correlation of the estimates of each model against the
+/// curvature (logarithmic curvature axis).
+fn write_correlation_plot(dir: &Path, rows: &[Sensitivity]) -> Result<(), String> {
     let mut corr = LinePlot::new(
         "Correlation of the estimates against curvature",
         "curvature 1/R (mm^-1)",
         "correlation of sigma_a and sigma_s",
     );
     corr.log_x = true;
-    corr.series.push(series(
+    corr.series.push(curvature_series(
+        rows,
         &|r| r.correlation,
         BssrdfKind::Directional,
         "directional dipole",
         0,
     ));
-    corr.series.push(series(
+    corr.series.push(curvature_series(
+        rows,
         &|r| r.correlation,
         BssrdfKind::Dipole,
         "classic dipole",
         1,
     ));
-    write_line_plot(&dir.join("correlation_vs_curvature.png"), &corr).map_err(|e| e.to_string())?;
+    write_line_plot(&dir.join("correlation_vs_curvature.png"), &corr).map_err(|e| e.to_string())
+}
+
+/// `condition_vs_curvature.png`: the condition number of the Fisher information (log space) of each
+/// model against the curvature, on logarithmic axes.
+fn write_condition_plot(dir: &Path, rows: &[Sensitivity]) -> Result<(), String> {
     let mut cond = LinePlot::new(
         "Condition number of the Fisher information (log space)",
         "curvature 1/R (mm^-1)",
@@ -266,18 +313,19 @@ fn write_outputs(dir: &Path, rows: &[Sensitivity], noise: f64) -> Result<(), Str
     );
     cond.log_x = true;
     cond.log_y = true;
-    cond.series.push(series(
+    cond.series.push(curvature_series(
+        rows,
         &|r| r.condition_number,
         BssrdfKind::Directional,
         "directional dipole",
         0,
     ));
-    cond.series.push(series(
+    cond.series.push(curvature_series(
+        rows,
         &|r| r.condition_number,
         BssrdfKind::Dipole,
         "classic dipole",
         1,
     ));
-    write_line_plot(&dir.join("condition_vs_curvature.png"), &cond).map_err(|e| e.to_string())?;
-    Ok(())
+    write_line_plot(&dir.join("condition_vs_curvature.png"), &cond).map_err(|e| e.to_string())
 }
