@@ -348,9 +348,9 @@ pub enum GridScale {
 /// 1. The layout: square cells of 200 pixels, a margin for the row labels on the left and the column
 ///    labels on top, and room for the colour bar on the right with a shared scale.
 /// 2. The title and the column labels.
-/// 3. Each row: its label, then its images ([`draw_grid_cell`]); a grey column is scaled to the
+/// 3. Each row: its label, then its images (`draw_grid_cell`); a grey column is scaled to the
 ///    maximum of the first row's image in that column.
-/// 4. With a shared scale, the colour bar ([`draw_grid_bar`]).
+/// 4. With a shared scale, the colour bar (`draw_grid_bar`).
 pub fn write_image_grid(
     path: &Path,
     title: &str,

@@ -421,11 +421,11 @@ fn tag(truth: [f64; 2]) -> String {
 /// Write the tables, figures and summary of the cases into `out`; returns the names of the files
 /// written, in order:
 ///
-/// 1. The three tables, as Markdown, CSV and JSON ([`write_tables`]).
-/// 2. Fig. 3, the profiles of each radius ([`write_profiles`]).
-/// 3. Figs. 4 and 5 of each ground truth: the images ([`write_images`]) and the error maps
-///    ([`write_error_maps`]).
-/// 4. The summary, which links every file above ([`write_summary`]).
+/// 1. The three tables, as Markdown, CSV and JSON (`write_tables`).
+/// 2. Fig. 3, the profiles of each radius (`write_profiles`).
+/// 3. Figs. 4 and 5 of each ground truth: the images (`write_images`) and the error maps
+///    (`write_error_maps`).
+/// 4. The summary, which links every file above (`write_summary`).
 pub fn write_results(
     out: &Path,
     settings: &ReproduceSettings,

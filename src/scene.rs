@@ -188,12 +188,6 @@ impl Camera {
             }
         }
     }
-
-    /// The number of pixels.
-    #[inline]
-    pub fn pixel_count(&self) -> usize {
-        self.width * self.height
-    }
 }
 
 /// What a pixel's centre ray sees on the sphere: the point of emergence, its normal and the direction

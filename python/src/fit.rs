@@ -292,7 +292,7 @@ fn run<'py>(
 /// predicted at the estimate, `prediction` (as `--prediction`: `(height, width)`, or
 /// `(height, width, 3)` for R, G and B).
 #[pyfunction]
-#[pyo3(signature = (scene, model, observed, *, stderr = None, method = "lm".to_string(), init = None, multistart = false, extra_starts = None, integrator = "quadrature".to_string(), samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional".to_string(), progress = false, prediction = false))]
+#[pyo3(signature = (scene, model, observed, *, stderr = None, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false, prediction = false))]
 #[allow(clippy::too_many_arguments)]
 pub fn fit<'py>(
     py: Python<'py>,
@@ -300,11 +300,11 @@ pub fn fit<'py>(
     model: &str,
     observed: &Bound<'py, PyAny>,
     stderr: Option<&Bound<'py, PyAny>>,
-    method: String,
+    method: &str,
     init: Option<(f64, f64)>,
     multistart: bool,
     extra_starts: Option<Vec<(f64, f64)>>,
-    integrator: String,
+    integrator: &str,
     samples: Option<i64>,
     tolerance: Option<f64>,
     seed: i64,
@@ -315,17 +315,17 @@ pub fn fit<'py>(
     batches: i64,
     time_limit: Option<f64>,
     max_memory: f64,
-    start: String,
+    start: &str,
     progress: bool,
     prediction: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     // 1. Every input, before any work: the model and settings first, as the command line.
     let settings = Settings {
-        method,
+        method: method.to_string(),
         init,
         multistart,
         extra_starts,
-        integrator,
+        integrator: integrator.to_string(),
         samples,
         tolerance,
         seed,
@@ -336,7 +336,7 @@ pub fn fit<'py>(
         batches,
         time_limit,
         max_memory,
-        start,
+        start: start.to_string(),
         progress,
     };
     parse::<ModelKind>(model)?;
@@ -424,17 +424,17 @@ fn joint_observation<'py>(
 /// every channel (`channels[i]["observations"]`) and the list of observations; with
 /// `prediction=True`, the images predicted at the estimate, `predictions` (one per observation).
 #[pyfunction]
-#[pyo3(signature = (observations, model, *, method = "lm".to_string(), init = None, multistart = false, extra_starts = None, integrator = "quadrature".to_string(), samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional".to_string(), progress = false, prediction = false))]
+#[pyo3(signature = (observations, model, *, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false, prediction = false))]
 #[allow(clippy::too_many_arguments)]
 pub fn fit_joint<'py>(
     py: Python<'py>,
     observations: &Bound<'py, PyAny>,
     model: &str,
-    method: String,
+    method: &str,
     init: Option<(f64, f64)>,
     multistart: bool,
     extra_starts: Option<Vec<(f64, f64)>>,
-    integrator: String,
+    integrator: &str,
     samples: Option<i64>,
     tolerance: Option<f64>,
     seed: i64,
@@ -445,16 +445,16 @@ pub fn fit_joint<'py>(
     batches: i64,
     time_limit: Option<f64>,
     max_memory: f64,
-    start: String,
+    start: &str,
     progress: bool,
     prediction: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let settings = Settings {
-        method,
+        method: method.to_string(),
         init,
         multistart,
         extra_starts,
-        integrator,
+        integrator: integrator.to_string(),
         samples,
         tolerance,
         seed,
@@ -465,7 +465,7 @@ pub fn fit_joint<'py>(
         batches,
         time_limit,
         max_memory,
-        start,
+        start: start.to_string(),
         progress,
     };
     parse::<ModelKind>(model)?;

@@ -245,7 +245,7 @@ def sensitivity(
 def read_exr(path: _PathLike) -> dict[str, NDArray[np.float32]]: ...
 def write_exr(path: _PathLike, channels: Mapping[str, ArrayLike] | ArrayLike) -> None: ...
 def sensitivity_sweep(
-    radii: Sequence[float] = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0),
+    radii: Sequence[float] = ...,
     sigma_a: float = 0.01,
     sigma_s: float = 0.3,
     *,
@@ -266,14 +266,14 @@ def sensitivity_set(
     tolerance: float | None = None,
 ) -> dict[str, Any]: ...
 def design(
-    radii: Sequence[float] = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0),
-    scenes: Sequence[Scene] = (),
+    radii: Sequence[float] = ...,
+    scenes: Sequence[Scene] = ...,
     *,
     labels: Sequence[str] | None = None,
     size: int = 128,
-    sizes: Sequence[int] = (1, 2, 3),
-    sigma_a: Sequence[float] = (0.001, 0.01),
-    sigma_s: Sequence[float] = (0.3,),
+    sizes: Sequence[int] = ...,
+    sigma_a: Sequence[float] = ...,
+    sigma_s: Sequence[float] = ...,
     noise: float = 0.01,
     model: _ModelName = "directional",
     samples: int = 256,

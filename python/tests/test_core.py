@@ -401,7 +401,11 @@ def test_fit_errors(small_scene: sssfit.Scene) -> None:
     # The way out, in Python's keyword (the command line's is --ignore-nonfinite).
     with pytest.raises(ValueError, match="pass ignore_nonfinite=True to leave them out"):
         sssfit.fit(small_scene, "dipole", nan)
-    assert sssfit.fit(small_scene, "dipole", nan, ignore_nonfinite=True)["channels"][0]["pixels"] > 0
+    truth = sssfit.predict(small_scene, "dipole", 0.02, 0.5)["value"]
+    truth[12, 12] = np.nan
+    left_out = sssfit.fit(small_scene, "dipole", truth, ignore_nonfinite=True)["channels"][0]
+    assert left_out["pixels"] == int(small_scene.mask().sum()) - 1
+    assert left_out["sigma_a"] == pytest.approx(0.02, rel=1e-6)
     with pytest.raises(ValueError, match="time_limit = -1: must be a positive number of seconds"):
         sssfit.fit(small_scene, "path", image, time_limit=-1.0)
     with pytest.raises(ValueError, match="max_memory = 0: must be a positive number of GB"):

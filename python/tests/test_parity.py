@@ -116,7 +116,7 @@ def test_design_returns_the_command_lines_ranking(cli, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="sizes = 4: a design of 4 images from 3 candidates"):
         sssfit.design([1.0, 20.0, 100.0], size=12, sizes=[4])
     with pytest.raises(ValueError, match="noise = 0: must be a positive fraction"):
-        sssfit.design([1.0], size=12, noise=0.0)
+        sssfit.design([1.0], size=12, sizes=[1], noise=0.0)
 
 
 def test_the_sensitivity_of_several_radii_and_of_their_set_is_the_command_lines(cli, tmp_path: Path) -> None:

@@ -25,7 +25,7 @@ pub struct ChannelFit {
     /// Correlation of the two estimates; NaN where undefined (a coefficient at its lower limit, or
     /// `J^T J` singular): `null` in the JSON ([`ChannelFit::correlation()`] gives `None`).
     pub correlation: f64,
-    /// Whether `sigma_a`, `sigma_s` ended at the lower limit of their range ([`SIGMA_RANGE`]).
+    /// Whether `sigma_a`, `sigma_s` ended at the lower limit of their range ([`crate::fit::SIGMA_RANGE`]).
     pub at_lower_limit: [bool; 2],
     /// Final cost `sum_k w_k (L_obs,k - L_pred,k)^2` (the paper's Eq. 6, weighted if the observation has
     /// standard errors).

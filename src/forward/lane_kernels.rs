@@ -20,7 +20,7 @@ use crate::models::{BssrdfKind, BssrdfModel, ClassicDipole, DirectionalDipole, O
 use crate::scalar::Grad2;
 
 /// The image integral's lane kernels of one model, on the instruction set `isa`, over `f64` and
-/// [`Grad2`]. Implemented for every [`BssrdfModel`]; obtained with [`kernels_of`].
+/// [`Grad2`]. Implemented for every [`BssrdfModel`]; obtained with `kernels_of`.
 pub trait ImageKernels: Sync {
     /// Every image pixel's value ([`ImageIntegral::evaluate`] in lanes).
     fn evaluate_f64(&self, fm: &ImageIntegral, c: &Coefficients<f64>, isa: Isa) -> Vec<f64>;
