@@ -278,6 +278,53 @@ pub fn read_exr(path: &Path) -> Result<ExrImage, ImageError> {
     })
 }
 
+/// A mask from a file: which pixels may be fitted (row-major, `true` where the file is non-zero in any
+/// channel). OpenEXR (any channels) or PNG (grey or colour, 8 or 16 bits; an alpha channel counts as a
+/// channel). Returns the width, the height and the mask.
+pub fn read_mask(path: &Path) -> Result<(usize, usize, Vec<bool>), ImageError> {
+    let read_error = |message: String| ImageError::Read {
+        path: path.display().to_string(),
+        message,
+    };
+    let is_png = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    if !is_png {
+        let exr = read_exr(path)?;
+        let mut fit = vec![false; exr.width * exr.height];
+        for (_, values) in &exr.channels {
+            for (f, v) in fit.iter_mut().zip(values) {
+                *f |= *v != 0.0;
+            }
+        }
+        return Ok((exr.width, exr.height, fit));
+    }
+    let file = std::fs::File::open(path).map_err(|e| read_error(e.to_string()))?;
+    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    // Palettes and grey of fewer than 8 bits as 8-bit samples.
+    decoder.set_transformations(png::Transformations::EXPAND);
+    let mut reader = decoder.read_info().map_err(|e| read_error(e.to_string()))?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| read_error("the image is too large".into()))?;
+    let mut bytes = vec![0u8; size];
+    let info = reader
+        .next_frame(&mut bytes)
+        .map_err(|e| read_error(e.to_string()))?;
+    let (w, h) = (info.width as usize, info.height as usize);
+    // Every sample of a pixel's row of bytes (at any depth and colour type, zero means zero).
+    let per_pixel = info.line_size / w.max(1);
+    let fit = (0..w * h)
+        .map(|k| {
+            let (row, col) = (k / w, k % w);
+            let start = row * info.line_size + col * per_pixel;
+            bytes[start..start + per_pixel].iter().any(|&b| b != 0)
+        })
+        .collect();
+    Ok((w, h, fit))
+}
+
 /// Write a tone-mapped 8-bit PNG preview of an image (atomically): linear values scaled so that the
 /// 99.5th percentile of the masked pixels is white, then encoded with the sRGB transfer curve.
 pub fn write_png_preview(path: &Path, image: &Image) -> Result<(), ImageError> {

@@ -16,7 +16,7 @@ use crate::material::Material;
 use crate::models::BssrdfKind;
 use crate::scalar::{Grad2, Single, grad2_parts};
 use crate::scene::Scene;
-use nalgebra::Matrix2;
+use nalgebra::DMatrix;
 
 /// The Monte Carlo noise of one pixel of a forward model's estimate: its variance, and its covariance
 /// with the estimates of `dL/dsigma_a` and `dL/dsigma_s` made from the same samples.
@@ -107,15 +107,15 @@ pub trait ImageModel: Send + Sync {
 
     /// For a Monte Carlo model, the covariance of `sum_k c_k L_k`, the estimates of the pixels
     /// `pixels[k]` (image indices) of `evaluation` (this model's, with its noise) weighted by the rows
-    /// `coefficients[k]`, from the model's own noise: how the model's noise moves a fit's gradient
-    /// (`c_k = w_k dr_k/dp`). Pixels whose estimates share samples (the mirror copies of one computed
-    /// pixel) are correlated. `None` (the default) for a deterministic model.
+    /// `coefficients[k]` (one column per parameter), from the model's own noise: how the model's noise
+    /// moves a fit's gradient (`c_k = w_k dr_k/dp`). Pixels whose estimates share samples (the mirror
+    /// copies of one computed pixel) are correlated. `None` (the default) for a deterministic model.
     fn noise_covariance(
         &self,
         evaluation: &Evaluation,
         pixels: &[usize],
-        coefficients: &[[f64; 2]],
-    ) -> Option<Matrix2<f64>> {
+        coefficients: &DMatrix<f64>,
+    ) -> Option<DMatrix<f64>> {
         let _ = (evaluation, pixels, coefficients);
         None
     }

@@ -14,7 +14,7 @@
 //! | [`fresnel`], [`material`] | Fresnel reflectance and transmittance, the moments 2C1, 3C2 and F_dr; the coefficients, their validation and derived constants |
 //! | [`derivatives`] | exact derivatives with respect to (sigma_a, sigma_s) or their logs, by seeding the material |
 //! | [`models`] | the BSSRDF trait and the two models, directional and classic dipole; many queries at once; the queries format |
-//! | [`scene`], [`image`] | the scene TOML: sphere, light, camera, pixel mapping, mirror symmetry; images, OpenEXR and PNG files |
+//! | [`scene`], [`image`], [`camera`] | the scene TOML: sphere, light, camera, pixel mapping, mirror symmetry; images, OpenEXR and PNG files, masks; the synthetic camera (an image of radiance made into a photograph) |
 //! | [`image_model`] | the one interface of a model of the image ([`image_model::ImageModel`]) and the models by name |
 //! | [`forward`] | the BSSRDF image integral and its Jacobian ([`forward::ImageIntegral`], [`forward::BssrdfImage`]), three integrators, the error control |
 //! | [`render`] | the ground-truth renderer: a volumetric path tracer of the sphere with the refracted beam, and the derivatives of its estimate |
@@ -38,6 +38,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod camera;
 pub mod cli;
 pub mod derivatives;
 pub mod export;

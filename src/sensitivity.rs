@@ -93,29 +93,43 @@ pub struct Sensitivity {
     pub correlation: f64,
     /// The condition number of the Fisher information in log space (largest over smallest eigenvalue).
     pub condition_number: f64,
+    /// The exposure: `known` (a calibrated image), or `free` (estimated with the coefficients).
+    pub exposure: &'static str,
 }
 
 /// The sensitivity of the image of `scene` to `material`'s coefficients under the `model`, for a pixel
-/// noise of `noise_fraction` times the image maximum.
+/// noise of `noise_fraction` times the image maximum; with `exposure_free`, of an image whose
+/// exposure is estimated with the coefficients (a photograph of an uncalibrated camera).
 pub fn analyse(
     scene: &Scene,
     model: BssrdfKind,
     material: &Material,
     noise_fraction: f64,
     integrator: IntegratorConfig,
+    exposure_free: bool,
 ) -> Result<Sensitivity, SensitivityError> {
     noise_check(noise_fraction)?;
     let image = BssrdfImage::new(scene, model, integrator, material)?;
-    Ok(analyse_model(&image, model, material, noise_fraction))
+    Ok(analyse_model(
+        &image,
+        model,
+        material,
+        noise_fraction,
+        exposure_free,
+    ))
 }
 
 /// The sensitivity of the image predicted by any forward model (its exact Jacobian at `material`) for a
-/// pixel noise of `noise_fraction` times the image maximum; `model` labels the result.
+/// pixel noise of `noise_fraction` times the image maximum; `model` labels the result. With
+/// `exposure_free`, the image is `k L` with `k` estimated too: the information of the coefficients is
+/// the Schur complement `I - I_k I_k^T / I_kk` of the whole information in `(sigma_a, sigma_s, ln k)`
+/// (`dL/d ln k = L` at `k = 1`), never larger.
 pub fn analyse_model<F: ImageModel>(
     forward: &F,
     model: BssrdfKind,
     material: &Material,
     noise_fraction: f64,
+    exposure_free: bool,
 ) -> Sensitivity {
     let (values, jacobian) = forward.value_and_jacobian(material);
     let mask = forward.scene().sphere_mask();
@@ -125,6 +139,7 @@ pub fn analyse_model<F: ImageModel>(
     let noise = noise_fraction * image_max;
     // 1. J^T J over the sphere pixels, for (sigma_a, sigma_s).
     let mut jtj = Matrix2::zeros();
+    let (mut jl, mut ll) = ([0.0f64; 2], 0.0f64);
     let mut pixels = 0;
     for k in (0..values.len()).filter(|&k| mask[k]) {
         let j = jacobian[k];
@@ -132,8 +147,18 @@ pub fn analyse_model<F: ImageModel>(
             for b in 0..2 {
                 jtj[(a, b)] += j[a] * j[b];
             }
+            jl[a] += j[a] * values[k];
         }
+        ll += values[k] * values[k];
         pixels += 1;
+    }
+    // 2. With the exposure free: less what the exposure explains.
+    if exposure_free && ll > 0.0 {
+        for a in 0..2 {
+            for b in 0..2 {
+                jtj[(a, b)] -= jl[a] * jl[b] / ll;
+            }
+        }
     }
     let fisher = jtj / (noise * noise);
     let b = Bounds::of(&fisher, [material.sigma_a, material.sigma_s]);
@@ -157,6 +182,7 @@ pub fn analyse_model<F: ImageModel>(
         relative_crb: b.relative,
         correlation: b.correlation,
         condition_number: b.condition_number,
+        exposure: if exposure_free { "free" } else { "known" },
     }
 }
 
@@ -226,6 +252,8 @@ pub struct SetSensitivity {
     pub correlation: f64,
     /// The condition number of the information in log space.
     pub condition_number: f64,
+    /// The exposure of every member: `known`, or `free` (each its own, estimated).
+    pub exposure: &'static str,
 }
 
 impl SetSensitivity {
@@ -248,11 +276,21 @@ pub fn combine(
         ));
     };
     if let Some(m) = members.iter().find(|m| {
-        m.model != first.model || m.sigma_a != first.sigma_a || m.sigma_s != first.sigma_s
+        m.model != first.model
+            || m.sigma_a != first.sigma_a
+            || m.sigma_s != first.sigma_s
+            || m.exposure != first.exposure
     }) {
         return Err(SensitivityError::Design(format!(
-            "the members of a set must share the model and the material: {} at ({}, {}) beside {} at ({}, {})",
-            m.model, m.sigma_a, m.sigma_s, first.model, first.sigma_a, first.sigma_s
+            "the members of a set must share the model, the material and the exposure's role: {} at ({}, {}), exposure {}, beside {} at ({}, {}), exposure {}",
+            m.model,
+            m.sigma_a,
+            m.sigma_s,
+            m.exposure,
+            first.model,
+            first.sigma_a,
+            first.sigma_s,
+            first.exposure
         )));
     }
     let mut fisher = Matrix2::zeros();
@@ -261,6 +299,7 @@ pub fn combine(
     }
     let b = Bounds::of(&fisher, [first.sigma_a, first.sigma_s]);
     Ok(SetSensitivity {
+        exposure: first.exposure,
         members: labels.to_vec(),
         model: first.model,
         sigma_a: first.sigma_a,
@@ -341,20 +380,28 @@ fn check_one_material(candidates: &[Candidate]) -> Result<(), SensitivityError> 
 
 /// The sensitivity of a set of images of one material as one measurement ([`combine`] of
 /// [`analyse`] of each, at `sigma` (mm^-1), for a pixel noise of `noise_fraction` times each image's
-/// maximum).
+/// maximum; with `exposure_free`, every image's exposure estimated, one each).
 pub fn analyse_set(
     candidates: &[Candidate],
     model: BssrdfKind,
     sigma: [f64; 2],
     noise_fraction: f64,
     integrator: IntegratorConfig,
+    exposure_free: bool,
 ) -> Result<SetSensitivity, SensitivityError> {
     check_one_material(candidates)?;
     let rows = candidates
         .iter()
         .map(|c| {
             let material = Material::new(sigma[0], sigma[1], c.scene.g, c.scene.eta)?;
-            analyse(&c.scene, model, &material, noise_fraction, integrator)
+            analyse(
+                &c.scene,
+                model,
+                &material,
+                noise_fraction,
+                integrator,
+                exposure_free,
+            )
         })
         .collect::<Result<Vec<_>, _>>()?;
     let labels: Vec<String> = candidates.iter().map(|c| c.label.clone()).collect();
@@ -377,6 +424,8 @@ pub struct DesignSearch {
     pub model: BssrdfKind,
     /// The forward model's integrator.
     pub integrator: IntegratorConfig,
+    /// Every image's exposure estimated with the coefficients (photographs of an uncalibrated camera).
+    pub exposure_free: bool,
 }
 
 impl DesignSearch {
@@ -391,6 +440,7 @@ impl DesignSearch {
         noise_fraction: f64,
         model: BssrdfKind,
         samples: usize,
+        exposure_free: bool,
     ) -> Result<Self, SensitivityError> {
         check_one_material(&candidates)?;
         if let Some(k) = sizes.iter().find(|&&k| k == 0 || k > candidates.len()) {
@@ -424,6 +474,7 @@ impl DesignSearch {
             noise_fraction,
             model,
             integrator: IntegratorConfig::of(IntegratorKind::Quadrature, samples),
+            exposure_free,
         })
     }
 }
@@ -517,6 +568,7 @@ pub fn design_search(
                 &material,
                 search.noise_fraction,
                 search.integrator,
+                search.exposure_free,
             )?);
         }
         analyses.push(row);
@@ -568,13 +620,15 @@ pub fn check_sweep(radii: &[f64], noise_fraction: f64) -> Result<(), Sensitivity
 
 /// [`analyse`] for every radius (mm) and model, on the paper's default scene of each radius, at `sigma`
 /// (mm^-1), for a pixel noise of `noise_fraction` times each image's maximum (the rows of `sssfit
-/// sensitivity`: radius by radius, the models in order); `progress` is called after each analysis.
+/// sensitivity`: radius by radius, the models in order), the exposure known or (`exposure_free`)
+/// estimated; `progress` is called after each analysis.
 pub fn sweep(
     radii: &[f64],
     models: &[BssrdfKind],
     sigma: [f64; 2],
     noise_fraction: f64,
     integrator: IntegratorConfig,
+    exposure_free: bool,
     mut progress: impl FnMut(),
 ) -> Result<Vec<Sensitivity>, SensitivityError> {
     check_sweep(radii, noise_fraction)?;
@@ -589,6 +643,7 @@ pub fn sweep(
                 &material,
                 noise_fraction,
                 integrator,
+                exposure_free,
             )?);
             progress();
         }

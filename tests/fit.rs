@@ -147,7 +147,7 @@ fn bad_observations_are_refused_with_a_clear_message() {
         "{e}"
     );
     let obs = Observation::from_exr(&nan, "obs.exr", &scene, true).unwrap();
-    assert_eq!(obs.skipped, 1);
+    assert_eq!(obs.left_out.nonfinite, 1);
     assert_eq!(obs.pixels.len(), mask.iter().filter(|m| **m).count() - 1);
     // Every sphere pixel non-finite: nothing to fit.
     let mut all_nan = clean.clone();
@@ -262,6 +262,7 @@ fn joint_observations(
                 name: format!("R{radius}"),
                 scene,
                 observation,
+                exposure: None,
             }
         })
         .collect()
@@ -284,6 +285,7 @@ fn joint_self_fits_recover_the_coefficients() {
             name: "side".into(),
             observation: Observation::from_exr(&exr, "side", &side, false).unwrap(),
             scene: side,
+            exposure: None,
         });
         // L-BFGS on the dipole only: on the directional dipole it takes 100 times longer than lm here.
         for (method, init, tolerance) in [
@@ -351,6 +353,7 @@ fn a_joint_fit_of_one_observation_is_the_single_fit() {
         name: "one".into(),
         scene,
         observation,
+        exposure: None,
     }];
     let (report, _) = fit_joint(&joint, BssrdfKind::Directional, &options).unwrap();
     let (a, b) = (&single.channels[0], &report.channels[0]);
@@ -387,6 +390,7 @@ fn joint_fits_weight_each_observation_by_its_own_standard_errors() {
             name: format!("R{radius}"),
             observation: Observation::from_exr(&exr, "noisy", &scene, false).unwrap(),
             scene,
+            exposure: None,
         });
     }
     let options = FitOptions {

@@ -232,6 +232,7 @@ fn a_joint_path_fit_of_two_spheres_recovers_the_material_of_their_renders() {
                 name: format!("sphere {k}"),
                 observation: Observation::from_exr(&exr, "render", &s, false).unwrap(),
                 scene: s,
+                exposure: None,
             }
         })
         .collect();

@@ -27,6 +27,7 @@ fn the_cramer_rao_bound_matches_the_spread_of_noisy_fits() {
         &m,
         noise_fraction,
         integrator(),
+        false,
     )
     .unwrap();
     let clean = predicted(&scene, BssrdfKind::Directional, truth, None);
@@ -107,7 +108,7 @@ fn bad_settings_are_refused() {
     let scene = small_scene(5.0, 8);
     let m = Material::new(0.02, 0.5, 0.0, 1.33).unwrap();
     for noise in [0.0, -1.0, f64::NAN] {
-        assert!(analyse(&scene, BssrdfKind::Dipole, &m, noise, integrator()).is_err());
+        assert!(analyse(&scene, BssrdfKind::Dipole, &m, noise, integrator(), false).is_err());
     }
 }
 
@@ -165,7 +166,7 @@ fn the_information_of_a_set_is_the_sum_of_its_members_and_never_worse_than_the_b
             .iter()
             .map(|s| {
                 let m = Material::new(sigma[0], sigma[1], s.g, s.eta).unwrap();
-                analyse(s, BssrdfKind::Directional, &m, noise, integrator()).unwrap()
+                analyse(s, BssrdfKind::Directional, &m, noise, integrator(), false).unwrap()
             })
             .collect();
         for k in 1..=3 {
@@ -217,6 +218,7 @@ fn the_design_search_reproduces_a_brute_force_evaluation() {
         noise_fraction: noise,
         model: BssrdfKind::Directional,
         integrator: integrator(),
+        exposure_free: false,
     };
     let designs = design_search(&search, || {}).unwrap();
     assert_eq!(designs.len(), 4 + 6 + 4);

@@ -3,20 +3,20 @@
 
 use crate::convert;
 use crate::errors::{self, parse};
+use crate::observed::{mask_of, read_observed};
 use crate::scene::{PyScene, image_array};
-use numpy::ndarray::{Array3, ArrayViewD, Axis};
-use numpy::{AllowTypeChange, IntoPyArray, PyArrayLikeDyn};
+use numpy::IntoPyArray;
+use numpy::ndarray::Array3;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
 use sssfit::fit::{
-    CORNERS, DEFAULT_INIT, FitError, FitOptions, FitReport, JointObservation, Method, Observation,
-    ObservationError, ObservedChannel, PathFitOptions, PathStart, Predictions,
+    CORNERS, DEFAULT_INIT, Exposure, FitError, FitOptions, FitReport, JointObservation, Mask,
+    Method, NoiseModel, Offset, PathFitOptions, PathStart, Predictions, Selection,
     fit_joint as core_fit_joint,
 };
 use sssfit::forward::IntegratorConfig;
-use sssfit::image::{ExrImage, Image, channel};
+use sssfit::image::Image;
 use sssfit::image_model::ModelKind;
-use sssfit::scene::Scene;
 use sssfit::setting::{Front, Key, Message, gigabytes, time_limit};
 use std::path::PathBuf;
 
@@ -27,126 +27,6 @@ fn error(e: FitError) -> PyErr {
         FitError::Diverged { .. } => errors::failure(e),
         _ => errors::core(e),
     }
-}
-
-/// An observation from arrays: `values` of shape `(height, width)` (one channel) or
-/// `(height, width, 3)` (R, G, B), and optional standard errors `(height, width)`.
-///
-/// The core's checks see the observation as the command line reads it from an EXR file (32-bit
-/// channels), so that the messages are the same; the fit then uses the arrays' own 64-bit values.
-fn observation_of(
-    values: ArrayViewD<'_, f64>,
-    stderr: Option<ArrayViewD<'_, f64>>,
-    scene: &Scene,
-    ignore_nonfinite: bool,
-) -> Result<Observation, ObservationError> {
-    let bad = ObservationError::Other;
-    let shape = values.shape().to_vec();
-    let (height, width, rgb) = match shape.as_slice() {
-        [h, w] => (*h, *w, vec![values.to_owned()]),
-        [h, w, 3] => (
-            *h,
-            *w,
-            (0..3)
-                .map(|c| values.index_axis(Axis(2), c).to_owned().into_dyn())
-                .collect(),
-        ),
-        _ => {
-            return Err(bad(format!(
-                "observed has shape {}: expected (height, width) or (height, width, 3)",
-                errors::shape(&shape)
-            )));
-        }
-    };
-    // Row-major f64 buffers of every channel.
-    let rgb: Vec<Vec<f64>> = rgb
-        .into_iter()
-        .map(|a| a.iter().copied().collect())
-        .collect();
-    let stderr: Option<Vec<f64>> = match stderr {
-        None => None,
-        Some(se) if se.shape() == [height, width] => Some(se.iter().copied().collect()),
-        Some(se) => {
-            return Err(bad(format!(
-                "stderr has shape {} but observed is {height} x {width} pixels",
-                errors::shape(se.shape())
-            )));
-        }
-    };
-    let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
-    let exr = match rgb.as_slice() {
-        [r, g, b] => {
-            let mut channels = vec![
-                (channel::B.to_string(), f32s(b)),
-                (channel::G.to_string(), f32s(g)),
-                (channel::R.to_string(), f32s(r)),
-            ];
-            if let Some(se) = &stderr {
-                channels.push((channel::STDERR.to_string(), f32s(se)));
-            }
-            ExrImage {
-                width,
-                height,
-                channels,
-            }
-        }
-        // One channel (the shapes above give one or three).
-        _ => ExrImage::grey(width, height, f32s(&rgb[0]), stderr.as_deref().map(f32s)),
-    };
-    // 1. The core's checks and choice of fitted pixels, as for the command line's EXR file.
-    let mut observation = Observation::from_exr(&exr, "observed", scene, ignore_nonfinite)?;
-    // 2. The 64-bit values: one channel when the three are equal, else R, G and B.
-    observation.channels = match rgb.as_slice() {
-        [r, g, b] if r != g || g != b => [channel::R, channel::G, channel::B]
-            .iter()
-            .zip(rgb)
-            .map(|(name, values)| ObservedChannel {
-                name: name.to_string(),
-                values,
-            })
-            .collect(),
-        _ => vec![ObservedChannel {
-            name: observation.channels[0].name.clone(),
-            values: rgb[0].clone(),
-        }],
-    };
-    if stderr.is_some() {
-        observation.stderr = stderr;
-    }
-    Ok(observation)
-}
-
-/// The observation `observed` of `scene`: a path to an OpenEXR file (its standard errors its `stderr`
-/// channel), or an array with optional standard errors. The outer error is Python's (an argument of
-/// the wrong type), the inner the core's.
-fn read_observed<'py>(
-    observed: &Bound<'py, PyAny>,
-    stderr: Option<&Bound<'py, PyAny>>,
-    scene: &Scene,
-    ignore_nonfinite: bool,
-) -> PyResult<Result<Observation, ObservationError>> {
-    let is_path =
-        observed.is_instance_of::<pyo3::types::PyString>() || observed.hasattr("__fspath__")?;
-    if is_path {
-        if stderr.is_some_and(|s| !s.is_none()) {
-            return Err(errors::input(
-                "stderr: the standard errors of an EXR file are its `stderr` channel",
-            ));
-        }
-        let path: PathBuf = observed.extract()?;
-        return Ok(Observation::read(&path, scene, ignore_nonfinite));
-    }
-    let values: PyArrayLikeDyn<'py, f64, AllowTypeChange> = observed.extract()?;
-    let stderr: Option<PyArrayLikeDyn<'py, f64, AllowTypeChange>> = match stderr {
-        Some(s) if !s.is_none() => Some(s.extract()?),
-        _ => None,
-    };
-    Ok(observation_of(
-        values.as_array(),
-        stderr.as_ref().map(|se| se.as_array()),
-        scene,
-        ignore_nonfinite,
-    ))
 }
 
 /// The settings of a fit from Python's keyword arguments, each checked by the core's option type, with
@@ -170,6 +50,23 @@ struct Settings {
     max_memory: f64,
     start: String,
     progress: bool,
+    /// The exposure, offset and noise model as the command line spells them (`free`, `2.5`, `A,B`).
+    exposure: String,
+    offset: String,
+    noise: String,
+    saturation: Option<f64>,
+}
+
+/// A camera setting given as a number or a word (`exposure=2.5`, `exposure="free"`), as the command
+/// line's text.
+fn setting_text(value: &Bound<'_, PyAny>) -> PyResult<String> {
+    if let Ok(s) = value.extract::<String>() {
+        return Ok(s);
+    }
+    if let Ok((a, b)) = value.extract::<(f64, f64)>() {
+        return Ok(format!("{a},{b}"));
+    }
+    Ok(value.extract::<f64>()?.to_string())
 }
 
 impl Settings {
@@ -218,7 +115,32 @@ impl Settings {
             ignore_nonfinite: self.ignore_nonfinite,
             weighted: self.weighted,
             path,
+            exposure: self.exposure.parse::<Exposure>().map_err(errors::core)?,
+            offset: self.offset()?,
+            noise: self.noise.parse::<NoiseModel>().map_err(errors::core)?,
             ..FitOptions::default()
+        })
+    }
+
+    fn offset(&self) -> PyResult<Offset> {
+        self.offset.parse::<Offset>().map_err(errors::core)
+    }
+
+    /// The pixels of every observation: the sphere's (and the background's where the offset is
+    /// estimated), less those of `mask` and the saturated ones.
+    fn selection(&self, mask: Option<Mask>) -> PyResult<Selection> {
+        if let Some(level) = self.saturation
+            && !level.is_finite()
+        {
+            return Err(errors::input(format!(
+                "saturation = {level}: must be a finite number"
+            )));
+        }
+        Ok(Selection {
+            ignore_nonfinite: self.ignore_nonfinite,
+            mask,
+            saturation: self.saturation,
+            background: self.offset()?.is_estimated(),
         })
     }
 }
@@ -287,12 +209,16 @@ fn run<'py>(
 /// `weighted=False`). `tolerance` is the quadrature's error control (`--tolerance`: met at every
 /// reference the fit re-centres on and checked at the optimum; the report gives the tolerance and the
 /// worst estimated error) instead of the fixed rule of `samples` points. `spp`, `batches`,
-/// `time_limit`, `max_memory` (GB) and `start` are the path model's settings. Returns the report, the
-/// JSON object of `sssfit fit --report`, as a dict; with `prediction=True` it also holds the image
-/// predicted at the estimate, `prediction` (as `--prediction`: `(height, width)`, or
+/// `time_limit`, `max_memory` (GB) and `start` are the path model's settings. A photograph:
+/// `exposure` (a number, known; `"free"`, estimated) and `offset` (the black level, likewise), `noise`
+/// (the noise model of an image without standard errors: `"estimate"`, the default, or `(a, b)`
+/// of `var = a signal + b`), `mask` (an array of the image's shape, non-zero = fit, or an EXR or PNG file)
+/// and `saturation` (pixels at or above it in any channel, and their neighbours, left out). Returns the
+/// report, the JSON object of `sssfit fit --report`, as a dict; with `prediction=True` it also holds
+/// the image predicted at the estimate, `prediction` (as `--prediction`: `(height, width)`, or
 /// `(height, width, 3)` for R, G and B).
 #[pyfunction]
-#[pyo3(signature = (scene, model, observed, *, stderr = None, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false, prediction = false))]
+#[pyo3(signature = (scene, model, observed, *, stderr = None, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false, prediction = false, exposure = None, offset = None, noise = None, mask = None, saturation = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn fit<'py>(
     py: Python<'py>,
@@ -318,6 +244,11 @@ pub fn fit<'py>(
     start: &str,
     progress: bool,
     prediction: bool,
+    exposure: Option<&Bound<'py, PyAny>>,
+    offset: Option<&Bound<'py, PyAny>>,
+    noise: Option<&Bound<'py, PyAny>>,
+    mask: Option<&Bound<'py, PyAny>>,
+    saturation: Option<f64>,
 ) -> PyResult<Bound<'py, PyAny>> {
     // 1. Every input, before any work: the model and settings first, as the command line.
     let settings = Settings {
@@ -338,63 +269,98 @@ pub fn fit<'py>(
         max_memory,
         start: start.to_string(),
         progress,
+        exposure: exposure.map_or(Ok("1".into()), setting_text)?,
+        offset: offset.map_or(Ok("0".into()), setting_text)?,
+        noise: noise.map_or(Ok("estimate".into()), setting_text)?,
+        saturation,
     };
     parse::<ModelKind>(model)?;
+    settings.options()?;
     let s = scene.scene;
+    let selection = settings.selection(mask.map(mask_of).transpose()?)?;
     let observation =
-        read_observed(observed, stderr, &s, ignore_nonfinite)?.map_err(|e| error(e.into()))?;
+        read_observed(observed, stderr, &s, &selection)?.map_err(|e| error(e.into()))?;
     let one = JointObservation::new("observed", s, observation);
     // 2. The fit, and its report.
     run(py, vec![one], model, &settings, prediction, false)
 }
 
-/// One observation of `fit_joint`: `(scene, observed)`, `(scene, observed, stderr)`, or a dict with
-/// the keys `scene`, `observed`, and optionally `stderr` and `name`; its name by default the file's, or
-/// `observation k` (from 1).
+/// The parts of one observation of `fit_joint`: `(scene, observed)`, `(scene, observed, stderr)`, or a
+/// dict with the keys `scene`, `observed`, and optionally `stderr`, `name`, `mask` and `exposure` (its
+/// exposure relative to the others').
+struct JointItem<'py> {
+    scene: PyScene,
+    observed: Bound<'py, PyAny>,
+    stderr: Option<Bound<'py, PyAny>>,
+    name: Option<String>,
+    mask: Option<Bound<'py, PyAny>>,
+    exposure: Option<f64>,
+}
+
+impl<'py> JointItem<'py> {
+    fn of(item: &Bound<'py, PyAny>, k: usize) -> PyResult<Self> {
+        if let Ok(d) = item.cast::<PyDict>() {
+            let known = ["scene", "observed", "stderr", "name", "mask", "exposure"];
+            if let Some(unknown) = d
+                .keys()
+                .iter()
+                .filter_map(|key| key.extract::<String>().ok())
+                .find(|key| !known.contains(&key.as_str()))
+            {
+                return Err(errors::input(format!(
+                    "observations[{k}]: unknown key `{unknown}` (expected: {})",
+                    known.join(", ")
+                )));
+            }
+            let required = |key: &str| {
+                d.get_item(key)?
+                    .ok_or_else(|| errors::input(format!("observations[{k}]: no `{key}`")))
+            };
+            let optional = |key: &str| d.get_item(key).map(|v| v.filter(|v| !v.is_none()));
+            return Ok(Self {
+                scene: required("scene")?.extract()?,
+                observed: required("observed")?,
+                stderr: optional("stderr")?,
+                name: optional("name")?.map(|n| n.extract()).transpose()?,
+                mask: optional("mask")?,
+                exposure: optional("exposure")?.map(|e| e.extract()).transpose()?,
+            });
+        }
+        let Ok(t) = item.cast::<PyTuple>() else {
+            return Err(errors::input(format!(
+                "observations[{k}]: expected a tuple (scene, observed[, stderr]) or a dict"
+            )));
+        };
+        if !(2..=3).contains(&t.len()) {
+            return Err(errors::input(format!(
+                "observations[{k}] has {} items: expected (scene, observed) or (scene, observed, stderr)",
+                t.len()
+            )));
+        }
+        Ok(Self {
+            scene: t.get_item(0)?.extract()?,
+            observed: t.get_item(1)?,
+            stderr: (t.len() == 3).then(|| t.get_item(2)).transpose()?,
+            name: None,
+            mask: None,
+            exposure: None,
+        })
+    }
+}
+
+/// One observation of `fit_joint` (see [`JointItem`]); its name by default the file's, or
+/// `observation k` (from 1); `mask` the mask of every observation without one of its own.
 fn joint_observation<'py>(
     item: &Bound<'py, PyAny>,
     k: usize,
-    ignore_nonfinite: bool,
+    settings: &Settings,
+    mask: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<JointObservation> {
-    let (scene, observed, stderr, name): (
-        PyScene,
-        Bound<'py, PyAny>,
-        Option<Bound<'py, PyAny>>,
-        Option<String>,
-    ) = if let Ok(d) = item.cast::<PyDict>() {
-        let get = |key: &str| d.get_item(key);
-        let scene =
-            get("scene")?.ok_or_else(|| errors::input(format!("observations[{k}]: no `scene`")))?;
-        let observed = get("observed")?
-            .ok_or_else(|| errors::input(format!("observations[{k}]: no `observed`")))?;
-        let name = match get("name")? {
-            Some(n) => Some(n.extract()?),
-            None => None,
-        };
-        (scene.extract()?, observed, get("stderr")?, name)
-    } else if let Ok(t) = item.cast::<PyTuple>() {
-        match t.len() {
-            2 => (t.get_item(0)?.extract()?, t.get_item(1)?, None, None),
-            3 => (
-                t.get_item(0)?.extract()?,
-                t.get_item(1)?,
-                Some(t.get_item(2)?),
-                None,
-            ),
-            n => {
-                return Err(errors::input(format!(
-                    "observations[{k}] has {n} items: expected (scene, observed) or (scene, observed, stderr)"
-                )));
-            }
-        }
-    } else {
-        return Err(errors::input(format!(
-            "observations[{k}]: expected a tuple (scene, observed[, stderr]) or a dict"
-        )));
-    };
+    let item = JointItem::of(item, k)?;
+    let observed = &item.observed;
     let is_path =
         observed.is_instance_of::<pyo3::types::PyString>() || observed.hasattr("__fspath__")?;
-    let name = match (name, is_path) {
+    let name = match (item.name, is_path) {
         (Some(n), _) => n,
         (None, true) => {
             let path: PathBuf = observed.extract()?;
@@ -405,26 +371,33 @@ fn joint_observation<'py>(
         }
         (None, false) => format!("observation {}", k + 1),
     };
-    let observation = read_observed(&observed, stderr.as_ref(), &scene.scene, ignore_nonfinite)?
-        .map_err(|e| {
-            errors::input(format!(
-                "observation {} (`{name}`): {}",
-                k + 1,
-                e.message(Front::Python)
-            ))
-        })?;
-    Ok(JointObservation::new(name, scene.scene, observation))
+    let label = |m: String| errors::input(format!("observation {} (`{name}`): {m}", k + 1));
+    let mask = item.mask.as_ref().or(mask).map(mask_of).transpose()?;
+    let selection = settings.selection(mask)?;
+    let observation = read_observed(
+        observed,
+        item.stderr.as_ref(),
+        &item.scene.scene,
+        &selection,
+    )?
+    .map_err(|e| label(e.message(Front::Python)))?;
+    Ok(JointObservation {
+        exposure: item.exposure,
+        ..JointObservation::new(name, item.scene.scene, observation)
+    })
 }
 
 /// The joint fit of one `(sigma_a, sigma_s)` per channel to several observations of one material
 /// (the command line's repeated `--scene S --observed O`, or `--manifest`): `observations` is a list of
 /// `(scene, observed)` or `(scene, observed, stderr)` tuples, or of dicts with the keys `scene`,
-/// `observed` and optionally `stderr` and `name`; every other argument is `fit`'s, the path model
-/// included (one record per image). Returns the report as a dict, with each observation's share in
-/// every channel (`channels[i]["observations"]`) and the list of observations; with
-/// `prediction=True`, the images predicted at the estimate, `predictions` (one per observation).
+/// `observed` and optionally `stderr`, `name`, `mask` and `exposure` (the observation's exposure
+/// relative to the others', for bracketed shots: a free exposure is then one times these ratios);
+/// every other argument is `fit`'s, the path model included (one record per image), `exposure="free"`
+/// one exposure per observation and `"shared"` one for all. Returns the report as a dict, with each
+/// observation's share in every channel (`channels[i]["observations"]`) and the list of observations;
+/// with `prediction=True`, the images predicted at the estimate, `predictions` (one per observation).
 #[pyfunction]
-#[pyo3(signature = (observations, model, *, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false, prediction = false))]
+#[pyo3(signature = (observations, model, *, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false, prediction = false, exposure = None, offset = None, noise = None, mask = None, saturation = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn fit_joint<'py>(
     py: Python<'py>,
@@ -448,6 +421,11 @@ pub fn fit_joint<'py>(
     start: &str,
     progress: bool,
     prediction: bool,
+    exposure: Option<&Bound<'py, PyAny>>,
+    offset: Option<&Bound<'py, PyAny>>,
+    noise: Option<&Bound<'py, PyAny>>,
+    mask: Option<&Bound<'py, PyAny>>,
+    saturation: Option<f64>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let settings = Settings {
         method: method.to_string(),
@@ -467,8 +445,13 @@ pub fn fit_joint<'py>(
         max_memory,
         start: start.to_string(),
         progress,
+        exposure: exposure.map_or(Ok("1".into()), setting_text)?,
+        offset: offset.map_or(Ok("0".into()), setting_text)?,
+        noise: noise.map_or(Ok("estimate".into()), setting_text)?,
+        saturation,
     };
     parse::<ModelKind>(model)?;
+    settings.options()?;
     let items: Vec<Bound<'py, PyAny>> = observations.try_iter()?.collect::<PyResult<_>>()?;
     if items.is_empty() {
         return Err(errors::input(
@@ -478,7 +461,7 @@ pub fn fit_joint<'py>(
     let observations = items
         .iter()
         .enumerate()
-        .map(|(k, item)| joint_observation(item, k, ignore_nonfinite))
+        .map(|(k, item)| joint_observation(item, k, &settings, mask))
         .collect::<PyResult<Vec<_>>>()?;
     run(py, observations, model, &settings, prediction, true)
 }

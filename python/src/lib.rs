@@ -16,6 +16,7 @@
 //! | [`fit`] | `fit` and `fit_joint`: the least-squares fit of one image or several, its report as a dict |
 //! | [`sensitivity`] | `sensitivity`, `sensitivity_sweep`, `sensitivity_set`, `design`: Fisher information and Cramer-Rao bounds, and which images to take |
 //! | [`exr`] | `read_exr`, `write_exr` in the scene format's channels |
+//! | [`observed`], [`photograph`] | observations and masks from arrays and files; `photograph`: the synthetic camera |
 //! | [`convert`], [`errors`] | Python values to TOML and JSON and back; the exception of each error |
 
 use pyo3::prelude::*;
@@ -26,6 +27,8 @@ mod errors;
 mod exr;
 mod fit;
 mod forward;
+mod observed;
+mod photograph;
 mod render;
 mod scene;
 mod sensitivity;
@@ -43,6 +46,7 @@ fn _sssfit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render::render, m)?)?;
     m.add_function(wrap_pyfunction!(fit::fit, m)?)?;
     m.add_function(wrap_pyfunction!(fit::fit_joint, m)?)?;
+    m.add_function(wrap_pyfunction!(photograph::photograph, m)?)?;
     m.add_function(wrap_pyfunction!(sensitivity::sensitivity, m)?)?;
     m.add_function(wrap_pyfunction!(sensitivity::sensitivity_sweep, m)?)?;
     m.add_function(wrap_pyfunction!(sensitivity::sensitivity_set, m)?)?;

@@ -20,7 +20,7 @@ use sssfit::sensitivity::{
 /// objects of `sensitivity.json`). The images and Jacobians are the quadrature's fixed rule of `samples`
 /// points, or with `tolerance` its error control (as `sssfit sensitivity --tolerance`).
 #[pyfunction]
-#[pyo3(signature = (scene, model, sigma_a, sigma_s, *, noise = 0.01, integrator = "quadrature", samples = None, tolerance = None, seed = 1))]
+#[pyo3(signature = (scene, model, sigma_a, sigma_s, *, noise = 0.01, integrator = "quadrature", samples = None, tolerance = None, seed = 1, exposure = "known"))]
 #[allow(clippy::too_many_arguments)]
 pub fn sensitivity<'py>(
     py: Python<'py>,
@@ -33,15 +33,28 @@ pub fn sensitivity<'py>(
     samples: Option<i64>,
     tolerance: Option<f64>,
     seed: i64,
+    exposure: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
     let model: BssrdfKind = parse(model)?;
     let material = scene.material(sigma_a, sigma_s)?;
     let config = integrator_config(integrator, samples, tolerance, seed)?;
+    let free = exposure_free(exposure)?;
     let s = scene.scene;
     let row = py
-        .detach(|| analyse(&s, model, &material, noise, config))
+        .detach(|| analyse(&s, model, &material, noise, config, free))
         .map_err(errors::core)?;
     convert::to_py(py, &row)
+}
+
+/// Whether `exposure` (`"known"` or `"free"`) asks for the exposure to be estimated.
+fn exposure_free(exposure: &str) -> PyResult<bool> {
+    match exposure {
+        "known" => Ok(false),
+        "free" => Ok(true),
+        other => Err(errors::input(format!(
+            "exposure = {other:?}: expected \"known\" or \"free\""
+        ))),
+    }
 }
 
 /// The quadrature's settings of the sensitivity commands: `samples` or `tolerance`.
@@ -55,7 +68,7 @@ fn quadrature(samples: Option<i64>, tolerance: Option<f64>) -> PyResult<Integrat
 /// with `joint=True`, `joint`, those of `sensitivity_joint.json` (all the radii as one measurement, per
 /// model; else None).
 #[pyfunction]
-#[pyo3(signature = (radii = vec![1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0], sigma_a = 0.01, sigma_s = 0.3, *, noise = 0.01, joint = false, samples = None, tolerance = None))]
+#[pyo3(signature = (radii = vec![1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0], sigma_a = 0.01, sigma_s = 0.3, *, noise = 0.01, joint = false, samples = None, tolerance = None, exposure = "known"))]
 #[allow(clippy::too_many_arguments)]
 pub fn sensitivity_sweep<'py>(
     py: Python<'py>,
@@ -66,8 +79,10 @@ pub fn sensitivity_sweep<'py>(
     joint: bool,
     samples: Option<i64>,
     tolerance: Option<f64>,
+    exposure: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
     let config = quadrature(samples, tolerance)?;
+    let free = exposure_free(exposure)?;
     let (rows, sets) = py
         .detach(|| {
             let rows = sweep(
@@ -76,6 +91,7 @@ pub fn sensitivity_sweep<'py>(
                 [sigma_a, sigma_s],
                 noise,
                 config,
+                free,
                 || {},
             )?;
             let sets = joint.then(|| joint_sets(&rows, noise)).transpose()?;
@@ -102,7 +118,7 @@ fn labels_of(given: Option<Vec<String>>, n: usize, what: &str) -> PyResult<Vec<S
 /// images' scenes (`labels` names them, by default `image 1`, `image 2`, ...), each with a pixel noise of
 /// `noise` times its own maximum; the dict is an object of `sensitivity_joint.json`.
 #[pyfunction]
-#[pyo3(signature = (scenes, model, sigma_a, sigma_s, *, noise = 0.01, labels = None, samples = None, tolerance = None))]
+#[pyo3(signature = (scenes, model, sigma_a, sigma_s, *, noise = 0.01, labels = None, samples = None, tolerance = None, exposure = "known"))]
 #[allow(clippy::too_many_arguments)]
 pub fn sensitivity_set<'py>(
     py: Python<'py>,
@@ -114,9 +130,11 @@ pub fn sensitivity_set<'py>(
     labels: Option<Vec<String>>,
     samples: Option<i64>,
     tolerance: Option<f64>,
+    exposure: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
     let model: BssrdfKind = parse(model)?;
     let config = quadrature(samples, tolerance)?;
+    let free = exposure_free(exposure)?;
     let labels = labels_of(labels, scenes.len(), "image")?;
     let candidates = scenes
         .into_iter()
@@ -125,7 +143,7 @@ pub fn sensitivity_set<'py>(
         .collect::<Result<Vec<_>, _>>()
         .map_err(errors::core)?;
     let set = py
-        .detach(|| analyse_set(&candidates, model, [sigma_a, sigma_s], noise, config))
+        .detach(|| analyse_set(&candidates, model, [sigma_a, sigma_s], noise, config, free))
         .map_err(errors::core)?;
     convert::to_py(py, &set)
 }
@@ -138,7 +156,7 @@ pub fn sensitivity_set<'py>(
 /// quadrature's fixed rule of `samples` points. Returns the object of `design.json`: `model`,
 /// `noise_fraction`, `materials`, `candidates` and `designs`, best first.
 #[pyfunction]
-#[pyo3(signature = (radii = vec![1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0], scenes = Vec::new(), *, labels = None, size = 128, sizes = vec![1, 2, 3], sigma_a = vec![0.001, 0.01], sigma_s = vec![0.3], noise = 0.01, model = "directional", samples = 256))]
+#[pyo3(signature = (radii = vec![1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0], scenes = Vec::new(), *, labels = None, size = 128, sizes = vec![1, 2, 3], sigma_a = vec![0.001, 0.01], sigma_s = vec![0.3], noise = 0.01, model = "directional", samples = 256, exposure = "known"))]
 #[allow(clippy::too_many_arguments)]
 pub fn design<'py>(
     py: Python<'py>,
@@ -152,8 +170,10 @@ pub fn design<'py>(
     noise: f64,
     model: &str,
     samples: i64,
+    exposure: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
     let model: BssrdfKind = parse(model)?;
+    let free = exposure_free(exposure)?;
     let size = errors::count("size", size)? as usize;
     let mut candidates = radii
         .iter()
@@ -173,7 +193,7 @@ pub fn design<'py>(
         .flat_map(|&a| sigma_s.iter().map(move |&s| [a, s]))
         .collect();
     let samples = errors::count("samples", samples)? as usize;
-    let search = DesignSearch::new(candidates, sizes, materials, noise, model, samples)
+    let search = DesignSearch::new(candidates, sizes, materials, noise, model, samples, free)
         .map_err(errors::core)?;
     let designs = py
         .detach(|| design_search(&search, || {}))

@@ -18,6 +18,7 @@ raises ``ValueError`` with the command line's message; the GIL is released while
 ``sensitivity_sweep``     ``sssfit sensitivity``: the bounds against the radius (``joint=True``: of all)
 ``sensitivity_set``       the bounds of a set of images as one measurement
 ``design``                ``sssfit design``: which images to take, ranked by their worst bound
+``photograph``            ``sssfit photograph``: an image of radiance made into a photograph
 ``bssrdf``                ``sssfit bssrdf``: a model and its derivatives at given queries
 ``read_exr``/``write_exr``  OpenEXR files in the scene format's channels
 ``sssfit.jax``            ``predict`` as a JAX function (``jit``, ``grad``, ``jacfwd``, ``vmap``)
@@ -41,6 +42,7 @@ from ._sssfit import (
     design,
     fit,
     fit_joint,
+    photograph,
     predict,
     read_exr,
     render,
@@ -61,6 +63,7 @@ __all__ = [
     "design",
     "fit",
     "fit_joint",
+    "photograph",
     "predict",
     "read_exr",
     "render",

@@ -201,6 +201,11 @@ def fit(
     start: Literal["directional", "init"] = "directional",
     progress: bool = False,
     prediction: bool = False,
+    exposure: float | Literal["free", "shared"] | None = None,
+    offset: float | Literal["free", "shared"] | None = None,
+    noise: Literal["estimate"] | tuple[float, float] | None = None,
+    mask: _PathLike | ArrayLike | None = None,
+    saturation: float | None = None,
 ) -> dict[str, Any]: ...
 _JointObservation = Union[
     tuple[Scene, _PathLike | ArrayLike],
@@ -229,6 +234,11 @@ def fit_joint(
     start: Literal["directional", "init"] = "directional",
     progress: bool = False,
     prediction: bool = False,
+    exposure: float | Literal["free", "shared"] | None = None,
+    offset: float | Literal["free", "shared"] | None = None,
+    noise: Literal["estimate"] | tuple[float, float] | None = None,
+    mask: _PathLike | ArrayLike | None = None,
+    saturation: float | None = None,
 ) -> dict[str, Any]: ...
 def sensitivity(
     scene: Scene,
@@ -241,6 +251,7 @@ def sensitivity(
     samples: int | None = None,
     tolerance: float | None = None,
     seed: int = 1,
+    exposure: Literal["known", "free"] = "known",
 ) -> dict[str, Any]: ...
 def read_exr(path: _PathLike) -> dict[str, NDArray[np.float32]]: ...
 def write_exr(path: _PathLike, channels: Mapping[str, ArrayLike] | ArrayLike) -> None: ...
@@ -253,6 +264,7 @@ def sensitivity_sweep(
     joint: bool = False,
     samples: int | None = None,
     tolerance: float | None = None,
+    exposure: Literal["known", "free"] = "known",
 ) -> dict[str, Any]: ...
 def sensitivity_set(
     scenes: Sequence[Scene],
@@ -264,6 +276,7 @@ def sensitivity_set(
     labels: Sequence[str] | None = None,
     samples: int | None = None,
     tolerance: float | None = None,
+    exposure: Literal["known", "free"] = "known",
 ) -> dict[str, Any]: ...
 def design(
     radii: Sequence[float] = ...,
@@ -277,4 +290,16 @@ def design(
     noise: float = 0.01,
     model: _ModelName = "directional",
     samples: int = 256,
+    exposure: Literal["known", "free"] = "known",
 ) -> dict[str, Any]: ...
+def photograph(
+    radiance: ArrayLike,
+    *,
+    exposure: float = 1.0,
+    black_level: float = 0.0,
+    shot: float = 0.0,
+    read_noise: float = 0.0,
+    white_level: float | None = None,
+    bits: int | None = None,
+    seed: int = 1,
+) -> NDArray[np.float64]: ...

@@ -65,6 +65,10 @@ pub struct DesignArgs {
     /// The output folder: design.md, design.csv, design.json and design.png.
     #[arg(long)]
     pub out: PathBuf,
+    /// `free`: every image's exposure estimated with the coefficients (photographs of an uncalibrated
+    /// camera); `known` (the default): calibrated images.
+    #[arg(long, default_value = "known")]
+    pub exposure: super::ExposureRole,
 }
 
 /// The candidates: the radii at `--size` pixels, then the scene files.
@@ -102,6 +106,7 @@ pub(super) fn run(args: &DesignArgs, quiet: bool) -> Result<(), CliError> {
         args.noise,
         args.model,
         args.samples,
+        args.exposure == super::ExposureRole::Free,
     )
     .map_err(|e| CliError::Input(e.to_string()))?;
     std::fs::create_dir_all(&args.out)

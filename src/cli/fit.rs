@@ -4,8 +4,8 @@
 use super::CliError;
 use crate::fit::describe::{finite_or, fixed_or_none, sci_or_none};
 use crate::fit::{
-    CORNERS, DEFAULT_INIT, FitError, FitOptions, FitReport, JointObservation, Method, Observation,
-    PathFitOptions, PathStart, fit_joint,
+    CORNERS, DEFAULT_INIT, Exposure, FitError, FitOptions, FitReport, JointObservation, Mask,
+    Method, NoiseModel, Observation, Offset, PathFitOptions, PathStart, Selection, fit_joint,
 };
 use crate::forward::{IntegratorConfig, IntegratorKind};
 use crate::image::{Image, channel, preview_path, write_exr, write_png_preview};
@@ -100,6 +100,31 @@ pub struct FitArgs {
     /// observations, one per observation, `STEM-1.exr`, `STEM-2.exr`, ... in their order.
     #[arg(long)]
     pub prediction: Option<PathBuf>,
+    /// The exposure, the factor between the model's radiance and the image: a positive number (known;
+    /// default 1, a calibrated camera or a render), `free` (estimated per channel with the
+    /// coefficients; in a joint fit one per observation, or one times each observation's `exposure`
+    /// ratio where the manifest gives them), or `shared` (one for every observation)
+    /// (docs/photographs.md).
+    #[arg(long, default_value = "1", allow_hyphen_values = true)]
+    pub exposure: String,
+    /// The black level added to every pixel: a number (known; default 0), `free` (estimated per channel
+    /// and observation; the background pixels off the sphere are fitted too, and measure it), or
+    /// `shared`.
+    #[arg(long, default_value = "0", allow_hyphen_values = true)]
+    pub offset: String,
+    /// The noise model of an observation without standard errors, `var = A signal + B` (shot and read
+    /// noise, from the predicted signal): `estimate` (the default: from the residuals, iteratively
+    /// reweighted) or `A,B`.
+    #[arg(long, default_value = "estimate")]
+    pub noise: String,
+    /// A mask of the pixels to fit (OpenEXR or PNG of the image's size, non-zero = fit): one for every
+    /// observation, or one per observation in their order (a manifest's `mask` per observation).
+    #[arg(long = "mask")]
+    pub masks: Vec<PathBuf>,
+    /// Leave out the pixels at or above this value in any channel, and their neighbours (a glint, a
+    /// clipped highlight).
+    #[arg(long, allow_negative_numbers = true)]
+    pub saturation: Option<f64>,
 }
 
 /// A manifest of the observations of a joint fit.
@@ -123,6 +148,11 @@ struct ManifestEntry {
     radius: Option<f64>,
     /// The observed image (relative to the manifest).
     observed: PathBuf,
+    /// Its exposure relative to the others' (bracketed shots): a free exposure is then one for all,
+    /// times these ratios.
+    exposure: Option<f64>,
+    /// A mask of its pixels to fit (relative to the manifest).
+    mask: Option<PathBuf>,
 }
 
 /// Where an observation's scene comes from.
@@ -131,11 +161,14 @@ enum SceneSource {
     Radius(f64),
 }
 
-/// One observation to read: its name, its scene and its image.
+/// One observation to read: its name, its scene, its image, and the manifest's exposure ratio and
+/// mask.
 struct Source {
     name: String,
     scene: SceneSource,
     observed: PathBuf,
+    exposure: Option<f64>,
+    mask: Option<PathBuf>,
 }
 
 /// The observations of the command line: `--scene`/`--radius` and `--observed` paired in order, or the
@@ -171,6 +204,8 @@ fn sources(args: &FitArgs) -> Result<Vec<Source>, CliError> {
                 name: default_name(observed),
                 scene,
                 observed: observed.clone(),
+                exposure: None,
+                mask: None,
             })
             .collect());
     };
@@ -205,15 +240,28 @@ fn sources(args: &FitArgs) -> Result<Vec<Source>, CliError> {
                 name,
                 scene,
                 observed: dir.join(e.observed),
+                exposure: e.exposure,
+                mask: e.mask.map(|m| dir.join(m)),
             })
         })
         .collect()
 }
 
 /// Read and check every observation and its scene; a failure names the observation.
-fn read_observations(args: &FitArgs, quiet: bool) -> Result<Vec<JointObservation>, CliError> {
+fn read_observations(
+    args: &FitArgs,
+    offset: Offset,
+    quiet: bool,
+) -> Result<Vec<JointObservation>, CliError> {
     let sources = sources(args)?;
     let several = sources.len() > 1;
+    if args.masks.len() > 1 && args.masks.len() != sources.len() {
+        return Err(CliError::Input(format!(
+            "{} masks (--mask) for {} observations: give one for all, or one per observation in their order",
+            args.masks.len(),
+            sources.len()
+        )));
+    }
     let mut out = Vec::with_capacity(sources.len());
     for (k, s) in sources.into_iter().enumerate() {
         let label = |e: &dyn std::fmt::Display| {
@@ -228,8 +276,22 @@ fn read_observations(args: &FitArgs, quiet: bool) -> Result<Vec<JointObservation
             SceneSource::Radius(r) => Scene::paper_default(*r),
         }
         .map_err(|e| label(&e))?;
+        let mask_path = s.mask.clone().or_else(|| {
+            args.masks
+                .get(k.min(args.masks.len().saturating_sub(1)))
+                .cloned()
+        });
+        let selection = Selection {
+            ignore_nonfinite: args.ignore_nonfinite,
+            mask: mask_path
+                .map(|m| Mask::read(&m).map_err(|e| e.to_string()))
+                .transpose()
+                .map_err(|e| label(&e))?,
+            saturation: args.saturation,
+            background: offset.is_estimated(),
+        };
         let observation =
-            Observation::read(&s.observed, &scene, args.ignore_nonfinite).map_err(|e| {
+            Observation::read_selected(&s.observed, &scene, &selection).map_err(|e| {
                 // Named by the label; one observation alone keeps the library's `observation: ...`.
                 if several || args.manifest.is_some() {
                     label(&e)
@@ -237,16 +299,17 @@ fn read_observations(args: &FitArgs, quiet: bool) -> Result<Vec<JointObservation
                     label(&FitError::from(e))
                 }
             })?;
-        if observation.skipped > 0 && !quiet {
+        if observation.left_out.nonfinite > 0 && !quiet {
             eprintln!(
                 "sssfit: warning: {}: {} sphere pixels with a non-finite observation were left out",
-                s.name, observation.skipped
+                s.name, observation.left_out.nonfinite
             );
         }
         out.push(JointObservation {
             name: s.name,
             scene,
             observation,
+            exposure: s.exposure,
         });
     }
     Ok(out)
@@ -301,7 +364,18 @@ fn error(e: FitError) -> CliError {
 
 pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
     // 1. Every input, before any work.
-    let observations = read_observations(args, quiet)?;
+    let input = |e: &dyn std::fmt::Display| CliError::Input(e.to_string());
+    let exposure: Exposure = args.exposure.parse().map_err(|e| input(&e))?;
+    let offset: Offset = args.offset.parse().map_err(|e| input(&e))?;
+    let noise: NoiseModel = args.noise.parse().map_err(|e| input(&e))?;
+    if let Some(level) = args.saturation
+        && !level.is_finite()
+    {
+        return Err(CliError::Input(format!(
+            "--saturation {level}: must be a finite number"
+        )));
+    }
+    let observations = read_observations(args, offset, quiet)?;
     let with_stderr = observations
         .iter()
         .filter(|o| o.observation.stderr.is_some())
@@ -326,6 +400,9 @@ pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
             Vec::new()
         },
         integrator,
+        exposure,
+        offset,
+        noise,
         max_iterations: args.max_iterations,
         ignore_nonfinite: args.ignore_nonfinite,
         weighted: !args.unweighted,
@@ -390,7 +467,7 @@ fn write_prediction(path: &Path, images: &[Image]) -> Result<(), CliError> {
 /// The human-readable summary of a report (no `inf` or `NaN`: undefined numbers are said in words,
 /// [`crate::fit::describe`]).
 pub fn summary(report: &FitReport) -> String {
-    let joint = if report.observations.is_empty() {
+    let joint = if report.observations.len() <= 1 {
         String::new()
     } else {
         format!(" of {} observations", report.observations.len())
@@ -403,13 +480,20 @@ pub fn summary(report: &FitReport) -> String {
         "{} fit{joint} with {} ({rule}{}), {:.2} s\n",
         report.model,
         report.method,
-        if report.weighted {
-            ", weighted by 1/stderr^2"
-        } else {
-            ""
+        match (
+            report.weighted,
+            report.channels.iter().any(|c| !c.noise.is_empty())
+        ) {
+            (true, false) => ", weighted by 1/stderr^2",
+            (true, true) => ", weighted by 1/stderr^2 or a noise model",
+            (false, true) => ", weighted by a noise model",
+            (false, false) => "",
         },
         report.wall_seconds
     );
+    for o in &report.observations {
+        s += &pixel_line(o);
+    }
     for c in &report.channels {
         s += &format!(
             "  {:>6}: sigma_a = {}, sigma_s = {} mm^-1 ({})\n          E' = {:.3e}, cost {:.4e}, {} iterations ({} residual, {} Jacobian evaluations, {} phases), {}{}\n",
@@ -426,6 +510,7 @@ pub fn summary(report: &FitReport) -> String {
             c.termination,
             if c.converged { "" } else { " (NOT CONVERGED)" }
         );
+        s += &camera_lines(c);
         if let Some([value, gradient]) = c.estimated_error {
             // An estimate that failed (NaN counts as infinite) is said in words, not `inf`.
             let text = |e: f64| finite_or(e, "not finite (failed)", |e| format!("{e:.1e}"));
@@ -437,14 +522,15 @@ pub fn summary(report: &FitReport) -> String {
         }
         for o in &c.observations {
             s += &format!(
-                "          {}: E' = {:.3e}, cost {:.4e} over {} pixels (s^2 {:.3e}), mean residual {:+.2e}, largest {:.2e} of its maximum\n",
+                "          {}: E' = {:.3e}, cost {:.4e} over {} pixels (s^2 {:.3e}), mean residual {:+.2e}, largest {:.2e} of its maximum{}\n",
                 o.name,
                 o.e_prime,
                 o.cost,
                 o.pixels,
                 o.residual_variance,
                 o.mean_relative_residual,
-                o.max_relative_residual
+                o.max_relative_residual,
+                share_camera(o)
             );
         }
         if let Some(p) = &c.path {
@@ -473,6 +559,78 @@ pub fn summary(report: &FitReport) -> String {
                 fixed_or_none(p.last_step_in_stderr, 2),
             );
         }
+    }
+    s
+}
+
+/// An observation's pixels: how many are fitted (of them off the sphere), and how many are left out
+/// for each reason.
+fn pixel_line(o: &crate::fit::ObservationInfo) -> String {
+    let l = &o.left_out;
+    let reasons: Vec<String> = [
+        (l.mask, "outside the mask"),
+        (l.saturated, "saturated or next to a saturated pixel"),
+        (l.nonfinite, "not finite"),
+    ]
+    .into_iter()
+    .filter(|(n, _)| *n > 0)
+    .map(|(n, why)| format!("{n} {why}"))
+    .collect();
+    format!(
+        "  pixels of {}: {} fitted{}; {}\n",
+        o.name,
+        o.pixels,
+        if o.background > 0 {
+            format!(" ({} of them off the sphere)", o.background)
+        } else {
+            String::new()
+        },
+        if reasons.is_empty() {
+            "none left out".to_string()
+        } else {
+            format!("left out: {}", reasons.join(", "))
+        }
+    )
+}
+
+/// A value with its standard error in words (no `inf` or `NaN`).
+fn with_stderr(value: f64, se: Option<f64>) -> String {
+    match se.filter(|x| x.is_finite()) {
+        Some(se) => format!("{value:.6e} +- {se:.2e}"),
+        None => format!("{value:.6e} (no standard error)"),
+    }
+}
+
+/// The lines of a channel's estimated exposure and offset, and of its noise models.
+fn camera_lines(c: &crate::fit::ChannelFit) -> String {
+    let mut parts = Vec::new();
+    if let Some(k) = c.exposure {
+        parts.push(format!("exposure = {}", with_stderr(k, c.stderr_exposure)));
+    }
+    if let Some(b) = c.offset {
+        parts.push(format!("offset = {}", with_stderr(b, c.stderr_offset)));
+    }
+    let mut s = String::new();
+    if !parts.is_empty() {
+        s += &format!("          {}\n", parts.join(", "));
+    }
+    for n in &c.noise {
+        s += &format!(
+            "          noise of {}: var = a signal + b, a = {:.3e}, b = {:.3e} ({}, {} reweightings)\n",
+            n.observation, n.a, n.b, n.model, n.reweightings
+        );
+    }
+    s
+}
+
+/// An observation's own estimated exposure and offset, for its line of the summary.
+fn share_camera(o: &crate::fit::ObservationFit) -> String {
+    let mut s = String::new();
+    if let Some(k) = o.exposure {
+        s += &format!("; exposure {}", with_stderr(k, o.stderr_exposure));
+    }
+    if let Some(b) = o.offset {
+        s += &format!("; offset {}", with_stderr(b, o.stderr_offset));
     }
     s
 }

@@ -8,6 +8,7 @@ mod bssrdf;
 mod design;
 mod export;
 mod fit;
+mod photograph;
 mod predict;
 mod render;
 mod reproduce;
@@ -23,6 +24,7 @@ pub use bssrdf::BssrdfArgs;
 pub use design::DesignArgs;
 pub use export::ExportArgs;
 pub use fit::{FitArgs, summary};
+pub use photograph::PhotographArgs;
 pub use predict::PredictArgs;
 pub use render::RenderArgs;
 pub use reproduce::ReproduceArgs;
@@ -49,7 +51,7 @@ pub enum Command {
     Predict(PredictArgs),
     /// Fit sigma_a and sigma_s to an observed image, or to several images of one material at once
     /// (repeated --scene/--observed pairs, or --manifest).
-    Fit(FitArgs),
+    Fit(Box<FitArgs>),
     /// Export the forward model's sample set and values (for the cross-checks).
     ExportSamples(ExportArgs),
     /// Cramer-Rao bounds of sigma_a and sigma_s against the sphere's curvature, for both models (and of
@@ -62,6 +64,18 @@ pub enum Command {
     Reproduce(ReproduceArgs),
     /// Render the ground-truth image of a scene by volumetric path tracing, with standard errors.
     Render(RenderArgs),
+    /// Make a render or a prediction into a photograph: an exposure, a black level, shot and read
+    /// noise, clipping and quantisation (the synthetic camera).
+    Photograph(PhotographArgs),
+}
+
+/// Whether the images' exposure is known or estimated (`--exposure` of `design` and `sensitivity`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExposureRole {
+    /// Calibrated images.
+    Known,
+    /// Estimated with the coefficients, one per image.
+    Free,
 }
 
 /// A failure of a command, with the exit code it maps to.
@@ -130,6 +144,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Design(args) => design::run(&args, cli.quiet),
         Command::Reproduce(args) => reproduce::run(&args, cli.quiet),
         Command::Render(args) => render::run(&args, cli.quiet),
+        Command::Photograph(args) => photograph::run(&args, cli.quiet),
     }
 }
 

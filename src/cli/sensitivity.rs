@@ -44,6 +44,10 @@ pub struct SensitivityArgs {
     /// The quadrature's fixed rule of this many points per pixel instead of the error control.
     #[arg(long)]
     pub samples: Option<usize>,
+    /// `free`: the exposure of every image estimated with the coefficients (an uncalibrated camera);
+    /// `known` (the default): calibrated images.
+    #[arg(long, default_value = "known")]
+    pub exposure: super::ExposureRole,
 }
 
 pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
@@ -67,6 +71,7 @@ pub(super) fn run(args: &SensitivityArgs, quiet: bool) -> Result<(), CliError> {
         sigma,
         args.noise,
         config,
+        args.exposure == super::ExposureRole::Free,
         || progress.inc(1),
     )
     .map_err(|e| input(&e))?;
@@ -137,9 +142,14 @@ fn joint_table(sets: &[SetSensitivity]) -> String {
 /// The Markdown table of a sweep.
 pub fn table(rows: &[Sensitivity], noise: f64) -> String {
     let mut s = format!(
-        "Cramer-Rao bounds for pixel noise {noise} x the image maximum, at sigma_a = {}, sigma_s = {} mm^-1\n\n",
+        "Cramer-Rao bounds for pixel noise {noise} x the image maximum, at sigma_a = {}, sigma_s = {} mm^-1{}\n\n",
         rows.first().map_or(0.0, |r| r.sigma_a),
-        rows.first().map_or(0.0, |r| r.sigma_s)
+        rows.first().map_or(0.0, |r| r.sigma_s),
+        if rows.first().is_some_and(|r| r.exposure == "free") {
+            ", the exposure of every image estimated with them"
+        } else {
+            ""
+        }
     );
     s += "| R (mm) | 1/R (mm^-1) | model | pixels | std sigma_a (mm^-1) | relative | std sigma_s (mm^-1) | relative | correlation | condition (log space) |\n";
     s += "|---|---|---|---|---|---|---|---|---|---|\n";

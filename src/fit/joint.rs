@@ -15,7 +15,8 @@
 
 use super::observation::{Observation, ObservedChannel};
 use super::options::{FitError, ObservationError};
-use super::problem::{Bounds, FitProblem, LeastSquares, Objective};
+use super::photometry::{Photometry, Profiled, profiled, profiled_cost, profiled_objective};
+use super::problem::{Bounds, FitProblem, LeastSquares, Objective, Response};
 use crate::image_model::ImageModel;
 use crate::material::Material;
 use crate::scalar::Single;
@@ -28,6 +29,8 @@ use nalgebra::Matrix2;
 pub struct JointProblem<M: ImageModel> {
     members: Vec<FitProblem<M>>,
     names: Vec<String>,
+    /// The camera's response of every member: known, or profiled out (`super::photometry`).
+    photometry: Photometry,
 }
 
 impl<M: ImageModel> JointProblem<M> {
@@ -56,7 +59,59 @@ impl<M: ImageModel> JointProblem<M> {
                 ))));
             }
         }
-        Ok(Self { members, names })
+        let photometry = Photometry::identity(members.len());
+        Ok(Self {
+            members,
+            names,
+            photometry,
+        })
+    }
+
+    /// The problem with the camera's response `photometry` (one entry per member): the known responses
+    /// are the members' own, the free ones profiled out of every evaluation.
+    pub fn with_photometry(mut self, photometry: Photometry) -> Self {
+        let neutral = photometry.neutral();
+        for (i, m) in self.members.iter_mut().enumerate() {
+            m.set_response(photometry.response(i, &neutral));
+        }
+        self.photometry = photometry;
+        self
+    }
+
+    /// The camera's response of every member.
+    pub fn photometry(&self) -> &Photometry {
+        &self.photometry
+    }
+
+    /// Whether the response has free parameters (profiled out).
+    fn profiles(&self) -> bool {
+        self.photometry.count() > 0
+    }
+
+    /// The profiled evaluation at `p` (`None` without free responses, or where they cannot be solved).
+    pub(crate) fn profiled_at(&self, p: [f64; 2]) -> Option<Profiled> {
+        if self.profiles() {
+            profiled(&self.members, &self.photometry, p)
+        } else {
+            None
+        }
+    }
+
+    /// Every member's response at `p`: the known ones, or the free ones at their optimum for `p`.
+    pub fn responses_at(&self, p: [f64; 2]) -> Vec<Response> {
+        match self.profiled_at(p) {
+            Some(x) => x.responses,
+            None => self.members.iter().map(FitProblem::response).collect(),
+        }
+    }
+
+    /// Set every member's response to its value at `p` (the end of a fit: predictions, shares and
+    /// statistics of each member are then those of the estimate).
+    pub fn settle_responses(&mut self, p: [f64; 2]) {
+        let responses = self.responses_at(p);
+        for (m, r) in self.members.iter_mut().zip(responses) {
+            m.set_response(r);
+        }
     }
 
     /// The members, in order.
@@ -105,6 +160,10 @@ impl<M: ImageModel> JointProblem<M> {
     /// The stacked residuals at `p` and their Jacobian with respect to `p`, each member's from its own
     /// forward model.
     pub fn residuals_and_jacobian(&self, p: [f64; 2]) -> (Vec<f64>, Vec<[f64; 2]>) {
+        if self.profiles() {
+            let o = profiled_objective(&self.members, &self.photometry, p);
+            return (o.residuals, o.jacobian);
+        }
         let mut r = Vec::with_capacity(self.len());
         let mut j = Vec::with_capacity(self.len());
         for m in &self.members {
@@ -117,6 +176,9 @@ impl<M: ImageModel> JointProblem<M> {
 
     /// The cost at `p`: the sum of the members' costs.
     pub fn cost(&self, p: [f64; 2]) -> f64 {
+        if self.profiles() {
+            return profiled_cost(&self.members, &self.photometry, p);
+        }
         self.members.iter().map(|m| m.cost(p)).sum()
     }
 
@@ -124,6 +186,9 @@ impl<M: ImageModel> JointProblem<M> {
     /// stacked. The normal matrix of the expected model (Monte Carlo members) sums each member's
     /// expected matrix, or its plain one for a deterministic member.
     pub fn objective(&self, p: [f64; 2]) -> Objective {
+        if self.profiles() {
+            return profiled_objective(&self.members, &self.photometry, p);
+        }
         let mut o = Objective {
             cost: 0.0,
             gradient: [0.0; 2],
@@ -200,6 +265,10 @@ impl<M: ImageModel> LeastSquares for JointProblem<M> {
     fn reference_at(&self) -> [f64; 2] {
         self.members[0].reference_at()
     }
+
+    fn linear_parameters(&self) -> usize {
+        self.photometry.count()
+    }
 }
 
 /// One observation of a joint fit: its name (for messages and the report), its scene and its image.
@@ -213,6 +282,9 @@ pub struct JointObservation {
     pub scene: Scene,
     /// The observed image.
     pub observation: Observation,
+    /// Its exposure relative to the others' (a manifest's `exposure`: bracketed shots), if known: a
+    /// free exposure is then one for every observation, times this ratio.
+    pub exposure: Option<f64>,
 }
 
 /// The channels of a joint fit: the one shared channel when every observation has one of the same
@@ -274,6 +346,7 @@ impl JointObservation {
             name: name.into(),
             scene,
             observation,
+            exposure: None,
         }
     }
 

@@ -36,8 +36,10 @@ pub mod describe;
 mod driver;
 mod joint;
 mod lm;
+mod noise;
 mod observation;
 mod options;
+mod photometry;
 mod problem;
 mod rebuild;
 mod recentre;
@@ -52,12 +54,13 @@ pub use joint::{JointObservation, JointProblem};
 pub use lm::{
     LmOutcome, LmPoint, LmSettings, LmTermination, levenberg_marquardt, levenberg_marquardt_model,
 };
-pub use observation::{Observation, ObservedChannel};
+pub use observation::{LeftOut, Mask, Observation, ObservedChannel, Selection};
 pub use options::{
-    CORNERS, DEFAULT_INIT, FitError, FitOptions, Method, ObservationError, PathError,
-    PathFitOptions, PathStart, SIGMA_RANGE,
+    CORNERS, DEFAULT_INIT, Exposure, FitError, FitOptions, Method, NoiseModel, ObservationError,
+    Offset, PathError, PathFitOptions, PathStart, SIGMA_RANGE,
 };
-pub use problem::{Bounds, FitProblem, LeastSquares, Objective};
+pub use photometry::Photometry;
+pub use problem::{Bounds, FitProblem, LeastSquares, Objective, Response};
 pub use record::{
     FIRST_RECORD_FRACTION, MIN_BATCH_SAMPLES, RECORD_SHARE, SETTLED_ESS, SETTLED_STEP,
     START_SAMPLES,

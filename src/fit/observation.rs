@@ -1,7 +1,7 @@
 //! The observed image of a fit: its channels, the fitted pixels and their weights.
 
 use super::options::ObservationError;
-use crate::image::{ExrImage, channel, read_exr};
+use crate::image::{ExrImage, channel, read_exr, read_mask};
 use crate::scene::Scene;
 use std::path::Path;
 
@@ -25,10 +25,80 @@ pub struct Observation {
     pub channels: Vec<ObservedChannel>,
     /// The `stderr` channel, if the observation carries one.
     pub stderr: Option<Vec<f64>>,
-    /// Row-major indices of the fitted pixels: sphere pixels with a finite observation.
+    /// Row-major indices of the fitted pixels: sphere pixels with a finite observation (and, where the
+    /// selection asks for them, background pixels), less those the selection leaves out.
     pub pixels: Vec<usize>,
-    /// Sphere pixels left out because their observation is not finite.
-    pub skipped: usize,
+    /// How many of the fitted pixels are background pixels (off the sphere).
+    pub background: usize,
+    /// The pixels left out, and why.
+    pub left_out: LeftOut,
+}
+
+/// Which pixels of an observation are fitted ([`Observation::select`]): the sphere's, and with
+/// `background` the rest of the image too (they measure a free black level), less those outside a
+/// mask, those at or above the saturation level in any channel and their eight neighbours (a glint, a
+/// clipped highlight), and those whose value or standard error is not finite (an error unless
+/// `ignore_nonfinite`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Selection {
+    /// Leave out pixels with a non-finite value instead of refusing the observation.
+    pub ignore_nonfinite: bool,
+    /// The pixels that may be fitted (row-major, the image's size); `None`: every pixel.
+    pub mask: Option<Mask>,
+    /// The saturation level: pixels at or above it in any channel, and their neighbours, are left out.
+    pub saturation: Option<f64>,
+    /// Fit the background pixels too.
+    pub background: bool,
+}
+
+/// A mask: which pixels may be fitted, and where it came from (for messages).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mask {
+    /// Its name (a file).
+    pub name: String,
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// Row-major: whether each pixel may be fitted.
+    pub fit: Vec<bool>,
+}
+
+/// The pixels of an observation left out of a fit, by reason (a pixel counted once, for the first
+/// reason in this order).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct LeftOut {
+    /// Outside the mask.
+    pub mask: usize,
+    /// At or above the saturation level, or next to such a pixel.
+    pub saturated: usize,
+    /// A non-finite value or standard error.
+    pub nonfinite: usize,
+}
+
+impl Mask {
+    /// Read a mask file (OpenEXR: any channel non-zero; PNG: any sample non-zero), named by its path.
+    pub fn read(path: &Path) -> Result<Self, ObservationError> {
+        let (width, height, fit) =
+            read_mask(path).map_err(|e| ObservationError::Other(format!("the mask: {e}")))?;
+        Ok(Self {
+            name: path.display().to_string(),
+            width,
+            height,
+            fit,
+        })
+    }
+}
+
+impl LeftOut {
+    /// The sum of two counts.
+    pub fn plus(self, other: LeftOut) -> LeftOut {
+        LeftOut {
+            mask: self.mask + other.mask,
+            saturated: self.saturated + other.saturated,
+            nonfinite: self.nonfinite + other.nonfinite,
+        }
+    }
 }
 
 impl Observation {
@@ -39,8 +109,21 @@ impl Observation {
         scene: &Scene,
         ignore_nonfinite: bool,
     ) -> Result<Self, ObservationError> {
+        let selection = Selection {
+            ignore_nonfinite,
+            ..Selection::default()
+        };
+        Self::read_selected(path, scene, &selection)
+    }
+
+    /// Read an observation EXR for `scene` and select its fitted pixels with `selection`.
+    pub fn read_selected(
+        path: &Path,
+        scene: &Scene,
+        selection: &Selection,
+    ) -> Result<Self, ObservationError> {
         let exr = read_exr(path).map_err(|e| ObservationError::Other(e.to_string()))?;
-        Self::from_exr(&exr, &path.display().to_string(), scene, ignore_nonfinite)
+        Self::select(&exr, &path.display().to_string(), scene, selection)
     }
 
     /// As [`Observation::read`], from channels already in memory (`what` names them in messages).
@@ -49,6 +132,21 @@ impl Observation {
         what: &str,
         scene: &Scene,
         ignore_nonfinite: bool,
+    ) -> Result<Self, ObservationError> {
+        let selection = Selection {
+            ignore_nonfinite,
+            ..Selection::default()
+        };
+        Self::select(exr, what, scene, &selection)
+    }
+
+    /// The observation of `scene` in the channels `exr` (named `what` in messages), its fitted pixels
+    /// chosen by `selection`.
+    pub fn select(
+        exr: &ExrImage,
+        what: &str,
+        scene: &Scene,
+        selection: &Selection,
     ) -> Result<Self, ObservationError> {
         let (w, h) = (scene.camera.width, scene.camera.height);
         if (exr.width, exr.height) != (w, h) {
@@ -98,31 +196,9 @@ impl Observation {
             }
         };
         let stderr = exr.channel(channel::STDERR).map(to_f64);
-        // 2. The fitted pixels: sphere pixels whose observation (and standard error) is finite.
-        let mask = scene.sphere_mask();
-        let finite = |k: usize| {
-            channels.iter().all(|c| c.values[k].is_finite())
-                && stderr
-                    .as_ref()
-                    .is_none_or(|s| s[k].is_finite() && s[k] >= 0.0)
-        };
-        let sphere: Vec<usize> = (0..w * h).filter(|&k| mask[k]).collect();
-        let bad: Vec<usize> = sphere.iter().copied().filter(|&k| !finite(k)).collect();
-        if let Some(&first) = bad.first()
-            && !ignore_nonfinite
-        {
-            return Err(ObservationError::NonFinite {
-                what: what.to_string(),
-                count: bad.len(),
-                first: (first / w, first % w),
-            });
-        }
-        let pixels: Vec<usize> = sphere.into_iter().filter(|&k| finite(k)).collect();
-        if pixels.is_empty() {
-            return Err(ObservationError::Other(format!(
-                "{what} has no pixel to fit: no sphere pixel has a finite observation"
-            )));
-        }
+        // 2. The fitted pixels.
+        let (pixels, background, left_out) =
+            fitted_pixels(what, scene, &channels, stderr.as_deref(), selection)?;
         for c in &channels {
             if pixels.iter().all(|&k| c.values[k] == 0.0) {
                 return Err(ObservationError::Other(format!(
@@ -137,7 +213,8 @@ impl Observation {
             channels,
             stderr,
             pixels,
-            skipped: bad.len(),
+            background,
+            left_out,
         })
     }
 
@@ -163,4 +240,99 @@ impl Observation {
             }
         }
     }
+}
+
+/// The fitted pixels of an observation of `scene` with `channels` and `stderr` (module documentation
+/// of [`Selection`]): the sphere pixels first, then the background pixels where asked for; how many of
+/// them are background pixels; and the pixels left out, by reason.
+fn fitted_pixels(
+    what: &str,
+    scene: &Scene,
+    channels: &[ObservedChannel],
+    stderr: Option<&[f64]>,
+    selection: &Selection,
+) -> Result<(Vec<usize>, usize, LeftOut), ObservationError> {
+    let (w, h) = (scene.camera.width, scene.camera.height);
+    let sphere = scene.sphere_mask();
+    let allowed = match &selection.mask {
+        Some(m) if (m.width, m.height) != (w, h) => {
+            return Err(ObservationError::Other(format!(
+                "the mask {} is {} x {} pixels but {what} is {w} x {h}",
+                m.name, m.width, m.height
+            )));
+        }
+        Some(m) => m.fit.clone(),
+        None => vec![true; w * h],
+    };
+    let saturated = saturated_pixels(channels, selection.saturation, w, h);
+    let finite = |k: usize| {
+        channels.iter().all(|c| c.values[k].is_finite())
+            && stderr.is_none_or(|s| s[k].is_finite() && s[k] >= 0.0)
+    };
+    // 1. Each candidate (the sphere's pixels, then the background's where asked), and why it is left
+    //    out where it is.
+    let candidates = (0..w * h)
+        .filter(|&k| sphere[k])
+        .chain((0..w * h).filter(|&k| selection.background && !sphere[k]));
+    let (mut pixels, mut left_out, mut background) = (Vec::new(), LeftOut::default(), 0);
+    let mut first_nonfinite = None;
+    for k in candidates {
+        if !allowed[k] {
+            left_out.mask += 1;
+        } else if saturated[k] {
+            left_out.saturated += 1;
+        } else if !finite(k) {
+            left_out.nonfinite += 1;
+            first_nonfinite.get_or_insert(k);
+        } else {
+            background += usize::from(!sphere[k]);
+            pixels.push(k);
+        }
+    }
+    // 2. What cannot be fitted.
+    if let Some(first) = first_nonfinite
+        && !selection.ignore_nonfinite
+    {
+        return Err(ObservationError::NonFinite {
+            what: what.to_string(),
+            count: left_out.nonfinite,
+            first: (first / w, first % w),
+        });
+    }
+    if pixels.len() == background {
+        let why = match (left_out.saturated, left_out.mask) {
+            (s, _) if s > 0 => format!(
+                "every sphere pixel the mask leaves is at or above the saturation level {} (or next to one)",
+                selection.saturation.unwrap_or(f64::NAN)
+            ),
+            (_, m) if m > 0 => "the mask leaves no sphere pixel".to_string(),
+            _ => "no sphere pixel has a finite observation".to_string(),
+        };
+        return Err(ObservationError::Other(format!(
+            "{what} has no pixel to fit: {why}"
+        )));
+    }
+    Ok((pixels, background, left_out))
+}
+
+/// The pixels at or above `level` in any channel, and their eight neighbours.
+fn saturated_pixels(
+    channels: &[ObservedChannel],
+    level: Option<f64>,
+    w: usize,
+    h: usize,
+) -> Vec<bool> {
+    let mut out = vec![false; w * h];
+    let Some(level) = level else {
+        return out;
+    };
+    for k in (0..w * h).filter(|&k| channels.iter().any(|c| c.values[k] >= level)) {
+        let (row, col) = (k / w, k % w);
+        for r in row.saturating_sub(1)..=(row + 1).min(h - 1) {
+            for c in col.saturating_sub(1)..=(col + 1).min(w - 1) {
+                out[r * w + c] = true;
+            }
+        }
+    }
+    out
 }

@@ -221,6 +221,144 @@ pub struct FitOptions {
     pub weighted: bool,
     /// The settings of the path model (`ModelKind::Path` only).
     pub path: PathFitOptions,
+    /// The exposure: the factor between the model's radiance and the image (fixed, by default 1, or
+    /// estimated with the coefficients).
+    pub exposure: Exposure,
+    /// The black level added to every pixel (fixed, by default 0, or estimated).
+    pub offset: Offset,
+    /// The pixels' weights where the observation has no standard errors ([`NoiseModel`]).
+    pub noise: NoiseModel,
+}
+
+/// The exposure of a fit: the image is `k L` of the model's radiance `L` (plus the offset).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Exposure {
+    /// `k` known: 1 for a calibrated camera (or a render), times each observation's known ratio in a
+    /// joint fit.
+    Fixed(f64),
+    /// `k` estimated with the coefficients, per channel: in a joint fit one per observation, or one
+    /// times each observation's known ratio where the observations give ratios.
+    Free,
+    /// One `k` estimated for every observation of a joint fit (the same camera settings and lamp),
+    /// times each observation's known ratio where it gives one.
+    Shared,
+}
+
+impl Default for Exposure {
+    fn default() -> Self {
+        Exposure::Fixed(1.0)
+    }
+}
+
+impl std::str::FromStr for Exposure {
+    type Err = SettingError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "free" => Ok(Exposure::Free),
+            "shared" => Ok(Exposure::Shared),
+            other => match other.parse::<f64>() {
+                Ok(k) if k.is_finite() && k > 0.0 => Ok(Exposure::Fixed(k)),
+                Ok(k) => Err(SettingError::new(
+                    Key("exposure"),
+                    k,
+                    "must be a positive number, `free` or `shared`",
+                )),
+                Err(_) => Err(SettingError::new(
+                    Key("exposure"),
+                    other,
+                    "expected a positive number, `free` or `shared`",
+                )),
+            },
+        }
+    }
+}
+
+/// The offset of a fit: a black level added to every pixel of the image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Offset {
+    /// Known: 0 for a render or a black-corrected photograph.
+    Fixed(f64),
+    /// Estimated, per channel and per observation: the background pixels (off the sphere) are fitted
+    /// too, and measure it.
+    Free,
+    /// One estimated for every observation of a joint fit.
+    Shared,
+}
+
+impl Default for Offset {
+    fn default() -> Self {
+        Offset::Fixed(0.0)
+    }
+}
+
+impl Offset {
+    /// Whether it is estimated (and the background pixels are fitted).
+    pub fn is_estimated(self) -> bool {
+        !matches!(self, Offset::Fixed(_))
+    }
+}
+
+impl std::str::FromStr for Offset {
+    type Err = SettingError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "free" => Ok(Offset::Free),
+            "shared" => Ok(Offset::Shared),
+            other => match other.parse::<f64>() {
+                Ok(b) if b.is_finite() => Ok(Offset::Fixed(b)),
+                _ => Err(SettingError::new(
+                    Key("offset"),
+                    other,
+                    "expected a finite number, `free` or `shared`",
+                )),
+            },
+        }
+    }
+}
+
+/// How the pixels of an observation without standard errors are weighted: by the variance of a
+/// sensor's noise, shot plus read noise, `var = a s + b` with `s` the *predicted* signal above the
+/// black level (weights from the observation itself are correlated with it and bias the fit).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum NoiseModel {
+    /// `a` and `b` estimated from the residuals, the fit reweighted until they settle (iteratively
+    /// reweighted least squares): the default.
+    #[default]
+    Estimated,
+    /// `a` and `b` given.
+    Given {
+        /// The shot noise's variance per unit of signal.
+        a: f64,
+        /// The read noise's variance.
+        b: f64,
+    },
+}
+
+impl std::str::FromStr for NoiseModel {
+    type Err = SettingError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s == "estimate" || s == "estimated" {
+            return Ok(NoiseModel::Estimated);
+        }
+        let bad = || {
+            SettingError::new(
+                Key("noise"),
+                s,
+                "expected `estimate` or `A,B` (var = A signal + B, both >= 0, B > 0)",
+            )
+        };
+        let parts: Vec<f64> = s
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| bad())?;
+        match parts.as_slice() {
+            [a, b] if a.is_finite() && *a >= 0.0 && b.is_finite() && *b > 0.0 => {
+                Ok(NoiseModel::Given { a: *a, b: *b })
+            }
+            _ => Err(bad()),
+        }
+    }
 }
 
 impl Default for FitOptions {
@@ -235,6 +373,9 @@ impl Default for FitOptions {
             ignore_nonfinite: false,
             weighted: true,
             path: PathFitOptions::default(),
+            exposure: Exposure::default(),
+            offset: Offset::default(),
+            noise: NoiseModel::default(),
         }
     }
 }

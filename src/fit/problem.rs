@@ -96,6 +96,8 @@ pub struct FitProblem<M: ImageModel> {
     /// The standard errors of the observed values of the fitted pixels, where the observation has them:
     /// the observation's share of the estimate's covariance for a Monte Carlo model.
     observed_stderr: Option<Vec<f64>>,
+    /// The camera's response: the image is `exposure L + offset` of the model's `L`.
+    response: Response,
     /// The last evaluation of [`FitProblem::objective`].
     last: LastEvaluation,
 }
@@ -148,6 +150,7 @@ impl<M: ImageModel> FitProblem<M> {
             observed,
             sqrt_weights,
             observed_stderr: None,
+            response: Response::IDENTITY,
             last: LastEvaluation::default(),
         }
     }
@@ -161,6 +164,21 @@ impl<M: ImageModel> FitProblem<M> {
     /// The standard errors of the observed values of the fitted pixels, where the observation has them.
     pub fn observed_stderr(&self) -> Option<&[f64]> {
         self.observed_stderr.as_deref()
+    }
+
+    /// The camera's response of the image: `exposure L + offset`.
+    pub fn response(&self) -> Response {
+        self.response
+    }
+
+    /// Set the camera's response (a fit with a free exposure or offset sets its estimate).
+    pub fn set_response(&mut self, response: Response) {
+        self.response = response;
+    }
+
+    /// Set `sqrt(w_k)` of the fitted pixels (a noise model's weights, from the prediction).
+    pub fn set_sqrt_weights(&mut self, sqrt_weights: Vec<f64>) {
+        self.sqrt_weights = sqrt_weights;
     }
 
     /// The forward model.
@@ -203,11 +221,12 @@ impl<M: ImageModel> FitProblem<M> {
     /// parameterisation (and its derivatives) flows.
     pub fn residuals_of<T: Single>(&self, material: &Material<T>) -> Vec<T> {
         let image = self.model.evaluate(material);
+        let Response { exposure, offset } = self.response;
         self.pixels
             .iter()
             .zip(&self.observed)
             .zip(&self.sqrt_weights)
-            .map(|((&k, &obs), &w)| (image[k] - obs) * w)
+            .map(|((&k, &obs), &w)| (image[k] * exposure + offset - obs) * w)
             .collect()
     }
 
@@ -241,33 +260,67 @@ impl<M: ImageModel> FitProblem<M> {
             None => self.model.value_and_jacobian(&material),
         };
         let sigma = [material.sigma_a, material.sigma_s];
+        let Response {
+            exposure: k,
+            offset: b,
+        } = self.response;
         self.pixels
             .iter()
             .zip(&self.observed)
             .zip(&self.sqrt_weights)
-            .map(|((&k, &obs), &w)| {
-                let j = jacobian[k];
+            .map(|((&i, &obs), &w)| {
+                let j = jacobian[i];
                 (
-                    (values[k] - obs) * w,
-                    [j[0] * sigma[0] * w, j[1] * sigma[1] * w],
+                    (k * values[i] + b - obs) * w,
+                    [k * j[0] * sigma[0] * w, k * j[1] * sigma[1] * w],
                 )
             })
             .unzip()
+    }
+
+    /// The weighted residuals of the model values of `evaluation` for the camera's `response`.
+    pub(crate) fn residuals_with(&self, evaluation: &Evaluation, response: Response) -> Vec<f64> {
+        let Response {
+            exposure: k,
+            offset: b,
+        } = response;
+        self.pixels
+            .iter()
+            .zip(&self.observed)
+            .zip(&self.sqrt_weights)
+            .map(|((&i, &obs), &w)| (k * evaluation.values[i] + b - obs) * w)
+            .collect()
     }
 
     /// The cost at `p` ([`Objective::cost`]): `sum r^2`, less the model's own variance for a Monte Carlo
     /// model.
     pub fn cost(&self, p: [f64; 2]) -> f64 {
         let (values, variance) = self.model.values_and_variance(&self.material_at(p));
+        self.cost_of(&values, variance.as_deref(), self.response)
+    }
+
+    /// The cost of the predicted `values` (every pixel) with the model's `variance`, for the camera's
+    /// `response`.
+    pub(crate) fn cost_of(
+        &self,
+        values: &[f64],
+        variance: Option<&[f64]>,
+        response: Response,
+    ) -> f64 {
+        let Response {
+            exposure: k,
+            offset: b,
+        } = response;
+        let kk = k * k;
         let mut cost = 0.0;
-        for ((&k, &obs), &w) in self
+        for ((&i, &obs), &w) in self
             .pixels
             .iter()
             .zip(&self.observed)
             .zip(&self.sqrt_weights)
         {
-            let r = (values[k] - obs) * w;
-            cost += r * r - variance.as_ref().map_or(0.0, |v| w * w * v[k]);
+            let r = (k * values[i] + b - obs) * w;
+            cost += r * r - variance.map_or(0.0, |v| w * w * kk * v[i]);
         }
         cost
     }
@@ -276,7 +329,24 @@ impl<M: ImageModel> FitProblem<M> {
     pub fn objective(&self, p: [f64; 2]) -> Objective {
         let material = self.material_at(p);
         let e = self.evaluation(&material);
+        let (o, noise_normal) = self.objective_parts(&e, &material, self.response);
+        choose_normal(o, noise_normal, e.noise.is_some())
+    }
+
+    /// The objective of the evaluation `e` at `material` for the camera's `response`, its normal matrix
+    /// the plain `J^T J` (`expected_normal` empty), and the Jacobian's own noise `cov(J)` apart.
+    pub(crate) fn objective_parts(
+        &self,
+        e: &Evaluation,
+        material: &Material,
+        response: Response,
+    ) -> (Objective, Matrix2<f64>) {
         let sigma = [material.sigma_a, material.sigma_s];
+        let Response {
+            exposure: kx,
+            offset: bx,
+        } = response;
+        let kk = kx * kx;
         let mut o = Objective {
             cost: 0.0,
             gradient: [0.0; 2],
@@ -293,10 +363,10 @@ impl<M: ImageModel> FitProblem<M> {
             .zip(&self.observed)
             .zip(&self.sqrt_weights)
         {
-            let r = (e.values[k] - obs) * w;
+            let r = (kx * e.values[k] + bx - obs) * w;
             let j = [
-                e.jacobian[k][0] * sigma[0] * w,
-                e.jacobian[k][1] * sigma[1] * w,
+                kx * e.jacobian[k][0] * sigma[0] * w,
+                kx * e.jacobian[k][1] * sigma[1] * w,
             ];
             o.cost += r * r;
             for a in 0..2 {
@@ -309,30 +379,21 @@ impl<M: ImageModel> FitProblem<M> {
                 // E[(L - y)^2] = (E L - y)^2 + var L: subtract the estimate's own variance, and from
                 // the gradient its covariance with the derivatives' estimates (log space).
                 let n = noise[k];
-                o.cost -= w * w * n.variance;
-                o.gradient[0] -= w * w * n.covariance[0] * sigma[0];
-                o.gradient[1] -= w * w * n.covariance[1] * sigma[1];
+                o.cost -= w * w * kk * n.variance;
+                o.gradient[0] -= w * w * kk * n.covariance[0] * sigma[0];
+                o.gradient[1] -= w * w * kk * n.covariance[1] * sigma[1];
                 let [aa, as_, ss] = n.jacobian_covariance;
                 noise_normal += Matrix2::new(
                     aa * sigma[0] * sigma[0],
                     as_ * sigma[0] * sigma[1],
                     as_ * sigma[0] * sigma[1],
                     ss * sigma[1] * sigma[1],
-                ) * (w * w);
+                ) * (w * w * kk);
             }
             o.residuals.push(r);
             o.jacobian.push(j);
         }
-        // The normal matrix of the expected model, where it stays positive definite (with few samples
-        // the noise's share can exceed the signal's; the plain J^T J is then the safer model).
-        if e.noise.is_some() {
-            let corrected = o.normal - noise_normal;
-            if corrected[(0, 0)] > 0.0 && corrected.determinant() > 0.0 {
-                o.normal = corrected;
-            }
-            o.expected_normal = Some(corrected);
-        }
-        o
+        (o, noise_normal)
     }
 
     /// The model's evaluation at `material` with its derivatives and noise: the last one, where it was
@@ -350,10 +411,11 @@ impl<M: ImageModel> FitProblem<M> {
     /// to rounding), else an f64 evaluation.
     pub(crate) fn values_at(&self, p: [f64; 2]) -> Vec<f64> {
         let material = self.material_at(p);
-        match self.last.at(&material) {
+        let values = match self.last.at(&material) {
             Some(e) => e.values.clone(),
             None => self.model.evaluate(&material),
-        }
+        };
+        self.response.apply(values)
     }
 
     /// The predicted image at `(sigma_a, sigma_s)`.
@@ -362,10 +424,59 @@ impl<M: ImageModel> FitProblem<M> {
         Image {
             width: scene.camera.width,
             height: scene.camera.height,
-            values: self.model.evaluate(&self.material(sigma[0], sigma[1])),
+            values: self
+                .response
+                .apply(self.model.evaluate(&self.material(sigma[0], sigma[1]))),
             mask: scene.sphere_mask(),
         }
     }
+}
+
+/// The camera's response of an image: the observed value of a pixel whose model value is `L` is
+/// `exposure L + offset` (the camera's gain times the lamp's irradiance, and the black level).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Response {
+    /// The exposure `k`.
+    pub exposure: f64,
+    /// The offset (black level) `b`.
+    pub offset: f64,
+}
+
+impl Response {
+    /// `k = 1`, `b = 0`: an image in the model's own units (a calibrated camera, or a render).
+    pub const IDENTITY: Response = Response {
+        exposure: 1.0,
+        offset: 0.0,
+    };
+
+    /// The image of the model's `values` (every pixel, background included).
+    pub fn apply(self, mut values: Vec<f64>) -> Vec<f64> {
+        if self != Response::IDENTITY {
+            for v in &mut values {
+                *v = self.exposure * *v + self.offset;
+            }
+        }
+        values
+    }
+}
+
+/// The objective `o` (its normal matrix the plain `J^T J`) of a Monte Carlo model (`noisy`) with the
+/// normal matrix of the expected model, `J^T J - cov(J)`, where that stays positive definite (with few
+/// samples the noise's share can exceed the signal's; the plain `J^T J` is then the safer model), and
+/// that matrix as `expected_normal` in any case; a deterministic model's as it is.
+pub(crate) fn choose_normal(
+    mut o: Objective,
+    noise_normal: Matrix2<f64>,
+    noisy: bool,
+) -> Objective {
+    if noisy {
+        let corrected = o.normal - noise_normal;
+        if corrected[(0, 0)] > 0.0 && corrected.determinant() > 0.0 {
+            o.normal = corrected;
+        }
+        o.expected_normal = Some(corrected);
+    }
+    o
 }
 
 /// A least-squares problem in `p = (ln sigma_a, ln sigma_s)` as the solvers see it: the objective with
@@ -391,6 +502,11 @@ pub trait LeastSquares: Sync {
     fn trust_bounds(&self) -> Bounds;
     /// The reference material of the forward model, `(ln sigma_a, ln sigma_s)`.
     fn reference_at(&self) -> [f64; 2];
+    /// The number of linear parameters profiled out of every evaluation (free exposures and offsets):
+    /// they take degrees of freedom from the residual variance.
+    fn linear_parameters(&self) -> usize {
+        0
+    }
 }
 
 impl<M: ImageModel> LeastSquares for FitProblem<M> {

@@ -69,6 +69,55 @@ pub struct ChannelFit {
     /// all its images.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimated_error: Option<[f64; 2]>,
+    /// The estimated exposure (image units per unit of the model's radiance) where one exposure
+    /// applies to every observation (one image, or a shared one; for one with known ratios, the
+    /// factor of the ratios); absent where it is known, or one per observation (then in
+    /// `observations`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exposure: Option<f64>,
+    /// Its standard error (`null` where undefined).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stderr_exposure: Option<f64>,
+    /// The estimated offset (black level, image units), as `exposure`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub offset: Option<f64>,
+    /// Its standard error.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stderr_offset: Option<f64>,
+    /// The noise model of every observation weighted by one (those without standard errors), in
+    /// order.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub noise: Vec<NoiseFit>,
+    /// The covariance of every estimated parameter.
+    pub covariance: Covariance,
+}
+
+/// The noise model of one observation: `var = a s + b` for a predicted signal `s` above the black
+/// level, estimated from the residuals or given.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct NoiseFit {
+    /// The observation.
+    pub observation: String,
+    /// `estimated` or `given`.
+    pub model: &'static str,
+    /// The shot noise's variance per unit of signal.
+    pub a: f64,
+    /// The read noise's variance.
+    pub b: f64,
+    /// How many times the weights were made again from the prediction at the estimate until they
+    /// settled.
+    pub reweightings: usize,
+}
+
+/// The covariance of the estimated parameters: `sigma_a` and `sigma_s` (mm^-1), then the estimated
+/// exposures and offsets, in the units of the report (`null` where undefined).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Covariance {
+    /// The parameters, in order: `sigma_a`, `sigma_s`, then `exposure` or `exposure[name]` and
+    /// `offset` or `offset[name]` for every estimated one.
+    pub parameters: Vec<String>,
+    /// The covariance matrix, row by row.
+    pub matrix: Vec<Vec<f64>>,
 }
 
 /// The fit report: its top level has `model`, `method` and `channels`.
@@ -97,7 +146,7 @@ pub struct FitReport {
     pub wall_seconds: f64,
 }
 
-/// One observation of a joint fit, as the report lists it.
+/// One observation of a fit, as the report lists it: its pixels, those left out and why.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct ObservationInfo {
     /// The observation's name (its file, or the manifest's `name`).
@@ -106,6 +155,10 @@ pub struct ObservationInfo {
     pub radius: f64,
     /// Its fitted pixels.
     pub pixels: usize,
+    /// How many of them are background pixels (off the sphere, fitted to measure a free offset).
+    pub background: usize,
+    /// The pixels left out, by reason (outside the mask, saturated, not finite).
+    pub left_out: super::LeftOut,
     /// Whether its residuals were weighted by `1 / stderr^2`.
     pub weighted: bool,
 }
@@ -129,6 +182,18 @@ pub struct ObservationFit {
     pub mean_relative_residual: f64,
     /// The largest relative residual, `max_k |L_pred,k - L_obs,k| / max_k L_obs,k`.
     pub max_relative_residual: f64,
+    /// Its estimated exposure, where estimated.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exposure: Option<f64>,
+    /// Its standard error.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stderr_exposure: Option<f64>,
+    /// Its estimated offset, where estimated.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub offset: Option<f64>,
+    /// Its standard error.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stderr_offset: Option<f64>,
 }
 
 /// What a path fit adds to the report of a channel.

@@ -10,10 +10,10 @@
 //! with `A` the inverse of the expected normal matrix `J^T J - cov(J)`, and its two shares are reported.
 
 use super::joint::JointProblem;
-use super::problem::{FitProblem, LeastSquares, ln_bounds};
+use super::problem::{FitProblem, LeastSquares, Response, ln_bounds};
 use super::report::ObservationFit;
 use crate::image_model::ImageModel;
-use nalgebra::Matrix2;
+use nalgebra::{DMatrix, Matrix2};
 
 /// The statistics of a fit at its optimum `p = (ln sigma_a, ln sigma_s)`.
 #[derive(Debug, Clone, PartialEq)]
@@ -75,7 +75,8 @@ pub(crate) fn covariance_at<P: LeastSquares>(problem: &P, p: [f64; 2], lower: f6
     let (r, j) = problem.residuals_and_jacobian_at(p);
     let n = r.len();
     let cost: f64 = r.iter().map(|x| x * x).sum();
-    let residual_variance = cost / (n as f64 - 2.0).max(1.0);
+    let parameters = 2 + problem.linear_parameters();
+    let residual_variance = cost / (n as f64 - parameters as f64).max(1.0);
     let jtj = normal_matrix(&j);
     let at_lower = [p[0] <= lower + 1e-12, p[1] <= lower + 1e-12];
     let (se_log, correlation) = match (jtj.try_inverse(), at_lower) {
@@ -117,6 +118,9 @@ pub(crate) struct Noise {
 pub(crate) struct Optimum {
     /// The statistics: for a Monte Carlo model with the sandwich's standard errors.
     pub stats: Statistics,
+    /// The free linear parameters (exposures, offsets) at the optimum, with their covariance and the
+    /// coefficients' cross terms: the covariance of `(ln sigma_a, ln sigma_s, alpha)`.
+    pub linear: Option<(Vec<f64>, DMatrix<f64>)>,
     /// The two shares of the standard errors of `ln sigma` (model, observation), for a Monte Carlo
     /// model.
     pub shares: Option<([f64; 2], [f64; 2])>,
@@ -144,11 +148,119 @@ pub(crate) fn at_optimum<M: ImageModel>(problem: &JointProblem<M>, p: [f64; 2]) 
         stats.se_log = n.stats.se_log;
         stats.correlation = n.stats.correlation;
     }
+    let linear = linear_covariance(problem, p, &stats);
     Optimum {
         stats,
+        linear,
         shares,
         observations,
     }
+}
+
+/// The covariance of `(ln sigma_a, ln sigma_s, alpha)` with the free linear parameters `alpha` at
+/// `p`: for a deterministic model `s^2` times the inverse of the whole Gauss-Newton matrix; for a
+/// Monte Carlo model the whole sandwich `A^-1 (M_obs + M_model) A^-1` (as the coefficients' own, in
+/// every parameter); its block of the coefficients that of `stats`. A coefficient at its lower limit
+/// is held there (no curvature across the limit): the others' covariance is conditional on it, and
+/// it has none. `None` without free linear parameters.
+fn linear_covariance<M: ImageModel>(
+    problem: &JointProblem<M>,
+    p: [f64; 2],
+    stats: &Statistics,
+) -> Option<(Vec<f64>, DMatrix<f64>)> {
+    let profiled = problem.profiled_at(p)?;
+    let m = profiled.blocks.2.nrows();
+    let free: Vec<usize> = (0..m + 2)
+        .filter(|&i| i >= 2 || !stats.at_lower[i])
+        .collect();
+    let assemble = |(n, c, h): &(Matrix2<f64>, DMatrix<f64>, DMatrix<f64>)| {
+        let mut full = DMatrix::zeros(m + 2, m + 2);
+        full.view_mut((0, 0), (2, 2)).copy_from(n);
+        full.view_mut((0, 2), (2, m)).copy_from(c);
+        full.view_mut((2, 0), (m, 2)).copy_from(&c.transpose());
+        full.view_mut((2, 2), (m, m)).copy_from(h);
+        DMatrix::from_fn(free.len(), free.len(), |a, b| full[(free[a], free[b])])
+    };
+    let nan = || DMatrix::from_element(free.len(), free.len(), f64::NAN);
+    let reduced = match &profiled.expected_blocks {
+        None => assemble(&profiled.blocks)
+            .try_inverse()
+            .map_or_else(nan, |inverse| inverse * stats.residual_variance),
+        Some(expected) => {
+            let meat = full_meats(problem, p, &profiled, &free);
+            assemble(expected)
+                .try_inverse()
+                .map_or_else(nan, |a| &a * meat * &a)
+        }
+    };
+    let mut cov = DMatrix::from_element(m + 2, m + 2, f64::NAN);
+    for (a, &i) in free.iter().enumerate() {
+        for (b, &j) in free.iter().enumerate() {
+            cov[(i, j)] = reduced[(a, b)];
+        }
+    }
+    // The coefficients' own block: the statistics' (the sandwich, for a Monte Carlo model).
+    if !stats.at_lower.contains(&true) {
+        let [sa, ss] = stats.se_log;
+        cov[(0, 0)] = sa * sa;
+        cov[(1, 1)] = ss * ss;
+        cov[(0, 1)] = stats.correlation * sa * ss;
+        cov[(1, 0)] = cov[(0, 1)];
+    }
+    Some((profiled.alpha.iter().copied().collect(), cov))
+}
+
+/// The meat `M_obs + M_model` of the whole sandwich in the parameters `free` (indices into `(theta,
+/// alpha)`): every member's observation share (its standard errors, or its residuals' spread less the
+/// model's share) and its model's own noise, over the rows of the whole Jacobian.
+fn full_meats<M: ImageModel>(
+    problem: &JointProblem<M>,
+    p: [f64; 2],
+    profiled: &super::photometry::Profiled,
+    free: &[usize],
+) -> DMatrix<f64> {
+    let material = problem.material_at(p);
+    let n = free.len();
+    let mut meat = DMatrix::zeros(n, n);
+    let mut first = 0;
+    for (member, response) in problem.members().iter().zip(&profiled.responses) {
+        let rows = &profiled.rows[first..first + member.len()];
+        let residuals = &profiled.objective.residuals[first..first + member.len()];
+        first += member.len();
+        let sw = member.sqrt_weights();
+        let e = member.evaluation(&material);
+        let k = response.exposure;
+        // 1. The observation's share: its standard errors (with its weights), or the residuals'
+        //    spread less the model's expected share.
+        let model_cost: f64 = member
+            .pixels()
+            .iter()
+            .zip(sw)
+            .map(|(&i, &s)| s * s * k * k * e.noise.as_ref().map_or(0.0, |noise| noise[i].variance))
+            .sum();
+        let cost: f64 = residuals.iter().map(|r| r * r).sum();
+        let s2 = ((cost - model_cost) / (member.len() as f64 - 2.0).max(1.0)).max(0.0);
+        for (r, row) in rows.iter().enumerate() {
+            let v = match member.observed_stderr() {
+                Some(se) => sw[r] * sw[r] * se[r] * se[r],
+                None => s2,
+            };
+            for a in 0..n {
+                for b in 0..n {
+                    meat[(a, b)] += v * row[free[a]] * row[free[b]];
+                }
+            }
+        }
+        // 2. The model's: the gradient's coefficients per unit of its value (the image is k L).
+        let coefficients = DMatrix::from_fn(rows.len(), n, |r, a| k * sw[r] * rows[r][free[a]]);
+        if let Some(mm) = member
+            .model()
+            .noise_covariance(&e, member.pixels(), &coefficients)
+        {
+            meat += mm;
+        }
+    }
+    meat
 }
 
 /// The covariance with a Monte Carlo model's own noise at `p`, from the classic statistics `stats`
@@ -160,8 +272,13 @@ pub(crate) fn noise_at<M: ImageModel>(
     stats: &Statistics,
 ) -> Option<Noise> {
     let (mut observation, mut model) = (Matrix2::zeros(), Matrix2::zeros());
-    for member in problem.members() {
-        let (mo, mm) = meats(member, p)?;
+    let (_, jacobian) = problem.residuals_and_jacobian(p);
+    let responses = problem.responses_at(p);
+    let mut first = 0;
+    for (member, response) in problem.members().iter().zip(responses) {
+        let rows = &jacobian[first..first + member.len()];
+        first += member.len();
+        let (mo, mm) = meats(member, p, rows, response)?;
         observation += mo;
         model += mm;
     }
@@ -169,27 +286,27 @@ pub(crate) fn noise_at<M: ImageModel>(
     Some(sandwich(stats, expected, observation, model))
 }
 
-/// The two meats of one image at `p`: the covariance of `J^T W delta r` from the observation's noise
-/// and from the model's (`None` for a deterministic model). Without standard errors the observation's
-/// noise is the residuals' spread less the model's expected share.
+/// The two meats of one image at `p`, whose rows of the (projected) Jacobian of the joint problem are
+/// `j` and whose camera's response is `response`: the covariance of `J^T W delta r` from the
+/// observation's noise and from the model's (`None` for a deterministic model). Without standard
+/// errors the observation's noise is the residuals' spread less the model's expected share.
 fn meats<M: ImageModel>(
     member: &FitProblem<M>,
     p: [f64; 2],
+    j: &[[f64; 2]],
+    response: Response,
 ) -> Option<(Matrix2<f64>, Matrix2<f64>)> {
     let material = member.material_at(p);
     let evaluation = member.evaluation(&material);
-    let (r, j) = member.residuals_and_jacobian(p);
     let sw = member.sqrt_weights();
-    // 1. The model's share, from the gradient's coefficients c_k = w_k dr_k/dp.
-    let coefficients: Vec<[f64; 2]> = j
-        .iter()
-        .zip(sw)
-        .map(|(row, &s)| [s * row[0], s * row[1]])
-        .collect();
-    let meat_model =
-        member
-            .model()
-            .noise_covariance(&evaluation, member.pixels(), &coefficients)?;
+    let k = response.exposure;
+    // 1. The model's share, from the gradient's coefficients c_k = w_k dr_k/dp per unit of the
+    //    model's value (the image is k L).
+    let coefficients = DMatrix::from_fn(j.len(), 2, |r, a| k * sw[r] * j[r][a]);
+    let meat = member
+        .model()
+        .noise_covariance(&evaluation, member.pixels(), &coefficients)?;
+    let meat_model = Matrix2::new(meat[(0, 0)], meat[(0, 1)], meat[(1, 0)], meat[(1, 1)]);
     // 2. The observation's share: its standard errors, or the residuals' spread less the model's share.
     let meat_observation = match member.observed_stderr() {
         Some(se) => {
@@ -206,17 +323,19 @@ fn meats<M: ImageModel>(
         }
         None => {
             let noise = evaluation.noise.as_deref().unwrap_or(&[]);
+            let kk = k * k;
             let model_cost: f64 = member
                 .pixels()
                 .iter()
                 .zip(sw)
-                .map(|(&k, &s)| s * s * noise.get(k).map_or(0.0, |n| n.variance))
+                .map(|(&i, &s)| s * s * kk * noise.get(i).map_or(0.0, |n| n.variance))
                 .sum();
+            let r = member.residuals_with(&evaluation, response);
             let cost: f64 = r.iter().map(|x| x * x).sum();
             let n = (member.len() as f64 - 2.0).max(1.0);
             // The residual variance less the model's expected share; a variance is at least 0.
             let s2 = ((cost - model_cost) / n).max(0.0);
-            normal_matrix(&j) * s2
+            normal_matrix(j) * s2
         }
     };
     Some((meat_observation, meat_model))
@@ -326,6 +445,10 @@ fn observation_fit<M: ImageModel>(
         e_prime: e_prime_of(member, &prediction),
         mean_relative_residual: diffs.iter().sum::<f64>() / n as f64,
         max_relative_residual: diffs.iter().fold(0.0f64, |m, d| m.max(d.abs())),
+        exposure: None,
+        stderr_exposure: None,
+        offset: None,
+        stderr_offset: None,
     }
 }
 

@@ -28,7 +28,7 @@ use crate::progress::Progress;
 use crate::render::{RenderError, Renderer};
 use crate::scalar::Single;
 use crate::scene::{Mirror, Scene};
-use nalgebra::Matrix2;
+use nalgebra::DMatrix;
 use rayon::prelude::*;
 use record::{PixelRecord, RecordError, RecordSettings, RecordStatistics, record_pixels};
 use reweight::{Reweighted, Shift, reweight, reweight_scalar};
@@ -334,21 +334,23 @@ impl ImageModel for PathModel {
         &self,
         evaluation: &Evaluation,
         pixels: &[usize],
-        coefficients: &[[f64; 2]],
-    ) -> Option<Matrix2<f64>> {
+        coefficients: &DMatrix<f64>,
+    ) -> Option<DMatrix<f64>> {
         let noise = evaluation.noise.as_ref()?;
-        let mut g = vec![[0.0f64; 2]; self.pixels.len()];
-        for (&pixel, c) in pixels.iter().zip(coefficients) {
+        let n = coefficients.ncols();
+        let mut g = vec![vec![0.0f64; n]; self.pixels.len()];
+        for (row, &pixel) in pixels.iter().enumerate() {
             if let Some(k) = self.source[pixel] {
-                g[k][0] += c[0];
-                g[k][1] += c[1];
+                for a in 0..n {
+                    g[k][a] += coefficients[(row, a)];
+                }
             }
         }
-        let mut meat = Matrix2::zeros();
+        let mut meat = DMatrix::zeros(n, n);
         for (gk, &pixel) in g.iter().zip(&self.pixels) {
             let variance = noise[pixel].variance;
-            for a in 0..2 {
-                for b in 0..2 {
+            for a in 0..n {
+                for b in 0..n {
                     meat[(a, b)] += variance * gk[a] * gk[b];
                 }
             }
