@@ -186,9 +186,17 @@ def test_bad_photograph_input_is_refused_with_its_reason(tmp_path: Path) -> None
         sssfit.fit(s, "directional", image, mask=tmp_path / "missing.exr")
 
 
-def test_the_sensitivity_with_a_free_exposure_is_wider() -> None:
+def test_the_sensitivity_with_a_free_exposure_is_the_fishers_with_its_column() -> None:
+    """The Cramer-Rao bounds of `exposure="free"` against numpy's: the Fisher matrix of the predicted
+    image's derivatives with a third column, the image itself (d(k L)/dk at k = 1), inverted whole."""
     s = scene(10.0)
-    known = sssfit.sensitivity(s, "directional", 0.01, 0.3)
-    free = sssfit.sensitivity(s, "directional", 0.01, 0.3, exposure="free")
-    assert (known["exposure"], free["exposure"]) == ("known", "free")
-    assert all(f > 2 * k for f, k in zip(free["relative_crb"], known["relative_crb"]))
+    p = sssfit.predict(s, "directional", 0.01, 0.3, gradients=True)
+    d_a, d_s = p["jacobian"]
+    m = p["mask"]
+    jacobian = np.column_stack([d_a[m], d_s[m], p["value"][m]])
+    fisher = jacobian.T @ jacobian / (0.01 * p["value"].max()) ** 2
+    for exposure, columns in (("known", [0, 1]), ("free", [0, 1, 2])):
+        bounds = np.sqrt(np.diag(np.linalg.inv(fisher[np.ix_(columns, columns)])))[:2] / [0.01, 0.3]
+        ours = sssfit.sensitivity(s, "directional", 0.01, 0.3, exposure=exposure)
+        assert ours["exposure"] == exposure
+        np.testing.assert_allclose(ours["relative_crb"], bounds, rtol=1e-9)

@@ -597,7 +597,7 @@ fn pixel_line(o: &crate::fit::ObservationInfo) -> String {
 fn with_stderr(value: f64, se: Option<f64>) -> String {
     match se.filter(|x| x.is_finite()) {
         Some(se) => format!("{value:.6e} +- {se:.2e}"),
-        None => format!("{value:.6e} (no standard error)"),
+        None => format!("{value:.6e} (no standard error: the data do not determine it)"),
     }
 }
 
@@ -612,7 +612,14 @@ fn camera_lines(c: &crate::fit::ChannelFit) -> String {
     }
     let mut s = String::new();
     if !parts.is_empty() {
-        s += &format!("          {}\n", parts.join(", "));
+        // With a coefficient at its limit the others' standard errors hold it there.
+        let conditional = match c.at_lower_limit {
+            [true, false] => " (conditional on sigma_a at its limit)",
+            [false, true] => " (conditional on sigma_s at its limit)",
+            [true, true] => " (conditional on both coefficients at their limits)",
+            [false, false] => "",
+        };
+        s += &format!("          {}{conditional}\n", parts.join(", "));
     }
     for n in &c.noise {
         s += &format!(

@@ -326,6 +326,9 @@ fn saturated_pixels(
     let Some(level) = level else {
         return out;
     };
+    // At the level within a 32-bit float's precision (an image file's): a white level written to
+    // a file rounds down as often as up, and a pixel clipped to it must count as at it.
+    let level = level - level.abs() * f64::from(f32::EPSILON);
     for k in (0..w * h).filter(|&k| channels.iter().any(|c| c.values[k] >= level)) {
         let (row, col) = (k / w, k % w);
         for r in row.saturating_sub(1)..=(row + 1).min(h - 1) {

@@ -34,6 +34,9 @@ pub(crate) struct Recentring {
     kind: BssrdfKind,
     /// The move of the phase before the last (for the contraction of the re-centrings).
     previous_move: f64,
+    /// The reference of the phase before the last (the estimate two phases ago), to tell an
+    /// alternation.
+    previous_reference: Option<[f64; 2]>,
     /// Whether the error control at the optimum has re-centred there once.
     retried: bool,
     /// The quadrature's worst estimated error at the optimum, `[value, gradients]`.
@@ -46,6 +49,7 @@ impl Recentring {
         Self {
             kind,
             previous_move: f64::INFINITY,
+            previous_reference: None,
             retried: false,
             estimate: None,
         }
@@ -74,6 +78,15 @@ impl Recentring {
 /// the fit benchmark (2026-12-17): the moves fall by about 1e-3 per re-centring (5e-1, 2e-3, 2e-6 at
 /// R = 1 mm), so the second rule saves the last re-centring, whose solve did not move the estimate at all
 /// (0.2 of 1.4 s at R = 1 mm).
+/// Whether the estimate `p` after a phase is where it was two phases ago (`before`, the previous
+/// phase's reference), a move of `moved` ago: the re-centrings alternate. Equal to within a
+/// millionth of the move.
+fn alternates(p: [f64; 2], before: Option<[f64; 2]>, moved: f64) -> bool {
+    before.is_some_and(|b| {
+        moved > 0.0 && (p[0] - b[0]).abs().max((p[1] - b[1]).abs()) <= 1e-6 * moved
+    })
+}
+
 fn settles(moved: f64, previous: f64) -> bool {
     let c = moved / previous;
     moved < 1e-9 || (previous.is_finite() && c <= 0.1 && moved * c / (1.0 - c) < 1e-8)
@@ -142,6 +155,7 @@ impl Rebuild for Recentring {
     ) -> Result<Next, FitError> {
         if phase.index == 0 {
             self.previous_move = f64::INFINITY;
+            self.previous_reference = None;
         }
         let on_face = on_trust_face(p, &phase.bounds);
         let r = phase.reference;
@@ -149,9 +163,13 @@ impl Rebuild for Recentring {
         if !on_face && phase.index > 0 && settles(moved, self.previous_move) {
             return Ok(Next::Settled);
         }
+        if !on_face && alternates(p, self.previous_reference, moved) {
+            return Ok(Next::Stop(End::Alternating { amplitude: moved }));
+        }
         if phase.index > 0 {
             self.previous_move = moved;
         }
+        self.previous_reference = Some(r);
         if phase.index + 1 < options.max_phases.max(1) {
             return Ok(Next::Rebuild);
         }
@@ -215,7 +233,7 @@ impl Rebuild for Recentring {
 
 #[cfg(test)]
 mod tests {
-    use super::settles;
+    use super::{alternates, settles};
 
     #[test]
     fn re_centrings_settle_on_a_small_move_or_a_fast_contraction() {
@@ -230,5 +248,19 @@ mod tests {
         assert!(!settles(1e-4, 1e-2));
         // A move that grew is never settled by the rate.
         assert!(!settles(1e-7, 1e-8));
+    }
+
+    #[test]
+    fn an_estimate_back_where_it_was_two_phases_ago_alternates() {
+        // The photograph at R = 10 mm: the estimate between two points 2.68e-6 apart.
+        let (a, b) = (
+            [-4.599830842266, -1.203877185613],
+            [-4.599828159767, -1.203876650729],
+        );
+        assert!(alternates(a, Some(a), 2.68e-6));
+        assert!(!alternates(a, Some(b), 2.68e-6));
+        // No phase two back, or no move at all (that settles instead).
+        assert!(!alternates(a, None, 2.68e-6));
+        assert!(!alternates(a, Some(a), 0.0));
     }
 }

@@ -50,6 +50,14 @@ pub const SETTLED_ESS: f64 = 0.9;
 /// new record with the same samples would only draw again.
 pub const SETTLED_STEP: f64 = 2.0;
 
+/// After this many records at one sample count that did not settle, the next records have 4 times
+/// the samples even so: an estimate that a record's own noise keeps moving (each solve ending on the
+/// face of the trusted region of the last, or several of its standard errors from it) is settled by
+/// a less noisy record, not by another as noisy. Measured on photographs with the exposure free
+/// (2026-12-23): two in ten fits from the initial guess alternated between two faces at 64 spp over
+/// all 12 records; no fit that settles needed more than 3 records at one count before.
+pub const UNSETTLED_RECORDS: usize = 3;
+
 /// The first record has this fraction of the samples (rounded to a multiple of the batches).
 pub const FIRST_RECORD_FRACTION: u64 = 16;
 
@@ -78,6 +86,8 @@ pub(crate) struct Recording {
     start: ([f64; 2], String, f64),
     /// Samples per pixel of the current records (the next ones' once decided).
     spp: u64,
+    /// How many records in a row at this count did not settle.
+    unsettled: usize,
     /// The samples each record holds (the fewest over the images), in order.
     records: Vec<u64>,
     /// Camera paths traced and wall time of all records.
@@ -105,6 +115,7 @@ impl Recording {
             },
             start: ([0.0; 2], String::new(), 0.0),
             spp: first_spp(&options.path),
+            unsettled: 0,
             records: Vec::new(),
             paths: 0,
             seconds: 0.0,
@@ -483,8 +494,10 @@ impl Rebuild for Recording {
         if self.records.len() >= path.max_records {
             return Ok(Next::Stop(End::RecordLimit));
         }
-        if settled {
+        self.unsettled = if settled { 0 } else { self.unsettled + 1 };
+        if settled || self.unsettled >= UNSETTLED_RECORDS {
             self.spp = (self.spp * 4).min(path.spp);
+            self.unsettled = 0;
         }
         let paths: u64 = problem
             .members()

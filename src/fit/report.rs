@@ -299,6 +299,15 @@ impl std::fmt::Display for ArgminStop {
     }
 }
 
+/// The largest distance in `ln sigma` between two estimates that the re-centrings alternate between
+/// for the fit to count as converged: 1e-4, a hundredth of a percent, far inside the standard errors
+/// of any measured image (a percent of noise on 10^4 pixels gives about 1e-3 in a coefficient). Only
+/// an image with noise shows it: the quadrature's error control (at its default relative tolerance of
+/// 1e-3) refines the sample set differently around two estimates 3e-6 apart, each of which moves the
+/// estimate to the other (a photograph at R = 10 mm, 2026-12-23), where a noise-free self-fit's moves
+/// contract.
+pub(crate) const ALTERNATION: f64 = 1e-4;
+
 /// How the phases of a fit ended: the model rebuilt around the estimate no longer moved it, or a limit.
 #[derive(Debug, Clone, PartialEq)]
 pub enum End {
@@ -309,6 +318,13 @@ pub enum End {
     NotSettled {
         /// The last re-centring's move.
         last_move: f64,
+    },
+    /// The re-centrings alternate between two sample sets (the quadrature's error control refines
+    /// differently around two nearby estimates, each of which moves the estimate to the other): the
+    /// estimate is determined to `amplitude` in `ln sigma`, the distance between the two.
+    Alternating {
+        /// The distance between the two estimates.
+        amplitude: f64,
     },
     /// A coefficient at its lower limit (`[sigma_a, sigma_s]`).
     AtLowerLimit([bool; 2]),
@@ -386,12 +402,14 @@ pub struct Termination {
 
 impl Termination {
     /// Whether this is convergence: a coefficient at its lower limit, or settled with the last solve
-    /// converged, or (the dipoles) the last re-centring moved the estimate by less than 1e-6.
+    /// converged, or (the dipoles) the last re-centring moved the estimate by less than 1e-6, or the
+    /// re-centrings alternate between two estimates closer than [`ALTERNATION`].
     pub fn converged(&self) -> bool {
         match &self.end {
             End::AtLowerLimit(_) => true,
             End::Settled => self.solver.converged(),
             End::NotSettled { last_move } => self.solver.converged() && *last_move < 1e-6,
+            End::Alternating { amplitude } => self.solver.converged() && *amplitude < ALTERNATION,
             End::TimeLimit(_) | End::RecordLimit => false,
         }
     }
@@ -406,6 +424,7 @@ impl Termination {
         match self.end {
             End::Settled => "settled",
             End::NotSettled { .. } => "not_settled",
+            End::Alternating { .. } => "alternating",
             End::AtLowerLimit(_) => "at_lower_limit",
             End::TimeLimit(_) => "time_limit",
             End::RecordLimit => "record_limit",
@@ -437,6 +456,9 @@ impl Termination {
             ),
             End::RecordLimit => "record limit reached, not settled".into(),
             End::NotSettled { last_move } => format!("not settled (last move {last_move:.1e})"),
+            End::Alternating { amplitude } => {
+                format!("alternating between two estimates {amplitude:.1e} apart")
+            }
             End::AtLowerLimit(_) => String::new(),
         }
     }
@@ -455,6 +477,10 @@ impl std::fmt::Display for Termination {
             (End::NotSettled { last_move }, None) => write!(
                 f,
                 "{solver}; re-centring not settled (last move {last_move:.1e})"
+            ),
+            (End::Alternating { amplitude }, None) => write!(
+                f,
+                "{solver}; re-centrings alternating between two estimates {amplitude:.1e} apart in ln sigma"
             ),
             (_, records) => {
                 let empty = Records {

@@ -162,7 +162,8 @@ pub(crate) fn at_optimum<M: ImageModel>(problem: &JointProblem<M>, p: [f64; 2]) 
 /// Monte Carlo model the whole sandwich `A^-1 (M_obs + M_model) A^-1` (as the coefficients' own, in
 /// every parameter); its block of the coefficients that of `stats`. A coefficient at its lower limit
 /// is held there (no curvature across the limit): the others' covariance is conditional on it, and
-/// it has none. `None` without free linear parameters.
+/// it has none. Every entry NaN where the coefficients have no standard errors, or the matrix is not
+/// positive definite. `None` without free linear parameters.
 fn linear_covariance<M: ImageModel>(
     problem: &JointProblem<M>,
     p: [f64; 2],
@@ -182,15 +183,23 @@ fn linear_covariance<M: ImageModel>(
         DMatrix::from_fn(free.len(), free.len(), |a, b| full[(free[a], free[b])])
     };
     let nan = || DMatrix::from_element(free.len(), free.len(), f64::NAN);
+    // Only a positive definite matrix is the curvature of a minimum: an indefinite one (the model's
+    // noise correction larger than the data's curvature in some direction) has an inverse whose
+    // diagonal may look like variances but describes nothing. Then no parameter has a standard
+    // error, as the coefficients have none (their marginal spread is in every other's).
+    let inverse = |a: DMatrix<f64>| a.cholesky().map(|c| c.inverse());
+    let determined = stats
+        .se_log
+        .iter()
+        .zip(stats.at_lower)
+        .all(|(s, lower)| lower || s.is_finite());
     let reduced = match &profiled.expected_blocks {
-        None => assemble(&profiled.blocks)
-            .try_inverse()
+        _ if !determined => nan(),
+        None => inverse(assemble(&profiled.blocks))
             .map_or_else(nan, |inverse| inverse * stats.residual_variance),
         Some(expected) => {
             let meat = full_meats(problem, p, &profiled, &free);
-            assemble(expected)
-                .try_inverse()
-                .map_or_else(nan, |a| &a * meat * &a)
+            inverse(assemble(expected)).map_or_else(nan, |a| &a * meat * &a)
         }
     };
     let mut cov = DMatrix::from_element(m + 2, m + 2, f64::NAN);
