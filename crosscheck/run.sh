@@ -8,12 +8,13 @@
 # Dr.Jit on it; (5) if `target/release/sssfit bssrdf` exists: run it for --model directional and
 # --model dipole and compare its output with both Python models; (6) f64 precision against mpmath;
 # (7) forward-model images and Jacobians against JAX and Dr.Jit; (8) the renderer against Mitsuba 3;
-# (9) path-model fits of Mitsuba 3 observations.
+# (9) path-model fits of Mitsuba 3 observations; (10) the same made into photographs.
 #
 # Environment:
 #   CROSSCHECK_OUT=DIR     scratch/output folder (default crosscheck/out, git-ignored)
 #   CROSSCHECK_BUILD=0     do not run `cargo build --release` (use target/release/sssfit if present)
 #   CROSSCHECK_SLOW=1      also the end-to-end sphere radiance checks (adds ~1-2 min)
+#   CROSSCHECK_PHOTOGRAPHS=0  skip the photograph fits (step 10)
 #   CROSSCHECK_SEED=N      seed of the query generator (default 20240601)
 #   CROSSCHECK_ETA1_BRANCH=reference|high|low
 #                          moment-fit branch rule at eta == 1 exactly (default reference = the authors'
@@ -155,6 +156,25 @@ if [ "${CROSSCHECK_FIXTURES:-1}" != 0 ]; then
     fi
 fi
 # ---- end of the fixture fits ----------------------------------------------------------------------
+
+# ---- Photographs of the Mitsuba 3 observations (issue 29) -----------------------------------------
+# `sssfit photograph` makes each fixture a photograph (exposures 1/30, 2.5 and 30, a black level, shot and
+# read noise, clipping, 14 bits; no stderr); `sssfit fit --model path --exposure free --offset free
+# --saturation` measures it: sigma_a, sigma_s within 3% or 2.5 standard errors and the exposure within 2%
+# under the lamp, honest intervals under the constant environment (sssfit_xc/fit_photographs.py). One
+# noise seed, about 40 s on 2 cores; `python -m sssfit_xc.fit_photographs --seeds 8` is the coverage table
+# of docs/photographs.md (about 4 min).
+#   CROSSCHECK_PHOTOGRAPHS=0    skip it
+if [ "${CROSSCHECK_PHOTOGRAPHS:-1}" != 0 ]; then
+    if [ -x "$BIN" ] && "$BIN" photograph --help >/dev/null 2>&1; then
+        step "path-model fits of photographs of the Mitsuba 3 fixtures"
+        "$PY" -m sssfit_xc.fit_photographs --bin "$BIN" --out "$OUT/photographs" || FAILED+=("fit_photographs")
+    else
+        echo
+        echo "SKIP: photograph fits: '$BIN photograph --help' failed (no 'photograph' subcommand)."
+    fi
+fi
+# ---- end of the photograph fits -------------------------------------------------------------------
 
 echo
 echo "crosscheck: $((SECONDS - T0)) s; outputs in $OUT"
