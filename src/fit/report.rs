@@ -403,7 +403,7 @@ pub struct Termination {
 impl Termination {
     /// Whether this is convergence: a coefficient at its lower limit, or settled with the last solve
     /// converged, or (the dipoles) the last re-centring moved the estimate by less than 1e-6, or the
-    /// re-centrings alternate between two estimates closer than [`ALTERNATION`].
+    /// re-centrings alternate between two estimates closer than `ALTERNATION`.
     pub fn converged(&self) -> bool {
         match &self.end {
             End::AtLowerLimit(_) => true,
