@@ -167,6 +167,28 @@ impl ExrImage {
         }
     }
 
+    /// The channels of radiance: `R`, `G`, `B` where the file has all three, otherwise its one channel
+    /// that is neither a standard error nor a derivative (three times); `None` where it has neither.
+    pub fn radiance_channels(&self) -> Option<[&[f32]; 3]> {
+        if let (Some(r), Some(g), Some(b)) = (
+            self.channel(channel::R),
+            self.channel(channel::G),
+            self.channel(channel::B),
+        ) {
+            return Some([r, g, b]);
+        }
+        match self
+            .channels
+            .iter()
+            .filter(|(n, _)| !n.starts_with("dL/") && n != channel::STDERR)
+            .collect::<Vec<_>>()
+            .as_slice()
+        {
+            [(_, v)] => Some([v.as_slice(); 3]),
+            _ => None,
+        }
+    }
+
     /// The samples of a channel, if the file has it.
     pub fn channel(&self, name: &str) -> Option<&[f32]> {
         self.channels

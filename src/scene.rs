@@ -18,6 +18,10 @@
 //! | | `extent` | `2.2 R` | orthographic: full width of the view (mm) |
 //! | | `distance` | required for pinhole | pinhole: eye distance from the sphere centre (mm), `> R` |
 //! | | `fov_deg` | required for pinhole | pinhole: horizontal field of view (degrees), in (0, 180) |
+//! | | `look_at` | the sphere's centre | the point at the frame's centre (mm): orthographic, the view is centred on it; pinhole, the optical axis runs from the eye toward it |
+//! | | `frame` | `[bin width, bin height]` | the camera's whole frame in pixels, across which `extent` or `fov_deg` spans |
+//! | | `crop` | `[0, 0]` | the frame's pixel `[column, row]` at the image's top-left corner |
+//! | | `bin` | `1` | each image pixel is `bin x bin` pixels of the frame |
 //! | `[material]` | `eta` | `1.33` | relative index of refraction, inside / outside |
 //! | | `g` | `0` | mean cosine of the phase function |
 //!
@@ -133,20 +137,36 @@ pub enum Projection {
 }
 
 /// The camera and its orthonormal frame.
+///
+/// The image is a window of the camera's frame: its pixel `(row, column)` covers the frame's pixels
+/// from `crop + bin (column, row)` on, `bin x bin` of them; `extent` and `fov_deg` span the frame's
+/// width. By default the frame is the image and the sphere is at its centre.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Camera {
     /// The projection.
     pub projection: Projection,
-    /// `back`: unit vector from the sphere centre toward the camera.
+    /// Unit vector from the sphere centre toward the camera (the scene's `direction`).
+    pub toward: DVec3,
+    /// `back`: unit vector along the optical axis toward the camera: `toward`, unless a pinhole
+    /// camera looks past the sphere's centre (`look_at`).
     pub back: DVec3,
     /// `right = normalize(up x back)`.
     pub right: DVec3,
     /// `up' = back x right`.
     pub up: DVec3,
+    /// Where the camera looks, relative to the sphere's centre (mm): zero by default.
+    pub look: DVec3,
     /// Image width in pixels.
     pub width: usize,
     /// Image height in pixels.
     pub height: usize,
+    /// The frame's width and height in pixels, where it is more than the image (`None`: the image's
+    /// size times `bin`; see [`Camera::frame_size`]).
+    pub frame: Option<(usize, usize)>,
+    /// The frame's pixel `(column, row)` at the image's top-left corner.
+    pub crop: (usize, usize),
+    /// Frame pixels per image pixel, in each direction.
+    pub bin: usize,
 }
 
 /// A camera ray.
@@ -160,14 +180,56 @@ pub struct Ray {
 
 impl Camera {
     /// The normalised image-plane coordinates of the point `(column + dx, row + dy)` of the image, with
-    /// `(dx, dy) = (0.5, 0.5)` at the pixel centre: `((j + dx)/W - 0.5, (0.5 - (i + dy)/H) H/W)`.
+    /// `(dx, dy) = (0.5, 0.5)` at the pixel centre: of the frame's point `(u, v) = crop + bin (j + dx,
+    /// i + dy)`, `(u/W - 0.5, (0.5 - v/H) H/W)` for a frame of `W x H` pixels.
     #[inline]
     pub fn image_plane(&self, row: usize, column: usize, dx: f64, dy: f64) -> (f64, f64) {
-        let (w, h) = (self.width as f64, self.height as f64);
-        (
-            (column as f64 + dx) / w - 0.5,
-            (0.5 - (row as f64 + dy) / h) * (h / w),
-        )
+        let bin = self.bin as f64;
+        let u = self.crop.0 as f64 + (column as f64 + dx) * bin;
+        let v = self.crop.1 as f64 + (row as f64 + dy) * bin;
+        self.frame_plane(u, v)
+    }
+
+    /// The normalised image-plane coordinates of the frame's point `(u, v)` (pixels from its top-left
+    /// corner, x to the right, y down).
+    #[inline]
+    pub fn frame_plane(&self, u: f64, v: f64) -> (f64, f64) {
+        let (w, h) = self.frame_size();
+        let (w, h) = (w as f64, h as f64);
+        (u / w - 0.5, (0.5 - v / h) * (h / w))
+    }
+
+    /// The frame's width and height in pixels.
+    pub fn frame_size(&self) -> (usize, usize) {
+        self.frame
+            .unwrap_or((self.bin * self.width, self.bin * self.height))
+    }
+
+    /// `look` without its component along the rays: an orthographic view's centre, relative to the
+    /// sphere's centre, in the plane through it.
+    fn look_across(&self) -> DVec3 {
+        self.look - self.look.dot(self.back) * self.back
+    }
+
+    /// The normalised image-plane coordinates at which an orthographic camera sees the sphere's
+    /// centre; `(0, 0)` (the frame's centre) for a pinhole camera, which looks at it unless `look`.
+    pub fn center_plane(&self) -> (f64, f64) {
+        match self.projection {
+            Projection::Orthographic { extent } => {
+                let d = -self.look_across() / extent;
+                (d.dot(self.right), d.dot(self.up))
+            }
+            Projection::Pinhole { .. } => (0.0, 0.0),
+        }
+    }
+
+    /// Whether the image is its frame's centre with the camera aimed at the sphere's centre (so that
+    /// the image is symmetric where the scene is).
+    pub fn is_centred(&self) -> bool {
+        let (w, h) = self.frame_size();
+        self.look == DVec3::ZERO
+            && 2 * self.crop.0 + self.bin * self.width == w
+            && 2 * self.crop.1 + self.bin * self.height == h
     }
 
     /// The ray through the point `(dx, dy)` (in `[0, 1)^2`, 0.5 at the centre) of pixel `(row, column)`.
@@ -175,14 +237,14 @@ impl Camera {
         let (sx, sy) = self.image_plane(row, column, dx, dy);
         match self.projection {
             Projection::Orthographic { extent } => Ray {
-                origin: center + extent * (sx * self.right + sy * self.up),
+                origin: center + self.look_across() + extent * (sx * self.right + sy * self.up),
                 dir: -self.back,
             },
             Projection::Pinhole { distance, fov_deg } => {
                 let half_width = (0.5 * fov_deg.to_radians()).tan();
                 let dir = -self.back + 2.0 * half_width * (sx * self.right + sy * self.up);
                 Ray {
-                    origin: center + distance * self.back,
+                    origin: center + distance * self.toward,
                     dir: dir.normalize(),
                 }
             }
@@ -284,14 +346,25 @@ impl Scene {
         }
         // `up` is written as the orthogonalised up' (the same frame results on reading).
         s += &format!(
-            "direction = {}\nup = {}\nwidth = {}\nheight = {}\n\n[material]\neta = {:?}\ng = {:?}\n",
-            v(c.back),
+            "direction = {}\nup = {}\nwidth = {}\nheight = {}\n",
+            v(c.toward),
             v(c.up),
             c.width,
             c.height,
-            self.eta,
-            self.g
         );
+        if c.look != DVec3::ZERO {
+            s += &format!("look_at = {}\n", v(self.sphere.center + c.look));
+        }
+        if let Some((w, h)) = c.frame {
+            s += &format!("frame = [{w}, {h}]\n");
+        }
+        if c.crop != (0, 0) {
+            s += &format!("crop = [{}, {}]\n", c.crop.0, c.crop.1);
+        }
+        if c.bin != 1 {
+            s += &format!("bin = {}\n", c.bin);
+        }
+        s += &format!("\n[material]\neta = {:?}\ng = {:?}\n", self.eta, self.g);
         s
     }
 
@@ -348,6 +421,9 @@ impl Scene {
     /// contains the light and camera directions, when the camera frame maps it onto the middle row
     /// ([`Mirror::Rows`]: pixel rows `i` and `H - 1 - i` see mirror points) or the middle column.
     pub fn mirror(&self) -> Option<Mirror> {
+        if !self.camera.is_centred() {
+            return None;
+        }
         let (w_l, _) = self.directional_light()?;
         let normal = w_l.cross(self.camera.back);
         // Light and camera (anti)parallel: no unique plane; do not exploit it.
@@ -431,6 +507,10 @@ struct CameraFile {
     extent: Option<f64>,
     distance: Option<f64>,
     fov_deg: Option<f64>,
+    look_at: Option<[f64; 3]>,
+    frame: Option<[i64; 2]>,
+    crop: Option<[i64; 2]>,
+    bin: Option<i64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -493,7 +573,7 @@ impl SceneFile {
     fn validate(self) -> Result<Scene, SceneError> {
         let sphere = self.sphere.validate()?;
         let light = self.light.validate()?;
-        let camera = self.camera.validate(sphere.radius)?;
+        let camera = self.camera.validate(&sphere)?;
         let (eta, g) = self.material.validate()?;
         Ok(Scene {
             sphere,
@@ -548,45 +628,123 @@ impl LightFile {
 }
 
 impl CameraFile {
-    /// The camera of a sphere of radius `radius`, in three steps:
+    /// The camera of `sphere`, in four steps:
     ///
-    /// 1. The frame: `back` from `direction`, `right = normalize(up x back)` and `up' = back x right`,
-    ///    refused where `up` is parallel to `direction`.
-    /// 2. The image size, `width` and `height`.
-    /// 3. The projection of its `kind` ([`CameraFile::projection`]).
-    fn validate(self, radius: f64) -> Result<Camera, SceneError> {
-        // 1. The frame.
+    /// 1. The projection of its `kind` ([`CameraFile::projection`]).
+    /// 2. The optical axis: `toward` from `direction`, `back` the unit vector from `look_at` toward the
+    ///    eye (pinhole; `toward` when it looks at the sphere's centre, and always for orthographic),
+    ///    `right = normalize(up x back)` and `up' = back x right`, refused where `up` is parallel to
+    ///    the axis.
+    /// 3. The image size, `width` and `height`.
+    /// 4. The window of the frame ([`CameraFile::window`]).
+    fn validate(self, sphere: &Sphere) -> Result<Camera, SceneError> {
+        // 1. The projection.
+        let projection = self.projection(sphere.radius)?;
+        // 2. The optical axis.
         let s45 = std::f64::consts::FRAC_1_SQRT_2;
-        let back = direction(
+        let toward = direction(
             "camera.direction",
             self.direction.unwrap_or([s45, 0.0, s45]),
         )?;
+        let look = match self.look_at {
+            Some(p) => point("camera.look_at", p)? - sphere.center,
+            None => DVec3::ZERO,
+        };
+        let back = match projection {
+            Projection::Pinhole { distance, .. } if look != DVec3::ZERO => {
+                let axis = distance * toward - look;
+                // The eye at the point it looks at has no axis.
+                axis.try_normalize()
+                    .filter(|_| axis.length() > 1e-9 * distance)
+                    .ok_or_else(|| {
+                        invalid("camera.look_at", "is the eye: the camera has no axis")
+                    })?
+            }
+            _ => toward,
+        };
         let up_in = direction("camera.up", self.up.unwrap_or([0.0, 1.0, 0.0]))?;
         let right = up_in.cross(back);
-        // `up` within 1e-6 rad of `direction` leaves the image's horizontal axis undefined.
+        // `up` within 1e-6 rad of the axis leaves the image's horizontal axis undefined.
         if right.length() < 1e-6 {
             return Err(invalid(
                 "camera.up",
-                "is parallel to camera.direction: the image's horizontal axis is undefined",
+                "is parallel to the camera's axis: the image's horizontal axis is undefined",
             ));
         }
         let right = right.normalize();
         let up = back.cross(right);
-        // 2. The image size.
+        // 3. The image size.
         let (width, height) = (
             pixels("camera.width", self.width)?,
             pixels("camera.height", self.height)?,
         );
-        // 3. The projection.
-        let projection = self.projection(radius)?;
+        // 4. The window of the frame.
+        let (frame, crop, bin) = self.window(width, height)?;
         Ok(Camera {
             projection,
+            toward,
             back,
             right,
             up,
+            look,
             width,
             height,
+            frame,
+            crop,
+            bin,
         })
+    }
+
+    /// The image's window of the frame: `bin` from 1 to 4096 (1 by default), the frame at least 1
+    /// pixel each way (`bin` times the image by default), and `crop` non-negative with the image
+    /// inside the frame.
+    #[allow(clippy::type_complexity)]
+    fn window(
+        &self,
+        width: usize,
+        height: usize,
+    ) -> Result<(Option<(usize, usize)>, (usize, usize), usize), SceneError> {
+        let bin = match self.bin.unwrap_or(1) {
+            b if (1..=4096).contains(&b) => b as usize,
+            b => {
+                return Err(invalid(
+                    "camera.bin",
+                    format!("= {b} must be from 1 to 4096"),
+                ));
+            }
+        };
+        let frame = match self.frame {
+            None => None,
+            Some([w, h]) => Some((
+                pixels("camera.frame", Some(w))?,
+                pixels("camera.frame", Some(h))?,
+            )),
+        };
+        let size = frame.unwrap_or((bin * width, bin * height));
+        let crop = match self.crop {
+            None => (0, 0),
+            Some([c, r]) if (0..=65536).contains(&c) && (0..=65536).contains(&r) => {
+                (c as usize, r as usize)
+            }
+            Some(c) => {
+                return Err(invalid(
+                    "camera.crop",
+                    format!("= {c:?} must be from 0 to 65536"),
+                ));
+            }
+        };
+        let (right, bottom) = (crop.0 + bin * width, crop.1 + bin * height);
+        if right > size.0 || bottom > size.1 {
+            return Err(invalid(
+                "camera.crop",
+                format!(
+                    "= [{}, {}] puts the image ({width} x {height} pixels of {bin} x {bin}) past the \
+                     frame's {} x {} pixels (to column {right}, row {bottom})",
+                    crop.0, crop.1, size.0, size.1
+                ),
+            ));
+        }
+        Ok((frame, crop, bin))
     }
 
     /// The projection of its `kind` (orthographic by default), with the keys of the other kind refused:

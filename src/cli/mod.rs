@@ -8,6 +8,7 @@ mod bssrdf;
 mod design;
 mod export;
 mod fit;
+mod locate;
 mod photograph;
 mod predict;
 mod render;
@@ -24,6 +25,7 @@ pub use bssrdf::BssrdfArgs;
 pub use design::DesignArgs;
 pub use export::ExportArgs;
 pub use fit::{FitArgs, summary};
+pub use locate::LocateArgs;
 pub use photograph::PhotographArgs;
 pub use predict::PredictArgs;
 pub use render::RenderArgs;
@@ -67,6 +69,10 @@ pub enum Command {
     /// Make a render or a prediction into a photograph: an exposure, a black level, shot and read
     /// noise, clipping and quantisation (the synthetic camera).
     Photograph(PhotographArgs),
+    /// Find the sphere in a camera image (its outline to a fraction of a pixel, the light from the
+    /// lamp's glint or as given) and write the scene that describes it, optionally with the image
+    /// cropped to the sphere and binned.
+    Locate(LocateArgs),
 }
 
 /// Whether the images' exposure is known or estimated (`--exposure` of `design` and `sensitivity`).
@@ -145,6 +151,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Reproduce(args) => reproduce::run(&args, cli.quiet),
         Command::Render(args) => render::run(&args, cli.quiet),
         Command::Photograph(args) => photograph::run(&args, cli.quiet),
+        Command::Locate(args) => locate::run(&args),
     }
 }
 

@@ -56,28 +56,12 @@ pub(super) fn run(args: &PhotographArgs, quiet: bool) -> Result<(), CliError> {
         .validate()
         .map_err(|e| CliError::Input(e.to_string()))?;
     let exr = read_exr(&args.observed).map_err(|e| CliError::Input(e.to_string()))?;
-    let rgb: Vec<&[f32]> = [channel::R, channel::G, channel::B]
-        .iter()
-        .filter_map(|n| exr.channel(n))
-        .collect();
-    let sources: Vec<&[f32]> = match rgb.as_slice() {
-        [_, _, _] => rgb,
-        _ => match exr
-            .channels
-            .iter()
-            .filter(|(n, _)| !n.starts_with("dL/") && n != channel::STDERR)
-            .collect::<Vec<_>>()
-            .as_slice()
-        {
-            [(_, values)] => vec![values.as_slice(); 3],
-            _ => {
-                return Err(CliError::Input(format!(
-                    "{} has no R, G, B channels nor a single radiance channel",
-                    args.observed.display()
-                )));
-            }
-        },
-    };
+    let sources = exr.radiance_channels().ok_or_else(|| {
+        CliError::Input(format!(
+            "{} has no R, G, B channels nor a single radiance channel",
+            args.observed.display()
+        ))
+    })?;
     // 2. The photograph of each channel, its own noise (a grey image's three channels alike).
     let grey = sources.windows(2).all(|w| w[0] == w[1]);
     let photographs: Vec<_> = sources

@@ -479,13 +479,15 @@ impl Renderer {
         match self.scene.camera.projection {
             Projection::Orthographic { extent } => {
                 // The pixel square (in the image plane through the centre) meets the sphere's disk: its
-                // point nearest to the centre (0 clamped into the square's ranges) is inside the disk.
+                // point nearest to the centre (the centre's coordinates clamped into the square's
+                // ranges) is inside the disk.
                 let camera = &self.scene.camera;
                 let (x0, y0) = camera.image_plane(row, column, 0.0, 1.0);
                 let (x1, y1) = camera.image_plane(row, column, 1.0, 0.0);
+                let (cx, cy) = camera.center_plane();
                 let r = self.scene.sphere.radius / extent;
-                let nx = 0.0f64.clamp(x0, x1);
-                let ny = 0.0f64.clamp(y0, y1);
+                let nx = cx.clamp(x0, x1) - cx;
+                let ny = cy.clamp(y0, y1) - cy;
                 nx * nx + ny * ny < r * r
             }
             // Rays diverge: trace every pixel (a miss costs one intersection).
