@@ -6,6 +6,7 @@
 //! a tone-mapped preview, never an input.
 
 use crate::io::write_bytes_atomic;
+use crate::setting::{Front, Key, Message};
 use std::path::Path;
 
 /// Channel names of the image files.
@@ -66,6 +67,68 @@ pub enum ImageError {
         /// What is wrong.
         message: String,
     },
+    /// A PNG or TIFF image that is not declared linear, or cannot be.
+    #[error("{}", self.message(Front::Cli))]
+    NotLinear {
+        /// The file.
+        path: String,
+        /// What it is, and why it is refused.
+        what: String,
+        /// Whether decoding it as sRGB (`--srgb`) would read it.
+        srgb_reads_it: bool,
+    },
+}
+
+impl Message for ImageError {
+    fn message(&self, front: Front) -> String {
+        let ImageError::NotLinear {
+            path,
+            what,
+            srgb_reads_it,
+        } = self
+        else {
+            return self.to_string();
+        };
+        // The setting that reads it: the command line's flag, Python's reader.
+        let read_with = |key: &'static str| match front {
+            Front::Cli => Key(key).flag(front),
+            Front::Python => format!("sssfit.read_image(path, {})", Key(key).flag(front)),
+        };
+        let mut s = format!(
+            "{path} is {what}: a gamma-encoded image fitted as radiance biases every coefficient; \
+             give an OpenEXR file, or a 16-bit PNG or TIFF of linear values read with {}",
+            read_with("linear")
+        );
+        if *srgb_reads_it {
+            s += &format!(
+                ", or decode an sRGB image with {} (approximately: a camera's own curve is not \
+                 sRGB's)",
+                read_with("srgb")
+            );
+        }
+        s
+    }
+}
+
+/// How an image file other than OpenEXR (PNG, TIFF) is read as radiance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Decoding {
+    /// Refused: it may be gamma-encoded (OpenEXR files are linear by definition).
+    #[default]
+    Refuse,
+    /// Declared linear: 16-bit integers (or floats) scaled to `[0, 1]`; 8 bits are refused.
+    Linear,
+    /// sRGB-encoded: decoded by the sRGB transfer function, at any bit depth.
+    Srgb,
+}
+
+/// The sRGB transfer function's inverse: an encoded value in `[0, 1]` to linear.
+fn srgb_to_linear(v: f64) -> f64 {
+    if v <= 0.04045 {
+        v / 12.92
+    } else {
+        ((v + 0.055) / 1.055).powf(2.4)
+    }
 }
 
 /// A scalar image with the mask of the pixels whose centre ray hits the sphere.
@@ -297,6 +360,242 @@ pub fn read_exr(path: &Path) -> Result<ExrImage, ImageError> {
         width,
         height,
         channels,
+    })
+}
+
+/// The file formats an observation can be read from, by their first bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Format {
+    Exr,
+    Png,
+    Tiff,
+}
+
+fn format_of(path: &Path) -> Result<Format, ImageError> {
+    use std::io::Read;
+    let read_error = |message: String| ImageError::Read {
+        path: path.display().to_string(),
+        message,
+    };
+    let mut magic = [0u8; 4];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut magic))
+        .map_err(|e| read_error(e.to_string()))?;
+    match magic {
+        [0x76, 0x2f, 0x31, 0x01] => Ok(Format::Exr),
+        [0x89, b'P', b'N', b'G'] => Ok(Format::Png),
+        [b'I', b'I', 42, 0] | [b'M', b'M', 0, 42] => Ok(Format::Tiff),
+        _ => Err(read_error(
+            "is neither OpenEXR, PNG nor TIFF (by its first bytes)".into(),
+        )),
+    }
+}
+
+/// Read an image of radiance: OpenEXR as [`read_exr`]; a PNG or TIFF as `decoding` says, its samples
+/// scaled to `[0, 1]` (grey as one channel `Y`, colour as `R`, `G`, `B`, alpha left out).
+pub fn read_image(path: &Path, decoding: Decoding) -> Result<ExrImage, ImageError> {
+    let format = format_of(path)?;
+    if format == Format::Exr {
+        if decoding == Decoding::Srgb {
+            return Err(ImageError::Content {
+                path: path.display().to_string(),
+                message: "is OpenEXR, linear by definition: it has no sRGB encoding to decode"
+                    .into(),
+            });
+        }
+        return read_exr(path);
+    }
+    let raster = match format {
+        Format::Png => read_png(path)?,
+        _ => read_tiff(path)?,
+    };
+    raster.decode(path, decoding)
+}
+
+/// The samples of a PNG or TIFF file, before decoding.
+struct Raster {
+    width: usize,
+    height: usize,
+    /// Samples per pixel, of which the first `colours` (1 or 3) are kept.
+    samples: usize,
+    colours: usize,
+    /// Every sample scaled to `[0, 1]` (integers) or as stored (floats).
+    values: Vec<f64>,
+    /// Bits per sample; 0 for floats.
+    bits: u8,
+    /// What the file says of its encoding, where it says so (an sRGB or gamma chunk).
+    declared: Option<String>,
+    kind: &'static str,
+}
+
+impl Raster {
+    fn decode(self, path: &Path, decoding: Decoding) -> Result<ExrImage, ImageError> {
+        let not_linear = |what: String, srgb_reads_it: bool| ImageError::NotLinear {
+            path: path.display().to_string(),
+            what,
+            srgb_reads_it,
+        };
+        let depth = if self.bits == 0 {
+            "floating-point".to_string()
+        } else {
+            format!("{}-bit", self.bits)
+        };
+        let transfer: fn(f64) -> f64 = match decoding {
+            Decoding::Refuse => {
+                return Err(not_linear(
+                    format!("a {depth} {} not declared linear", self.kind),
+                    true,
+                ));
+            }
+            Decoding::Linear if self.bits == 8 || (1..8).contains(&self.bits) => {
+                return Err(not_linear(
+                    format!(
+                        "an {depth} {}: so few levels are how gamma-encoded images are stored",
+                        self.kind
+                    ),
+                    true,
+                ));
+            }
+            Decoding::Linear => match &self.declared {
+                Some(says) => {
+                    return Err(not_linear(
+                        format!("a {} that says it is {says}", self.kind),
+                        true,
+                    ));
+                }
+                None => |v| v,
+            },
+            Decoding::Srgb => srgb_to_linear,
+        };
+        let n = self.width * self.height;
+        let channel = |c: usize| -> Vec<f32> {
+            (0..n)
+                .map(|k| transfer(self.values[k * self.samples + c]) as f32)
+                .collect()
+        };
+        let channels = if self.colours == 1 {
+            vec![("Y".to_string(), channel(0))]
+        } else {
+            vec![
+                (channel::B.into(), channel(2)),
+                (channel::G.into(), channel(1)),
+                (channel::R.into(), channel(0)),
+            ]
+        };
+        Ok(ExrImage {
+            width: self.width,
+            height: self.height,
+            channels,
+        })
+    }
+}
+
+fn read_png(path: &Path) -> Result<Raster, ImageError> {
+    let read_error = |message: String| ImageError::Read {
+        path: path.display().to_string(),
+        message,
+    };
+    let file = std::fs::File::open(path).map_err(|e| read_error(e.to_string()))?;
+    let mut decoder = png::Decoder::new(std::io::BufReader::new(file));
+    // Palettes and grey of fewer than 8 bits as 8-bit samples; 16 bits kept.
+    decoder.set_transformations(png::Transformations::EXPAND);
+    let mut reader = decoder.read_info().map_err(|e| read_error(e.to_string()))?;
+    let info = reader.info();
+    let declared = if info.srgb.is_some() {
+        Some("sRGB-encoded (its sRGB chunk)".to_string())
+    } else if let Some(g) = info
+        .source_gamma
+        .filter(|g| (g.into_value() - 1.0).abs() > 1e-3)
+    {
+        Some(format!(
+            "encoded with gamma {:.3} (its gAMA chunk)",
+            1.0 / g.into_value()
+        ))
+    } else if info.icc_profile.is_some() {
+        Some("encoded by an ICC profile (its iCCP chunk)".to_string())
+    } else {
+        None
+    };
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| read_error("the image is too large".into()))?;
+    let mut bytes = vec![0u8; size];
+    let frame = reader
+        .next_frame(&mut bytes)
+        .map_err(|e| read_error(e.to_string()))?;
+    let (width, height) = (frame.width as usize, frame.height as usize);
+    let samples = frame.color_type.samples();
+    let colours = if samples >= 3 { 3 } else { 1 };
+    let bits = frame.bit_depth as u8;
+    let values: Vec<f64> = if bits == 16 {
+        bytes[..frame.buffer_size()]
+            .chunks_exact(2)
+            .map(|b| u16::from_be_bytes([b[0], b[1]]) as f64 / 65535.0)
+            .collect()
+    } else {
+        bytes[..frame.buffer_size()]
+            .iter()
+            .map(|&b| b as f64 / 255.0)
+            .collect()
+    };
+    Ok(Raster {
+        width,
+        height,
+        samples,
+        colours,
+        values,
+        bits: if bits == 16 { 16 } else { 8 },
+        declared,
+        kind: "PNG",
+    })
+}
+
+fn read_tiff(path: &Path) -> Result<Raster, ImageError> {
+    use tiff::decoder::{Decoder, DecodingResult};
+    let read_error = |message: String| ImageError::Read {
+        path: path.display().to_string(),
+        message,
+    };
+    let file = std::fs::File::open(path).map_err(|e| read_error(e.to_string()))?;
+    let mut decoder =
+        Decoder::new(std::io::BufReader::new(file)).map_err(|e| read_error(e.to_string()))?;
+    let (w, h) = decoder
+        .dimensions()
+        .map_err(|e| read_error(e.to_string()))?;
+    let samples = match decoder.colortype().map_err(|e| read_error(e.to_string()))? {
+        tiff::ColorType::Gray(_) => 1,
+        tiff::ColorType::GrayA(_) => 2,
+        tiff::ColorType::RGB(_) => 3,
+        tiff::ColorType::RGBA(_) => 4,
+        other => {
+            return Err(read_error(format!(
+                "has the colour type {other:?}: grey or RGB is read"
+            )));
+        }
+    };
+    let image = decoder
+        .read_image()
+        .map_err(|e| read_error(e.to_string()))?;
+    let (values, bits): (Vec<f64>, u8) = match image {
+        DecodingResult::U8(v) => (v.iter().map(|&x| x as f64 / 255.0).collect(), 8),
+        DecodingResult::U16(v) => (v.iter().map(|&x| x as f64 / 65535.0).collect(), 16),
+        DecodingResult::F32(v) => (v.iter().map(|&x| x as f64).collect(), 0),
+        DecodingResult::F64(v) => (v, 0),
+        _ => {
+            return Err(read_error(
+                "has samples other than 8 or 16-bit integers or floats".into(),
+            ));
+        }
+    };
+    Ok(Raster {
+        width: w as usize,
+        height: h as usize,
+        samples,
+        colours: if samples >= 3 { 3 } else { 1 },
+        values,
+        bits,
+        declared: None,
+        kind: "TIFF",
     })
 }
 

@@ -18,6 +18,7 @@ mod error_control;
 mod fit;
 mod forward;
 mod lanes;
+mod linear_input;
 mod locate;
 mod path_fit;
 mod path_model;

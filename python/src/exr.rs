@@ -6,13 +6,17 @@ use crate::scene::image_array;
 use numpy::{AllowTypeChange, PyArrayLikeDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use sssfit::image::{ImageError, channel, read_exr as core_read, write_exr as core_write};
+use sssfit::image::{
+    Decoding, ImageError, channel, read_exr as core_read, read_image as core_read_image,
+    write_exr as core_write,
+};
+use sssfit::setting::{Front, Message};
 use std::path::PathBuf;
 
 fn error(e: ImageError) -> PyErr {
     match e {
         ImageError::Write(_) => errors::io(e),
-        _ => errors::input(e),
+        _ => errors::input(e.message(Front::Python)),
     }
 }
 
@@ -21,6 +25,37 @@ fn error(e: ImageError) -> PyErr {
 #[pyfunction]
 pub fn read_exr<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
     let exr = py.detach(|| core_read(&path)).map_err(error)?;
+    let d = PyDict::new(py);
+    for (name, values) in exr.channels {
+        d.set_item(name, image_array(py, (exr.height, exr.width), values))?;
+    }
+    Ok(d)
+}
+
+/// An image of radiance: OpenEXR as `read_exr`; a PNG or TIFF only as declared, `linear=True` (16-bit
+/// or float samples scaled to [0, 1]) or `srgb=True` (decoded by the sRGB curve), its grey channel
+/// `Y` or its `R`, `G`, `B`; refused otherwise, with the reason.
+#[pyfunction]
+#[pyo3(signature = (path, *, linear = false, srgb = false))]
+pub fn read_image<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    linear: bool,
+    srgb: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let decoding = match (linear, srgb) {
+        (true, true) => {
+            return Err(errors::input(
+                "linear=True and srgb=True exclude each other: an image is one or the other",
+            ));
+        }
+        (true, false) => Decoding::Linear,
+        (false, true) => Decoding::Srgb,
+        (false, false) => Decoding::Refuse,
+    };
+    let exr = py
+        .detach(|| core_read_image(&path, decoding))
+        .map_err(error)?;
     let d = PyDict::new(py);
     for (name, values) in exr.channels {
         d.set_item(name, image_array(py, (exr.height, exr.width), values))?;

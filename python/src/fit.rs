@@ -141,6 +141,7 @@ impl Settings {
             mask,
             saturation: self.saturation,
             background: self.offset()?.is_estimated(),
+            ..Selection::default()
         })
     }
 }

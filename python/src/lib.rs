@@ -15,7 +15,7 @@
 //! | [`render`] | `render`: the ground-truth path tracer with standard errors |
 //! | [`fit`] | `fit` and `fit_joint`: the least-squares fit of one image or several, its report as a dict |
 //! | [`sensitivity`] | `sensitivity`, `sensitivity_sweep`, `sensitivity_set`, `design`: Fisher information and Cramer-Rao bounds, and which images to take |
-//! | [`exr`] | `read_exr`, `write_exr` in the scene format's channels |
+//! | [`exr`] | `read_exr`, `write_exr` in the scene format's channels; `read_image` (PNG and TIFF as declared) |
 //! | [`observed`], [`photograph`] | observations and masks from arrays and files; `photograph`: the synthetic camera |
 //! | [`convert`], [`errors`] | Python values to TOML and JSON and back; the exception of each error |
 
@@ -52,6 +52,7 @@ fn _sssfit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sensitivity::sensitivity_set, m)?)?;
     m.add_function(wrap_pyfunction!(sensitivity::design, m)?)?;
     m.add_function(wrap_pyfunction!(exr::read_exr, m)?)?;
+    m.add_function(wrap_pyfunction!(exr::read_image, m)?)?;
     m.add_function(wrap_pyfunction!(exr::write_exr, m)?)?;
     Ok(())
 }

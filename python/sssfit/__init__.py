@@ -21,6 +21,7 @@ raises ``ValueError`` with the command line's message; the GIL is released while
 ``photograph``            ``sssfit photograph``: an image of radiance made into a photograph
 ``bssrdf``                ``sssfit bssrdf``: a model and its derivatives at given queries
 ``read_exr``/``write_exr``  OpenEXR files in the scene format's channels
+``read_image``            PNG and TIFF images of radiance, read only as declared (linear or sRGB)
 ``sssfit.jax``            ``predict`` as a JAX function (``jit``, ``grad``, ``jacfwd``, ``vmap``)
 ``sssfit.torch``          ``predict`` as a PyTorch operator with autograd (needs torch)
 ========================  ===========================================================================
@@ -45,6 +46,7 @@ from ._sssfit import (
     photograph,
     predict,
     read_exr,
+    read_image,
     render,
     sensitivity,
     sensitivity_set,
@@ -66,6 +68,7 @@ __all__ = [
     "photograph",
     "predict",
     "read_exr",
+    "read_image",
     "render",
     "sensitivity",
     "sensitivity_set",

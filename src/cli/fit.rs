@@ -125,6 +125,9 @@ pub struct FitArgs {
     /// clipped highlight).
     #[arg(long, allow_negative_numbers = true)]
     pub saturation: Option<f64>,
+    /// How a PNG or TIFF observation is read.
+    #[command(flatten)]
+    pub decoding: super::DecodingArgs,
 }
 
 /// A manifest of the observations of a joint fit.
@@ -262,6 +265,7 @@ fn read_observations(
             sources.len()
         )));
     }
+    let decoding = args.decoding.decoding(quiet);
     let mut out = Vec::with_capacity(sources.len());
     for (k, s) in sources.into_iter().enumerate() {
         let label = |e: &dyn std::fmt::Display| {
@@ -289,6 +293,7 @@ fn read_observations(
                 .map_err(|e| label(&e))?,
             saturation: args.saturation,
             background: offset.is_estimated(),
+            decoding,
         };
         let observation =
             Observation::read_selected(&s.observed, &scene, &selection).map_err(|e| {

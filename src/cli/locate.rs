@@ -2,7 +2,7 @@
 //! written ([`crate::locate`]).
 
 use super::CliError;
-use crate::image::{read_exr, write_exr};
+use crate::image::{read_image, write_exr};
 use crate::locate::{Lens, LightGiven, LocateOptions, Location, locate};
 use std::path::PathBuf;
 
@@ -66,6 +66,9 @@ pub struct LocateArgs {
     /// A JSON report of what was found, with standard errors.
     #[arg(long)]
     pub report: Option<PathBuf>,
+    /// How a PNG or TIFF image is read.
+    #[command(flatten)]
+    pub decoding: super::DecodingArgs,
 }
 
 /// The options of the library from the arguments.
@@ -165,10 +168,11 @@ fn summary(name: &str, l: &Location) -> String {
     s
 }
 
-pub(super) fn run(args: &LocateArgs) -> Result<(), CliError> {
+pub(super) fn run(args: &LocateArgs, quiet: bool) -> Result<(), CliError> {
     // 1. Every input before any work.
     let options = options(args)?;
-    let exr = read_exr(&args.observed).map_err(|e| CliError::Input(e.to_string()))?;
+    let exr = read_image(&args.observed, args.decoding.decoding(quiet))
+        .map_err(|e| CliError::Input(e.to_string()))?;
     let name = args.observed.display().to_string();
     // 2. The sphere, the light, the window and the scene.
     let location = locate(&exr, &name, &options).map_err(|e| CliError::Input(e.to_string()))?;

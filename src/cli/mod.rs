@@ -75,6 +75,39 @@ pub enum Command {
     Locate(LocateArgs),
 }
 
+/// How an image other than OpenEXR is read (`--linear`, `--srgb`): refused unless declared.
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct DecodingArgs {
+    /// Read a 16-bit PNG or TIFF (or a float TIFF) as linear values, scaled to [0, 1] (a camera RAW
+    /// developed linearly; docs/photographs.md).
+    #[arg(long, conflicts_with = "srgb")]
+    pub linear: bool,
+    /// Decode a PNG or TIFF by the sRGB transfer function (approximately linear: a camera's own
+    /// curve is not sRGB's).
+    #[arg(long)]
+    pub srgb: bool,
+}
+
+impl DecodingArgs {
+    /// The decoding, with a warning on stderr for sRGB unless `quiet`.
+    pub fn decoding(&self, quiet: bool) -> crate::image::Decoding {
+        use crate::image::Decoding;
+        if self.srgb {
+            if !quiet {
+                eprintln!(
+                    "sssfit: warning: --srgb decodes the image by the sRGB curve; a camera's own tone \
+                     curve differs from it and biases the coefficients: develop the RAW file linearly"
+                );
+            }
+            Decoding::Srgb
+        } else if self.linear {
+            Decoding::Linear
+        } else {
+            Decoding::Refuse
+        }
+    }
+}
+
 /// Whether the images' exposure is known or estimated (`--exposure` of `design` and `sensitivity`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ExposureRole {
@@ -151,7 +184,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Reproduce(args) => reproduce::run(&args, cli.quiet),
         Command::Render(args) => render::run(&args, cli.quiet),
         Command::Photograph(args) => photograph::run(&args, cli.quiet),
-        Command::Locate(args) => locate::run(&args),
+        Command::Locate(args) => locate::run(&args, cli.quiet),
     }
 }
 

@@ -1,8 +1,9 @@
 //! The observed image of a fit: its channels, the fitted pixels and their weights.
 
 use super::options::ObservationError;
-use crate::image::{ExrImage, channel, read_exr, read_mask};
+use crate::image::{Decoding, ExrImage, channel, read_image, read_mask};
 use crate::scene::Scene;
+use crate::setting::{Front, Message};
 use std::path::Path;
 
 /// One channel to fit: its name and the observed value of every image pixel.
@@ -49,6 +50,8 @@ pub struct Selection {
     pub saturation: Option<f64>,
     /// Fit the background pixels too.
     pub background: bool,
+    /// How an observation file other than OpenEXR (a PNG or TIFF) is read.
+    pub decoding: Decoding,
 }
 
 /// A mask: which pixels may be fitted, and where it came from (for messages).
@@ -122,7 +125,11 @@ impl Observation {
         scene: &Scene,
         selection: &Selection,
     ) -> Result<Self, ObservationError> {
-        let exr = read_exr(path).map_err(|e| ObservationError::Other(e.to_string()))?;
+        let exr =
+            read_image(path, selection.decoding).map_err(|e| ObservationError::Unreadable {
+                cli: e.message(Front::Cli),
+                python: e.message(Front::Python),
+            })?;
         Self::select(&exr, &path.display().to_string(), scene, selection)
     }
 

@@ -90,6 +90,14 @@ pub enum ObservationError {
         /// The first one's row and column.
         first: (usize, usize),
     },
+    /// A file that cannot be read as radiance, in the words of each front end (a PNG or TIFF not
+    /// declared linear names the setting that reads it).
+    Unreadable {
+        /// The message for the command line.
+        cli: String,
+        /// The message for Python.
+        python: String,
+    },
     /// Anything else, in words (the image's size, its channels, no pixel to fit).
     Other(String),
 }
@@ -103,6 +111,10 @@ impl Message for ObservationError {
                 first.1,
                 Key("ignore_nonfinite").flag(front)
             ),
+            ObservationError::Unreadable { cli, python } => match front {
+                Front::Cli => cli.clone(),
+                Front::Python => python.clone(),
+            },
             ObservationError::Other(m) => m.clone(),
         }
     }
