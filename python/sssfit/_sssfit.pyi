@@ -23,7 +23,9 @@ __all__ = [
     "sensitivity_sweep",
     "sensitivity_set",
     "design",
+    "photograph",
     "read_exr",
+    "read_image",
     "write_exr",
 ]
 
