@@ -22,6 +22,7 @@
 //! | | `frame` | `[bin width, bin height]` | the camera's whole frame in pixels, across which `extent` or `fov_deg` spans |
 //! | | `crop` | `[0, 0]` | the frame's pixel `[column, row]` at the image's top-left corner |
 //! | | `bin` | `1` | each image pixel is `bin x bin` pixels of the frame |
+//! | | `pixel` | `"centre"` | what a frame pixel holds: its centre ray's radiance, or (`"area"`) its square's mean |
 //! | `[material]` | `eta` | `1.33` | relative index of refraction, inside / outside |
 //! | | `g` | `0` | mean cosine of the phase function |
 //!
@@ -167,7 +168,26 @@ pub struct Camera {
     pub crop: (usize, usize),
     /// Frame pixels per image pixel, in each direction.
     pub bin: usize,
+    /// What a frame pixel's value is: its centre ray's radiance, or its square's mean.
+    pub pixel: PixelSampling,
 }
+
+/// What a pixel of the camera's frame holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PixelSampling {
+    /// The radiance along its centre ray (a render's, a prediction's).
+    #[default]
+    Centre,
+    /// The mean radiance over its square (a camera's sensor), modelled as the mean of
+    /// [`AREA_POINTS`] x [`AREA_POINTS`] points.
+    Area,
+}
+
+/// The points per side of a frame pixel of [`PixelSampling::Area`]: its mean is that of a 3 x 3
+/// grid of points (the midpoint rule: exact for light that varies linearly across the pixel; at the
+/// sphere's rim the covered fraction is found to a ninth).
+pub const AREA_POINTS: usize = 3;
 
 /// A camera ray.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -364,6 +384,9 @@ impl Scene {
         if c.bin != 1 {
             s += &format!("bin = {}\n", c.bin);
         }
+        if c.pixel == PixelSampling::Area {
+            s += "pixel = \"area\"\n";
+        }
         s += &format!("\n[material]\neta = {:?}\ng = {:?}\n", self.eta, self.g);
         s
     }
@@ -398,12 +421,58 @@ impl Scene {
         })
     }
 
-    /// The mask of sphere pixels (centre ray hits the sphere), row-major.
+    /// The mask of sphere pixels, row-major: those whose centre ray hits the sphere, or where a pixel
+    /// averages several points ([`Scene::point_scene`]), any of whose points' rays does.
     pub fn sphere_mask(&self) -> Vec<bool> {
         let (w, h) = (self.camera.width, self.camera.height);
-        (0..w * h)
-            .map(|k| self.pixel_view(k / w, k % w).is_some())
-            .collect()
+        match self.point_scene() {
+            None => (0..w * h)
+                .map(|k| self.pixel_view(k / w, k % w).is_some())
+                .collect(),
+            Some((points, n)) => {
+                let fine = points.sphere_mask();
+                let mut mask = vec![false; w * h];
+                for (k, hit) in fine.iter().enumerate() {
+                    let (row, column) = (k / (w * n), k % (w * n));
+                    mask[(row / n) * w + column / n] |= hit;
+                }
+                mask
+            }
+        }
+    }
+
+    /// The points an image pixel is the mean of, per side: its `bin` frame pixels, each one point
+    /// ([`PixelSampling::Centre`]) or [`AREA_POINTS`] ([`PixelSampling::Area`]).
+    pub fn points_per_side(&self) -> usize {
+        match self.camera.pixel {
+            PixelSampling::Centre => self.camera.bin,
+            PixelSampling::Area => self.camera.bin * AREA_POINTS,
+        }
+    }
+
+    /// Where an image pixel is the mean of several points: the scene whose pixels are those points
+    /// (the same frame at `points_per_side / bin` times the resolution, each pixel its centre ray),
+    /// and the points per side `n`; pixel `(i, j)` of `self` is the mean of the `n x n` pixels from
+    /// `(n i, n j)` of it. `None` where a pixel is one point.
+    pub fn point_scene(&self) -> Option<(Scene, usize)> {
+        let n = self.points_per_side();
+        if n == 1 {
+            return None;
+        }
+        let c = &self.camera;
+        let m = n / c.bin;
+        let (fw, fh) = c.frame_size();
+        let mut points = *self;
+        points.camera = Camera {
+            width: c.width * n,
+            height: c.height * n,
+            frame: Some((fw * m, fh * m)),
+            crop: (c.crop.0 * m, c.crop.1 * m),
+            bin: 1,
+            pixel: PixelSampling::Centre,
+            ..*c
+        };
+        Some((points, n))
     }
 
     /// The directional light's `(w_L, E)`, or `None` for another light.
@@ -511,6 +580,7 @@ struct CameraFile {
     frame: Option<[i64; 2]>,
     crop: Option<[i64; 2]>,
     bin: Option<i64>,
+    pixel: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -678,8 +748,18 @@ impl CameraFile {
             pixels("camera.width", self.width)?,
             pixels("camera.height", self.height)?,
         );
-        // 4. The window of the frame.
+        // 4. The window of the frame, and what its pixels hold.
         let (frame, crop, bin) = self.window(width, height)?;
+        let pixel = match self.pixel.as_deref().unwrap_or("centre") {
+            "centre" => PixelSampling::Centre,
+            "area" => PixelSampling::Area,
+            other => {
+                return Err(invalid(
+                    "camera.pixel",
+                    format!("= \"{other}\" is unknown (expected \"centre\" or \"area\")"),
+                ));
+            }
+        };
         Ok(Camera {
             projection,
             toward,
@@ -692,6 +772,7 @@ impl CameraFile {
             frame,
             crop,
             bin,
+            pixel,
         })
     }
 

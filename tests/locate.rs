@@ -386,3 +386,80 @@ fn frames_without_one_whole_round_sphere_are_refused_with_the_reason() {
             .contains("fov")
     );
 }
+
+/// The scene `frame` (its image its whole frame) as the window of its `crop` of `w x h` pixels of
+/// `bin x bin`, its pixels holding `pixel`.
+fn window_of(
+    frame: &Scene,
+    crop: (usize, usize),
+    size: (usize, usize),
+    bin: usize,
+    pixel: &str,
+) -> Scene {
+    let (fw, fh) = (frame.camera.width, frame.camera.height);
+    let text = frame.to_toml().replace(
+        &format!("width = {fw}\nheight = {fh}\n"),
+        &format!(
+            "width = {}\nheight = {}\nframe = [{fw}, {fh}]\ncrop = [{}, {}]\nbin = {bin}\npixel = \"{pixel}\"\n",
+            size.0, size.1, crop.0, crop.1
+        ),
+    );
+    Scene::from_toml(&text).unwrap()
+}
+
+fn model_image(scene: &Scene) -> Vec<f64> {
+    use sssfit::image_model::ImageModel;
+    let m = sssfit::material::Material::new(SIGMA[0], SIGMA[1], scene.g, scene.eta).unwrap();
+    let model =
+        sssfit::forward::BssrdfImage::new(scene, BssrdfKind::Directional, common::integrator(), &m)
+            .unwrap();
+    assert_eq!(model.scene(), scene);
+    model.evaluate(&m)
+}
+
+#[test]
+fn a_binned_pixel_is_the_mean_of_its_frame_pixels_and_an_area_pixel_of_its_square() {
+    let frame = orthographic(40, 36, 14.0, (19.3, 18.4), "");
+    let whole = model_image(&frame);
+    // 1. Binned 2 x 2 from (4, 2): each pixel the mean of its four frame pixels (their centre rays).
+    let binned = window_of(&frame, (4, 2), (16, 16), 2, "centre");
+    let means = model_image(&binned);
+    let mask = binned.sphere_mask();
+    for i in 0..16 {
+        for j in 0..16 {
+            let block: Vec<f64> = (0..4)
+                .map(|q| whole[(2 + 2 * i + q / 2) * 40 + 4 + 2 * j + q % 2])
+                .collect();
+            let mean = block.iter().sum::<f64>() / 4.0;
+            assert!(
+                (means[i * 16 + j] - mean).abs() <= 1e-12 * mean.abs().max(1e-30),
+                "({i}, {j})"
+            );
+            assert_eq!(
+                mask[i * 16 + j],
+                block.iter().any(|&v| v > 0.0),
+                "({i}, {j})"
+            );
+        }
+    }
+    // 2. Pixels of area: the image's total is the integral of the radiance over the image plane, as
+    //    that of centre rays 6 times finer each way (divided by 36) gives it.
+    let area = model_image(&window_of(&frame, (0, 0), (40, 36), 1, "area"));
+    let fine = model_image(&orthographic(
+        240,
+        216,
+        6.0 * 14.0,
+        (6.0 * 19.3, 6.0 * 18.4),
+        "",
+    ));
+    let total = |v: &[f64]| v.iter().sum::<f64>();
+    let reference = total(&fine) / 36.0;
+    let error = (total(&area) / reference - 1.0).abs();
+    assert!(
+        error < 2e-3,
+        "the area pixels' total is {error:.2e} off the integral"
+    );
+    // A pixel well inside holds about its centre ray's light (the radiance varies little across it).
+    let inside = 18 * 40 + 19;
+    assert!((area[inside] / whole[inside] - 1.0).abs() < 2e-3);
+}

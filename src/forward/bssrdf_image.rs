@@ -17,6 +17,9 @@ pub struct BssrdfImage {
     integral: ImageIntegral,
     kind: BssrdfKind,
     reference: Material,
+    /// Where a pixel is the mean of `n x n` points ([`Scene::point_scene`]): the scene, whose image
+    /// this is, and `n`; the integral is then over the points' scene.
+    pixels: Option<(Scene, usize)>,
 }
 
 /// The half-width of the trust box of a BSSRDF image, in `ln sigma`: within a factor `e^1.5 = 4.5` of the
@@ -31,25 +34,28 @@ impl BssrdfImage {
         config: IntegratorConfig,
         reference: &Material,
     ) -> Result<Self, ForwardError> {
-        Ok(Self::from_integral(
-            ImageIntegral::build_for(
-                scene,
-                config,
-                reference,
-                crate::progress::Progress::hidden(),
-                &[kind],
-            )?,
-            kind,
+        // A pixel that is the mean of several points: the integral over the points.
+        let points = scene.point_scene();
+        let integral = ImageIntegral::build_for(
+            points.as_ref().map_or(scene, |(p, _)| p),
+            config,
             reference,
-        ))
+            crate::progress::Progress::hidden(),
+            &[kind],
+        )?;
+        let mut image = Self::from_integral(integral, kind, reference);
+        image.pixels = points.map(|(_, n)| (*scene, n));
+        Ok(image)
     }
 
-    /// The image of `kind` over an existing forward model built for `reference`.
+    /// The image of `kind` over an existing forward model built for `reference` (a pixel is its
+    /// centre ray's).
     pub fn from_integral(integral: ImageIntegral, kind: BssrdfKind, reference: &Material) -> Self {
         Self {
             integral,
             kind,
             reference: *reference,
+            pixels: None,
         }
     }
 
@@ -83,7 +89,9 @@ impl BssrdfImage {
 
 impl ImageModel for BssrdfImage {
     fn scene(&self) -> &Scene {
-        self.integral.scene()
+        self.pixels
+            .as_ref()
+            .map_or(self.integral.scene(), |(s, _)| s)
     }
 
     fn name(&self) -> &'static str {
@@ -92,9 +100,13 @@ impl ImageModel for BssrdfImage {
 
     fn evaluate<T: Single>(&self, material: &Material<T>) -> Vec<T> {
         let c = material.coefficients();
-        match self.kind {
+        let points = match self.kind {
             BssrdfKind::Directional => self.integral.evaluate(&DirectionalDipole, &c),
             BssrdfKind::Dipole => self.integral.evaluate(&ClassicDipole, &c),
+        };
+        match &self.pixels {
+            None => points,
+            Some((scene, n)) => block_means(&points, scene.camera.width, scene.camera.height, *n),
         }
     }
 
@@ -105,4 +117,16 @@ impl ImageModel for BssrdfImage {
     fn trust_box(&self) -> [f64; 2] {
         [BSSRDF_TRUST; 2]
     }
+}
+
+/// The means of the `n x n` blocks of `points`, an image of `n w x n h` (row-major): an image of
+/// `w x h`.
+fn block_means<T: Single>(points: &[T], w: usize, h: usize, n: usize) -> Vec<T> {
+    let scale = 1.0 / (n * n) as f64;
+    let mut out = vec![T::zero(); w * h];
+    for (k, &v) in points.iter().enumerate() {
+        let (row, column) = (k / (w * n), k % (w * n));
+        out[(row / n) * w + column / n] += v;
+    }
+    out.iter().map(|&v| v * scale).collect()
 }

@@ -8,7 +8,7 @@
 //! | 3 | a robust circle (orthographic) or cone of rays (pinhole) through them; refused where the outline is not round | `circle.rs` |
 //! | 4 | the scene: `extent` (`W R / rho`) or the eye's distance (`R / sin alpha`), the point the camera looks at, the light | here |
 //! | 5 | the light from the lamp's glint, where the image shows one: its position on the sphere gives the normal that halves the directions to camera and lamp | `glint.rs` |
-//! | 6 | optionally the window of the frame around the sphere, binned | `window.rs` |
+//! | 6 | optionally the window of the frame around the sphere, binned; the scene says what its pixels hold (a frame pixel's centre ray, or its square's mean, as the edges show) | `window.rs` |
 //!
 //! The scene is written in the camera's frame: x to the right of the image, y up, z toward the camera
 //! (`direction = [0, 0, 1]` for an orthographic camera), the sphere at the origin, the light as given or
@@ -495,12 +495,14 @@ fn light(
 }
 
 /// Step 4: the scene in the camera's frame (the sphere at the origin), of the window or the frame.
+#[allow(clippy::too_many_arguments)]
 fn scene_of(
     outline: &Outline,
     g: &Geometry,
     light: &LocatedLight,
     window: Option<Window>,
     frame: (usize, usize),
+    sampling: Sampling,
     options: &LocateOptions,
 ) -> Result<Scene, LocateError> {
     let v = |x: [f64; 3]| format!("[{:?}, {:?}, {:?}]", x[0], x[1], x[2]);
@@ -528,6 +530,10 @@ fn scene_of(
             )
         }
     };
+    let pixel = match sampling {
+        Sampling::Centre => "",
+        Sampling::Area => "pixel = \"area\"\n",
+    };
     let (width, height, window_keys) = match window {
         None => (frame.0, frame.1, String::new()),
         Some(win) => (
@@ -541,7 +547,7 @@ fn scene_of(
     };
     let text = format!(
         "[sphere]\nradius = {:?}\n\n[light]\ndirection = {}\n\n[camera]\n{camera}up = [0.0, 1.0, 0.0]\n\
-         width = {width}\nheight = {height}\n{window_keys}\n[material]\neta = {:?}\ng = {:?}\n",
+         width = {width}\nheight = {height}\n{window_keys}{pixel}\n[material]\neta = {:?}\ng = {:?}\n",
         options.radius,
         v(light.direction),
         options.eta,
@@ -641,7 +647,7 @@ pub fn locate(
         Window::around(g.center[0], g.center[1], reach, size, bin)
     });
     // 4. The scene.
-    let scene = scene_of(&outline, &g, &light, window, size, options)?;
+    let scene = scene_of(&outline, &g, &light, window, size, sampling, options)?;
     let fit = match &outline {
         Outline::Circle { fit } | Outline::Cone { fit, .. } => fit,
     };

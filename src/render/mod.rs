@@ -24,7 +24,7 @@ use crate::image::Image;
 use crate::material::Material;
 use crate::progress::Progress;
 use crate::rng::stream2;
-use crate::scene::{Light, Projection, Scene};
+use crate::scene::{Light, PixelSampling, Projection, Scene};
 use crate::setting::{Front, Key, Message, SettingError};
 use beam::{Beam, Truncation};
 use importance::Importance;
@@ -403,9 +403,10 @@ impl Renderer {
         }
     }
 
-    /// One sample of pixel `(row, column)`: the scattered radiance along a ray through the pixel's centre
-    /// (or a uniform point of the pixel square with `jitter`), and the unscattered radiance (glint plus
-    /// straight-through light) along the same ray.
+    /// One sample of pixel `(row, column)`: the scattered radiance along a ray through one of the
+    /// pixel's points (its centre; one of its `bin x bin` frame pixels' centres, uniformly; or with
+    /// `jitter` or a scene of pixels that average their area, a uniform point of its square), and the
+    /// unscattered radiance (glint plus straight-through light) along the same ray.
     pub fn sample_pixel(
         &self,
         row: usize,
@@ -430,8 +431,15 @@ impl Renderer {
         rng: &mut crate::rng::Rng,
         score: &mut S,
     ) -> (u32, f64) {
-        let (dx, dy) = if jitter {
+        let camera = &self.scene.camera;
+        let (dx, dy) = if jitter || camera.pixel == PixelSampling::Area {
             (rng.random::<f64>(), rng.random::<f64>())
+        } else if camera.bin > 1 {
+            // A pixel of `bin x bin` centre rays: one of them, uniformly.
+            let b = camera.bin as u64;
+            let point =
+                |rng: &mut crate::rng::Rng| (rng.random_range(0..b) as f64 + 0.5) / b as f64;
+            (point(rng), point(rng))
         } else {
             (0.5, 0.5)
         };
@@ -473,7 +481,7 @@ impl Renderer {
 
     /// Whether pixel `(row, column)` can receive samples that hit the sphere.
     fn pixel_needs_samples(&self, row: usize, column: usize, jitter: bool) -> bool {
-        if !jitter {
+        if !jitter && self.scene.point_scene().is_none() {
             return self.scene.pixel_view(row, column).is_some();
         }
         match self.scene.camera.projection {
