@@ -60,6 +60,11 @@ pub struct LocateArgs {
     /// Bin N x N pixels of the image into one of the crop (needs --crop).
     #[arg(long, requires = "crop")]
     pub bin: Option<usize>,
+    /// The level at which the camera clips (a little below its white level): a binned pixel of the
+    /// crop that holds a pixel at or above it is written at it, for the fit's --saturation to leave
+    /// out (needs --crop).
+    #[arg(long, requires = "crop", allow_negative_numbers = true)]
+    pub saturation: Option<f64>,
     /// The scene file to write (TOML, docs/scene-format.md).
     #[arg(long)]
     pub out: PathBuf,
@@ -92,6 +97,13 @@ fn options(args: &LocateArgs) -> Result<LocateOptions, CliError> {
         (None, Some(d)) => LightGiven::Direction([d[0], d[1], d[2]]),
         (None, None) => LightGiven::Glint,
     };
+    if let Some(level) = args.saturation
+        && !level.is_finite()
+    {
+        return Err(CliError::Input(format!(
+            "--saturation {level}: must be a finite number"
+        )));
+    }
     let options = LocateOptions {
         radius: args.radius,
         lens,
@@ -176,7 +188,7 @@ pub(super) fn run(args: &LocateArgs, quiet: bool) -> Result<(), CliError> {
     let name = args.observed.display().to_string();
     // 2. The sphere, the light, the window and the scene.
     let location = locate(&exr, &name, &options).map_err(|e| CliError::Input(e.to_string()))?;
-    let crop = location.window.map(|w| w.apply(&exr));
+    let crop = location.window.map(|w| w.apply(&exr, args.saturation));
     let mut report = serde_json::to_string_pretty(&location)
         .map_err(|e| CliError::Failure(format!("cannot encode the report: {e}")))?;
     report.push('\n');

@@ -40,15 +40,29 @@ impl Window {
         }
     }
 
-    /// The window of the image `exr` (its frame), every channel binned.
-    pub fn apply(&self, exr: &ExrImage) -> ExrImage {
+    /// The window of the image `exr` (its frame), every channel binned. With a `saturation` level, a
+    /// binned pixel that holds a frame pixel at or above it (in any channel of radiance, within a
+    /// 32-bit float's precision) is itself at the level in every channel of radiance: the mean of a
+    /// clipped pixel and others is below the level but no measurement, and a fit with the same
+    /// `--saturation` leaves it out.
+    pub fn apply(&self, exr: &ExrImage, saturation: Option<f64>) -> ExrImage {
         let (w, h) = self.size;
+        let clipped = saturation.map(|level| self.clipped(exr, level));
         let channels = exr
             .channels
             .iter()
             .map(|(name, v)| {
                 let error = name == "stderr" || name.ends_with(".stderr");
-                (name.clone(), self.bin_channel(v, exr.width, error))
+                let mut binned = self.bin_channel(v, exr.width, error);
+                let radiance = !error && !name.starts_with("dL/");
+                if let (Some(clipped), Some(level), true) = (&clipped, saturation, radiance) {
+                    for (b, &c) in binned.iter_mut().zip(clipped) {
+                        if c {
+                            *b = level as f32;
+                        }
+                    }
+                }
+                (name.clone(), binned)
             })
             .collect();
         ExrImage {
@@ -56,6 +70,28 @@ impl Window {
             height: h,
             channels,
         }
+    }
+
+    /// Which binned pixels hold a frame pixel at or above `level` in a channel of radiance.
+    fn clipped(&self, exr: &ExrImage, level: f64) -> Vec<bool> {
+        let level = level - level.abs() * f64::from(f32::EPSILON);
+        let (w, h) = self.size;
+        let b = self.bin;
+        let mut out = vec![false; w * h];
+        for (name, v) in &exr.channels {
+            if name == "stderr" || name.ends_with(".stderr") || name.starts_with("dL/") {
+                continue;
+            }
+            for (k, o) in out.iter_mut().enumerate() {
+                let (i, j) = (k / w, k % w);
+                let rows = self.crop.1 + i * b..self.crop.1 + (i + 1) * b;
+                *o |= rows.into_iter().any(|r| {
+                    let start = r * exr.width + self.crop.0 + j * b;
+                    v[start..start + b].iter().any(|&x| x as f64 >= level)
+                });
+            }
+        }
+        out
     }
 
     /// One channel of a frame `width` pixels wide, binned: means, or for standard errors that of a
@@ -102,10 +138,14 @@ mod tests {
             size: (2, 2),
             bin: 2,
         };
-        let out = window.apply(&exr);
+        let out = window.apply(&exr, None);
         // The top-left 2 x 2 of 0 1 / 4 5: 2.5; standard errors 2 / sqrt(4) = 1.
         assert_eq!(out.channel("R").unwrap(), &[2.5, 4.5, 10.5, 12.5]);
         assert_eq!(out.channel("stderr").unwrap(), &[1.0; 4]);
+        // A block that holds a pixel at the saturation level is at the level.
+        let clipped = window.apply(&exr, Some(15.0));
+        assert_eq!(clipped.channel("R").unwrap(), &[2.5, 4.5, 10.5, 15.0]);
+        assert_eq!(clipped.channel("stderr").unwrap(), &[1.0; 4]);
     }
 
     #[test]
