@@ -283,9 +283,10 @@ pub fn fit<'py>(
         read_observed(observed, stderr, &s, &selection)?.map_err(|e| error(e.into()))?;
     // Named as the command line names it: its file's name, or `observed` for an array.
     let name = match observed.extract::<PathBuf>() {
-        Ok(path) if !observed.hasattr("shape")? => path
-            .file_name()
-            .map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned()),
+        Ok(path) if !observed.hasattr("shape")? => path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        ),
         _ => "observed".to_string(),
     };
     let one = JointObservation::new(&name, s, observation);

@@ -59,6 +59,13 @@ pub enum ForwardError {
     /// Two integrator settings that exclude each other.
     #[error("invalid integrator setting: {0}")]
     Conflict(ConflictError),
+    /// A scene whose pixels are the means of several points (binned, or of area): the image integral
+    /// is of one ray per pixel; [`BssrdfImage`] (the fits' and the sensitivity's model) averages it
+    /// over the points.
+    #[error(
+        "the image integral is of one ray per pixel, and this scene's pixels are means of {0} x {0} points (`bin`, `pixel = \"area\"`): fit it, or predict its frame without them"
+    )]
+    PointPixels(usize),
 }
 
 impl Message for ForwardError {
@@ -411,6 +418,9 @@ impl ImageIntegral {
         models: &[BssrdfKind],
     ) -> Result<Self, ForwardError> {
         config.validate()?;
+        if scene.point_scene().is_some() {
+            return Err(ForwardError::PointPixels(scene.points_per_side()));
+        }
         if models.is_empty() {
             return Err(ForwardError::Setting(SettingError::new(
                 Key("models"),
