@@ -199,3 +199,91 @@ fn bad_input_to_locate_is_refused_and_nothing_is_written() {
         );
     }
 }
+
+#[test]
+fn a_binned_crop_fits_to_the_coefficients_of_the_full_frame_within_their_standard_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    assert_success(&predict_observation(
+        &write_scene(dir.path()),
+        &dir.path().join("radiance.exr"),
+        &["--samples", "64"],
+    ));
+    // A photograph: exposure 2, a black level, shot and read noise; no stderr channel.
+    assert_success(&sssfit(&[
+        "-q",
+        "photograph",
+        "--observed",
+        &p("radiance.exr"),
+        "--exposure",
+        "2",
+        "--black-level",
+        "0.01",
+        "--shot",
+        "1e-4",
+        "--read-noise",
+        "1e-3",
+        "--seed",
+        "3",
+        "--out",
+        &p("photo.exr"),
+    ]));
+    let photo = p("photo.exr");
+    let locate = |extra: &[&str], out: &str| {
+        let mut args = vec![
+            "-q",
+            "locate",
+            "--observed",
+            &photo,
+            "--radius",
+            "5",
+            "--light-angle",
+            "45",
+            "--out",
+        ];
+        let out = p(out);
+        args.push(&out);
+        args.extend_from_slice(extra);
+        assert_success(&sssfit(&args));
+    };
+    locate(&[], "whole.toml");
+    let crop = p("crop.exr");
+    locate(&["--crop", &crop, "--bin", "2"], "binned.toml");
+    assert!(
+        std::fs::read_to_string(p("binned.toml"))
+            .unwrap()
+            .contains("bin = 2")
+    );
+    let fit = |scene: &str, observed: &str, report: &str| -> Value {
+        assert_success(&sssfit(&[
+            "-q",
+            "fit",
+            "--scene",
+            &p(scene),
+            "--observed",
+            &p(observed),
+            "--model",
+            "directional",
+            "--samples",
+            "64",
+            "--exposure",
+            "free",
+            "--offset",
+            "free",
+            "--report",
+            &p(report),
+        ]));
+        serde_json::from_str(&std::fs::read_to_string(p(report)).unwrap()).unwrap()
+    };
+    let whole = fit("whole.toml", "photo.exr", "whole.json");
+    let binned = fit("binned.toml", "crop.exr", "binned.json");
+    let (w, b) = (&whole["channels"][0], &binned["channels"][0]);
+    for key in ["sigma_a", "sigma_s", "exposure"] {
+        let (x, y) = (w[key].as_f64().unwrap(), b[key].as_f64().unwrap());
+        let se = b[format!("stderr_{key}")].as_f64().unwrap();
+        assert!(
+            (x - y).abs() < se,
+            "{key}: the frame's {x}, the binned crop's {y} +- {se}"
+        );
+    }
+}

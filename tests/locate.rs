@@ -256,6 +256,21 @@ fn an_off_centre_sphere_is_located_in_a_pinhole_frame() {
     .unwrap();
     let centre = seen_at(&scene, scene.sphere.center);
     assert_located(&l, centre, 60.0);
+    // A render of it (centre rays, Monte Carlo noise).
+    let material = sssfit::material::Material::new(SIGMA[0], SIGMA[1], scene.g, scene.eta).unwrap();
+    let settings = RenderSettings {
+        spp: 64,
+        batches: 16,
+        ..RenderSettings::default()
+    };
+    let render = Renderer::new(&scene, &material)
+        .unwrap()
+        .render(&settings, true)
+        .unwrap();
+    let values = render.radiance.values.iter().map(|&v| v as f32).collect();
+    let exr = ExrImage::grey(200, 150, values, None);
+    let r = locate(&exr, "render", &options(lens, LightGiven::Angle(45.0))).unwrap();
+    assert_located(&r, centre, 60.0);
     let (a, b) = (scene.sphere_mask(), l.scene.sphere_mask());
     let differ = a.iter().zip(&b).filter(|(x, y)| x != y).count();
     assert!(differ <= 8, "{differ} pixels in or out of the sphere");
