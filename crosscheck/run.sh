@@ -8,13 +8,15 @@
 # Dr.Jit on it; (5) if `target/release/sssfit bssrdf` exists: run it for --model directional and
 # --model dipole and compare its output with both Python models; (6) f64 precision against mpmath;
 # (7) forward-model images and Jacobians against JAX and Dr.Jit; (8) the renderer against Mitsuba 3;
-# (9) path-model fits of Mitsuba 3 observations; (10) the same made into photographs.
+# (9) path-model fits of Mitsuba 3 observations; (10) the same made into photographs; (11) a camera
+# image located and fitted.
 #
 # Environment:
 #   CROSSCHECK_OUT=DIR     scratch/output folder (default crosscheck/out, git-ignored)
 #   CROSSCHECK_BUILD=0     do not run `cargo build --release` (use target/release/sssfit if present)
 #   CROSSCHECK_SLOW=1      also the end-to-end sphere radiance checks (adds ~1-2 min)
 #   CROSSCHECK_PHOTOGRAPHS=0  skip the photograph fits (step 10)
+#   CROSSCHECK_LOCATED=0      skip the located fit (step 11)
 #   CROSSCHECK_SEED=N      seed of the query generator (default 20240601)
 #   CROSSCHECK_ETA1_BRANCH=reference|high|low
 #                          moment-fit branch rule at eta == 1 exactly (default reference = the authors'
@@ -175,6 +177,22 @@ if [ "${CROSSCHECK_PHOTOGRAPHS:-1}" != 0 ]; then
     fi
 fi
 # ---- end of the photograph fits -------------------------------------------------------------------
+
+# ---- A camera image located and measured (issue 30) ------------------------------------------------
+# The fixture m4 (Mitsuba 3: a sphere off-centre in a 160 x 120 frame): `sssfit locate` finds it (centre
+# within 0.2 px, extent within 0.3%), crops it and writes the scene and the fit mask; the path model
+# measures sigma_a and sigma_s within 3% (sssfit_xc/fit_located.py). About 20 s on 2 cores.
+#   CROSSCHECK_LOCATED=0        skip it
+if [ "${CROSSCHECK_LOCATED:-1}" != 0 ]; then
+    if [ -x "$BIN" ] && "$BIN" locate --help >/dev/null 2>&1; then
+        step "a camera image located and fitted (Mitsuba 3 fixture m4)"
+        "$PY" -m sssfit_xc.fit_located --bin "$BIN" --out "$OUT/located" || FAILED+=("fit_located")
+    else
+        echo
+        echo "SKIP: located fit: '$BIN locate --help' failed (no 'locate' subcommand)."
+    fi
+fi
+# ---- end of the located fit -----------------------------------------------------------------------
 
 echo
 echo "crosscheck: $((SECONDS - T0)) s; outputs in $OUT"

@@ -478,3 +478,37 @@ fn a_binned_pixel_is_the_mean_of_its_frame_pixels_and_an_area_pixel_of_its_squar
     let inside = 18 * 40 + 19;
     assert!((area[inside] / whole[inside] - 1.0).abs() < 2e-3);
 }
+
+#[test]
+fn the_fit_mask_leaves_out_the_band_about_the_outline_and_the_glint() {
+    let (at, rho) = ((60.3, 45.2), 30.0);
+    let scene = orthographic(120, 90, rho, at, "");
+    let light = DVec3::new(-0.55, 0.2, 0.81).normalize();
+    let n = (light + DVec3::Z).normalize();
+    let glint = (at.0 + rho * n.x, at.1 - rho * n.y);
+    let exr = with_glint(
+        &predicted(&scene, BssrdfKind::Directional, SIGMA, None),
+        glint,
+    );
+    let l = locate(
+        &exr,
+        "glint",
+        &options(Lens::Orthographic, LightGiven::Glint),
+    )
+    .unwrap();
+    let (w, h, fit) = l.fit_mask();
+    assert_eq!((w, h), (120, 90));
+    for (k, &f) in fit.iter().enumerate() {
+        let (x, y) = ((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
+        let d = (x - at.0).hypot(y - at.1);
+        // Pixels from the glint's centroid (its spot and a margin of 2 pixels about it).
+        let from_glint = (x - glint.0).abs().max((y - glint.1).abs());
+        // Well inside or well outside, away from the glint: fitted; on the outline or the glint: not.
+        if (d - rho).abs() > 2.5 && from_glint > 5.0 {
+            assert!(f, "({x}, {y}) at {d:.2} from the centre");
+        }
+        if (d - rho).abs() < 0.5 || from_glint < 1.0 {
+            assert!(!f, "({x}, {y}) at {d:.2} from the centre");
+        }
+    }
+}

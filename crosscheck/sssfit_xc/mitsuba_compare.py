@@ -56,10 +56,23 @@ class Case:
     width: int = 64
     height: int = 64
     notes: list = field(default_factory=list)
+    # The framing (docs/scene-format.md): the view's width (default 2.2 R) and where it looks,
+    # relative to the sphere's centre (mm; default at it): a sphere off-centre in a larger frame.
+    extent: float | None = None
+    look: tuple = (0.0, 0.0, 0.0)
 
     @property
     def sigma_t(self) -> float:
         return self.sigma_a + self.sigma_s
+
+    @property
+    def view_extent(self) -> float:
+        return 2.2 * self.radius if self.extent is None else self.extent
+
+    def look_across(self, back: np.ndarray) -> np.ndarray:
+        """The view's centre relative to the sphere's, in the plane through it (orthographic)."""
+        look = np.array(self.look, dtype=float)
+        return look - look.dot(back) * back
 
     def toml(self) -> str:
         c = ", ".join(repr(x) for x in self.center)
@@ -74,7 +87,12 @@ class Case:
             "[camera]",
             f"width = {self.width}",
             f"height = {self.height}",
-            f"extent = {2.2 * self.radius!r}",
+            f"extent = {self.view_extent!r}",
+        ]
+        if any(x != 0.0 for x in self.look):
+            at = ", ".join(repr(c + d) for c, d in zip(self.center, self.look))
+            lines += [f"look_at = [{at}]"]
+        lines += [
             "",
             "[material]",
             f"eta = {self.eta!r}",
@@ -107,10 +125,12 @@ def camera_frame(width: int, height: int):
 def sphere_mask(case: Case) -> np.ndarray:
     """Pixels whose centre ray hits the sphere (orthographic)."""
     w, h = case.width, case.height
-    ext = 2.2 * case.radius
+    ext = case.view_extent
+    back, right, up2 = camera_frame(w, h)
+    look = case.look_across(back)
     j, i = np.meshgrid(np.arange(w), np.arange(h))
-    sx = ((j + 0.5) / w - 0.5) * ext
-    sy = (0.5 - (i + 0.5) / h) * ext * h / w
+    sx = ((j + 0.5) / w - 0.5) * ext + look.dot(right)
+    sy = (0.5 - (i + 0.5) / h) * ext * h / w + look.dot(up2)
     return sx * sx + sy * sy < case.radius * case.radius
 
 
@@ -142,7 +162,7 @@ def mitsuba_render(case: Case, spp_per_pass: int, passes: int, sigma_s: float, s
     integrator = scene.integrator()
     w, h = case.width, case.height
     back, right, up2 = camera_frame(w, h)
-    ext = 2.2 * case.radius
+    ext = case.view_extent
     n = w * h * spp_per_pass
     idx = dr.arange(mi.UInt32, n)
     pixel = idx // spp_per_pass
@@ -152,7 +172,8 @@ def mitsuba_render(case: Case, spp_per_pass: int, passes: int, sigma_s: float, s
     sy = (0.5 - (mi.Float(row) + 0.5) / h) * (h / w)
     distance = case.radius + 1.0
     to_v = lambda v: mi.Vector3f(float(v[0]), float(v[1]), float(v[2]))  # noqa: E731
-    origin = to_v(c) + ext * (sx * to_v(right) + sy * to_v(up2)) + distance * to_v(back)
+    origin = (to_v(c) + to_v(case.look_across(back)) + ext * (sx * to_v(right) + sy * to_v(up2))
+              + distance * to_v(back))
     ray = mi.Ray3f(origin, -to_v(back))
     means = []
     for k in range(passes):

@@ -33,6 +33,11 @@ FIXTURES = [
     Case("m2_R3_eta1", "directional", 3.0, 0.05, 1.0, 1.0),
     # eta = 1.33 under a constant environment, the scattered part (sigma_t R = 2.6).
     Case("m3_R5_eta133_constant", "constant", 5.0, 0.02, 0.5, 1.33),
+    # Off-centre in a larger frame, as a camera frames it (issue 30): 160 x 120 pixels, 50 across the
+    # sphere's radius, its centre at (70.3, 52.6); for `sssfit locate` (fit_located.py; sigma_t R = 3.1).
+    # Made with --passes 16 --spp-per-pass 256.
+    Case("m4_R5_eta1_offcentre", "directional", 5.0, 0.02, 0.6, 1.0, width=160, height=120,
+         extent=16.0, look=(0.6858935777509516, -0.7399999999999998, -0.6858935777509516)),
 ]
 
 

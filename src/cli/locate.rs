@@ -2,7 +2,7 @@
 //! written ([`crate::locate`]).
 
 use super::CliError;
-use crate::image::{read_image, write_exr};
+use crate::image::{read_image, write_exr, write_png_gray};
 use crate::locate::{Lens, LightGiven, LocateOptions, Location, locate};
 use std::path::PathBuf;
 
@@ -65,6 +65,11 @@ pub struct LocateArgs {
     /// out (needs --crop).
     #[arg(long, requires = "crop", allow_negative_numbers = true)]
     pub saturation: Option<f64>,
+    /// Write the mask of the pixels to fit (PNG, 255 = fit; for `sssfit fit --mask`) of the crop, or
+    /// of the whole image: all but a band of a pixel about the sphere's outline (where a pixel's light
+    /// changes fastest with the located geometry) and the glint's neighbourhood.
+    #[arg(long)]
+    pub mask: Option<PathBuf>,
     /// The scene file to write (TOML, docs/scene-format.md).
     #[arg(long)]
     pub out: PathBuf,
@@ -205,6 +210,11 @@ pub(super) fn run(args: &LocateArgs, quiet: bool) -> Result<(), CliError> {
             .collect();
         write_exr(path, crop.width, crop.height, &refs)
             .map_err(|e| CliError::Failure(e.to_string()))?;
+    }
+    if let Some(path) = &args.mask {
+        let (w, h, fit) = location.fit_mask();
+        let bytes: Vec<u8> = fit.iter().map(|&f| if f { 255 } else { 0 }).collect();
+        write_png_gray(path, w, h, &bytes).map_err(|e| CliError::Failure(e.to_string()))?;
     }
     if let Some(path) = &args.report {
         crate::io::write_bytes_atomic(path, report.as_bytes())?;

@@ -384,6 +384,27 @@ impl std::fmt::Debug for ImageIntegral {
     }
 }
 
+/// What [`ImageIntegral::build_for`] refuses: invalid settings, no model, and a scene whose pixels are
+/// the means of several points (one ray per pixel is what the integral is of).
+fn check_build(
+    scene: &Scene,
+    config: &IntegratorConfig,
+    models: &[BssrdfKind],
+) -> Result<(), ForwardError> {
+    config.validate()?;
+    if scene.point_scene().is_some() {
+        return Err(ForwardError::PointPixels(scene.points_per_side()));
+    }
+    if models.is_empty() {
+        return Err(ForwardError::Setting(SettingError::new(
+            Key("models"),
+            "none",
+            "the error control needs at least one model",
+        )));
+    }
+    Ok(())
+}
+
 impl ImageIntegral {
     /// Build the forward model of `scene`: the pixel geometry and the sample sets, whose radial map
     /// follows the profile of `reference` (usually the material to be evaluated, or the starting point
@@ -417,17 +438,7 @@ impl ImageIntegral {
         progress: Progress,
         models: &[BssrdfKind],
     ) -> Result<Self, ForwardError> {
-        config.validate()?;
-        if scene.point_scene().is_some() {
-            return Err(ForwardError::PointPixels(scene.points_per_side()));
-        }
-        if models.is_empty() {
-            return Err(ForwardError::Setting(SettingError::new(
-                Key("models"),
-                "none",
-                "the error control needs at least one model",
-            )));
-        }
+        check_build(scene, &config, models)?;
         let (w_l, irradiance) = scene
             .directional_light()
             .ok_or(ForwardError::UnsupportedLight("constant"))?;

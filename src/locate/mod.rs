@@ -672,3 +672,69 @@ pub fn locate(
         scene,
     })
 }
+
+/// The band about the outline that a fit leaves out (frame pixels, each way): a pixel there may be on
+/// the sphere or off it within the outline's uncertainty, and the light of its grazing rays changes
+/// fastest with the geometry (the chord through the sphere, the Fresnel transmission).
+const RIM_BAND: f64 = 1.0;
+
+/// The glint's neighbourhood a fit leaves out (frame pixels): the lamp's reflection is not in any
+/// model, and its halo spreads past the pixels `locate` saw stand out.
+const GLINT_MARGIN: usize = 2;
+
+impl Location {
+    /// The mask of the pixels to fit of the observation `locate` describes (the window, or the whole
+    /// frame): every pixel but those that meet the band of [`RIM_BAND`] pixels (and 4 standard errors
+    /// of the radius) about the outline, and those within [`GLINT_MARGIN`] pixels of the glint.
+    /// Row-major, `true` = fit. For a pinhole camera the outline is taken as the circle of the apparent
+    /// radius about the centre's pixel.
+    pub fn fit_mask(&self) -> (usize, usize, Vec<bool>) {
+        let window = self.window.unwrap_or(Window {
+            crop: (0, 0),
+            size: self.frame,
+            bin: 1,
+        });
+        let (w, h) = window.size;
+        let b = window.bin as f64;
+        let band = RIM_BAND + 4.0 * self.stderr_radius_px;
+        let (inner, outer) = (self.radius_px - band, self.radius_px + band);
+        let glint = self.glint_mask();
+        let [cx, cy] = self.center_px;
+        let fit = (0..w * h)
+            .map(|k| {
+                let (i, j) = (k / w, k % w);
+                let (x0, y0) = (
+                    window.crop.0 as f64 + j as f64 * b,
+                    window.crop.1 as f64 + i as f64 * b,
+                );
+                // The square's nearest and farthest points from the centre.
+                let near = (cx.clamp(x0, x0 + b) - cx).hypot(cy.clamp(y0, y0 + b) - cy);
+                let far_x = (x0 - cx).abs().max((x0 + b - cx).abs());
+                let far_y = (y0 - cy).abs().max((y0 + b - cy).abs());
+                let far = far_x.hypot(far_y);
+                let on_rim = near < outer && far > inner;
+                let on_glint = window
+                    .frame_pixels_in(i, j, self.frame.0)
+                    .any(|p| glint.get(p).copied().unwrap_or(false));
+                !on_rim && !on_glint
+            })
+            .collect();
+        (w, h, fit)
+    }
+
+    /// The frame's pixels within [`GLINT_MARGIN`] of the glint's.
+    fn glint_mask(&self) -> Vec<bool> {
+        let (w, h) = self.frame;
+        let mut mask = vec![false; w * h];
+        let m = GLINT_MARGIN;
+        for &k in &self.light.glint_pixels {
+            let (r, c) = (k / w, k % w);
+            for rr in r.saturating_sub(m)..(r + m + 1).min(h) {
+                for cc in c.saturating_sub(m)..(c + m + 1).min(w) {
+                    mask[rr * w + cc] = true;
+                }
+            }
+        }
+        mask
+    }
+}

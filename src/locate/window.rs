@@ -94,6 +94,19 @@ impl Window {
         out
     }
 
+    /// The frame's pixels (row-major indices, in a frame `frame_width` wide) that the window's pixel
+    /// `(i, j)` holds.
+    pub fn frame_pixels_in(
+        &self,
+        i: usize,
+        j: usize,
+        frame_width: usize,
+    ) -> impl Iterator<Item = usize> + '_ {
+        let b = self.bin;
+        let (x0, y0) = (self.crop.0 + j * b, self.crop.1 + i * b);
+        (y0..y0 + b).flat_map(move |r| (x0..x0 + b).map(move |c| r * frame_width + c))
+    }
+
     /// One channel of a frame `width` pixels wide, binned: means, or for standard errors that of a
     /// mean of independent pixels.
     fn bin_channel(&self, v: &[f32], width: usize, error: bool) -> Vec<f32> {
