@@ -60,6 +60,10 @@ class Case:
     # relative to the sphere's centre (mm; default at it): a sphere off-centre in a larger frame.
     extent: float | None = None
     look: tuple = (0.0, 0.0, 0.0)
+    # A pinhole camera (docs/scene-format.md): its horizontal field of view (degrees) and the eye's
+    # distance from the sphere's centre along the camera direction; None: orthographic.
+    fov_deg: float | None = None
+    distance: float | None = None
 
     @property
     def sigma_t(self) -> float:
@@ -68,6 +72,25 @@ class Case:
     @property
     def view_extent(self) -> float:
         return 2.2 * self.radius if self.extent is None else self.extent
+
+    def pinhole_rays(self):
+        """A pinhole camera's eye, and its rays' unit directions per pixel (h, w, 3), by the mapping of
+        docs/scene-format.md: the axis from look_at toward the eye."""
+        toward, _, _ = camera_frame(self.width, self.height)
+        c = np.array(self.center, dtype=float)
+        eye = c + self.distance * toward
+        axis = eye - (c + np.array(self.look, dtype=float))
+        axis /= np.linalg.norm(axis)
+        right = np.cross(np.array([0.0, 1.0, 0.0]), axis)
+        right /= np.linalg.norm(right)
+        up2 = np.cross(axis, right)
+        w, h = self.width, self.height
+        j, i = np.meshgrid(np.arange(w), np.arange(h))
+        sx = (j + 0.5) / w - 0.5
+        sy = (0.5 - (i + 0.5) / h) * h / w
+        t = 2.0 * math.tan(math.radians(0.5 * self.fov_deg))
+        d = -axis + t * (sx[..., None] * right + sy[..., None] * up2)
+        return eye, d / np.linalg.norm(d, axis=-1, keepdims=True)
 
     def look_across(self, back: np.ndarray) -> np.ndarray:
         """The view's centre relative to the sphere's, in the plane through it (orthographic)."""
@@ -87,8 +110,11 @@ class Case:
             "[camera]",
             f"width = {self.width}",
             f"height = {self.height}",
-            f"extent = {self.view_extent!r}",
         ]
+        if self.fov_deg is None:
+            lines += [f"extent = {self.view_extent!r}"]
+        else:
+            lines += ['kind = "pinhole"', f"distance = {self.distance!r}", f"fov_deg = {self.fov_deg!r}"]
         if any(x != 0.0 for x in self.look):
             at = ", ".join(repr(c + d) for c, d in zip(self.center, self.look))
             lines += [f"look_at = [{at}]"]
@@ -123,7 +149,12 @@ def camera_frame(width: int, height: int):
 
 
 def sphere_mask(case: Case) -> np.ndarray:
-    """Pixels whose centre ray hits the sphere (orthographic)."""
+    """Pixels whose centre ray hits the sphere."""
+    if case.fov_deg is not None:
+        eye, d = case.pinhole_rays()
+        oc = eye - np.array(case.center, dtype=float)
+        b = (d * oc).sum(axis=-1)
+        return (b * b - oc.dot(oc) + case.radius**2 > 0.0) & (b < 0.0)
     w, h = case.width, case.height
     ext = case.view_extent
     back, right, up2 = camera_frame(w, h)
@@ -172,9 +203,15 @@ def mitsuba_render(case: Case, spp_per_pass: int, passes: int, sigma_s: float, s
     sy = (0.5 - (mi.Float(row) + 0.5) / h) * (h / w)
     distance = case.radius + 1.0
     to_v = lambda v: mi.Vector3f(float(v[0]), float(v[1]), float(v[2]))  # noqa: E731
-    origin = (to_v(c) + to_v(case.look_across(back)) + ext * (sx * to_v(right) + sy * to_v(up2))
-              + distance * to_v(back))
-    ray = mi.Ray3f(origin, -to_v(back))
+    if case.fov_deg is None:
+        origin = (to_v(c) + to_v(case.look_across(back)) + ext * (sx * to_v(right) + sy * to_v(up2))
+                  + distance * to_v(back))
+        ray = mi.Ray3f(origin, -to_v(back))
+    else:
+        eye, d = case.pinhole_rays()
+        d = d.reshape(-1, 3)
+        dirs = dr.gather(mi.Vector3f, mi.Vector3f(d[:, 0], d[:, 1], d[:, 2]), pixel)
+        ray = mi.Ray3f(to_v(eye), dirs)
     means = []
     for k in range(passes):
         sampler = mi.load_dict({"type": "independent"})

@@ -38,6 +38,11 @@ FIXTURES = [
     # Made with --passes 16 --spp-per-pass 256.
     Case("m4_R5_eta1_offcentre", "directional", 5.0, 0.02, 0.6, 1.0, width=160, height=120,
          extent=16.0, look=(0.6858935777509516, -0.7399999999999998, -0.6858935777509516)),
+    # The same material through a pinhole camera (field of view 20 degrees, the eye 60 mm away) aimed
+    # past the sphere: off-axis in a 200 x 150 frame, 47 pixels across its radius. Made with --passes 64
+    # --spp-per-pass 128.
+    Case("m5_R5_eta1_pinhole", "directional", 5.0, 0.02, 0.6, 1.0, width=200, height=150,
+         fov_deg=20.0, distance=60.0, look=(1.7677669529663687, -1.5, -1.7677669529663687)),
 ]
 
 

@@ -104,8 +104,10 @@ pub enum Lens {
 /// The light, as the user gives it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LightGiven {
-    /// In the image's horizontal plane, `angle` degrees from the camera, the lamp on the left for
-    /// positive angles: `(-sin a, 0, cos a)` in the camera's frame.
+    /// `angle` degrees from the direction of the camera as the sphere sees it, turned toward the
+    /// image's left for positive angles: `(-sin a, 0, cos a)` in the camera's frame for an
+    /// orthographic camera; for a pinhole one aimed past the sphere, turned from the direction toward
+    /// the eye in the plane it makes with the image's horizontal axis.
     Angle(f64),
     /// A direction toward the lamp in the camera's frame (x right, y up, z toward the camera).
     Direction([f64; 3]),
@@ -137,7 +139,7 @@ pub struct LocatedLight {
     pub direction: [f64; 3],
     /// `given` or `glint`.
     pub from: &'static str,
-    /// The angle between the camera and the lamp (degrees).
+    /// The angle between the lamp and the camera, as the sphere sees them (degrees).
     pub angle_deg: f64,
     /// The direction's standard error (degrees) where it is estimated.
     pub stderr_deg: Option<f64>,
@@ -444,21 +446,27 @@ fn light(
     g: &Geometry,
     options: &LocateOptions,
 ) -> Result<LocatedLight, LocateError> {
+    // The direction from the sphere toward the eye, in the camera's frame: +z for an orthographic
+    // camera, off the axis for a pinhole one aimed past the sphere.
+    let toward = match outline {
+        Outline::Circle { .. } => DVec3::Z,
+        Outline::Cone { axis, .. } => -*axis,
+    };
+    let angle = |d: DVec3| d.dot(toward).clamp(-1.0, 1.0).acos().to_degrees();
     let given = |d: DVec3| LocatedLight {
         direction: d.to_array(),
         from: "given",
-        angle_deg: d.z.clamp(-1.0, 1.0).acos().to_degrees(),
+        angle_deg: angle(d),
         stderr_deg: None,
         glint: None,
         glint_pixels: Vec::new(),
     };
     let d = match options.light {
         LightGiven::Angle(a) => {
-            return Ok(given(DVec3::new(
-                -a.to_radians().sin(),
-                0.0,
-                a.to_radians().cos(),
-            )));
+            // `a` from the direction toward the eye, turned toward the image's left.
+            let left = -DVec3::X + DVec3::X.dot(toward) * toward;
+            let (sin, cos) = a.to_radians().sin_cos();
+            return Ok(given(cos * toward + sin * left.normalize()));
         }
         LightGiven::Direction(v) => return Ok(given(DVec3::from_array(v).normalize())),
         LightGiven::Glint => glint::find(frame, member, background).ok_or(LocateError::NoGlint)?,
@@ -487,7 +495,7 @@ fn light(
     Ok(LocatedLight {
         direction: l.to_array(),
         from: "glint",
-        angle_deg: l.z.clamp(-1.0, 1.0).acos().to_degrees(),
+        angle_deg: angle(l),
         stderr_deg: Some(variance.sqrt().to_degrees()),
         glint: Some([d.x, d.y]),
         glint_pixels: d.pixels,
