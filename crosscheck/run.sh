@@ -179,13 +179,14 @@ fi
 # ---- end of the photograph fits -------------------------------------------------------------------
 
 # ---- A camera image located and measured (issue 30) ------------------------------------------------
-# The fixture m4 (Mitsuba 3: a sphere off-centre in a 160 x 120 frame): `sssfit locate` finds it (centre
-# within 0.2 px, extent within 0.3%), crops it and writes the scene and the fit mask; the path model
-# measures sigma_a and sigma_s within 3% (sssfit_xc/fit_located.py). About 20 s on 2 cores.
+# The fixtures m4 and m5 (Mitsuba 3: a sphere off-centre in a larger frame, orthographic and through a
+# pinhole aimed past it): `sssfit locate` finds it (centre within 0.2 px, extent or distance within 0.3%),
+# crops it and writes the scene and the fit mask; the path model measures sigma_a and sigma_s within 3%
+# (sssfit_xc/fit_located.py). About 1 minute on 2 cores.
 #   CROSSCHECK_LOCATED=0        skip it
 if [ "${CROSSCHECK_LOCATED:-1}" != 0 ]; then
     if [ -x "$BIN" ] && "$BIN" locate --help >/dev/null 2>&1; then
-        step "a camera image located and fitted (Mitsuba 3 fixture m4)"
+        step "camera images located and fitted (Mitsuba 3 fixtures m4, m5)"
         "$PY" -m sssfit_xc.fit_located --bin "$BIN" --out "$OUT/located" || FAILED+=("fit_located")
     else
         echo
