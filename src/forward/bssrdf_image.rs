@@ -19,7 +19,7 @@ pub struct BssrdfImage {
     reference: Material,
     /// Where a pixel is the mean of `n x n` points ([`Scene::point_scene`]): the scene, whose image
     /// this is, and `n`; the integral is then over the points' scene.
-    pixels: Option<(Scene, usize)>,
+    pixels: Option<Box<(Scene, usize)>>,
 }
 
 /// The half-width of the trust box of a BSSRDF image, in `ln sigma`: within a factor `e^1.5 = 4.5` of the
@@ -44,7 +44,7 @@ impl BssrdfImage {
             &[kind],
         )?;
         let mut image = Self::from_integral(integral, kind, reference);
-        image.pixels = points.map(|(_, n)| (*scene, n));
+        image.pixels = points.map(|(_, n)| Box::new((*scene, n)));
         Ok(image)
     }
 
@@ -89,9 +89,7 @@ impl BssrdfImage {
 
 impl ImageModel for BssrdfImage {
     fn scene(&self) -> &Scene {
-        self.pixels
-            .as_ref()
-            .map_or(self.integral.scene(), |(s, _)| s)
+        self.pixels.as_ref().map_or(self.integral.scene(), |p| &p.0)
     }
 
     fn name(&self) -> &'static str {
@@ -104,7 +102,7 @@ impl ImageModel for BssrdfImage {
             BssrdfKind::Directional => self.integral.evaluate(&DirectionalDipole, &c),
             BssrdfKind::Dipole => self.integral.evaluate(&ClassicDipole, &c),
         };
-        match &self.pixels {
+        match self.pixels.as_deref() {
             None => points,
             Some((scene, n)) => block_means(&points, scene.camera.width, scene.camera.height, *n),
         }
