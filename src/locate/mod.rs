@@ -692,8 +692,8 @@ const GLINT_MARGIN: usize = 2;
 
 impl Location {
     /// The mask of the pixels to fit of the observation `locate` describes (the window, or the whole
-    /// frame): every pixel but those that meet the band of [`RIM_BAND`] pixels (and 4 standard errors
-    /// of the radius) about the outline, and those within [`GLINT_MARGIN`] pixels of the glint.
+    /// frame): every pixel but those that meet the band of `RIM_BAND` pixels (and 4 standard errors
+    /// of the radius) about the outline, and those within `GLINT_MARGIN` pixels of the glint.
     /// Row-major, `true` = fit. For a pinhole camera the outline is taken as the circle of the apparent
     /// radius about the centre's pixel.
     pub fn fit_mask(&self) -> (usize, usize, Vec<bool>) {
@@ -730,7 +730,7 @@ impl Location {
         (w, h, fit)
     }
 
-    /// The frame's pixels within [`GLINT_MARGIN`] of the glint's.
+    /// The frame's pixels within `GLINT_MARGIN` of the glint's.
     fn glint_mask(&self) -> Vec<bool> {
         let (w, h) = self.frame;
         let mut mask = vec![false; w * h];
