@@ -213,20 +213,29 @@ fn an_off_centre_sphere_is_located_in_an_orthographic_frame() {
     let l2 = |f: &dyn Fn(usize) -> f64| inside.iter().map(|&k| f(k).powi(2)).sum::<f64>().sqrt();
     let rel = l2(&|k| (p[k] - q[k]) as f64) / l2(&|k| p[k] as f64);
     assert!(rel < 1e-2, "relative l2 difference {rel:.2e}");
+    let l = locate(
+        &rendered(&scene),
+        "render",
+        &options(Lens::Orthographic, light),
+    )
+    .unwrap();
+    assert_located(&l, at, 160.0 * 5.0 / rho);
+}
+
+/// The renderer's image of `scene` at the truth, 64 samples per pixel through their centre rays.
+fn rendered(scene: &Scene) -> ExrImage {
     let material = sssfit::material::Material::new(SIGMA[0], SIGMA[1], scene.g, scene.eta).unwrap();
     let settings = RenderSettings {
         spp: 64,
         batches: 16,
         ..RenderSettings::default()
     };
-    let render = Renderer::new(&scene, &material)
+    let render = Renderer::new(scene, &material)
         .unwrap()
         .render(&settings, true)
         .unwrap();
     let values = render.radiance.values.iter().map(|&v| v as f32).collect();
-    let exr = ExrImage::grey(160, 120, values, None);
-    let l = locate(&exr, "render", &options(Lens::Orthographic, light)).unwrap();
-    assert_located(&l, at, 160.0 * 5.0 / rho);
+    ExrImage::grey(scene.camera.width, scene.camera.height, values, None)
 }
 
 /// The frame's point where a pinhole `scene` (axis -z, the camera's frame the world's) sees `p`.
@@ -257,19 +266,12 @@ fn an_off_centre_sphere_is_located_in_a_pinhole_frame() {
     let centre = seen_at(&scene, scene.sphere.center);
     assert_located(&l, centre, 60.0);
     // A render of it (centre rays, Monte Carlo noise).
-    let material = sssfit::material::Material::new(SIGMA[0], SIGMA[1], scene.g, scene.eta).unwrap();
-    let settings = RenderSettings {
-        spp: 64,
-        batches: 16,
-        ..RenderSettings::default()
-    };
-    let render = Renderer::new(&scene, &material)
-        .unwrap()
-        .render(&settings, true)
-        .unwrap();
-    let values = render.radiance.values.iter().map(|&v| v as f32).collect();
-    let exr = ExrImage::grey(200, 150, values, None);
-    let r = locate(&exr, "render", &options(lens, LightGiven::Angle(45.0))).unwrap();
+    let r = locate(
+        &rendered(&scene),
+        "render",
+        &options(lens, LightGiven::Angle(45.0)),
+    )
+    .unwrap();
     assert_located(&r, centre, 60.0);
     let (a, b) = (scene.sphere_mask(), l.scene.sphere_mask());
     let differ = a.iter().zip(&b).filter(|(x, y)| x != y).count();
