@@ -93,6 +93,12 @@ pub struct FitArgs {
     /// Fit the plain squared error (the paper's Eq. 6) even if the observation has standard errors.
     #[arg(long)]
     pub unweighted: bool,
+    /// Where the weights `1/var` of an observation with standard errors come from: `pooled` (the
+    /// default), each pixel's variance the mean of its neighbours' `stderr^2` within 2 pixels, itself
+    /// left out, so that no weight depends on its own pixel's noise (weights from a render's own
+    /// standard errors bias a fit); or `observed`, each pixel's own `1/stderr^2`.
+    #[arg(long, default_value = "pooled")]
+    pub weights: crate::fit::Weighting,
     /// Where to write the JSON report.
     #[arg(long)]
     pub report: PathBuf,
@@ -411,6 +417,7 @@ pub(super) fn run(args: &FitArgs, quiet: bool) -> Result<(), CliError> {
         max_iterations: args.max_iterations,
         ignore_nonfinite: args.ignore_nonfinite,
         weighted: !args.unweighted,
+        weighting: args.weights,
         path,
         ..FitOptions::default()
     };
@@ -489,10 +496,10 @@ pub fn summary(report: &FitReport) -> String {
             report.weighted,
             report.channels.iter().any(|c| !c.noise.is_empty())
         ) {
-            (true, false) => ", weighted by 1/stderr^2",
-            (true, true) => ", weighted by 1/stderr^2 or a noise model",
-            (false, true) => ", weighted by a noise model",
-            (false, false) => "",
+            (true, false) => weights_text(report.weighting, ""),
+            (true, true) => weights_text(report.weighting, " or a noise model"),
+            (false, true) => ", weighted by a noise model".to_string(),
+            (false, false) => String::new(),
         },
         report.wall_seconds
     );
@@ -645,4 +652,14 @@ fn share_camera(o: &crate::fit::ObservationFit) -> String {
         s += &format!("; offset {}", with_stderr(b, o.stderr_offset));
     }
     s
+}
+
+/// How the summary names the weights of observations with standard errors.
+fn weights_text(weighting: crate::fit::Weighting, more: &str) -> String {
+    match weighting {
+        crate::fit::Weighting::Pooled => {
+            format!(", weighted by 1/stderr^2 pooled over neighbours{more}")
+        }
+        crate::fit::Weighting::Observed => format!(", weighted by 1/stderr^2{more}"),
+    }
 }

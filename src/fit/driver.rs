@@ -198,7 +198,7 @@ pub(crate) fn fit_from<R: Rebuild>(
     let members = observations
         .iter()
         .zip(models)
-        .map(|(o, m)| o.problem(channel, m, options.weighted))
+        .map(|(o, m)| o.problem(channel, m, options.weighted.then_some(options.weighting)))
         .collect::<Result<Vec<_>, _>>()?;
     let names = observations.iter().map(|o| o.name.clone()).collect();
     let ratios: Vec<Option<f64>> = observations.iter().map(|o| o.exposure).collect();
@@ -458,6 +458,7 @@ pub(crate) fn fit_all<R: Rebuild>(
         samples,
         tolerance,
         weighted: observations.iter().any(weighted),
+        weighting: options.weighting,
         channels: fits,
         observations: observations
             .iter()

@@ -14,7 +14,7 @@
 //! on one image; the re-centring of the sample sets moves every member's reference to the joint estimate.
 
 use super::observation::{Observation, ObservedChannel};
-use super::options::{FitError, ObservationError};
+use super::options::{FitError, ObservationError, Weighting};
 use super::photometry::{Photometry, Profiled, profiled, profiled_cost, profiled_objective};
 use super::problem::{Bounds, FitProblem, LeastSquares, Objective, Response};
 use crate::image_model::ImageModel;
@@ -351,13 +351,13 @@ impl JointObservation {
     }
 
     /// The problem of fitting channel `channel` (which the observation has: [`joint_channels`]) with
-    /// the forward model `model`: the residuals weighted by `1 / stderr` where `weighted` and the
+    /// the forward model `model`: the residuals weighted by `weighting` (none where `None`) where the
     /// observation has standard errors, and those standard errors kept for the covariance.
     pub(super) fn problem<M: ImageModel>(
         &self,
         channel: &str,
         model: M,
-        weighted: bool,
+        weighting: Option<Weighting>,
     ) -> Result<FitProblem<M>, FitError> {
         let o = &self.observation;
         let Some(values) = channel_of(o, channel).map(|c| &c.values) else {
@@ -366,10 +366,9 @@ impl JointObservation {
                 self.name
             ))));
         };
-        let weights = if weighted {
-            o.sqrt_weights()
-        } else {
-            vec![1.0; o.pixels.len()]
+        let weights = match weighting {
+            Some(w) => o.sqrt_weights(w),
+            None => vec![1.0; o.pixels.len()],
         };
         let problem = FitProblem::new(model, o.pixels.clone(), values, weights);
         Ok(match &o.stderr {

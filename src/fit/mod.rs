@@ -54,10 +54,10 @@ pub use joint::{JointObservation, JointProblem};
 pub use lm::{
     LmOutcome, LmPoint, LmSettings, LmTermination, levenberg_marquardt, levenberg_marquardt_model,
 };
-pub use observation::{LeftOut, Mask, Observation, ObservedChannel, Selection};
+pub use observation::{LeftOut, Mask, Observation, ObservedChannel, POOL_RADIUS, Selection};
 pub use options::{
     CORNERS, DEFAULT_INIT, Exposure, FitError, FitOptions, Method, NoiseModel, ObservationError,
-    Offset, PathError, PathFitOptions, PathStart, SIGMA_RANGE,
+    Offset, PathError, PathFitOptions, PathStart, SIGMA_RANGE, Weighting,
 };
 pub use photometry::Photometry;
 pub use problem::{Bounds, FitProblem, LeastSquares, Objective, Response};

@@ -1,6 +1,6 @@
 //! The observed image of a fit: its channels, the fitted pixels and their weights.
 
-use super::options::ObservationError;
+use super::options::{ObservationError, Weighting};
 use crate::image::{Decoding, ExrImage, channel, read_image, read_mask};
 use crate::scene::Scene;
 use crate::setting::{Front, Message};
@@ -225,29 +225,84 @@ impl Observation {
         })
     }
 
-    /// `sqrt` of the weight of every fitted pixel: `1 / stderr` with the standard errors floored at
-    /// 1e-3 of their median over the fitted pixels (a pixel whose estimate happens to have a zero spread
-    /// would otherwise get an infinite weight), or 1 without standard errors.
-    pub fn sqrt_weights(&self) -> Vec<f64> {
-        match &self.stderr {
-            None => vec![1.0; self.pixels.len()],
-            Some(se) => {
-                let mut fitted: Vec<f64> = self.pixels.iter().map(|&k| se[k]).collect();
-                fitted.sort_by(f64::total_cmp);
-                let median = fitted[fitted.len() / 2];
-                let floor = if median > 0.0 {
-                    1e-3 * median
-                } else {
-                    f64::MIN_POSITIVE.sqrt()
-                };
-                self.pixels
-                    .iter()
-                    .map(|&k| 1.0 / se[k].max(floor))
-                    .collect()
-            }
+    /// `sqrt` of the weight of every fitted pixel under `weighting` ([`Weighting`]), or 1 without
+    /// standard errors. The variances are floored at 1e-6 of their median over the fitted pixels (a
+    /// pixel whose estimate happens to have a zero spread would otherwise get an infinite weight).
+    pub fn sqrt_weights(&self, weighting: Weighting) -> Vec<f64> {
+        let Some(se) = &self.stderr else {
+            return vec![1.0; self.pixels.len()];
+        };
+        let variances: Vec<f64> = match weighting {
+            Weighting::Observed => self.pixels.iter().map(|&k| se[k] * se[k]).collect(),
+            Weighting::Pooled => self.pooled_variances(se),
+        };
+        let mut sorted = variances.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        let floor = if median > 0.0 {
+            1e-6 * median
+        } else {
+            f64::MIN_POSITIVE
+        };
+        variances
+            .iter()
+            .map(|v| 1.0 / v.max(floor).sqrt())
+            .collect()
+    }
+
+    /// Every fitted pixel's variance pooled from its neighbours: the mean of `stderr^2` over the other
+    /// fitted pixels of its kind (sphere or background) within [`POOL_RADIUS`] pixels, itself left
+    /// out, so that its weight does not depend on its own noise draw; the median of its kind where it
+    /// has no such neighbour.
+    fn pooled_variances(&self, se: &[f64]) -> Vec<f64> {
+        let (w, h) = (self.width, self.height);
+        let sphere = self.pixels.len() - self.background;
+        // The kind of every fitted pixel (0 sphere, 1 background); None where not fitted.
+        let mut kind = vec![None; w * h];
+        for (i, &k) in self.pixels.iter().enumerate() {
+            kind[k] = Some(usize::from(i >= sphere));
         }
+        let median_of = |class: usize| {
+            let mut v: Vec<f64> = (self.pixels.iter().enumerate())
+                .filter(|&(i, _)| usize::from(i >= sphere) == class)
+                .map(|(_, &k)| se[k] * se[k])
+                .collect();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(0.0)
+        };
+        let medians = [median_of(0), median_of(1)];
+        let r = POOL_RADIUS;
+        self.pixels
+            .iter()
+            .enumerate()
+            .map(|(i, &k)| {
+                let class = usize::from(i >= sphere);
+                let (row, col) = (k / w, k % w);
+                let (mut sum, mut count) = (0.0, 0usize);
+                for y in row.saturating_sub(r)..=(row + r).min(h - 1) {
+                    for x in col.saturating_sub(r)..=(col + r).min(w - 1) {
+                        let j = y * w + x;
+                        if j != k && kind[j] == Some(class) {
+                            sum += se[j] * se[j];
+                            count += 1;
+                        }
+                    }
+                }
+                if count > 0 {
+                    sum / count as f64
+                } else {
+                    medians[class]
+                }
+            })
+            .collect()
     }
 }
+
+/// The half-width (pixels) of the window over which [`Weighting::Pooled`] pools a pixel's
+/// neighbours' variances: 5 x 5 pixels, 24 neighbours inside the sphere, so that a pooled variance
+/// from 16 batches is as precise as one from about 360 (while the variance across a sphere's image
+/// changes little over 2 pixels at the image sizes of the experiment).
+pub const POOL_RADIUS: usize = 2;
 
 /// The fitted pixels of an observation of `scene` with `channels` and `stderr` (module documentation
 /// of [`Selection`]): the sphere pixels first, then the background pixels where asked for; how many of

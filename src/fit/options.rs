@@ -231,6 +231,9 @@ pub struct FitOptions {
     /// Weight the residuals by `1 / stderr^2` when the observation has standard errors (the default);
     /// `false` fits the plain squared error of the paper's Eq. 6.
     pub weighted: bool,
+    /// Where the weights of an observation with standard errors come from (its pixels' own, or
+    /// pooled from their neighbours: the default).
+    pub weighting: Weighting,
     /// The settings of the path model (`ModelKind::Path` only).
     pub path: PathFitOptions,
     /// The exposure: the factor between the model's radiance and the image (fixed, by default 1, or
@@ -328,6 +331,33 @@ impl std::str::FromStr for Offset {
     }
 }
 
+/// Where the weights of an observation with standard errors come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Weighting {
+    /// `1 / var` with `var` pooled from the pixel's neighbours, itself left out (the default): the
+    /// weight does not depend on the pixel's own noise draw. Weights from a pixel's own estimated
+    /// standard error correlate with its value (a render's bright outlier has a large spread too) and
+    /// bias the fit: measured 1% in sigma_s on renders (docs/fitting.md).
+    #[default]
+    Pooled,
+    /// `1 / stderr^2` of the pixel itself.
+    Observed,
+}
+
+impl std::str::FromStr for Weighting {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "pooled" => Ok(Weighting::Pooled),
+            "observed" => Ok(Weighting::Observed),
+            other => Err(format!(
+                "unknown weighting `{other}`: expected `pooled` or `observed`"
+            )),
+        }
+    }
+}
+
 /// How the pixels of an observation without standard errors are weighted: by the variance of a
 /// sensor's noise, shot plus read noise, `var = a s + b` with `s` the *predicted* signal above the
 /// black level (weights from the observation itself are correlated with it and bias the fit).
@@ -384,6 +414,7 @@ impl Default for FitOptions {
             max_phases: 20,
             ignore_nonfinite: false,
             weighted: true,
+            weighting: Weighting::default(),
             path: PathFitOptions::default(),
             exposure: Exposure::default(),
             offset: Offset::default(),

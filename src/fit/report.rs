@@ -136,6 +136,9 @@ pub struct FitReport {
     pub tolerance: Option<f64>,
     /// Whether the residuals were weighted by `1 / stderr^2`.
     pub weighted: bool,
+    /// Where the weights of the observations with standard errors came from: `pooled` from each
+    /// pixel's neighbours (itself left out), or each pixel's `observed` own.
+    pub weighting: super::options::Weighting,
     /// One object per fitted channel.
     pub channels: Vec<ChannelFit>,
     /// A joint fit only: the observations, in order (name and scene radius); empty (absent from the
