@@ -417,3 +417,68 @@ fn a_path_model_stopped_by_its_time_limit_predicts_with_the_samples_it_holds() {
         assert!(a.0.iter().any(|v| *v > 0.0));
     }
 }
+
+fn snapshot(scene: &Scene, sigma: [f64; 2], spp: u64, seed: u64) -> PathModel {
+    let settings = RecordSettings {
+        spp,
+        batches: 16,
+        seed,
+        max_bytes: 1 << 30,
+        time_limit: None,
+    };
+    let m = material(scene, sigma[0], sigma[1]);
+    PathModel::snapshot(scene, &m, settings, &Progress::hidden()).unwrap()
+}
+
+/// The largest difference between two models' values over the sphere, relative to the largest value,
+/// and likewise of each derivative relative to its largest.
+fn largest_differences(a: &PathModel, b: &PathModel, m: &Material) -> [f64; 3] {
+    let (va, ja, _) = a.predict(m);
+    let (vb, jb, _) = b.predict(m);
+    let rel = |x: &dyn Fn(usize) -> (f64, f64)| {
+        let scale = (0..va.len()).map(|p| x(p).0.abs()).fold(0.0, f64::max);
+        (0..va.len())
+            .map(|p| (x(p).0 - x(p).1).abs())
+            .fold(0.0, f64::max)
+            / scale
+    };
+    [
+        rel(&|p| (va[p], vb[p])),
+        rel(&|p| (ja[p][0], jb[p][0])),
+        rel(&|p| (ja[p][1], jb[p][1])),
+    ]
+}
+
+#[test]
+fn a_snapshot_is_the_record_of_the_same_paths_to_second_order() {
+    // The same streams: at the reference the two are one estimate (the record's f32 storage rounds
+    // by 6e-8); away from it the snapshot's error is of third order in the step.
+    let s = scene(SMALL);
+    let sigma = [0.02, 0.8];
+    let (rec, snap) = (record(&s, sigma, 256, 9), snapshot(&s, sigma, 256, 9));
+    assert!(snap.is_snapshot() && !rec.is_snapshot());
+    assert_eq!(snap.statistics().paths, rec.statistics().paths);
+    let at = |f: f64| material(&s, sigma[0] * f, sigma[1] * f);
+    let d0 = largest_differences(&rec, &snap, &at(1.0));
+    assert!(d0.iter().all(|d| *d < 1e-6), "{d0:?}");
+    let (_, _, var_rec) = rec.predict(&at(1.0));
+    let (_, _, var_snap) = snap.predict(&at(1.0));
+    for &p in rec.computed_pixels() {
+        assert!((var_rec[p] - var_snap[p]).abs() <= 1e-5 * var_rec[p] + 1e-300);
+    }
+    // Both coefficients 2% and 4% off: the values' error grows about 8 times (third order), the
+    // derivatives' about 4 times (second order); at 2% the values' is far below the noise of a pixel
+    // of a 256-spp record (some percent). Measured: 2.3e-5 and 1.8e-4; 3e-3 and 1.2e-2.
+    let d2 = largest_differences(&rec, &snap, &at(1.02));
+    let d4 = largest_differences(&rec, &snap, &at(1.04));
+    println!("differences at 2%: {d2:?}, at 4%: {d4:?}");
+    assert!(d2[0] < 1e-4 && d2[1] < 1e-2 && d2[2] < 1e-2, "{d2:?}");
+    let order = [(5.5, 11.0), (2.8, 5.6), (2.8, 5.6)];
+    for (k, (lo, hi)) in order.into_iter().enumerate() {
+        let ratio = d4[k] / d2[k];
+        assert!(ratio > lo && ratio < hi, "{k}: {d2:?} {d4:?}");
+    }
+    // Trusted near its reference, not where the exponents spread.
+    assert!(snap.trusts(&at(1.02)));
+    assert!(!snap.trusts(&at(1.5)));
+}

@@ -19,6 +19,7 @@
 //! | [`TRUST_ESS`] | the relative effective sample size below which a material is not trusted | 0.5 |
 //! | [`TRUST_QUANTILE`] | the share of pixels allowed below it | 0.1 |
 
+pub mod moments;
 pub mod record;
 pub mod reweight;
 
@@ -30,7 +31,10 @@ use crate::scalar::Single;
 use crate::scene::{Mirror, Scene};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
-use record::{PixelRecord, RecordError, RecordSettings, RecordStatistics, record_pixels};
+use record::{
+    Moments, PixelRecord, RecordError, RecordSettings, RecordStatistics, moment_pixels,
+    record_pixels,
+};
 use reweight::{Reweighted, Shift, reweight, reweight_scalar};
 use std::sync::Mutex;
 
@@ -58,7 +62,18 @@ pub enum PathModelError {
     Record(#[from] RecordError),
 }
 
-/// The image of the renderer's paths recorded at a reference material, reweighted.
+/// What a path model holds of the renderer's paths, per computed pixel.
+#[derive(Debug, Clone)]
+enum Paths {
+    /// Every contribution, reweighted exactly to any material ([`record`]).
+    Recorded(Vec<PixelRecord>),
+    /// Per batch, the moments of the contributions: a model of second order around the reference
+    /// that stores nothing per path ([`moments`]).
+    Snapshot(Vec<Vec<Moments>>),
+}
+
+/// The image of the renderer's paths recorded at a reference material, reweighted (or, for a
+/// snapshot, expanded to second order about it).
 #[derive(Debug)]
 pub struct PathModel {
     scene: Scene,
@@ -68,7 +83,7 @@ pub struct PathModel {
     pixels: Vec<usize>,
     /// For every image pixel, the computed pixel whose value it takes.
     source: Vec<Option<usize>>,
-    records: Vec<PixelRecord>,
+    paths: Paths,
     /// The effective sample size of every computed pixel at the reference.
     reference_ess: Vec<f64>,
     statistics: RecordStatistics,
@@ -84,7 +99,7 @@ impl Clone for PathModel {
             settings: self.settings,
             pixels: self.pixels.clone(),
             source: self.source.clone(),
-            records: self.records.clone(),
+            paths: self.paths.clone(),
             reference_ess: self.reference_ess.clone(),
             statistics: self.statistics,
             memo: Mutex::new(*self.memo.lock().expect("the memo is never poisoned")),
@@ -105,6 +120,49 @@ impl PathModel {
         let renderer = Renderer::new(scene, reference)?;
         let (pixels, source) = computed_pixels(scene);
         let (records, statistics) = record_pixels(&renderer, &pixels, &settings, progress)?;
+        Ok(Self::with_paths(
+            scene,
+            reference,
+            settings,
+            (pixels, source),
+            Paths::Recorded(records),
+            statistics,
+        ))
+    }
+
+    /// A snapshot of the paths of `scene` at `reference` with `settings`: the moments of every
+    /// batch's contributions ([`moments`]), made with the streams, rounds and time limit of a record
+    /// but with memory that does not grow with the samples. A model of second order about the
+    /// reference, trusted where the spread of the reweighting exponents stays within
+    /// [`moments::SNAPSHOT_SPREAD`].
+    pub fn snapshot(
+        scene: &Scene,
+        reference: &Material,
+        settings: RecordSettings,
+        progress: &Progress,
+    ) -> Result<Self, PathModelError> {
+        let renderer = Renderer::new(scene, reference)?;
+        let (pixels, source) = computed_pixels(scene);
+        let (moments, statistics) = moment_pixels(&renderer, &pixels, &settings, progress)?;
+        Ok(Self::with_paths(
+            scene,
+            reference,
+            settings,
+            (pixels, source),
+            Paths::Snapshot(moments),
+            statistics,
+        ))
+    }
+
+    /// The model of `paths` made with `settings` (their samples per pixel those made).
+    fn with_paths(
+        scene: &Scene,
+        reference: &Material,
+        settings: RecordSettings,
+        (pixels, source): (Vec<usize>, Vec<Option<usize>>),
+        paths: Paths,
+        statistics: RecordStatistics,
+    ) -> Self {
         let mut model = Self {
             scene: *scene,
             reference: *reference,
@@ -114,13 +172,18 @@ impl PathModel {
             },
             pixels,
             source,
-            records,
+            paths,
             reference_ess: Vec::new(),
             statistics,
             memo: Mutex::new(None),
         };
         model.reference_ess = model.reweighted(reference).iter().map(|r| r.ess).collect();
-        Ok(model)
+        model
+    }
+
+    /// Whether the model is a snapshot ([`PathModel::snapshot`]) rather than a record.
+    pub fn is_snapshot(&self) -> bool {
+        matches!(self.paths, Paths::Snapshot(_))
     }
 
     /// Record again, at a new reference material, with new settings (the same scene).
@@ -168,11 +231,18 @@ impl PathModel {
     pub fn reweighted(&self, material: &Material) -> Vec<Reweighted> {
         let shift = self.shift(material);
         let (spp, batches) = (self.settings.spp, self.settings.batches as usize);
-        self.records
-            .par_iter()
-            .with_min_len(8)
-            .map(|r| reweight(r, &shift, material.sigma_s, spp, batches))
-            .collect()
+        match &self.paths {
+            Paths::Recorded(records) => records
+                .par_iter()
+                .with_min_len(8)
+                .map(|r| reweight(r, &shift, material.sigma_s, spp, batches))
+                .collect(),
+            Paths::Snapshot(pixels) => pixels
+                .par_iter()
+                .with_min_len(8)
+                .map(|m| moments::evaluate(m, &shift, material.sigma_s, spp))
+                .collect(),
+        }
     }
 
     /// The image pixels' values from the computed pixels' (mirror copies filled, background 0).
@@ -275,12 +345,19 @@ impl ImageModel for PathModel {
         let r = &self.reference;
         let ln_ratio = (material.sigma_s / r.sigma_s).ln();
         let delta = material.sigma_a + material.sigma_s - (r.sigma_a + r.sigma_s);
-        let computed: Vec<T> = self
-            .records
-            .par_iter()
-            .with_min_len(8)
-            .map(|rec| reweight_scalar(rec, ln_ratio, delta, self.settings.spp))
-            .collect();
+        let spp = self.settings.spp;
+        let computed: Vec<T> = match &self.paths {
+            Paths::Recorded(records) => records
+                .par_iter()
+                .with_min_len(8)
+                .map(|rec| reweight_scalar(rec, ln_ratio, delta, spp))
+                .collect(),
+            Paths::Snapshot(pixels) => pixels
+                .par_iter()
+                .with_min_len(8)
+                .map(|m| moments::evaluate_scalar(m, ln_ratio, delta, spp))
+                .collect(),
+        };
         self.expand(&computed, T::from(0.0))
     }
 
@@ -360,8 +437,12 @@ impl ImageModel for PathModel {
 
     fn trusts(&self, material: &Material) -> bool {
         let r = &self.reference;
+        let least = match self.paths {
+            Paths::Recorded(_) => TRUST_ESS,
+            Paths::Snapshot(_) => (-moments::SNAPSHOT_SPREAD).exp(),
+        };
         (material.sigma_a.ln() - r.sigma_a.ln()).abs() <= TRUST_BOX
             && (material.sigma_s.ln() - r.sigma_s.ln()).abs() <= TRUST_BOX
-            && self.relative_ess(material) >= TRUST_ESS
+            && self.relative_ess(material) >= least
     }
 }

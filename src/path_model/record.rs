@@ -152,6 +152,26 @@ struct Raw {
     c: f64,
 }
 
+/// The moments of one batch's contributions that a model of second order in the coefficients needs:
+/// the sums of `c`, `n c`, `l c`, `n^2 c`, `n l c` and `l^2 c` (`c` at the reference, `l` in mm).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Moments(pub [f64; 6]);
+
+impl Moments {
+    /// Fold in one contribution (its length as the record stores it, in `f32`).
+    #[inline]
+    fn add(&mut self, r: &Raw) {
+        let (n, l, c) = (f64::from(r.n), f64::from(r.l), r.c);
+        let m = &mut self.0;
+        m[0] += c;
+        m[1] += n * c;
+        m[2] += l * c;
+        m[3] += n * n * c;
+        m[4] += n * l * c;
+        m[5] += l * l * c;
+    }
+}
+
 impl Score for Contributions {
     #[inline]
     fn add(&mut self, c: f64, n: u32, l: f64) {
@@ -188,6 +208,8 @@ struct Cell {
     pixel: usize,
     streams: Vec<Rng>,
     raw: Vec<Vec<Raw>>,
+    /// A snapshot's cell keeps, per batch, the moments of its contributions instead ([`Moments`]).
+    moments: Option<Vec<Moments>>,
     vertices: u64,
     record: Option<PixelRecord>,
 }
@@ -195,6 +217,9 @@ struct Cell {
 impl Cell {
     /// The memory the cell's contributions take (bytes): 16 per contribution before its record is made.
     fn bytes(&self) -> usize {
+        if let Some(m) = &self.moments {
+            return m.len() * std::mem::size_of::<Moments>();
+        }
         match &self.record {
             Some(r) => r.bytes(),
             None => self.raw.iter().map(Vec::len).sum::<usize>() * std::mem::size_of::<Raw>(),
@@ -250,9 +275,62 @@ pub fn record_pixels(
     settings: &RecordSettings,
     progress: &Progress,
 ) -> Result<(Vec<PixelRecord>, RecordStatistics), RecordError> {
+    let (cells, statistics) = run_rounds(renderer, pixels, settings, progress, false)?;
+    let records: Vec<PixelRecord> = cells
+        .into_iter()
+        .map(|c| {
+            c.record
+                .expect("every cell has its record after the last round")
+        })
+        .collect();
+    let statistics = RecordStatistics {
+        contributions: records.iter().map(|r| r.len() as u64).sum(),
+        bytes: records.iter().map(PixelRecord::bytes).sum(),
+        ..statistics
+    };
+    Ok((records, statistics))
+}
+
+/// The moments of the contributions of the camera paths of `pixels`, per batch, made as
+/// [`record_pixels`] makes a record (the same streams, rounds and time limit) but keeping nothing of
+/// the paths: a snapshot of the image and its derivatives at the reference, for a model of second
+/// order around it (`super::moments`). Its statistics count the contributions folded in; its bytes
+/// are the moments'.
+pub fn moment_pixels(
+    renderer: &Renderer,
+    pixels: &[usize],
+    settings: &RecordSettings,
+    progress: &Progress,
+) -> Result<(Vec<Vec<Moments>>, RecordStatistics), RecordError> {
+    let (cells, statistics) = run_rounds(renderer, pixels, settings, progress, true)?;
+    let moments: Vec<Vec<Moments>> = cells
+        .into_iter()
+        .map(|c| c.moments.expect("a snapshot's cells hold moments"))
+        .collect();
+    let bytes = moments.len() * settings.batches as usize * std::mem::size_of::<Moments>();
+    Ok((
+        moments,
+        RecordStatistics {
+            bytes,
+            ..statistics
+        },
+    ))
+}
+
+/// Make the samples of `pixels` in rounds (module documentation of [`record_pixels`]), each cell
+/// keeping its contributions (or their `moments`): the cells, every record made, and the statistics
+/// but the contributions' count and size.
+fn run_rounds(
+    renderer: &Renderer,
+    pixels: &[usize],
+    settings: &RecordSettings,
+    progress: &Progress,
+    moments: bool,
+) -> Result<(Vec<Cell>, RecordStatistics), RecordError> {
     validate(settings)?;
     let start = Instant::now();
     let per_batch = settings.spp / settings.batches;
+    let batches = settings.batches as usize;
     let mut cells: Vec<Cell> = pixels
         .iter()
         .map(|&p| Cell {
@@ -260,13 +338,15 @@ pub fn record_pixels(
             streams: (0..settings.batches)
                 .map(|b| stream2(settings.seed, p as u64, b))
                 .collect(),
-            raw: vec![Vec::new(); settings.batches as usize],
+            raw: vec![Vec::new(); if moments { 0 } else { batches }],
+            moments: moments.then(|| vec![Moments::default(); batches]),
             vertices: 0,
             record: None,
         })
         .collect();
     let totals = Totals::default();
-    progress.restart(pixels.len() as u64 * settings.spp, "record");
+    let what = if moments { "snapshot" } else { "record" };
+    progress.restart(pixels.len() as u64 * settings.spp, what);
     // 1. Rounds until every batch is full, the time limit is reached or the memory limit passed.
     let mut done = 0u64;
     let mut rounds = Rounds::new(settings.time_limit, per_batch);
@@ -278,7 +358,7 @@ pub fn record_pixels(
             }
             let before = cell.bytes();
             let (paths, added) = advance(renderer, cell, m);
-            if last {
+            if last && !moments {
                 cell.record = Some(make_record(cell, settings.batches));
             }
             let after = cell.bytes();
@@ -292,30 +372,22 @@ pub fn record_pixels(
         }
     }
     // 2. The records of a record the time limit stopped.
-    if done < per_batch {
+    if done < per_batch && !moments {
         cells.par_iter_mut().with_min_len(2).for_each(|cell| {
             cell.record = Some(make_record(cell, settings.batches));
         });
     }
     progress.finish();
-    let vertices = cells.iter().map(|c| c.vertices).sum();
-    let records: Vec<PixelRecord> = cells
-        .into_iter()
-        .map(|c| {
-            c.record
-                .expect("every cell has its record after the last round")
-        })
-        .collect();
     let statistics = RecordStatistics {
         spp: done * settings.batches,
         time_limited: done < per_batch,
         paths: pixels.len() as u64 * done * settings.batches,
-        vertices,
-        contributions: records.iter().map(|r| r.len() as u64).sum(),
-        bytes: records.iter().map(PixelRecord::bytes).sum(),
+        vertices: cells.iter().map(|c| c.vertices).sum(),
+        contributions: totals.contributions.load(Ordering::Relaxed),
+        bytes: 0,
         seconds: start.elapsed().as_secs_f64(),
     };
-    Ok((records, statistics))
+    Ok((cells, statistics))
 }
 
 /// The memory error of a record that passed its limit, with the memory of the whole record
@@ -362,12 +434,15 @@ fn advance(renderer: &Renderer, cell: &mut Cell, m: u64) -> (u64, u64) {
     let (row, column) = (cell.pixel / width, cell.pixel % width);
     let mut sample = Contributions::default();
     let mut added = 0u64;
-    for (rng, raw) in cell.streams.iter_mut().zip(&mut cell.raw) {
+    for (b, rng) in cell.streams.iter_mut().enumerate() {
         for _ in 0..m {
             sample.0.clear();
             let (v, _) = renderer.trace_pixel(row, column, false, rng, &mut sample);
             cell.vertices += u64::from(v);
-            raw.extend_from_slice(&sample.0);
+            match &mut cell.moments {
+                Some(moments) => sample.0.iter().for_each(|r| moments[b].add(r)),
+                None => cell.raw[b].extend_from_slice(&sample.0),
+            }
             added += sample.0.len() as u64;
         }
     }
