@@ -44,10 +44,12 @@ struct Settings {
     max_iterations: i64,
     ignore_nonfinite: bool,
     weighted: bool,
+    weights: String,
     spp: i64,
     batches: i64,
     time_limit: Option<f64>,
     max_memory: f64,
+    model_noise_share: f64,
     start: String,
     progress: bool,
     /// The exposure, offset and noise model as the command line spells them (`free`, `2.5`, `A,B`).
@@ -93,6 +95,7 @@ impl Settings {
             max_bytes: gigabytes(Key("max_memory"), self.max_memory).map_err(errors::core)?,
             start,
             show_progress: self.progress,
+            model_noise_share: self.model_noise_share,
             ..PathFitOptions::default()
         };
         path.validate().map_err(errors::core)?;
@@ -114,6 +117,10 @@ impl Settings {
             max_iterations: errors::count("max_iterations", self.max_iterations)? as usize,
             ignore_nonfinite: self.ignore_nonfinite,
             weighted: self.weighted,
+            weighting: self
+                .weights
+                .parse()
+                .map_err(|e: String| errors::input(format!("weights = {:?}: {e}", self.weights)))?,
             path,
             exposure: self.exposure.parse::<Exposure>().map_err(errors::core)?,
             offset: self.offset()?,
@@ -207,10 +214,12 @@ fn run<'py>(
 /// Fit `model` (`"directional"`, `"dipole"` or `"path"`) to the image `observed` of `scene`: a path to
 /// an OpenEXR file (as the command line's `--observed`), or an array of shape `(height, width)` or
 /// `(height, width, 3)` with optional standard errors `stderr` (which weight the pixels unless
-/// `weighted=False`). `tolerance` is the quadrature's error control (`--tolerance`: met at every
+/// `weighted=False`; `weights="pooled"`, the default, pools each pixel's variance from its neighbours
+/// as `--weights`). `tolerance` is the quadrature's error control (`--tolerance`: met at every
 /// reference the fit re-centres on and checked at the optimum; the report gives the tolerance and the
 /// worst estimated error) instead of the fixed rule of `samples` points. `spp`, `batches`,
-/// `time_limit`, `max_memory` (GB) and `start` are the path model's settings. A photograph:
+/// `time_limit`, `max_memory` (GB), `model_noise_share` (`--model-noise-share`) and `start` are the
+/// path model's settings. A photograph:
 /// `exposure` (a number, known; `"free"`, estimated) and `offset` (the black level, likewise), `noise`
 /// (the noise model of an image without standard errors: `"estimate"`, the default, or `(a, b)`
 /// of `var = a signal + b`), `mask` (an array of the image's shape, non-zero = fit, or an EXR or PNG file)
@@ -219,7 +228,7 @@ fn run<'py>(
 /// the image predicted at the estimate, `prediction` (as `--prediction`: `(height, width)`, or
 /// `(height, width, 3)` for R, G and B).
 #[pyfunction]
-#[pyo3(signature = (scene, model, observed, *, stderr = None, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false, prediction = false, exposure = None, offset = None, noise = None, mask = None, saturation = None))]
+#[pyo3(signature = (scene, model, observed, *, stderr = None, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, weights = "pooled", spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, model_noise_share = 0.5, start = "directional", progress = false, prediction = false, exposure = None, offset = None, noise = None, mask = None, saturation = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn fit<'py>(
     py: Python<'py>,
@@ -238,10 +247,12 @@ pub fn fit<'py>(
     max_iterations: i64,
     ignore_nonfinite: bool,
     weighted: bool,
+    weights: &str,
     spp: i64,
     batches: i64,
     time_limit: Option<f64>,
     max_memory: f64,
+    model_noise_share: f64,
     start: &str,
     progress: bool,
     prediction: bool,
@@ -264,10 +275,12 @@ pub fn fit<'py>(
         max_iterations,
         ignore_nonfinite,
         weighted,
+        weights: weights.to_string(),
         spp,
         batches,
         time_limit,
         max_memory,
+        model_noise_share,
         start: start.to_string(),
         progress,
         exposure: exposure.map_or(Ok("1".into()), setting_text)?,
@@ -406,7 +419,7 @@ fn joint_observation<'py>(
 /// observation's share in every channel (`channels[i]["observations"]`) and the list of observations;
 /// with `prediction=True`, the images predicted at the estimate, `predictions` (one per observation).
 #[pyfunction]
-#[pyo3(signature = (observations, model, *, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, start = "directional", progress = false, prediction = false, exposure = None, offset = None, noise = None, mask = None, saturation = None))]
+#[pyo3(signature = (observations, model, *, method = "lm", init = None, multistart = false, extra_starts = None, integrator = "quadrature", samples = None, tolerance = None, seed = 1, max_iterations = 200, ignore_nonfinite = false, weighted = true, weights = "pooled", spp = 1024, batches = 16, time_limit = None, max_memory = 2.0, model_noise_share = 0.5, start = "directional", progress = false, prediction = false, exposure = None, offset = None, noise = None, mask = None, saturation = None))]
 #[allow(clippy::too_many_arguments)]
 pub fn fit_joint<'py>(
     py: Python<'py>,
@@ -423,10 +436,12 @@ pub fn fit_joint<'py>(
     max_iterations: i64,
     ignore_nonfinite: bool,
     weighted: bool,
+    weights: &str,
     spp: i64,
     batches: i64,
     time_limit: Option<f64>,
     max_memory: f64,
+    model_noise_share: f64,
     start: &str,
     progress: bool,
     prediction: bool,
@@ -448,10 +463,12 @@ pub fn fit_joint<'py>(
         max_iterations,
         ignore_nonfinite,
         weighted,
+        weights: weights.to_string(),
         spp,
         batches,
         time_limit,
         max_memory,
+        model_noise_share,
         start: start.to_string(),
         progress,
         exposure: exposure.map_or(Ok("1".into()), setting_text)?,

@@ -80,6 +80,12 @@ pub struct FitArgs {
     /// `--model path`: the most memory one record may take, in GB.
     #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
     pub max_memory: f64,
+    /// The path model: the largest share of each coefficient's variance that the model's own noise
+    /// may have. Once the records of `--spp` samples have settled, a snapshot of the paths (their
+    /// moments: memory that does not grow with the samples) with the samples that bring the share
+    /// there, within `--time-limit` and at most 64 times `--spp`; 1 makes none.
+    #[arg(long, default_value_t = 0.5)]
+    pub model_noise_share: f64,
     /// `--model path`: where to start: `directional` (the directional-dipole fit of the image, the
     /// default) or `init` (--init).
     #[arg(long, default_value = "directional")]
@@ -360,6 +366,7 @@ fn path_options(args: &FitArgs, quiet: bool) -> Result<PathFitOptions, CliError>
         max_bytes: gigabytes(Key("max_memory"), args.max_memory).map_err(|e| input(&e))?,
         start,
         show_progress: !quiet,
+        model_noise_share: args.model_noise_share,
         ..PathFitOptions::default()
     };
     options.validate().map_err(|e| input(&e))?;
@@ -570,6 +577,7 @@ pub fn summary(report: &FitReport) -> String {
                 p.relative_ess,
                 fixed_or_none(p.last_step_in_stderr, 2),
             );
+            s += &share_line(p);
         }
     }
     s
@@ -662,4 +670,22 @@ fn weights_text(weighting: crate::fit::Weighting, more: &str) -> String {
         }
         crate::fit::Weighting::Observed => format!(", weighted by 1/stderr^2{more}"),
     }
+}
+
+/// The path model's share of the variance of each coefficient, against its target, and any snapshot.
+fn share_line(p: &crate::fit::PathFitDetails) -> String {
+    let snapshot = match p.snapshots.last() {
+        Some(spp) => format!(" after a snapshot of {spp} spp"),
+        None => String::new(),
+    };
+    let note = p
+        .snapshot_note
+        .as_ref()
+        .map_or(String::new(), |n| format!(" ({n})"));
+    format!(
+        "          the model's share of the variance: ({}, {}){snapshot}, target at most {}{note}\n",
+        fixed_or_none(p.variance_share[0], 2),
+        fixed_or_none(p.variance_share[1], 2),
+        p.model_noise_share
+    )
 }

@@ -483,6 +483,10 @@ pub struct PathFitOptions {
     pub max_records: usize,
     /// Show the records' progress on stderr.
     pub show_progress: bool,
+    /// The largest share of each coefficient's variance that the model's own noise may have: once
+    /// the records of `spp` samples have settled, a snapshot with the samples that bring the share
+    /// there (within the time limit, at most 64 times `spp`); 1 makes none.
+    pub model_noise_share: f64,
 }
 
 impl Default for PathFitOptions {
@@ -496,6 +500,7 @@ impl Default for PathFitOptions {
             start: PathStart::Directional,
             max_records: 12,
             show_progress: false,
+            model_noise_share: 0.5,
         }
     }
 }
@@ -519,6 +524,13 @@ impl PathFitOptions {
                 Key("max_records"),
                 0,
                 "at least one record is needed",
+            ));
+        }
+        if !(self.model_noise_share > 0.0 && self.model_noise_share <= 1.0) {
+            return Err(SettingError::new(
+                Key("model_noise_share"),
+                self.model_noise_share,
+                "must be in (0, 1]: the largest share of each coefficient's variance the model's own noise may have",
             ));
         }
         if self.max_bytes == 0 {

@@ -32,7 +32,7 @@ use super::recentre::Recentring;
 use super::report::{ChannelFit, Cut, End, PathFitDetails, Records, TimeLimit};
 use super::statistics::{Optimum, covariance_at, noise_at};
 use crate::forward::IntegratorConfig;
-use crate::image_model::ModelKind;
+use crate::image_model::{ImageModel, ModelKind};
 use crate::material::Material;
 use crate::models::BssrdfKind;
 use crate::path_model::PathModel;
@@ -72,6 +72,19 @@ pub const MIN_BATCH_SAMPLES: u64 = 4;
 /// 0.55 times its record, so a fit ends at about 0.8 of its limit).
 pub const RECORD_SHARE: f64 = 0.5;
 
+/// The most samples per pixel of a snapshot, in multiples of the records' full count: an
+/// observation with next to no noise (a prediction) would otherwise ask for samples without end.
+pub const MAX_SNAPSHOT_FACTOR: u64 = 64;
+
+/// A snapshot has this many more samples than the shares of the last record ask for: the shares are
+/// themselves estimated from 16 batches (each variance to about 35%), and a snapshot a little too
+/// large costs less than a second one.
+pub const SNAPSHOT_MARGIN: f64 = 1.2;
+
+/// The most snapshots of one fit: a snapshot is trusted only near its reference, and a solve that
+/// leaves its trust is followed by another at its estimate.
+pub const MAX_SNAPSHOTS: usize = 3;
+
 /// The quadrature points per pixel of the directional-dipole fit that starts a path fit (its bias is
 /// far larger than the coarse quadrature's error).
 pub const START_SAMPLES: usize = 64;
@@ -101,6 +114,15 @@ pub(crate) struct Recording {
     ess: f64,
     /// Whether the time limit ended the records.
     time_limited: bool,
+    /// The samples of the snapshot to make next (`super::super::path_model::moments`), once the
+    /// records have settled with the model's share of the variance above the target.
+    snapshot: Option<u64>,
+    /// The samples each snapshot holds (the fewest over the images), in order.
+    snapshots: Vec<u64>,
+    /// Why no (further) snapshot was made where the model's share is above the target.
+    short: Option<String>,
+    /// The target: the largest share of each coefficient's variance the model's noise may have.
+    target_share: f64,
 }
 
 impl Recording {
@@ -123,6 +145,10 @@ impl Recording {
             records_end: None,
             ess: f64::NAN,
             time_limited: false,
+            snapshot: None,
+            snapshots: Vec::new(),
+            short: None,
+            target_share: options.path.model_noise_share,
         }
     }
 
@@ -130,7 +156,16 @@ impl Recording {
     /// equally among the records still to make.
     fn settings(&self, options: &FitOptions, k: usize, n: usize) -> RecordSettings {
         let time = record_time(self.records_end, self.started.elapsed(), n - k);
-        member_record(&options.path, self.spp, k, time)
+        match self.snapshot {
+            Some(spp) => {
+                let mut settings = member_record(&options.path, spp, k, time);
+                // Every snapshot its own streams, independent of the records' and of each other's.
+                let tag = 0x736e_6170_7368_6f74 ^ (self.snapshots.len() as u64 + 1);
+                settings.seed = crate::rng::mix64(settings.seed ^ tag);
+                settings
+            }
+            None => member_record(&options.path, self.spp, k, time),
+        }
     }
 
     /// Count a record of one of `n` observations (named `name`), and what the time limit left of it.
@@ -143,8 +178,9 @@ impl Recording {
         self.seconds += statistics.seconds;
         self.paths += statistics.paths;
         let observation = (n > 1).then(|| name.to_string());
+        let planned = self.snapshot.unwrap_or(self.spp);
         self.cuts
-            .extend(check_cut(&options.path, statistics, self.spp, observation)?);
+            .extend(check_cut(&options.path, statistics, planned, observation)?);
         Ok(())
     }
 
@@ -194,6 +230,68 @@ impl Recording {
         Ok(())
     }
 
+    /// The records have settled at the full count: a snapshot where the records' own noise is more
+    /// than the target share of either coefficient's variance ([`snapshot_spp`]), with the samples
+    /// that bring it there (as many as the time limit allows); otherwise the fit is done.
+    fn plan_snapshot(
+        &mut self,
+        problem: &JointProblem<PathModel>,
+        p: [f64; 2],
+        options: &FitOptions,
+    ) -> Next {
+        let path = &options.path;
+        let Some(wanted) = snapshot_spp(problem, p, path) else {
+            return Next::Settled;
+        };
+        // A solve on a snapshot is cheap (its moments, not its paths): the snapshot may take most of
+        // what is left of the limit.
+        let elapsed = self.started.elapsed();
+        self.records_end = path
+            .time_limit
+            .map(|t| elapsed + t.saturating_sub(elapsed).mul_f64(SNAPSHOT_SHARE));
+        let last: Vec<&RecordStatistics> = problem
+            .members()
+            .iter()
+            .map(|m| m.model().statistics())
+            .collect();
+        let spp = affordable_spp(self.records_end, elapsed, &last, problem, path).min(wanted);
+        let held = Self::held(problem);
+        if spp <= held {
+            self.short = Some(format!(
+                "no snapshot: the {wanted} spp that the target share asks for do not fit the time limit"
+            ));
+            return Next::Settled;
+        }
+        if spp < wanted {
+            self.short = Some(format!(
+                "the snapshot holds {spp} of the {wanted} spp that the target share asks for (the time limit)"
+            ));
+        }
+        self.snapshot = Some(spp);
+        Next::Rebuild
+    }
+
+    /// The solve on a snapshot left its trusted region: another snapshot at the estimate, with as many
+    /// samples, up to [`MAX_SNAPSHOTS`] and the time limit; otherwise the fit stops unsettled.
+    fn snapshot_again(&mut self, problem: &JointProblem<PathModel>) -> Next {
+        let spp = Self::held(problem);
+        let paths: u64 = problem
+            .members()
+            .iter()
+            .map(|m| m.model().computed_pixels().len() as u64 * spp)
+            .sum();
+        let last = problem.members().iter().map(|m| m.model().statistics());
+        let elapsed = self.started.elapsed();
+        if self.snapshots.len() >= MAX_SNAPSHOTS {
+            return Next::Stop(End::RecordLimit);
+        }
+        if !record_ends_in_time(self.records_end, elapsed, last, paths) {
+            return self.time_limit(TimeLimit::NextPast { spp });
+        }
+        self.snapshot = Some(spp);
+        Next::Rebuild
+    }
+
     /// The progress line of a solve on the records.
     fn say(
         &self,
@@ -207,19 +305,23 @@ impl Recording {
             crate::fit::describe::finite_or(step, "infinitely many (no standard error)", |x| {
                 format!("{x:.2}")
             });
-        let (n, ess, held) = (self.records.len(), self.ess, Self::held(problem));
+        let (ess, held) = (self.ess, Self::held(problem));
+        let (what, n) = match self.snapshots.len() {
+            0 => ("record", self.records.len()),
+            k => ("snapshot", k),
+        };
         let settled = if settled { ", settled" } else { "" };
         let r = problem.reference_at();
         let line = match problem.members().len() {
             1 => format!(
-                "record {n} ({held} spp) at ({:.4e}, {:.4e}): estimate ({:.4e}, {:.4e}) after {iterations} iterations, relative ESS {ess:.3}, {step} standard errors away{settled}",
+                "{what} {n} ({held} spp) at ({:.4e}, {:.4e}): estimate ({:.4e}, {:.4e}) after {iterations} iterations, relative ESS {ess:.3}, {step} standard errors away{settled}",
                 r[0].exp(),
                 r[1].exp(),
                 p[0].exp(),
                 p[1].exp()
             ),
             _ => format!(
-                "records {n} ({held} spp at the fewest): estimate ({:.4e}, {:.4e}) after {iterations} iterations, smallest relative ESS {ess:.3}, {step} standard errors away{settled}",
+                "{what}s {n} ({held} spp at the fewest): estimate ({:.4e}, {:.4e}) after {iterations} iterations, smallest relative ESS {ess:.3}, {step} standard errors away{settled}",
                 p[0].exp(),
                 p[1].exp()
             ),
@@ -259,6 +361,71 @@ fn step_in_stderr(problem: &JointProblem<PathModel>, p: [f64; 2]) -> f64 {
     } else {
         steps[0].max(steps[1])
     }
+}
+
+/// The share of what is left of a fit's time limit that a snapshot may take: its solve evaluates
+/// moments, not paths, and takes next to nothing.
+pub const SNAPSHOT_SHARE: f64 = 0.9;
+
+/// The samples per pixel of a snapshot at `p` that bring the records' share of the variance of each
+/// coefficient down to `options.model_noise_share` (the variance of the model's estimate falls as
+/// `1 / spp`), with [`SNAPSHOT_MARGIN`], in whole batches, at most [`MAX_SNAPSHOT_FACTOR`] times
+/// `options.spp`. `None` where the share is met already (or asks for no bound: a share of 1), or no
+/// coefficient has both shares (at a limit, or no standard error).
+fn snapshot_spp(
+    problem: &JointProblem<PathModel>,
+    p: [f64; 2],
+    options: &PathFitOptions,
+) -> Option<u64> {
+    let share = options.model_noise_share;
+    if share >= 1.0 {
+        return None;
+    }
+    let stats = covariance_at(problem, p, ln_bounds().0);
+    let noise = noise_at(problem, p, &stats)?;
+    // The model's variance may be `odds` times the observation's.
+    let odds = share / (1.0 - share);
+    let ratio = (0..2)
+        .filter(|&k| !stats.at_lower[k])
+        .map(|k| (noise.model[k], noise.observation[k]))
+        .filter(|(m, o)| m.is_finite() && o.is_finite())
+        .map(|(m, o)| m * m / (odds * o * o))
+        .fold(0.0f64, f64::max);
+    if ratio.is_nan() || ratio <= 1.0 {
+        return None;
+    }
+    let held = Recording::held(problem) as f64;
+    let batches = options.batches;
+    let most = MAX_SNAPSHOT_FACTOR * options.spp;
+    let wanted = (held * ratio * SNAPSHOT_MARGIN / batches as f64).ceil();
+    // `wanted` may be infinite (an observation without noise): the cap decides.
+    Some(((wanted as u64).saturating_mul(batches)).min(most))
+}
+
+/// The most samples per pixel (in whole batches) a snapshot of every image started at `elapsed` can
+/// make by `end`, at the speed of the last records `last`; unbounded without a limit.
+fn affordable_spp(
+    end: Option<Duration>,
+    elapsed: Duration,
+    last: &[&RecordStatistics],
+    problem: &JointProblem<PathModel>,
+    options: &PathFitOptions,
+) -> u64 {
+    let Some(end) = end else {
+        return u64::MAX;
+    };
+    let (seconds, done) = last
+        .iter()
+        .fold((0.0, 0u64), |(s, n), r| (s + r.seconds, n + r.paths));
+    let pixels: u64 = problem
+        .members()
+        .iter()
+        .map(|m| m.model().computed_pixels().len() as u64)
+        .sum();
+    let per_path = seconds / done.max(1) as f64;
+    let left = end.saturating_sub(elapsed).as_secs_f64();
+    let spp = (left / (per_path * pixels.max(1) as f64)).floor();
+    (spp as u64 / options.batches) * options.batches
 }
 
 /// The samples of the first record: a sixteenth of the final count, in whole batches of at least
@@ -481,8 +648,23 @@ impl Rebuild for Recording {
             && !phase.solve.left_trust;
         self.say(problem, p, phase.solve.iterations, step, settled);
         let path = &options.path;
-        if settled && Self::held(problem) == path.spp {
-            return Ok(Next::Settled);
+        let snapshot = problem.members().iter().any(|m| m.model().is_snapshot());
+        if settled && (snapshot || Self::held(problem) == path.spp) {
+            if snapshot && !self.cuts.is_empty() {
+                let cuts = std::mem::take(&mut self.cuts);
+                let held: Vec<String> = cuts.iter().map(|c| c.to_string()).collect();
+                self.short = Some(format!(
+                    "the time limit cut the snapshot: it holds {}",
+                    held.join("; ")
+                ));
+            }
+            return Ok(match snapshot {
+                true => Next::Settled,
+                false => self.plan_snapshot(problem, p, options),
+            });
+        }
+        if snapshot {
+            return Ok(self.snapshot_again(problem));
         }
         if !self.cuts.is_empty() {
             let cuts = std::mem::take(&mut self.cuts);
@@ -526,12 +708,18 @@ impl Rebuild for Recording {
         for (k, member) in problem.members_mut().iter_mut().enumerate() {
             let settings = self.settings(options, k, n);
             let model = member.model_mut();
-            model
-                .rerecord(reference, settings, &self.progress)
-                .map_err(|e| PathError::Record(e.to_string()))?;
+            let made = match self.snapshot {
+                Some(_) => PathModel::snapshot(model.scene(), reference, settings, &self.progress)
+                    .map(|snapshot| *model = snapshot),
+                None => model.rerecord(reference, settings, &self.progress),
+            };
+            made.map_err(|e| PathError::Record(e.to_string()))?;
             self.account(options, model.statistics(), (n, &names[k]))?;
         }
-        self.records.push(Self::held(problem));
+        match self.snapshot {
+            Some(_) => self.snapshots.push(Self::held(problem)),
+            None => self.records.push(Self::held(problem)),
+        }
         Ok(())
     }
 
@@ -553,6 +741,7 @@ impl Rebuild for Recording {
     ) {
         fit.termination.records = Some(Records {
             spp: self.records.clone(),
+            snapshots: self.snapshots.clone(),
             images: problem.members().len(),
             ess: self.ess,
         });
@@ -579,6 +768,13 @@ impl Rebuild for Recording {
             record_bytes: last.iter().map(|s| s.bytes).sum(),
             model_stderr: [sigma[0] * model[0], sigma[1] * model[1]],
             observation_stderr: [sigma[0] * observation[0], sigma[1] * observation[1]],
+            snapshots: self.snapshots.clone(),
+            model_noise_share: self.target_share,
+            variance_share: [0, 1].map(|k| {
+                let (m, o) = (model[k] * model[k], observation[k] * observation[k]);
+                m / (m + o)
+            }),
+            snapshot_note: self.short.clone(),
             relative_ess: smallest_ess(problem, p),
             last_step_in_stderr: steps[0].max(steps[1]),
             time_limited: self.time_limited,

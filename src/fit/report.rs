@@ -223,6 +223,18 @@ pub struct PathFitDetails {
     pub model_stderr: [f64; 2],
     /// The share due to the observation's noise alone (mm^-1).
     pub observation_stderr: [f64; 2],
+    /// Samples per pixel of every snapshot made after the records (the model's noise then is the last
+    /// snapshot's).
+    pub snapshots: Vec<u64>,
+    /// The target: the largest share of each coefficient's variance the model's noise may have
+    /// (`--model-noise-share`).
+    pub model_noise_share: f64,
+    /// The share of each coefficient's variance due to the model's noise, `model^2 / (model^2 +
+    /// observation^2)` of the two standard errors above.
+    pub variance_share: [f64; 2],
+    /// Why the share may be above the target: the time limit allowed no snapshot, or a smaller one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub snapshot_note: Option<String>,
     /// The relative effective sample size at the estimate (1 at the last record's reference).
     pub relative_ess: f64,
     /// The last record's reference and the estimate, their distance in standard errors (the larger of
@@ -386,6 +398,8 @@ impl std::fmt::Display for Cut {
 pub struct Records {
     /// Samples per pixel of every record, in order.
     pub spp: Vec<u64>,
+    /// Samples per pixel of every snapshot after the records, in order.
+    pub snapshots: Vec<u64>,
     /// Images, one record each.
     pub images: usize,
     /// The relative effective sample size at the estimate (the smallest over the images).
@@ -488,6 +502,7 @@ impl std::fmt::Display for Termination {
             (_, records) => {
                 let empty = Records {
                     spp: Vec::new(),
+                    snapshots: Vec::new(),
                     images: 1,
                     ess: f64::NAN,
                 };
@@ -499,9 +514,21 @@ impl std::fmt::Display for Termination {
                     .map(u64::to_string)
                     .collect::<Vec<_>>()
                     .join(", ");
+                let snapshots = match r.snapshots.as_slice() {
+                    [] => String::new(),
+                    [one] => format!(" and a snapshot of {one} spp"),
+                    all => format!(
+                        " and {} snapshots ({} spp)",
+                        all.len(),
+                        all.iter()
+                            .map(u64::to_string)
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                };
                 write!(
                     f,
-                    "{solver}; {} after {} records{} ({list} spp), {}relative ESS {:.3} at the estimate",
+                    "{solver}; {} after {} records{} ({list} spp){snapshots}, {}relative ESS {:.3} at the estimate",
                     self.records_end(several),
                     r.spp.len(),
                     if several { " of every image" } else { "" },
