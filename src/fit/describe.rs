@@ -1,14 +1,17 @@
-//! A fit's estimates in words where a number is undefined: a coefficient at its lower limit has no
-//! standard error, the other's is conditional on it, and there is no correlation. No report or table
-//! prints `inf` or `NaN`; the JSON has `null` there.
+//! A fit's estimates in words, each with an interval or a bound (`super::interval`): a coefficient
+//! at its lower limit has a one-sided bound, the other's standard error is conditional on it, and
+//! where the cost is not quadratic the interval is the profile likelihood's. No report or table
+//! prints `inf` or `NaN`; the JSON has `null` there, and the interval's note says why.
 //!
 //! | case | estimate | correlation |
 //! |---|---|---|
 //! | inside | `1.234567e-2 +- 1.00e-4` | `correlation -0.123` |
-//! | at its lower limit | `1.000000e-9 (at the lower limit; no standard error)` | `no correlation: sigma_a at its lower limit` |
+//! | at its lower limit | `1.000000e-9 (at the lower limit; 95% below 3.20e-4)` | `no correlation: sigma_a at its lower limit` |
 //! | the other at its limit | `3.000000e-1 +- 2.00e-3 (conditional on sigma_a at its limit)` | (as above) |
-//! | `J^T J` singular | `1.234567e-2 (no standard error: the data do not determine it)` | `no correlation: the data do not determine it` |
+//! | a wide standard error | `1.234567e-2 +- 8.00e-3 (95% in [4.10e-3, 2.90e-2], profile likelihood)` | `correlation -0.123` |
+//! | no standard error | `1.234567e-2 (95% in [4.10e-3, 2.90e-2], profile likelihood; no standard error)` | `no correlation: the data do not determine it` |
 
+use super::interval::IntervalKind;
 use super::report::ChannelFit;
 
 /// The coefficients' names, in the order of the fit's parameters.
@@ -49,16 +52,27 @@ impl ChannelFit {
     pub fn estimate_text(&self, k: usize, digits: usize, se_digits: usize) -> String {
         let value = [self.sigma_a, self.sigma_s][k];
         let other = 1 - k;
-        match (self.stderr()[k], self.at_lower_limit[k]) {
-            (_, true) => format!("{value:.digits$e} (at the lower limit; no standard error)"),
-            (Some(se), false) if self.at_lower_limit[other] => format!(
+        let interval = &self.intervals[k];
+        let profile = || interval.text(se_digits);
+        match (self.stderr()[k], interval.kind) {
+            (_, IntervalKind::UpperBound) => {
+                format!("{value:.digits$e} (at the lower limit; {})", profile())
+            }
+            (Some(se), _) if self.at_lower_limit[other] => format!(
                 "{value:.digits$e} +- {se:.se_digits$e} (conditional on {} at its limit)",
                 NAMES[other]
             ),
-            (Some(se), false) => format!("{value:.digits$e} +- {se:.se_digits$e}"),
-            (None, false) => {
-                format!("{value:.digits$e} (no standard error: the data do not determine it)")
+            (Some(se), IntervalKind::Quadratic) => {
+                format!("{value:.digits$e} +- {se:.se_digits$e}")
             }
+            (Some(se), IntervalKind::Profile) => format!(
+                "{value:.digits$e} +- {se:.se_digits$e} ({}, profile likelihood)",
+                profile()
+            ),
+            (None, _) => format!(
+                "{value:.digits$e} ({}, profile likelihood; no standard error)",
+                profile()
+            ),
         }
     }
 

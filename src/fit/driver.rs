@@ -5,6 +5,7 @@
 //! optimum (which may rebuild there and run the phases again), and the statistics at the optimum. The
 //! start with the lowest cost is kept. Every evaluation of every phase is counted.
 
+use super::interval::{Interval, intervals};
 use super::joint::{JointObservation, JointProblem, check_material, joint_channels};
 use super::noise::{NOISE_FREE, SETTLED, estimate, variances, weight_change};
 use super::options::{FitError, FitOptions, Method, NoiseModel, ObservationError};
@@ -126,7 +127,13 @@ fn run_phases<R: Rebuild>(
 }
 
 /// The report of one channel at the optimum of `phases`, before the rule's part.
-fn channel_fit(name: &str, phases: Phases, optimum: &Optimum, init: [f64; 2]) -> ChannelFit {
+fn channel_fit(
+    name: &str,
+    phases: Phases,
+    optimum: &Optimum,
+    init: [f64; 2],
+    intervals: [Interval; 2],
+) -> ChannelFit {
     let (p, stats) = (phases.p, &optimum.stats);
     let sigma = [p[0].exp(), p[1].exp()];
     let end = if stats.at_lower.contains(&true) {
@@ -141,6 +148,7 @@ fn channel_fit(name: &str, phases: Phases, optimum: &Optimum, init: [f64; 2]) ->
         stderr_sigma_a: sigma[0] * stats.se_log[0],
         stderr_sigma_s: sigma[1] * stats.se_log[1],
         correlation: stats.correlation,
+        intervals,
         at_lower_limit: stats.at_lower,
         cost: stats.cost,
         residual_variance: stats.residual_variance,
@@ -232,7 +240,8 @@ pub(crate) fn fit_from<R: Rebuild>(
     let p = phases.p;
     problem.settle_responses(p);
     let optimum = at_optimum(&problem, p);
-    let mut fit = channel_fit(channel, phases, &optimum, init);
+    let intervals = intervals(&problem, p, &optimum.stats);
+    let mut fit = channel_fit(channel, phases, &optimum, init, intervals);
     camera_estimates(&problem, p, &optimum, &mut fit);
     fit.noise = noise
         .into_iter()

@@ -28,12 +28,14 @@
 //! | `problem.rs`, `joint.rs` | the problem of one image and of several |
 //! | `lm.rs`, `solvers.rs`, `solve.rs` | Levenberg-Marquardt, argmin's solvers, one solve |
 //! | `statistics.rs` | standard errors (with a Monte Carlo model's noise), shares, `E'` |
+//! | `interval.rs` | every estimate's interval: quadratic, profile likelihood, or a one-sided bound |
 //! | `rebuild.rs`, `recentre.rs`, `record.rs` | the models' rules |
 //! | `driver.rs` | the one driver |
 //! | `report.rs`, `describe.rs` | the report, terminations as types, estimates in words |
 
 pub mod describe;
 mod driver;
+pub mod interval;
 mod joint;
 mod lm;
 mod noise;

@@ -25,6 +25,11 @@ pub struct ChannelFit {
     /// Correlation of the two estimates; NaN where undefined (a coefficient at its lower limit, or
     /// `J^T J` singular): `null` in the JSON ([`ChannelFit::correlation()`] gives `None`).
     pub correlation: f64,
+    /// The 95% interval of `sigma_a` and of `sigma_s` (mm^-1): the quadratic one from the standard
+    /// error, or where the cost is not quadratic (no standard error, a wide one, a coefficient at its
+    /// lower limit) a profile-likelihood interval or a one-sided bound, with the reason
+    /// ([`super::interval`]).
+    pub intervals: [super::interval::Interval; 2],
     /// Whether `sigma_a`, `sigma_s` ended at the lower limit of their range ([`crate::fit::SIGMA_RANGE`]).
     pub at_lower_limit: [bool; 2],
     /// Final cost `sum_k w_k (L_obs,k - L_pred,k)^2` (the paper's Eq. 6, weighted if the observation has
