@@ -22,7 +22,7 @@
 //! | [`fit`] | the least-squares problems, the solvers, and one fit driver for every model |
 //! | [`sensitivity`] | Fisher information against curvature, of sets of images, and the design search |
 //! | [`export`], [`plot`] | `.npy` export for the cross-checks; PNG plots |
-//! | [`reproduce`] | the paper's experiment: renders, fits, tables and figures |
+//! | [`reproduce`], [`coverage`] | the paper's experiment: renders, fits, tables and figures; how often the fits' intervals cover the truth over replicate observations |
 //! | [`cli`] | the `sssfit` command line |
 //!
 //! ## Example
@@ -40,6 +40,7 @@
 
 pub mod camera;
 pub mod cli;
+pub mod coverage;
 pub mod derivatives;
 pub mod export;
 pub mod fit;

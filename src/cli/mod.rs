@@ -5,6 +5,7 @@
 //! malformed or missing input file, an invalid value), 1 on any other failure, 0 on success.
 
 mod bssrdf;
+mod coverage;
 mod design;
 mod export;
 mod fit;
@@ -22,6 +23,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 pub use bssrdf::BssrdfArgs;
+pub use coverage::CoverageArgs;
 pub use design::DesignArgs;
 pub use export::ExportArgs;
 pub use fit::{FitArgs, summary};
@@ -62,6 +64,10 @@ pub enum Command {
     /// Which images to take: every set of a few candidate images (radii, views, light directions)
     /// ranked by the worst relative Cramer-Rao bound over a range of materials.
     Design(DesignArgs),
+    /// How often the fits' intervals cover the truth: replicate observations of one material, each
+    /// fitted, and per coefficient the mean score, the spread against the claimed standard errors and
+    /// the coverage of the 68% and 95% intervals.
+    Coverage(Box<CoverageArgs>),
     /// Reproduce the paper's experiment: render, fit both models, write its tables and figures.
     Reproduce(ReproduceArgs),
     /// Render the ground-truth image of a scene by volumetric path tracing, with standard errors.
@@ -181,6 +187,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::ExportSamples(args) => export::run(&args, cli.quiet),
         Command::Sensitivity(args) => sensitivity::run(&args, cli.quiet),
         Command::Design(args) => design::run(&args, cli.quiet),
+        Command::Coverage(args) => coverage::run(&args, cli.quiet),
         Command::Reproduce(args) => reproduce::run(&args, cli.quiet),
         Command::Render(args) => render::run(&args, cli.quiet),
         Command::Photograph(args) => photograph::run(&args, cli.quiet),
