@@ -13,6 +13,7 @@ mod cli_error;
 mod cli_fit;
 mod cli_locate;
 mod cli_photograph;
+mod coverage;
 mod derivatives;
 mod error_control;
 mod fit;
