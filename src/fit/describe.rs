@@ -14,8 +14,7 @@
 use super::interval::IntervalKind;
 use super::report::ChannelFit;
 
-/// The coefficients' names, in the order of the fit's parameters.
-pub const NAMES: [&str; 2] = ["sigma_a", "sigma_s"];
+pub use super::interval::NAMES;
 
 /// `text(x)`, or `words` where `x` is not finite (so that no report prints `inf` or `NaN`).
 pub fn finite_or(x: f64, words: &str, text: impl FnOnce(f64) -> String) -> String {

@@ -240,7 +240,7 @@ pub(crate) fn fit_from<R: Rebuild>(
     let p = phases.p;
     problem.settle_responses(p);
     let optimum = at_optimum(&problem, p);
-    let intervals = intervals(&problem, p, &optimum.stats);
+    let intervals = intervals(&problem, p, optimum.stats.se_log, optimum.stats.at_lower);
     let mut fit = channel_fit(channel, phases, &optimum, init, intervals);
     camera_estimates(&problem, p, &optimum, &mut fit);
     fit.noise = noise

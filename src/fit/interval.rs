@@ -18,8 +18,10 @@
 
 use super::joint::JointProblem;
 use super::problem::{LeastSquares, ln_bounds};
-use super::statistics::Statistics;
 use crate::image_model::ImageModel;
+
+/// The coefficients' names, in the order of the fit's parameters.
+pub const NAMES: [&str; 2] = ["sigma_a", "sigma_s"];
 
 /// The widest standard error of `ln sigma` at which the quadratic interval is reported alone: at
 /// 0.25 its 95% interval spans a factor `exp(2 x 1.96 x 0.25) = 2.7`, over which the cost of an image
@@ -80,14 +82,16 @@ impl Interval {
     }
 }
 
-/// The interval of each coefficient at the optimum `p` of `problem` with statistics `stats` (the module
-/// documentation's table).
+/// The interval of each coefficient at the optimum `p` of `problem`, whose standard errors of `ln
+/// sigma` are `se_log` (infinite where undefined) and whose coefficients at their lower limit are
+/// `at_lower` (the module documentation's table).
 pub(crate) fn intervals<M: ImageModel>(
     problem: &JointProblem<M>,
     p: [f64; 2],
-    stats: &Statistics,
+    se_log: [f64; 2],
+    at_lower: [bool; 2],
 ) -> [Interval; 2] {
-    let names = super::describe::NAMES;
+    let names = NAMES;
     let (r, _) = problem.residuals_and_jacobian_at(p);
     let parameters = 2 + problem.linear_parameters();
     let plain: f64 = r.iter().map(|x| x * x).sum();
@@ -103,9 +107,9 @@ pub(crate) fn intervals<M: ImageModel>(
         monte_carlo,
     };
     [0, 1].map(|k| {
-        let se = stats.se_log[k];
+        let se = se_log[k];
         let other = 1 - k;
-        if stats.at_lower[k] {
+        if at_lower[k] {
             let upper = profile.end(k, 1.0, CHI2_90);
             return Interval {
                 kind: IntervalKind::UpperBound,
@@ -120,10 +124,10 @@ pub(crate) fn intervals<M: ImageModel>(
             level: 0.95,
             lower: Some((p[k] - Z95 * se).exp()),
             upper: Some((p[k] + Z95 * se).exp()),
-            note: stats.at_lower[other]
+            note: at_lower[other]
                 .then(|| format!("conditional on {} at its limit", names[other])),
         };
-        if se.is_finite() && (se <= QUADRATIC_LIMIT || stats.at_lower[other]) {
+        if se.is_finite() && (se <= QUADRATIC_LIMIT || at_lower[other]) {
             return quadratic;
         }
         let (lower, upper) = (profile.end(k, -1.0, CHI2_95), profile.end(k, 1.0, CHI2_95));
@@ -246,7 +250,8 @@ impl<P: LeastSquares> Profile<'_, P> {
         for _ in 0..30 {
             let o = self.problem.objective_at(point(u));
             let curvature = o.normal[(1 - k, 1 - k)];
-            if !(curvature > 0.0) {
+            // No curvature (or NaN): no Newton step; the cost there is the profile's.
+            if curvature.is_nan() || curvature <= 0.0 {
                 break;
             }
             let mut step = -o.gradient[1 - k] / curvature;
