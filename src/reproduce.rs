@@ -296,6 +296,9 @@ fn paper_value(model: usize, truth: [f64; 2], radius: f64) -> Option<(f64, f64)>
     table.iter().find(|r| r.0 == radius).map(|r| (r.1, r.2))
 }
 
+/// What every table says of its intervals (`crate::fit::interval`).
+const INTERVALS: &str = "Every estimate has an interval or a bound: `+- se` is the standard error, the quadratic 95% interval `sigma exp(+- 1.96 se / sigma)`; where the cost is not quadratic (no standard error, or a wide one) the 95% profile-likelihood interval is given instead (`95% in [a, b]`, or `below b` / `above a` where a side reaches the range's limit); a coefficient at its lower limit has a one-sided 95% upper bound (`95% below b`), the other's standard error is conditional on it.\n\n";
+
 /// The Markdown table of one model's fits (the paper's Table 2 for the directional dipole, Table 3 for
 /// the classic dipole, and the path model's), both ground truths. A coefficient at its lower limit is
 /// said in words, with the other's standard error conditional on it ([`crate::fit::describe`]).
@@ -312,6 +315,7 @@ pub fn table(cases: &[Case], model: usize) -> String {
         "standard errors from s^2 (J^T J)^-1"
     };
     let mut s = format!("Estimates with the {name} model (lm, {weighting}; {errors}).\n\n");
+    s += INTERVALS;
     s += "| truth sigma_a | truth sigma_s | R (mm) | sigma_a | rel. error | sigma_s | rel. error | paper sigma_a | paper sigma_s | E' | iterations | fit time (s) | termination |\n";
     s += "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
     for c in cases {
@@ -354,7 +358,7 @@ fn finite_or_empty(x: f64) -> String {
 /// The rows of a table as CSV; undefined standard errors and correlations are empty fields.
 fn csv(cases: &[Case], model: usize) -> String {
     let mut s = String::from(
-        "truth_sigma_a,truth_sigma_s,radius_mm,sigma_a,stderr_sigma_a,sigma_s,stderr_sigma_s,correlation,relative_error_sigma_a,relative_error_sigma_s,paper_sigma_a,paper_sigma_s,e_prime,cost,iterations,residual_evaluations,jacobian_evaluations,wall_seconds,converged\n",
+        "truth_sigma_a,truth_sigma_s,radius_mm,sigma_a,stderr_sigma_a,sigma_s,stderr_sigma_s,correlation,relative_error_sigma_a,relative_error_sigma_s,paper_sigma_a,paper_sigma_s,e_prime,cost,iterations,residual_evaluations,jacobian_evaluations,wall_seconds,converged,interval_sigma_a,lower_sigma_a,upper_sigma_a,interval_sigma_s,lower_sigma_s,upper_sigma_s\n",
     );
     for c in cases {
         let f = &c.fits[model];
@@ -364,7 +368,7 @@ fn csv(cases: &[Case], model: usize) -> String {
             });
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             c.truth[0],
             c.truth[1],
             c.radius,
@@ -383,10 +387,23 @@ fn csv(cases: &[Case], model: usize) -> String {
             f.residual_evaluations,
             f.jacobian_evaluations,
             f.wall_seconds,
-            f.converged
+            f.converged,
+            interval_fields(&f.intervals[0]),
+            interval_fields(&f.intervals[1]),
         );
     }
     s
+}
+
+/// An interval as three CSV fields: its kind, its lower and its upper end (empty where open).
+fn interval_fields(i: &crate::fit::interval::Interval) -> String {
+    let end = |x: Option<f64>| x.map_or(String::new(), |x| x.to_string());
+    let kind = match i.kind {
+        crate::fit::interval::IntervalKind::Quadratic => "quadratic",
+        crate::fit::interval::IntervalKind::Profile => "profile",
+        crate::fit::interval::IntervalKind::UpperBound => "upper_bound",
+    };
+    format!("{kind},{},{}", end(i.lower), end(i.upper))
 }
 
 /// The polar angle (degrees, from the light axis toward the camera) of the points seen by the pixels of
