@@ -358,7 +358,7 @@ fn finite_or_empty(x: f64) -> String {
 /// The rows of a table as CSV; undefined standard errors and correlations are empty fields.
 fn csv(cases: &[Case], model: usize) -> String {
     let mut s = String::from(
-        "truth_sigma_a,truth_sigma_s,radius_mm,sigma_a,stderr_sigma_a,sigma_s,stderr_sigma_s,correlation,relative_error_sigma_a,relative_error_sigma_s,paper_sigma_a,paper_sigma_s,e_prime,cost,iterations,residual_evaluations,jacobian_evaluations,wall_seconds,converged,interval_sigma_a,lower_sigma_a,upper_sigma_a,interval_sigma_s,lower_sigma_s,upper_sigma_s\n",
+        "truth_sigma_a,truth_sigma_s,radius_mm,sigma_a,stderr_sigma_a,sigma_s,stderr_sigma_s,correlation,relative_error_sigma_a,relative_error_sigma_s,paper_sigma_a,paper_sigma_s,e_prime,cost,iterations,residual_evaluations,jacobian_evaluations,interval_sigma_a,lower_sigma_a,upper_sigma_a,interval_sigma_s,lower_sigma_s,upper_sigma_s,wall_seconds,converged\n",
     );
     for c in cases {
         let f = &c.fits[model];
@@ -386,10 +386,10 @@ fn csv(cases: &[Case], model: usize) -> String {
             f.iterations,
             f.residual_evaluations,
             f.jacobian_evaluations,
-            f.wall_seconds,
-            f.converged,
             interval_fields(&f.intervals[0]),
             interval_fields(&f.intervals[1]),
+            f.wall_seconds,
+            f.converged,
         );
     }
     s

@@ -747,7 +747,7 @@ fn a_boundary_solution_is_reported_in_words_with_the_conditional_standard_error(
     // stdout: the words and the number, never inf or NaN.
     let sigma_s = c["sigma_s"].as_f64().unwrap();
     for words in [
-        "(at the lower limit; no standard error)".to_string(),
+        "(at the lower limit; 95% below ".to_string(),
         format!("sigma_s = {sigma_s:.6e} +- {se_s:.2e} (conditional on sigma_a at its limit)"),
         "no correlation: sigma_a at its lower limit".to_string(),
     ] {

@@ -607,9 +607,30 @@ fn a_boundary_solution_has_the_free_coefficients_conditional_standard_error() {
     let se_s = se_s.expect("sigma_s is free");
     assert!((se_s / expected - 1.0).abs() < 1e-5, "{se_s} vs {expected}");
     // The words, and the JSON's nulls.
+    // sigma_a's one-sided 95% bound: where the profile cost (minimised over sigma_s) has risen by
+    // 2.71 s^2, checked by a scan of sigma_s at the bound.
+    let bound = &c.intervals[0];
+    assert_eq!(
+        bound.kind,
+        sssfit::fit::interval::IntervalKind::UpperBound,
+        "{c:?}"
+    );
+    let upper = bound.upper.expect("a bound within the range");
+    let cost = |q: [f64; 2]| problem.residuals(q).iter().map(|x| x * x).sum::<f64>();
+    let profile = (0..=400)
+        .map(|i| cost([upper.ln(), p[1] - 0.2 + 0.001 * i as f64]))
+        .fold(f64::INFINITY, f64::min);
+    let rise = (profile - cost(p)) / s2;
+    assert!(
+        (rise / sssfit::fit::interval::CHI2_90 - 1.0).abs() < 0.02,
+        "rise {rise} s^2"
+    );
     assert_eq!(
         c.estimate_text(0, 4, 1),
-        format!("{:.4e} (at the lower limit; no standard error)", c.sigma_a)
+        format!(
+            "{:.4e} (at the lower limit; 95% below {upper:.1e})",
+            c.sigma_a
+        )
     );
     assert_eq!(
         c.estimate_text(1, 4, 1),
@@ -643,7 +664,7 @@ fn a_boundary_solution_has_the_free_coefficients_conditional_standard_error() {
     };
     let table = sssfit::reproduce::table(&[case], 0);
     assert!(
-        table.contains("(at the lower limit; no standard error)"),
+        table.contains(&format!("(at the lower limit; 95% below {upper:.1e})")),
         "{table}"
     );
     assert!(
