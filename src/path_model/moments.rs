@@ -17,7 +17,7 @@
 //! spread `var_c x` the relative effective sample size is about `exp(-var_c x)`.
 
 use super::record::Moments;
-use super::reweight::{Reweighted, Shift};
+use super::reweight::{Reweighted, Shift, batch_spread};
 use crate::scalar::Single;
 
 /// The largest spread `var_c x` of the exponent over a pixel's contributions at which a snapshot is
@@ -56,17 +56,7 @@ pub fn evaluate(batches: &[Moments], shift: &Shift, sigma_s: f64, spp: u64) -> R
     let total = per
         .iter()
         .fold([0.0; 3], |t, x| [t[0] + x[0], t[1] + x[1], t[2] + x[2]]);
-    let mean = total.map(|x| x / b);
-    let (mut var, mut cov, mut jcov) = (0.0, [0.0; 2], [0.0; 3]);
-    for x in &per {
-        let d = [x[0] - mean[0], x[1] - mean[1], x[2] - mean[2]];
-        var += d[0] * d[0];
-        cov[0] += d[0] * d[1];
-        cov[1] += d[0] * d[2];
-        jcov[0] += d[1] * d[1];
-        jcov[1] += d[1] * d[2];
-        jcov[2] += d[2] * d[2];
-    }
+    let (var, cov, jcov) = batch_spread(&per);
     // A batch's sum is of spp / b samples: its mean is the sum times b / spp; the variance of the
     // mean over the batches is the spread over b (b - 1).
     let n = spp as f64;

@@ -68,6 +68,28 @@ pub struct Reweighted {
     pub ess: f64,
 }
 
+/// The sums of squared deviations from their mean of the batches' `(L, dL/dsigma_a, dL/dsigma_s)`
+/// (in any common unit): of `L`, of `L` with each derivative, and of the derivatives `(a, a)`, `(a,
+/// s)`, `(s, s)`. A record's and a snapshot's noise alike (`super::moments`).
+pub(crate) fn batch_spread(per: &[[f64; 3]]) -> (f64, [f64; 2], [f64; 3]) {
+    let b = per.len() as f64;
+    let mean = per
+        .iter()
+        .fold([0.0; 3], |t, x| [t[0] + x[0], t[1] + x[1], t[2] + x[2]])
+        .map(|x| x / b);
+    let (mut var, mut cov, mut jcov) = (0.0, [0.0; 2], [0.0; 3]);
+    for x in per {
+        let d = [x[0] - mean[0], x[1] - mean[1], x[2] - mean[2]];
+        var += d[0] * d[0];
+        cov[0] += d[0] * d[1];
+        cov[1] += d[0] * d[2];
+        jcov[0] += d[1] * d[1];
+        jcov[1] += d[1] * d[2];
+        jcov[2] += d[2] * d[2];
+    }
+    (var, cov, jcov)
+}
+
 /// Evaluate one pixel's record at the shift `shift` (with `sigma_s` the new scattering coefficient),
 /// for `spp` samples in `batches` batches.
 pub fn reweight(
@@ -112,18 +134,8 @@ pub fn reweight(
     let b = batches as f64;
     // The batch means of L, dL/dsigma_a and dL/dsigma_s in units of factor / per_batch, and their mean.
     let of = |s: &[f64; 3]| [s[0], -s[2], s[1] / sigma_s - s[2]];
-    let mean = of(&total).map(|x| x / b);
-    let (mut var, mut cov, mut jcov) = (0.0, [0.0; 2], [0.0; 3]);
-    for batch in &sums {
-        let x = of(batch);
-        let d = [x[0] - mean[0], x[1] - mean[1], x[2] - mean[2]];
-        var += d[0] * d[0];
-        cov[0] += d[0] * d[1];
-        cov[1] += d[0] * d[2];
-        jcov[0] += d[1] * d[1];
-        jcov[1] += d[1] * d[2];
-        jcov[2] += d[2] * d[2];
-    }
+    let per: Vec<[f64; 3]> = sums.iter().map(of).collect();
+    let (var, cov, jcov) = batch_spread(&per);
     // Of the mean over the batches: the spread over b (b - 1), in units of (factor / per_batch)^2.
     let unit = (factor * b / n).powi(2) / (b * (b - 1.0));
     Reweighted {
