@@ -176,6 +176,12 @@ impl Image {
         self.masked().fold(0.0, f64::max)
     }
 
+    /// The `q`-quantile (`q` in `[0, 1]`) of the masked values, by the nearest rank (0 for an empty
+    /// mask): a scale that a few outliers (a firefly of a render) do not set, as the maximum is.
+    pub fn quantile(&self, q: f64) -> f64 {
+        quantile(self.masked().collect(), q)
+    }
+
     /// `|self - reference|_2 / |reference|_2` over the pixels of `reference`'s mask.
     pub fn relative_l2(&self, reference: &Image) -> f64 {
         let (mut num, mut den) = (0.0, 0.0);
@@ -723,9 +729,43 @@ pub fn preview_path(path: &Path) -> std::path::PathBuf {
     path.with_extension("png")
 }
 
+/// The `q`-quantile (`q` in `[0, 1]`, clamped to it) of `values` by the nearest rank, NaNs ignored
+/// (0 when nothing is left).
+pub fn quantile(mut values: Vec<f64>, q: f64) -> f64 {
+    values.retain(|v| !v.is_nan());
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.sort_by(f64::total_cmp);
+    let rank = (q.clamp(0.0, 1.0) * (values.len() - 1) as f64).round() as usize;
+    values[rank]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_quantile_is_the_nearest_rank_and_ignores_outliers_and_the_background() {
+        // 0, 1, ..., 100 in a scrambled order: the 0.99-quantile is 99, the median 50.
+        let mut values: Vec<f64> = (0..=100).map(|k| ((k * 37) % 101) as f64).collect();
+        assert_eq!(quantile(values.clone(), 0.99), 99.0);
+        assert_eq!(quantile(values.clone(), 0.5), 50.0);
+        assert_eq!(quantile(values.clone(), 2.0), 100.0);
+        // One firefly a million times brighter does not move the 0.99-quantile by more than a rank.
+        values.push(1e8);
+        values.push(f64::NAN);
+        assert_eq!(quantile(values.clone(), 0.99), 100.0);
+        assert_eq!(quantile(Vec::new(), 0.5), 0.0);
+        // Only the masked pixels count.
+        let image = Image {
+            width: 4,
+            height: 1,
+            values: vec![1.0, 2.0, 1e9, 3.0],
+            mask: vec![true, true, false, true],
+        };
+        assert_eq!(image.quantile(1.0), 3.0);
+    }
 
     #[test]
     fn exr_round_trip_keeps_every_channel_to_f32_precision() {

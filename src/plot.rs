@@ -35,6 +35,8 @@ pub struct Series {
     pub markers: bool,
     /// Draw the line dashed.
     pub dashed: bool,
+    /// Draw the markers as open circles (filled otherwise): two series of one colour, told apart.
+    pub hollow: bool,
 }
 
 impl Series {
@@ -46,6 +48,7 @@ impl Series {
             color,
             markers: true,
             dashed: false,
+            hollow: false,
         }
     }
 }
@@ -195,8 +198,13 @@ pub fn write_line_plot(path: &Path, plot: &LinePlot) -> Result<(), ImageError> {
                     });
 
                     if s.markers {
+                        let marker = if s.hollow {
+                            color.stroke_width(1)
+                        } else {
+                            color.filled()
+                        };
                         chart
-                            .draw_series(points.iter().map(|p| Circle::new(*p, 3, color.filled())))
+                            .draw_series(points.iter().map(|p| Circle::new(*p, 3, marker)))
                             .map_err(|e| draw_error(path, e))?;
                     }
                 }
@@ -227,10 +235,22 @@ pub fn write_line_plot(path: &Path, plot: &LinePlot) -> Result<(), ImageError> {
 fn format_axis_tick(v: f64, range: (f64, f64)) -> String {
     let plain = |a: f64| a == 0.0 || PLAIN.contains(&a);
     if v != 0.0 && !(plain(range.0.abs()) && plain(range.1.abs())) {
-        format!("{v:.0e}")
+        scientific(v)
     } else {
         format_tick(v)
     }
+}
+
+/// `v` in scientific notation with the fewest digits (up to 4) that give it back to 1e-6 relative: the
+/// ticks 0.1 and 0.11 of one axis read `1e-1` and `1.1e-1`, not both `1e-1`.
+fn scientific(v: f64) -> String {
+    (0..4)
+        .map(|digits| format!("{v:.digits$e}"))
+        .find(|s| {
+            s.parse::<f64>()
+                .is_ok_and(|x| (x - v).abs() <= 1e-6 * v.abs())
+        })
+        .unwrap_or_else(|| format!("{v:.4e}"))
 }
 
 /// The magnitudes that tick labels write plainly (others in scientific notation).
@@ -245,7 +265,7 @@ fn format_tick(v: f64) -> String {
         let s = format!("{v:.4}");
         s.trim_end_matches('0').trim_end_matches('.').to_string()
     } else {
-        format!("{v:.0e}")
+        scientific(v)
     }
 }
 
@@ -333,13 +353,18 @@ pub fn write_image_panels(
     write_png_rgb(path, w as usize, h as usize, &buffer)
 }
 
+/// The quantile of a column's first image that is white on [`GridScale::GreyPerColumn`].
+pub const GREY_QUANTILE: f64 = 0.99;
+
 /// How the cells of an image grid are coloured.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum GridScale {
-    /// Grey levels, each column scaled to its first row's maximum (images of different brightness side
-    /// by side, as the paper's Fig. 4), with the sRGB curve.
+    /// Grey levels, each column scaled to the [`GREY_QUANTILE`] of its first row's sphere pixels
+    /// (images of different brightness side by side, as the paper's Fig. 4; brighter pixels white, so
+    /// that a firefly does not darken the column), with the sRGB curve.
     GreyPerColumn,
-    /// The viridis map on one shared scale `[0, max]`, with a colour bar.
+    /// The viridis map on one shared scale `[0, max]`, with a colour bar; values above `max` take the
+    /// top colour (the caller names its scale in the bar's label).
     Shared(f64),
 }
 
@@ -349,7 +374,7 @@ pub enum GridScale {
 ///    labels on top, and room for the colour bar on the right with a shared scale.
 /// 2. The title and the column labels.
 /// 3. Each row: its label, then its images (`draw_grid_cell`); a grey column is scaled to the
-///    maximum of the first row's image in that column.
+///    [`GREY_QUANTILE`] of the first row's image in that column.
 /// 4. With a shared scale, the colour bar (`draw_grid_bar`).
 pub fn write_image_grid(
     path: &Path,
@@ -396,7 +421,7 @@ pub fn write_image_grid(
                 let column_max = rows[0]
                     .1
                     .get(c)
-                    .map_or(1.0, |i| i.max())
+                    .map_or(1.0, |i| i.quantile(GREY_QUANTILE))
                     .max(f64::MIN_POSITIVE);
                 draw_grid_cell(&root, path, image, (x0, y0), cell, column_max, scale)?;
             }
@@ -507,6 +532,8 @@ mod tests {
         assert_eq!(format_axis_tick(2e4, (1.0, 1e5)), "2e4");
         assert_eq!(format_axis_tick(10.0, (1.0, 1e5)), "1e1");
         assert_eq!(format_axis_tick(0.0, (-1e-5, 1e-5)), "0");
+        assert_eq!(format_axis_tick(0.11, (1e-4, 0.2)), "1.1e-1");
+        assert_eq!(format_axis_tick(0.1, (1e-4, 0.2)), "1e-1");
     }
 
     #[test]

@@ -533,7 +533,7 @@ fn write_profiles(
             else {
                 continue;
             };
-            plot.series.extend(profile_series(c, 2 * t, &row));
+            plot.series.extend(profile_series(c, t, &row));
         }
         let name = format!("fig3_profiles_R{radius}.png");
         write_line_plot(&out.join(&name), &plot).map_err(figure_error)?;
@@ -542,45 +542,33 @@ fn write_profiles(
     Ok(files)
 }
 
+/// The colours of Fig. 3's series, by model ([`PALETTE`](crate::plot::PALETTE) indices): the
+/// observation black, the directional dipole blue, the classic dipole vermillion, the path model green.
+const PROFILE_COLORS: [usize; 4] = [6, 0, 1, 2];
+
 /// The four series of one case in Fig. 3, along the pixels `row` (`(pixel, polar angle)`): the
-/// observation (markers, colour `color`), the directional and dipole fits (lines of colour
-/// `color + 1`, the dipole's dashed), and the path fit (a line of colour `color`).
-fn profile_series(c: &Case, color: usize, row: &[(usize, f64)]) -> [Series; 4] {
-    let truth = c.truth;
-    let mut obs = Series::new(
-        format!("observed, sigma_a = {}", truth[0]),
-        row.iter()
-            .map(|&(k, a)| (a, c.observed.values[k]))
-            .collect(),
-        color,
-    );
-    obs.markers = true;
-    let mut dir = Series::new(
-        format!("directional fit, sigma_a = {}", truth[0]),
-        row.iter()
-            .map(|&(k, a)| (a, c.predictions[0].values[k]))
-            .collect(),
-        color + 1,
-    );
-    dir.markers = false;
-    let mut dip = Series::new(
-        format!("dipole fit, sigma_a = {}", truth[0]),
-        row.iter()
-            .map(|&(k, a)| (a, c.predictions[1].values[k]))
-            .collect(),
-        color + 1,
-    );
-    dip.markers = false;
-    dip.dashed = true;
-    let mut path = Series::new(
-        format!("path fit, sigma_a = {}", truth[0]),
-        row.iter()
-            .map(|&(k, a)| (a, c.predictions[2].values[k]))
-            .collect(),
-        color,
-    );
-    path.markers = false;
-    [obs, dir, dip, path]
+/// observation (with markers) and the directional, dipole and path fits, each in its model's colour
+/// ([`PROFILE_COLORS`]); the `t`-th ground truth's drawn solid with filled markers for even `t`,
+/// dashed with open markers for odd `t`, so that every curve of the plot is told apart.
+fn profile_series(c: &Case, t: usize, row: &[(usize, f64)]) -> [Series; 4] {
+    let sigma_a = c.truth[0];
+    let values = |image: &Image| row.iter().map(|&(k, a)| (a, image.values[k])).collect();
+    let series = |label: &str, points, kind: usize| Series {
+        markers: kind == 0,
+        dashed: t % 2 == 1,
+        hollow: t % 2 == 1,
+        ..Series::new(
+            format!("{label}, sigma_a = {sigma_a}"),
+            points,
+            PROFILE_COLORS[kind],
+        )
+    };
+    [
+        series("observed", values(&c.observed), 0),
+        series("directional fit", values(&c.predictions[0]), 1),
+        series("dipole fit", values(&c.predictions[1]), 2),
+        series("path fit", values(&c.predictions[2]), 3),
+    ]
 }
 
 /// Fig. 4 of the ground truth `truth`: the observed and regenerated images of the cases `row` (one
@@ -626,9 +614,16 @@ fn write_images(
     Ok(name)
 }
 
-/// Fig. 5 of the ground truth `truth`: the maps `|observed - regenerated| / max(observed)` of each
-/// model for the cases `row` (one column per radius, labelled `columns`), on one shared scale; returns
-/// the name of the file.
+/// The quantile of an observation's sphere pixels that Fig. 5 divides its errors by, and the quantile
+/// of all its maps' errors at which its colour scale tops out: robust scales, which a firefly of a
+/// render (one pixel of R = 1 mm had an error twice the image's maximum) does not set.
+const ERROR_QUANTILE: f64 = 0.99;
+
+/// Fig. 5 of the ground truth `truth`: the maps `|observed - regenerated| / q99(observed)` of each
+/// model for the cases `row` (one column per radius, labelled `columns`), `q99` the
+/// [`ERROR_QUANTILE`] of the observed sphere pixels, on one shared colour scale that ends at the
+/// [`ERROR_QUANTILE`] of every map's pixels (larger errors take the top colour; the bar names the
+/// scale and the largest error); returns the name of the file.
 fn write_error_maps(
     out: &Path,
     truth: [f64; 2],
@@ -638,50 +633,42 @@ fn write_error_maps(
     let error_maps: Vec<[Image; 3]> = row
         .iter()
         .map(|c| {
-            let max = c.observed.max();
+            let scale = c.observed.quantile(ERROR_QUANTILE).max(f64::MIN_POSITIVE);
             [0, 1, 2].map(|m| Image {
                 values: c
                     .observed
                     .values
                     .iter()
                     .zip(&c.predictions[m].values)
-                    .map(|(o, p)| (o - p).abs() / max)
+                    .map(|(o, p)| (o - p).abs() / scale)
                     .collect(),
                 ..c.observed.clone()
             })
         })
         .collect();
-    let shared = error_maps
+    let all: Vec<f64> = error_maps
         .iter()
         .flatten()
-        .map(Image::max)
-        .fold(0.0, f64::max)
-        .max(f64::MIN_POSITIVE);
-    let rows = vec![
-        (
-            "directional".to_string(),
-            error_maps.iter().map(|m| &m[0]).collect(),
-        ),
-        (
-            "dipole".to_string(),
-            error_maps.iter().map(|m| &m[1]).collect(),
-        ),
-        (
-            "path".to_string(),
-            error_maps.iter().map(|m| &m[2]).collect(),
-        ),
-    ];
+        .flat_map(Image::masked)
+        .collect();
+    let largest = all.iter().copied().fold(0.0, f64::max);
+    let shared = crate::image::quantile(all, ERROR_QUANTILE).max(f64::MIN_POSITIVE);
+    let rows = ["directional", "dipole", "path"]
+        .iter()
+        .enumerate()
+        .map(|(m, name)| (name.to_string(), error_maps.iter().map(|e| &e[m]).collect()))
+        .collect::<Vec<_>>();
     let name = format!("fig5_error_maps{}.png", tag(truth));
     write_image_grid(
         &out.join(&name),
         &format!(
-            "|observed - regenerated| / max(observed), truth ({}, {}) mm^-1",
+            "|observed - regenerated| / 99th pct. of observed, truth ({}, {}) mm^-1 (largest {largest:.2})",
             truth[0], truth[1]
         ),
         columns,
         &rows,
         GridScale::Shared(shared),
-        "relative error",
+        "to 99th pct.",
     )
     .map_err(figure_error)?;
     Ok(name)
