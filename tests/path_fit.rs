@@ -264,3 +264,32 @@ fn a_joint_path_fit_of_two_spheres_recovers_the_material_of_their_renders() {
         assert!(c.stderr_sigma_a < s.stderr_sigma_a && c.stderr_sigma_s < s.stderr_sigma_s);
     }
 }
+
+#[test]
+fn a_snapshot_cut_by_its_cap_says_so_and_the_share_stays_above_the_target() {
+    let s = scene(SMALL);
+    let truth = [0.02, 0.8];
+    let mut exr = observed(&s, truth, 256, 1);
+    // The observation claims standard errors 100 times smaller than its render's: the model's
+    // share can only reach the target with 10^4 times the observation's samples, far past the cap.
+    for (name, values) in &mut exr.channels {
+        if name == "stderr" {
+            values.iter_mut().for_each(|v| *v /= 100.0);
+        }
+    }
+    let obs = Observation::from_exr(&exr, "render", &s, false).unwrap();
+    let (report, _) = fit(&s, ModelKind::Path, &obs, &options(32, 3)).unwrap();
+    let p = report.channels[0].path.as_ref().unwrap();
+    println!("{p:?}");
+    assert_eq!(p.snapshots.first(), Some(&(64 * 32)), "{p:?}");
+    let note = p.snapshot_note.as_deref().unwrap_or_default();
+    assert!(
+        note.contains("64 times") && note.contains("stays above"),
+        "{note}"
+    );
+    assert!(
+        p.variance_share.iter().any(|&v| v > p.model_noise_share),
+        "{:?}",
+        p.variance_share
+    );
+}

@@ -240,9 +240,10 @@ impl Recording {
         options: &FitOptions,
     ) -> Next {
         let path = &options.path;
-        let Some(wanted) = snapshot_spp(problem, p, path) else {
+        let Some(plan) = snapshot_spp(problem, p, path) else {
             return Next::Settled;
         };
+        let wanted = plan.spp;
         // A solve on a snapshot is cheap (its moments, not its paths): the snapshot may take most of
         // what is left of the limit.
         let elapsed = self.started.elapsed();
@@ -265,6 +266,11 @@ impl Recording {
         if spp < wanted {
             self.short = Some(format!(
                 "the snapshot holds {spp} of the {wanted} spp that the target share asks for (the time limit)"
+            ));
+        } else if plan.capped {
+            self.short = Some(format!(
+                "the snapshot holds {spp} spp, {MAX_SNAPSHOT_FACTOR} times the records' {}: the target share asks for more, so the model's share stays above it",
+                path.spp
             ));
         }
         self.snapshot = Some(spp);
@@ -370,13 +376,13 @@ pub const SNAPSHOT_SHARE: f64 = 0.9;
 /// The samples per pixel of a snapshot at `p` that bring the records' share of the variance of each
 /// coefficient down to `options.model_noise_share` (the variance of the model's estimate falls as
 /// `1 / spp`), with [`SNAPSHOT_MARGIN`], in whole batches, at most [`MAX_SNAPSHOT_FACTOR`] times
-/// `options.spp`. `None` where the share is met already (or asks for no bound: a share of 1), or no
+/// `options.spp` (the plan says whether that cap cut them). `None` where the share is met already (or asks for no bound: a share of 1), or no
 /// coefficient has both shares (at a limit, or no standard error).
 fn snapshot_spp(
     problem: &JointProblem<PathModel>,
     p: [f64; 2],
     options: &PathFitOptions,
-) -> Option<u64> {
+) -> Option<SnapshotPlan> {
     let share = options.model_noise_share;
     if share >= 1.0 {
         return None;
@@ -399,7 +405,20 @@ fn snapshot_spp(
     let most = MAX_SNAPSHOT_FACTOR * options.spp;
     let wanted = (held * ratio * SNAPSHOT_MARGIN / batches as f64).ceil();
     // `wanted` may be infinite (an observation without noise): the cap decides.
-    Some(((wanted as u64).saturating_mul(batches)).min(most))
+    let asked = (wanted as u64).saturating_mul(batches);
+    Some(SnapshotPlan {
+        spp: asked.min(most),
+        capped: asked > most,
+    })
+}
+
+/// The samples of a snapshot that the target share asks for ([`snapshot_spp`]).
+#[derive(Debug, Clone, Copy)]
+struct SnapshotPlan {
+    /// Samples per pixel, at most [`MAX_SNAPSHOT_FACTOR`] times the fit's.
+    spp: u64,
+    /// Whether the cap cut them: the model's share then stays above the target.
+    capped: bool,
 }
 
 /// The most samples per pixel (in whole batches) a snapshot of every image started at `elapsed` can
