@@ -2,7 +2,8 @@
 //! and the time to reach 1% per-pixel standard error on the paper's default scene at radii 1, 5, 10 and
 //! 100 mm.
 //!
-//! `cargo run --release --example render_bench [-- --spp N]`; the figures go to docs/benchmarks.md.
+//! `cargo run --release --example render_bench [-- --spp N] [--radii 1,5] [--sigma-a 0.01,0.001]
+//! [--no-connections]`; the figures go to docs/benchmarks.md.
 //!
 //! The time to a target standard error is extrapolated from a render of `N` samples per pixel (default
 //! 256, in 16 batches) with `se ~ 1/sqrt(samples)`: a pixel with relative standard error `r` after `N`
@@ -92,8 +93,23 @@ fn main() {
         .position(|a| a == "--spp")
         .map(|i| args[i + 1].parse().expect("--spp N"))
         .unwrap_or(256);
+    let list = |name: &str, default: &[f64]| -> Vec<f64> {
+        args.iter()
+            .position(|a| a == name)
+            .map(|i| {
+                args[i + 1]
+                    .split(',')
+                    .map(|v| v.parse().expect("a comma-separated list of numbers"))
+                    .collect()
+            })
+            .unwrap_or_else(|| default.to_vec())
+    };
+    let radii = list("--radii", &[1.0, 5.0, 10.0, 100.0]);
+    let absorptions = list("--sigma-a", &[0.01, 0.001]);
     let threads = rayon::current_num_threads();
-    connection_table();
+    if !args.iter().any(|a| a == "--no-connections") {
+        connection_table();
+    }
     println!(
         "## Default scene, 128 x 128, eta 1.33, sigma_s = 0.3 mm^-1, centre rays, {spp} spp in 16 batches, {threads} threads\n"
     );
@@ -105,8 +121,8 @@ fn main() {
         "| R (mm) | sigma_a | K | paths/s | vertices/path | s per spp | median rel. se | spp: 1% median | time | spp: 1% for 90% of pixels > 1% scale | time | spp: se < 1% scale for 99% | time | worst se / scale |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
-    for &sigma_a in &[0.01, 0.001] {
-        for &radius in &[1.0, 5.0, 10.0, 100.0] {
+    for &sigma_a in &absorptions {
+        for &radius in &radii {
             let scene = Scene::paper_default(radius).unwrap();
             let material = Material::new(sigma_a, 0.3, 0.0, 1.33).unwrap();
             let renderer = Renderer::new(&scene, &material).unwrap();
