@@ -209,6 +209,19 @@ pub struct ExrImage {
     pub height: usize,
     /// `(name, samples)` for every channel, sorted by name.
     pub channels: Vec<(String, Vec<f32>)>,
+    /// `(name, value)` of every text attribute of the file's header that is not one of OpenEXR's own,
+    /// sorted by name (for example [`attribute::MIRROR`] of a render that traced one half of a
+    /// mirror-symmetric scene); empty for an image from another format or from memory.
+    pub attributes: Vec<(String, String)>,
+}
+
+/// The names of the header attributes sssfit writes and reads ([`write_exr_with`]).
+pub mod attribute {
+    /// A render that traced only one pixel of each mirror pair and copied it to the other
+    /// (`docs/renderer.md`, "Mirror symmetry"): the copies are perfectly correlated, so a fit must use
+    /// each pair once. Its value says which pixels are pairs: `rows` (rows `i` and `H - 1 - i`) or
+    /// `columns` (columns `j` and `W - 1 - j`).
+    pub const MIRROR: &str = "sssfit:mirror";
 }
 
 impl ExrImage {
@@ -227,7 +240,16 @@ impl ExrImage {
             width,
             height,
             channels,
+            attributes: Vec::new(),
         }
+    }
+
+    /// The value of the text attribute `name` of the file's header, if it has one.
+    pub fn attribute(&self, name: &str) -> Option<&str> {
+        self.attributes
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, v)| v.as_str())
     }
 
     /// The channels of radiance: `R`, `G`, `B` where the file has all three, otherwise its one channel
@@ -269,6 +291,18 @@ pub fn write_exr(
     height: usize,
     channels: &[(&str, &[f64])],
 ) -> Result<(), ImageError> {
+    write_exr_with(path, width, height, channels, &[])
+}
+
+/// [`write_exr`] with text attributes `(name, value)` in the header ([`attribute`]; ASCII names and
+/// values).
+pub fn write_exr_with(
+    path: &Path,
+    width: usize,
+    height: usize,
+    channels: &[(&str, &[f64])],
+    attributes: &[(&str, &str)],
+) -> Result<(), ImageError> {
     use exr::prelude::*;
     let encode = |message: String| ImageError::Encode {
         path: path.display().to_string(),
@@ -285,9 +319,18 @@ pub fn write_exr(
         let samples = values.iter().map(|&v| v as f32).collect();
         list.push(AnyChannel::new(*name, FlatSamples::F32(samples)));
     }
+    let mut layer_attributes = LayerAttributes::default();
+    for (name, value) in attributes {
+        let text = |t: &str| {
+            Text::new_or_none(t).ok_or_else(|| encode(format!("attribute {t}: not ASCII")))
+        };
+        layer_attributes
+            .other
+            .insert(text(name)?, AttributeValue::Text(text(value)?));
+    }
     let layer = Layer::new(
         (width, height),
-        LayerAttributes::default(),
+        layer_attributes,
         Encoding::SMALL_LOSSLESS,
         AnyChannels::sort(list),
     );
@@ -356,10 +399,23 @@ pub fn read_exr(path: &Path) -> Result<ExrImage, ImageError> {
             )
         })
         .collect();
+    let mut attributes: Vec<(String, String)> = layer
+        .attributes
+        .other
+        .iter()
+        .filter_map(|(name, value)| match value {
+            exr::meta::attribute::AttributeValue::Text(t) => {
+                Some((name.to_string(), t.to_string()))
+            }
+            _ => None,
+        })
+        .collect();
+    attributes.sort();
     Ok(ExrImage {
         width,
         height,
         channels,
+        attributes,
     })
 }
 
@@ -486,6 +542,7 @@ impl Raster {
             width: self.width,
             height: self.height,
             channels,
+            attributes: Vec::new(),
         })
     }
 }

@@ -527,6 +527,23 @@ impl Mirror {
         }
     }
 
+    /// The mirror's name in files: `rows` or `columns`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mirror::Rows => "rows",
+            Mirror::Columns => "columns",
+        }
+    }
+
+    /// The mirror of a name written by [`Mirror::name`].
+    pub fn from_name(name: &str) -> Option<Mirror> {
+        match name {
+            "rows" => Some(Mirror::Rows),
+            "columns" => Some(Mirror::Columns),
+            _ => None,
+        }
+    }
+
     /// Whether pixel `(row, column)` is in the half that is computed (the other half is copied).
     pub fn is_primary(self, row: usize, column: usize, width: usize, height: usize) -> bool {
         match self {

@@ -224,6 +224,7 @@ fn rgb_channels_are_fitted_one_by_one() {
         width: 16,
         height: 16,
         channels,
+        attributes: Vec::new(),
     };
     let obs = Observation::from_exr(&exr, "rgb", &scene, false).unwrap();
     assert_eq!(obs.channels.len(), 3);

@@ -157,6 +157,7 @@ fn rgb_channels_are_fitted_one_by_one() {
             ("B".into(), channel(2)),
             ("stderr".into(), stderr),
         ],
+        attributes: Vec::new(),
     };
     let obs = Observation::from_exr(&rgb, "rgb", &s, false).unwrap();
     // Unweighted: the one stderr channel belongs to R only.

@@ -456,3 +456,100 @@ fn gradients_add_the_derivative_channels_and_leave_the_image_unchanged() {
             .all(|s| *s >= 0.0 && s.is_finite())
     );
 }
+
+#[test]
+fn a_mirrored_render_says_so_and_a_fit_uses_each_mirror_pair_once() {
+    use sssfit::fit::{FitOptions, Mask, Observation, Selection, fit};
+    use sssfit::image::attribute;
+    use sssfit::models::BssrdfKind;
+    use sssfit::scene::{Mirror, Scene};
+    let dir = tempfile::tempdir().unwrap();
+    let toml = "[sphere]\nradius = 5.0\n[camera]\nwidth = 24\nheight = 24\n";
+    let scene_path = write_scene(dir.path(), "s.toml", toml);
+    let scene = Scene::from_toml(toml).unwrap();
+    let render = |name: &str, mirror: bool| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "render",
+            "--scene",
+            &scene_path,
+            "--sigma-a",
+            "0.01",
+            "--sigma-s",
+            "0.3",
+            "--spp",
+            "256",
+            "--seed",
+            "3",
+            "--quiet",
+            "--out",
+        ];
+        args.push(out.to_str().unwrap());
+        if mirror {
+            args.push("--mirror");
+        }
+        let o = sssfit(&args);
+        assert_success(&o);
+        if mirror {
+            assert!(text(&o.stdout).contains("mirror: one pixel of each mirror pair (rows)"));
+        }
+        out
+    };
+    let (m_path, u_path) = (render("m.exr", true), render("u.exr", false));
+    let (m, u) = (read_exr(&m_path).unwrap(), read_exr(&u_path).unwrap());
+    assert_eq!(m.attribute(attribute::MIRROR), Some("rows"));
+    assert_eq!(u.attribute(attribute::MIRROR), None);
+    // 1. The mirrored file's fitted pixels are the primary sphere pixels, its copies left out.
+    let (w, h) = (24, 24);
+    let primary = |k: usize| Mirror::Rows.is_primary(k / w, k % w, w, h);
+    let sphere = scene.sphere_mask();
+    let obs_m = Observation::read(&m_path, &scene, false).unwrap();
+    let expected: Vec<usize> = (0..w * h).filter(|&k| sphere[k] && primary(k)).collect();
+    assert_eq!(obs_m.pixels, expected);
+    assert_eq!(
+        obs_m.left_out.mirror,
+        sphere.iter().filter(|s| **s).count() - expected.len()
+    );
+    // 2. Its fit is the fit of the unmirrored render (the same streams) restricted to the primary
+    //    half: the same estimates and standard errors.
+    let half = Selection {
+        mask: Some(Mask {
+            name: "primary half".into(),
+            width: w,
+            height: h,
+            fit: (0..w * h).map(primary).collect(),
+        }),
+        ..Selection::default()
+    };
+    let obs_u = Observation::read_selected(&u_path, &scene, &half).unwrap();
+    assert_eq!(obs_u.pixels, obs_m.pixels);
+    let options = FitOptions::default();
+    let channel = |obs: &Observation| {
+        let (report, _) = fit(&scene, BssrdfKind::Directional, obs, &options).unwrap();
+        report.channels[0].clone()
+    };
+    let (fm, fu) = (channel(&obs_m), channel(&obs_u));
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs();
+    assert!(
+        close(fm.sigma_a, fu.sigma_a) && close(fm.sigma_s, fu.sigma_s),
+        "{fm:?} {fu:?}"
+    );
+    assert!(close(fm.stderr_sigma_a, fu.stderr_sigma_a), "{fm:?} {fu:?}");
+    assert!(close(fm.stderr_sigma_s, fu.stderr_sigma_s), "{fm:?} {fu:?}");
+    // 3. Read as independent pixels (the attribute dropped), the copies would claim standard errors
+    //    sqrt(2) too small.
+    let mut naive = m.clone();
+    naive.attributes.clear();
+    let f_naive = channel(&Observation::from_exr(&naive, "naive", &scene, false).unwrap());
+    for (a, b) in [
+        (f_naive.stderr_sigma_a, fm.stderr_sigma_a),
+        (f_naive.stderr_sigma_s, fm.stderr_sigma_s),
+    ] {
+        assert!((0.66..0.76).contains(&(a / b)), "naive {a} vs {b}");
+    }
+    // 4. A mirror the scene does not have is refused.
+    let mut columns = m.clone();
+    columns.attributes = vec![(attribute::MIRROR.into(), "columns".into())];
+    let e = Observation::from_exr(&columns, "columns", &scene, false).unwrap_err();
+    assert!(e.to_string().contains("mirrored render"), "{e}");
+}

@@ -288,3 +288,63 @@ fn the_white_furnace_holds_for_any_eta_radius_and_scattering() {
         stats.assert_agree(&format!("white furnace, eta {eta}"));
     }
 }
+
+#[test]
+fn a_mirrored_render_copies_its_primary_half_and_agrees_with_an_unmirrored_one() {
+    // The paper's scene (light and camera in the x-z plane) at R = 5 mm: rows i and H - 1 - i are
+    // mirror pairs.
+    let toml = "[sphere]\nradius = 5.0\n[camera]\nwidth = 24\nheight = 24\n";
+    let r = renderer(toml, 0.01, 0.3);
+    let mirror = r.scene().mirror().unwrap();
+    let mirrored = |seed| RenderSettings {
+        mirror: true,
+        ..settings(512, seed)
+    };
+    let m = r.render(&mirrored(5), true).unwrap();
+    let same_seed = r.render(&settings(512, 5), true).unwrap();
+    let other_seed = r.render(&settings(512, 6), true).unwrap();
+    assert_eq!(m.mirror, Some(mirror));
+    assert_eq!(same_seed.mirror, None);
+    // 1. The primary half is traced with the unmirrored render's streams (the same bits), the other
+    //    half is its copy, and the render traced half the paths.
+    let (w, h) = (24, 24);
+    for p in 0..w * h {
+        let (row, col) = (p / w, p % w);
+        let (r2, c2) = mirror.partner(row, col, w, h);
+        let source = if mirror.is_primary(row, col, w, h) {
+            p
+        } else {
+            r2 * w + c2
+        };
+        assert_eq!(
+            m.radiance.values[p].to_bits(),
+            same_seed.radiance.values[source].to_bits()
+        );
+        assert_eq!(m.stderr[p].to_bits(), same_seed.stderr[source].to_bits());
+    }
+    assert_eq!(2 * m.paths, same_seed.paths);
+    // 2. Against an independent unmirrored render, over every sphere pixel (the copies included): the
+    //    same expected image within the standard errors.
+    let mask = &m.radiance.mask;
+    let all = ZStats::new(
+        &m.radiance.values,
+        &m.stderr,
+        &other_seed.radiance.values,
+        &other_seed.stderr,
+        |p| mask[p],
+    );
+    // The sums over the primary half only: the copies are not independent of their partners.
+    let half = ZStats::new(
+        &m.radiance.values,
+        &m.stderr,
+        &other_seed.radiance.values,
+        &other_seed.stderr,
+        |p| mask[p] && mirror.is_primary(p / w, p % w, w, h),
+    );
+    println!("mirrored vs unmirrored: all {all:?}, primary half {half:?}");
+    assert!(
+        all.max_abs < 5.0 && (0.8..=1.25).contains(&all.rms),
+        "{all:?}"
+    );
+    half.assert_agree("mirrored vs unmirrored, primary half");
+}

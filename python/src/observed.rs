@@ -69,6 +69,7 @@ pub fn observation_of(
                 width,
                 height,
                 channels,
+                attributes: Vec::new(),
             }
         }
         // One channel (the shapes above give one or three).

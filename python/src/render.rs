@@ -53,6 +53,8 @@ pub fn render<'py>(
         },
         unscattered,
         gradients,
+        // Python's render returns arrays, not a file that could say so: every pixel traced.
+        mirror: false,
     };
     settings.validate().map_err(errors::core)?;
     settings.check_light(&scene.scene).map_err(errors::core)?;

@@ -591,6 +591,7 @@ fn pixel_line(o: &crate::fit::ObservationInfo) -> String {
         (l.mask, "outside the mask"),
         (l.saturated, "saturated or next to a saturated pixel"),
         (l.nonfinite, "not finite"),
+        (l.mirror, "copies of a fitted pixel in a mirrored render"),
     ]
     .into_iter()
     .filter(|(n, _)| *n > 0)

@@ -2,7 +2,7 @@
 //! standard errors.
 
 use super::{CliError, SceneArgs, scene_material};
-use crate::image::{Image, channel, preview_path, write_exr, write_png_preview};
+use crate::image::{Image, attribute, channel, preview_path, write_exr_with, write_png_preview};
 use crate::render::{RenderSettings, Rendered, Renderer};
 use crate::setting::{Key, threads, time_limit};
 use std::path::{Path, PathBuf};
@@ -47,6 +47,11 @@ pub struct RenderArgs {
     /// `dL/dsigma_s.stderr`).
     #[arg(long)]
     pub gradients: bool,
+    /// Where the scene has a mirror plane (light and camera in a plane through the sphere's centre),
+    /// trace one pixel of each mirror pair and copy it to the other: half the time. The file says so
+    /// (header attribute `sssfit:mirror`), and a fit then uses each pair once.
+    #[arg(long)]
+    pub mirror: bool,
     /// Worker threads (default: one per core). The image does not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -104,6 +109,7 @@ fn prepare(args: &RenderArgs) -> Result<(Renderer, RenderSettings), CliError> {
         max_order: args.max_order,
         unscattered: args.unscattered.is_some(),
         gradients: args.gradients,
+        mirror: args.mirror,
     };
     settings.validate().map_err(|e| input(&e))?;
     settings.check_light(&scene).map_err(|e| input(&e))?;
@@ -133,6 +139,16 @@ pub(super) fn run(args: &RenderArgs, quiet: bool) -> Result<(), CliError> {
         ),
         None => println!("light: constant environment (no beam)"),
     }
+    match scene.mirror() {
+        _ if !args.mirror => {}
+        Some(m) => println!(
+            "mirror: one pixel of each mirror pair ({}) traced, copied to the other",
+            m.name()
+        ),
+        None => println!(
+            "mirror: the scene has no mirror plane that maps pixels onto pixels; every pixel is traced"
+        ),
+    }
     // 2. The render, in the requested number of threads.
     let rendered = match args.threads {
         None => renderer.render(&settings, quiet),
@@ -153,11 +169,13 @@ pub(super) fn run(args: &RenderArgs, quiet: bool) -> Result<(), CliError> {
             (channel::STDERR_D_SIGMA_S, &s.1[..]),
         ]
     });
+    let mirror = rendered.mirror.map(|m| (attribute::MIRROR, m.name()));
     write(
         &args.out,
         &rendered.radiance,
         &rendered.stderr,
         derivatives.as_ref().map_or(&[][..], |d| &d[..]),
+        mirror.as_slice(),
     )?;
     println!(
         "wrote {} (R, G, B, stderr{}) and {}",
@@ -170,7 +188,7 @@ pub(super) fn run(args: &RenderArgs, quiet: bool) -> Result<(), CliError> {
         preview_path(&args.out).display()
     );
     if let (Some(path), Some((image, se))) = (&args.unscattered, &rendered.unscattered) {
-        write(path, image, se, &[])?;
+        write(path, image, se, &[], mirror.as_slice())?;
         println!("wrote {} (unscattered light)", path.display());
     }
     Ok(())
@@ -221,13 +239,14 @@ fn report(r: &Rendered, settings: &RenderSettings) {
     }
 }
 
-/// Write an image with its standard error as OpenEXR (R = G = B, stderr, and any `extra` channels) and
-/// its PNG preview.
+/// Write an image with its standard error as OpenEXR (R = G = B, stderr, any `extra` channels and the
+/// header's text `attributes`) and its PNG preview.
 fn write(
     path: &Path,
     image: &Image,
     stderr: &[f64],
     extra: &[(&str, &[f64])],
+    attributes: &[(&str, &str)],
 ) -> Result<(), CliError> {
     let v = &image.values;
     let mut channels: Vec<(&str, &[f64])> = vec![
@@ -237,7 +256,7 @@ fn write(
         (channel::STDERR, stderr),
     ];
     channels.extend_from_slice(extra);
-    write_exr(path, image.width, image.height, &channels)
+    write_exr_with(path, image.width, image.height, &channels, attributes)
         .map_err(|e| CliError::Failure(e.to_string()))?;
     write_png_preview(&preview_path(path), image).map_err(|e| CliError::Failure(e.to_string()))?;
     Ok(())

@@ -1,8 +1,8 @@
 //! The observed image of a fit: its channels, the fitted pixels and their weights.
 
 use super::options::{ObservationError, Weighting};
-use crate::image::{Decoding, ExrImage, channel, read_image, read_mask};
-use crate::scene::Scene;
+use crate::image::{Decoding, ExrImage, attribute, channel, read_image, read_mask};
+use crate::scene::{Mirror, Scene};
 use crate::setting::{Front, Message};
 use std::path::Path;
 
@@ -77,6 +77,9 @@ pub struct LeftOut {
     pub saturated: usize,
     /// A non-finite value or standard error.
     pub nonfinite: usize,
+    /// The copy of a fitted pixel in a mirrored render (`sssfit render --mirror`): perfectly correlated
+    /// with its partner, so each mirror pair is fitted once.
+    pub mirror: usize,
 }
 
 impl Mask {
@@ -100,6 +103,7 @@ impl LeftOut {
             mask: self.mask + other.mask,
             saturated: self.saturated + other.saturated,
             nonfinite: self.nonfinite + other.nonfinite,
+            mirror: self.mirror + other.mirror,
         }
     }
 }
@@ -203,9 +207,10 @@ impl Observation {
             }
         };
         let stderr = exr.channel(channel::STDERR).map(to_f64);
-        // 2. The fitted pixels.
+        // 2. The fitted pixels (each mirror pair once, in a mirrored render).
+        let mirror = mirrored(exr, what, scene)?;
         let (pixels, background, left_out) =
-            fitted_pixels(what, scene, &channels, stderr.as_deref(), selection)?;
+            fitted_pixels(what, scene, &channels, stderr.as_deref(), selection, mirror)?;
         for c in &channels {
             if pixels.iter().all(|&k| c.values[k] == 0.0) {
                 return Err(ObservationError::Other(format!(
@@ -304,15 +309,39 @@ impl Observation {
 /// changes little over 2 pixels at the image sizes of the experiment).
 pub const POOL_RADIUS: usize = 2;
 
+/// The mirror of a mirrored render `exr` (named `what`; header attribute [`attribute::MIRROR`]),
+/// checked against `scene`'s: `None` for an image without the attribute. A mirror the scene does not
+/// have is an error: its copies are correlated pixels that a fit of this scene would count twice.
+fn mirrored(exr: &ExrImage, what: &str, scene: &Scene) -> Result<Option<Mirror>, ObservationError> {
+    let Some(name) = exr.attribute(attribute::MIRROR) else {
+        return Ok(None);
+    };
+    match (Mirror::from_name(name), scene.mirror()) {
+        (Some(m), Some(s)) if m == s => Ok(Some(m)),
+        (file, scene_mirror) => Err(ObservationError::Other(format!(
+            "{what} is a mirrored render ({} = {name}: one half of its pixels are copies of the other) \
+             but {}; render it without --mirror, or fit it with the scene it was rendered with",
+            attribute::MIRROR,
+            match (file, scene_mirror) {
+                (None, _) => "that mirror is not one sssfit knows (rows or columns)".to_string(),
+                (Some(_), None) => "the scene has no mirror plane".to_string(),
+                (Some(_), Some(s)) => format!("the scene's mirror is {}", s.name()),
+            }
+        ))),
+    }
+}
+
 /// The fitted pixels of an observation of `scene` with `channels` and `stderr` (module documentation
-/// of [`Selection`]): the sphere pixels first, then the background pixels where asked for; how many of
-/// them are background pixels; and the pixels left out, by reason.
+/// of [`Selection`]): the sphere pixels first, then the background pixels where asked for, of a
+/// mirrored render (`mirror`) only the primary pixel of each pair; how many of them are background
+/// pixels; and the pixels left out, by reason.
 fn fitted_pixels(
     what: &str,
     scene: &Scene,
     channels: &[ObservedChannel],
     stderr: Option<&[f64]>,
     selection: &Selection,
+    mirror: Option<Mirror>,
 ) -> Result<(Vec<usize>, usize, LeftOut), ObservationError> {
     let (w, h) = (scene.camera.width, scene.camera.height);
     let sphere = scene.sphere_mask();
@@ -338,8 +367,11 @@ fn fitted_pixels(
         .chain((0..w * h).filter(|&k| selection.background && !sphere[k]));
     let (mut pixels, mut left_out, mut background) = (Vec::new(), LeftOut::default(), 0);
     let mut first_nonfinite = None;
+    let copy = |k: usize| mirror.is_some_and(|m| !m.is_primary(k / w, k % w, w, h));
     for k in candidates {
-        if !allowed[k] {
+        if copy(k) {
+            left_out.mirror += 1;
+        } else if !allowed[k] {
             left_out.mask += 1;
         } else if saturated[k] {
             left_out.saturated += 1;

@@ -69,6 +69,8 @@ impl Window {
             width: w,
             height: h,
             channels,
+            // A mirrored render stays one: the fit checks the mirror against the window's scene.
+            attributes: exr.attributes.clone(),
         }
     }
 
@@ -145,6 +147,7 @@ mod tests {
             width: 4,
             height: 4,
             channels: vec![("R".into(), v), ("stderr".into(), vec![2.0; 16])],
+            attributes: Vec::new(),
         };
         let window = Window {
             crop: (0, 0),

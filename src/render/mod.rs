@@ -24,7 +24,7 @@ use crate::image::Image;
 use crate::material::Material;
 use crate::progress::Progress;
 use crate::rng::stream2;
-use crate::scene::{Light, PixelSampling, Projection, Scene};
+use crate::scene::{Light, Mirror, PixelSampling, Projection, Scene};
 use crate::setting::{Front, Key, Message, SettingError};
 use beam::{Beam, Truncation};
 use importance::Importance;
@@ -94,6 +94,14 @@ pub struct RenderSettings {
     /// Also estimate the derivatives of the image with respect to `sigma_a` and `sigma_s`, from the same
     /// paths (docs/renderer.md, "Derivatives").
     pub gradients: bool,
+    /// Where the scene has a mirror plane ([`Scene::mirror`]), trace only the primary pixel of each
+    /// mirror pair (the path model's rule, [`Mirror::is_primary`]) and copy it to its partner: half the
+    /// cost for the same per-pixel standard errors. The copies are perfectly correlated, so the image
+    /// file says so ([`crate::image::attribute::MIRROR`]) and a fit uses each pair once; for a fit a
+    /// mirrored render holds as much information as an unmirrored one of the same cost (half the
+    /// independent pixels at half the variance), hence off by default (docs/renderer.md, "Mirror
+    /// symmetry").
+    pub mirror: bool,
 }
 
 impl Default for RenderSettings {
@@ -107,6 +115,7 @@ impl Default for RenderSettings {
             max_order: None,
             unscattered: false,
             gradients: false,
+            mirror: false,
         }
     }
 }
@@ -186,6 +195,10 @@ pub struct Rendered {
     pub vertices: u64,
     /// The time spent rendering.
     pub elapsed: Duration,
+    /// The mirror symmetry used ([`RenderSettings::mirror`]): every non-primary pixel is a copy of its
+    /// partner (values, standard errors and every other per-pixel figure). `None`: every pixel was
+    /// traced.
+    pub mirror: Option<Mirror>,
 }
 
 /// The renderer of one scene and material.
@@ -516,9 +529,15 @@ impl Renderer {
         settings.validate()?;
         let start = Instant::now();
         let camera = &self.scene.camera;
-        let width = camera.width;
-        let work: Vec<usize> = (0..width * camera.height)
-            .filter(|&p| self.pixel_needs_samples(p / width, p % width, settings.jitter))
+        let (width, height) = (camera.width, camera.height);
+        let mirror = self.scene.mirror().filter(|_| settings.mirror);
+        // The same streams as an unmirrored render: its primary half is bit-identical to this one's.
+        let work: Vec<usize> = (0..width * height)
+            .filter(|&p| {
+                let (row, column) = (p / width, p % width);
+                mirror.is_none_or(|m: Mirror| m.is_primary(row, column, width, height))
+                    && self.pixel_needs_samples(row, column, settings.jitter)
+            })
             .collect();
         let progress = Progress::new(work.len() as u64 * settings.spp, "render", quiet);
         let mut renderer = self.clone();
@@ -552,7 +571,11 @@ impl Renderer {
             ));
         }
         progress.finish();
-        Ok(self.fold(&work, &cells, settings, done, start))
+        let mut rendered = self.fold(&work, &cells, settings, done, start);
+        if let Some(m) = mirror {
+            rendered.copy_mirror(m);
+        }
+        Ok(rendered)
     }
 
     /// Add `m` samples to the batch of `cell`, continuing its stream.
@@ -649,6 +672,36 @@ impl Renderer {
             paths: work.len() as u64 * settings.batches * done,
             vertices,
             elapsed: start.elapsed(),
+            mirror: None,
         }
+    }
+}
+
+impl Rendered {
+    /// Copy every primary pixel of `mirror` to its partner, in every per-pixel figure, and record the
+    /// mirror.
+    fn copy_mirror(&mut self, mirror: Mirror) {
+        let (width, height) = (self.radiance.width, self.radiance.height);
+        let copy = |values: &mut [f64]| {
+            for p in 0..width * height {
+                let (row, column) = (p / width, p % width);
+                if !mirror.is_primary(row, column, width, height) {
+                    let (r, c) = mirror.partner(row, column, width, height);
+                    values[p] = values[r * width + c];
+                }
+            }
+        };
+        copy(&mut self.radiance.values);
+        copy(&mut self.stderr);
+        copy(&mut self.max_share);
+        for (image, se) in self
+            .unscattered
+            .iter_mut()
+            .chain(self.gradients.iter_mut().flatten())
+        {
+            copy(&mut image.values);
+            copy(se);
+        }
+        self.mirror = Some(mirror);
     }
 }

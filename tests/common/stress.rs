@@ -337,6 +337,7 @@ pub fn robustness(
             ("G".into(), v.clone()),
             ("B".into(), v),
         ],
+        attributes: Vec::new(),
     };
     let obs = Observation::from_exr(&exr, "prediction", &scene, false).unwrap();
     let mut rng = sssfit::rng::stream(seed, radius.to_bits());
