@@ -319,3 +319,81 @@ fn the_dropped_fractions_and_the_truncation_rule_are_those_of_the_design_note() 
         Truncation { k: 0, dropped: 0.0 }
     );
 }
+
+#[test]
+fn beam_points_lie_on_the_rays_the_connection_finds_and_their_density_integrates_to_one() {
+    // A thin sphere (sigma_t R = 0.3, K = 15) off the origin with a tilted light.
+    let (c, radius, sigma_t) = (DVec3::new(0.3, -0.2, 0.5), 1.0, 0.3);
+    let l = DVec3::new(0.3, 0.4, 0.9).normalize();
+    let beam = Beam::new(c, radius, l, 2.0, 1.33, sigma_t);
+    let mut rng = stream(7, 0);
+    let slab = |y: DVec3| {
+        let z = (y - c).dot(l) / radius;
+        usize::from(z > -0.5) + usize::from(z > 0.5)
+    };
+    // 1. Every sampled point is a root the connection finds: the same chord, |theta|, irradiance,
+    //    path length and direction; and its density is the ray's.
+    let mut counts = [0usize; 3];
+    let n = 100_000;
+    for i in 0..n {
+        let xi = [rng.random(), rng.random(), rng.random(), rng.random()];
+        let Some(p) = beam.sample_point(xi) else {
+            continue;
+        };
+        assert!((p.position - c).length() <= radius * (1.0 + 1e-12));
+        counts[slab(p.position)] += 1;
+        if i % 100 == 0 {
+            let rays = beam.rays_through(p.position);
+            let same = rays
+                .iter()
+                .find(|r| r.k == p.ray.k && (r.theta.abs() - p.ray.theta).abs() < 1e-9);
+            let Some(r) = same else {
+                panic!("no ray of the connection matches {p:?}: {rays:?}");
+            };
+            assert!(
+                (r.irradiance / p.ray.irradiance - 1.0).abs() < 1e-6,
+                "{r:?} {p:?}"
+            );
+            assert!(
+                (r.path_length - p.ray.path_length).abs() < 1e-9,
+                "{r:?} {p:?}"
+            );
+            assert!(
+                (r.direction - p.ray.direction).length() < 1e-9,
+                "{r:?} {p:?}"
+            );
+            assert!((beam.point_density(r) / p.density - 1.0).abs() < 1e-6);
+        }
+    }
+    // 2. The density summed over the rays through a point, integrated over the ball (uniform points),
+    //    is 1, and over each slab it is the share of the samples there.
+    let volume = 4.0 / 3.0 * PI * radius.powi(3);
+    let m = 200_000;
+    let mut sums = [[0.0f64; 2]; 3];
+    for _ in 0..m {
+        let y = in_ball(&mut rng, c, radius);
+        let density: f64 = beam
+            .rays_through(y)
+            .iter()
+            .map(|r| beam.point_density(r))
+            .sum();
+        let slab = &mut sums[slab(y)];
+        slab[0] += density * volume;
+        slab[1] += (density * volume).powi(2);
+    }
+    let mut total = 0.0;
+    for (slab, count) in sums.iter().zip(counts) {
+        let mean = slab[0] / m as f64;
+        let se = ((slab[1] / m as f64 - mean * mean) / m as f64).sqrt();
+        let share = count as f64 / n as f64;
+        let se_share = (share * (1.0 - share) / n as f64).sqrt();
+        let z = (mean - share) / (se * se + se_share * se_share).sqrt();
+        println!("slab: integral {mean:.4} +- {se:.4}, share of samples {share:.4}: z {z:.2}");
+        assert!(z.abs() < 4.0, "slab: {mean} +- {se} vs {share}");
+        total += mean;
+    }
+    assert!(
+        (total - 1.0).abs() < 0.03,
+        "the density integrates to {total}"
+    );
+}

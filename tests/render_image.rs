@@ -348,3 +348,28 @@ fn a_mirrored_render_copies_its_primary_half_and_agrees_with_an_unmirrored_one()
     );
     half.assert_agree("mirrored vs unmirrored, primary half");
 }
+
+#[test]
+fn the_beam_points_do_not_change_the_image_of_a_thin_sphere() {
+    // R = 1 mm, sigma_t R = 0.3: the beam connection alone against its combination with the beam
+    // points by multiple importance sampling, the same expected image.
+    let toml = "[sphere]\nradius = 1.0\n[camera]\nwidth = 16\nheight = 16\n";
+    for sigma_a in [0.001, 0.01] {
+        let both = renderer(toml, sigma_a, 0.3);
+        assert!(both.tracer().beam_points);
+        let mut connection = both.clone();
+        connection.tracer_mut().beam_points = false;
+        let a = both.render(&settings(2048, 11), true).unwrap();
+        let b = connection.render(&settings(2048, 12), true).unwrap();
+        let mask = &a.radiance.mask;
+        let stats = ZStats::new(
+            &a.radiance.values,
+            &a.stderr,
+            &b.radiance.values,
+            &b.stderr,
+            |p| mask[p],
+        );
+        println!("sigma_a {sigma_a}: {stats:?}");
+        stats.assert_agree(&format!("beam points, sigma_a {sigma_a}"));
+    }
+}

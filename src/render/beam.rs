@@ -190,6 +190,19 @@ pub struct BeamRay {
     pub path_length: f64,
 }
 
+/// A point of the beam sampled with a density proportional to the beam's fluence ([`Beam::sample_point`]):
+/// the beam ray through it, and the density of the sample per unit volume.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BeamPoint {
+    /// The point, inside the sphere.
+    pub position: DVec3,
+    /// The beam ray that was sampled: its chord, angle of incidence, direction of travel, irradiance at
+    /// the point and path length from entry.
+    pub ray: BeamRay,
+    /// The density of this point per unit volume, by way of this ray ([`Beam::point_density`]).
+    pub density: f64,
+}
+
 /// The grid of chord `k`: per node the coefficients of `h = u S + z C - Q` and `h' = u A - z B - P`, per
 /// cell the bound `|h''| <= rho M_rho + M_0`.
 #[derive(Debug, Clone)]
@@ -445,6 +458,106 @@ impl Beam {
             }
             left = right;
         }
+    }
+
+    /// The share `Z(theta)` of the power entering at the angle of incidence `theta` that interacts (is
+    /// absorbed or scattered) on the kept chords `0..=K`:
+    /// `(1 - F)(1 - a)(1 - (F a)^(K+1)) / (1 - F a)`, `a = exp(-sigma_t 2 R cos(theta_t))`.
+    fn interacting(&self, f: f64, a: f64) -> f64 {
+        let fa = f * a;
+        let kept = i32::try_from(self.truncation.k + 1).unwrap_or(i32::MAX);
+        (1.0 - f) * (1.0 - a) * (1.0 - fa.powi(kept)) / (1.0 - fa)
+    }
+
+    /// The volume density at a point of the beam ray `ray` through it with which [`Beam::sample_point`]
+    /// samples that point by way of that ray: `sigma_t E_ray / (pi R^2 E0 Z(theta))`, proportional to the
+    /// ray's irradiance there (so that a score divided by it carries no caustic's spike). 0 at
+    /// `eta = 1` (no samples are made there).
+    pub fn point_density(&self, ray: &BeamRay) -> f64 {
+        if self.eta == 1.0 {
+            return 0.0;
+        }
+        let cos_theta = ray.theta.cos();
+        let (f, a) = self.fresnel_and_chord_transmittance(cos_theta);
+        let z = self.interacting(f, a);
+        if z <= 0.0 {
+            return 0.0;
+        }
+        self.sigma_t * ray.irradiance
+            / (std::f64::consts::PI * self.radius * self.radius * self.irradiance * z)
+    }
+
+    /// `(F, a)` at the incidence cosine `cos_theta`: the reflectance and a chord's transmittance
+    /// `exp(-sigma_t 2 R cos(theta_t))`.
+    fn fresnel_and_chord_transmittance(&self, cos_theta: f64) -> (f64, f64) {
+        let f = fresnel::reflectance_external(self.eta, cos_theta);
+        let sin2_t = (1.0 - cos_theta * cos_theta) / (self.eta * self.eta);
+        // sin^2(theta_t) <= 1 / eta^2 < 1 for eta > 1; the clamp only guards rounding.
+        let cos_t = (1.0 - sin2_t).max(0.0).sqrt();
+        (f, (-self.sigma_t * 2.0 * self.radius * cos_t).exp())
+    }
+
+    /// A point of the kept chords sampled with a density proportional to the beam's interaction rate
+    /// from four uniform numbers: the point of entry uniform over the sphere's disk seen from the light,
+    /// the chord `k <= K` with probability proportional to `(F a)^k`, and the distance along it from the
+    /// exponential `sigma_t exp(-sigma_t t)` truncated to the chord. `None` at `eta = 1`, or where the
+    /// ray carries no light (grazing incidence, a point on a fold).
+    pub fn sample_point(&self, xi: [f64; 4]) -> Option<BeamPoint> {
+        if self.eta == 1.0 {
+            return None;
+        }
+        let (radius, eta, sigma_t) = (self.radius, self.eta, self.sigma_t);
+        // 1. The point of entry: impact parameter b = R sin(theta) uniform over the disk.
+        let sin_theta = xi[0].sqrt();
+        let cos_theta = (1.0 - sin_theta * sin_theta).sqrt();
+        let (sin_phi, cos_phi) = (2.0 * std::f64::consts::PI * xi[1]).sin_cos();
+        let (f, a) = self.fresnel_and_chord_transmittance(cos_theta);
+        if f >= 1.0 || a >= 1.0 {
+            return None;
+        }
+        // 2. The chord: P(k) proportional to (F a)^k for k <= K, by inversion of the truncated
+        //    geometric distribution.
+        let fa = f * a;
+        let kept = (self.truncation.k + 1) as f64;
+        let tail = 1.0 - xi[2] * (1.0 - fa.powf(kept));
+        let k = if fa > 0.0 {
+            ((tail.ln() / fa.ln()).floor() as usize).min(self.truncation.k)
+        } else {
+            0
+        };
+        // 3. The distance into chord k, from the exponential truncated to the chord's length.
+        let theta = sin_theta.asin();
+        let p = ChordPoint::new(theta, eta, k);
+        let chord = 2.0 * radius * p.cos_t;
+        let t = (-(-xi[3] * (-(-sigma_t * chord).exp_m1())).ln_1p() / sigma_t).min(chord);
+        let s = k as f64 * chord + t;
+        // 4. The point in its meridional plane (e, l): the chord's foot R sin(theta_t) (sin psi, cos psi)
+        //    plus the signed distance along d_k = (cos psi, -sin psi) from it.
+        let tau = t - 0.5 * chord;
+        let u = radius * p.sin_t * p.sin_psi + tau * p.cos_psi;
+        let z = radius * p.sin_t * p.cos_psi - tau * p.sin_psi;
+        let (e1, e2) = self.light.any_orthonormal_pair();
+        let e = cos_phi * e1 + sin_phi * e2;
+        let dh = p.dh(radius, u, z).abs();
+        if dh == 0.0 || !dh.is_finite() || u == 0.0 {
+            return None;
+        }
+        // 5. The ray's irradiance there (the tube of rays, as in Beam::ray) and the density.
+        let power = (1.0 - f) * f.powi(k as i32) * (-sigma_t * s).exp();
+        let jacobian = radius * radius * sin_theta * cos_theta / (u.abs() * dh);
+        let ray = BeamRay {
+            k,
+            theta,
+            direction: p.cos_psi * e - p.sin_psi * self.light,
+            irradiance: self.irradiance * power * jacobian,
+            path_length: s,
+        };
+        let density = self.point_density(&ray);
+        (density > 0.0 && density.is_finite()).then_some(BeamPoint {
+            position: self.center + u * e + z * self.light,
+            ray,
+            density,
+        })
     }
 
     /// Every ray of every kept chord through `y` (for tests and diagnostics; allocates).

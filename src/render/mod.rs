@@ -39,6 +39,11 @@ use tracer::{Medium, PathSample, Source, Tracer};
 /// The optical radius `sigma_t R` from which the weight window uses the importance proxy.
 pub const THICK: f64 = 5.0;
 
+/// The optical radius `sigma_t R` below which the beam points ([`Tracer::beam_points`]) are a second
+/// strategy for the vertices after the first: in thin spheres the beam's fold caustics and its axis are
+/// not attenuated away, and their spikes make the fireflies of the beam connection.
+pub const BEAM_POINTS_BELOW: f64 = 1.0;
+
 /// The largest `K` for which the local chord probabilities are tabulated (their setup costs grow like
 /// `K^2`); beyond it chords are evaluated in turn by Russian roulette.
 pub const SHARES_MAX_CHORDS: usize = 40;
@@ -386,6 +391,9 @@ impl Renderer {
                 shares,
                 force_below: tracer::FORCE_BELOW,
                 connect_threshold: tracer::CONNECT_THRESHOLD,
+                beam_points: matches!(scene.light, Light::Directional { .. })
+                    && eta > 1.0
+                    && sigma_t * scene.sphere.radius < BEAM_POINTS_BELOW,
             },
             sigma_t,
             sigma_s: material.sigma_s,

@@ -26,7 +26,7 @@
 //! beyond [`DETERMINISTIC_CHORDS`] are evaluated in turn with probability [`CHORD_CONTINUATION`] each).
 //! Where a segment is optically thin the collision is forced ([`FORCE_BELOW`]).
 
-use super::beam::Beam;
+use super::beam::{Beam, BeamRay};
 use super::importance::Importance;
 use super::phase::Phase;
 use super::shares::ChordShares;
@@ -120,6 +120,10 @@ struct PathState {
     length: f64,
     /// A free flight already sampled (after a skip of total internal reflections).
     pending_flight: Option<f64>,
+    /// Where the current segment starts at a scattering vertex and runs straight: the phase function
+    /// between the direction into that vertex and `d` (for the weights of multiple importance
+    /// sampling with the beam points, [`Tracer::beam_points`]); `None` after the entry or a reflection.
+    straight_phase: Option<f64>,
 }
 
 /// The result of one camera path.
@@ -170,6 +174,12 @@ pub struct Tracer {
     /// Beam connections with an attenuation bound below this are made by Russian roulette
     /// ([`CONNECT_THRESHOLD`]; 0 makes every connection).
     pub connect_threshold: f64,
+    /// A second strategy for every vertex after the first, combined with the beam connection by
+    /// multiple importance sampling (the balance heuristic): at every scattering vertex a point of the
+    /// beam is sampled with a density proportional to its fluence ([`Beam::sample_point`]) and joined
+    /// to the vertex by a straight segment. It removes the spikes of the beam's fold caustics and axis
+    /// from the vertices it can reach (docs/renderer.md, "Beam points").
+    pub beam_points: bool,
 }
 
 impl Tracer {
@@ -206,6 +216,7 @@ impl Tracer {
             vertices: 0,
             length: 0.0,
             pending_flight: None,
+            straight_phase: None,
         };
         // The weight window is relative to the importance of the point of entry.
         let reference = self.importance(xo);
@@ -268,13 +279,23 @@ impl Tracer {
                 s.p += t * s.d;
                 s.length += t;
                 s.beta *= albedo;
-                self.score_vertex(&s, score, rng);
+                // The density of this vertex under free-flight sampling from the previous one (per unit
+                // volume), where the beam points could have made it too.
+                let straight = s.straight_phase.map(|phase| {
+                    phase * self.medium.sigma_t * (-self.medium.sigma_t * t).exp() / (t * t)
+                });
+                self.score_vertex(&s, straight, score, rng);
+                if self.beam_points && s.vertices < self.max_order {
+                    self.score_beam_point(&s, score, rng);
+                }
                 // 5. The weight window: split a path whose weight times importance has grown, thin one
                 //    whose weight times importance has fallen.
                 if !self.split_or_thin(&mut s, reference, copies, budget, rng) {
                     return vertices;
                 }
-                s.d = phase.sample(s.d, rng.random(), rng.random());
+                let d = phase.sample(s.d, rng.random(), rng.random());
+                s.straight_phase = self.beam_points.then(|| phase.eval(s.d.dot(d)));
+                s.d = d;
             } else {
                 // 4. An internal boundary hit.
                 if !self.reflect(&mut s, t_b, score, rng) {
@@ -331,14 +352,72 @@ impl Tracer {
 
     /// Step 3: score the scattering vertex of the path `s` (its weight already multiplied by the
     /// albedo): with a directional light, the beam connection ([`Tracer::connect`]), each term with the
-    /// path's scattering events and its length plus the beam ray's.
+    /// path's scattering events and its length plus the beam ray's. With [`Tracer::beam_points`], a
+    /// vertex that the beam points could also have made (`straight`: its free-flight density) weights
+    /// every ray's term by the balance heuristic `p_flight / (p_flight + p_beam)`.
     #[inline(always)]
-    fn score_vertex<S: Score>(&self, s: &PathState, score: &mut S, rng: &mut Rng) {
+    fn score_vertex<S: Score>(
+        &self,
+        s: &PathState,
+        straight: Option<f64>,
+        score: &mut S,
+        rng: &mut Rng,
+    ) {
         if let Source::Beam(beam) = &self.source {
             let (beta, n, length) = (s.beta, s.vertices, s.length);
-            self.connect(beam, s.p, -s.d, rng, |c, path_length| {
-                score.add(beta * c, n, length + path_length);
+            let mis = straight.filter(|_| self.beam_points);
+            self.connect(beam, s.p, -s.d, rng, |c, ray| {
+                let weight = match mis {
+                    Some(flight) => flight / (flight + beam.point_density(ray)),
+                    None => 1.0,
+                };
+                score.add(beta * c * weight, n, length + ray.path_length);
             });
+        }
+    }
+
+    /// The beam points' strategy at the scattering vertex `y` of the path `s` (its weight multiplied by
+    /// the albedo, `d` the direction into `y`): a point `x` of the beam sampled with density `p_beam`
+    /// proportional to the fluence of its ray ([`Beam::sample_point`]), the next vertex of the path
+    /// there. Its term is the integrand of that vertex,
+    /// `beta p(d . w) exp(-sigma_t r) / r^2 sigma_s p(d_k . -w) E_k(x)` (`w` from `y` to `x`, `r` the
+    /// distance), times the balance heuristic over its density: divided by `p_flight + p_beam`, with
+    /// `p_flight = p(d . w) sigma_t exp(-sigma_t r) / r^2` the density with which the free flight from
+    /// `y` makes the same vertex. `E_k / p_beam` is bounded, so a caustic's spike is not in it.
+    #[inline]
+    fn score_beam_point<S: Score>(&self, s: &PathState, score: &mut S, rng: &mut Rng) {
+        let Source::Beam(beam) = &self.source else {
+            return;
+        };
+        let Some(point) =
+            beam.sample_point([rng.random(), rng.random(), rng.random(), rng.random()])
+        else {
+            return;
+        };
+        let Medium {
+            sigma_t,
+            albedo,
+            phase,
+            ..
+        } = self.medium;
+        let to = point.position - s.p;
+        let r2 = to.length_squared();
+        if r2 == 0.0 {
+            return;
+        }
+        let r = r2.sqrt();
+        let w = to / r;
+        let geometry = phase.eval(s.d.dot(w)) * (-sigma_t * r).exp() / r2;
+        let flight = sigma_t * geometry;
+        let value = s.beta
+            * geometry
+            * albedo
+            * sigma_t
+            * phase.eval(-point.ray.direction.dot(w))
+            * point.ray.irradiance
+            / (flight + point.density);
+        if value > 0.0 && value.is_finite() {
+            score.add(value, s.vertices + 1, s.length + r + point.ray.path_length);
         }
     }
 
@@ -366,6 +445,9 @@ impl Tracer {
             for _ in 1..split {
                 let mut copy = *s;
                 copy.d = self.medium.phase.sample(s.d, rng.random(), rng.random());
+                copy.straight_phase = self
+                    .beam_points
+                    .then(|| self.medium.phase.eval(s.d.dot(copy.d)));
                 copies.push(copy);
             }
             true
@@ -394,6 +476,7 @@ impl Tracer {
         s.length += t_b;
         // d points outward here up to rounding; a cosine below 0 by rounding is grazing.
         let cos_i = s.d.dot(n).max(0.0);
+        s.straight_phase = None;
         let f_i = fresnel::reflectance_internal(eta, cos_i);
         if let Source::Environment(radiance) = self.source
             && s.vertices >= 1
@@ -443,15 +526,15 @@ impl Tracer {
     }
 
     /// The beam connection at the vertex `y`: `sum_k sum_rays p(d_k . w_out) E_k(y)`, with the two
-    /// Russian roulettes of the module documentation. Each ray's term goes to `add` with the ray's path
-    /// length from its entry point to `y`.
+    /// Russian roulettes of the module documentation. Each ray's term goes to `add` with the ray (its
+    /// path length from its entry point to `y`, its irradiance).
     fn connect(
         &self,
         beam: &Beam,
         y: DVec3,
         w_out: DVec3,
         rng: &mut Rng,
-        mut add: impl FnMut(f64, f64),
+        mut add: impl FnMut(f64, &BeamRay),
     ) {
         let Some(m) = beam.meridional(y) else {
             return;
@@ -499,7 +582,7 @@ impl Tracer {
             beam.for_each_ray(&m, k, |ray| {
                 add(
                     weight * phase.eval(ray.direction.dot(w_out)) * ray.irradiance,
-                    ray.path_length,
+                    &ray,
                 );
             });
         }
