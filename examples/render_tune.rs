@@ -7,7 +7,8 @@
 //!
 //! `cargo run --release --example render_tune -- R SIGMA_A SPP MODES`, with `MODES` a comma-separated list
 //! of: `on` (the defaults), `s` (no local chord probabilities), `i` (no weight window), `f` (no forced
-//! collisions), `c` (every beam connection made), combinable (`sf`); `tX` (connection threshold X); `kN`
+//! collisions), `c` (every beam connection made), `b` (the beam points on, docs/renderer.md), combinable
+//! (`sf`); `tX` (connection threshold X); `kN`
 //! (keep only the chords `0..=N`, a truncation study) and `ss` (single scattering only).
 //! Example: `cargo run --release --example render_tune -- 10 0.01 1024 on,t0.5,c`.
 
@@ -46,6 +47,9 @@ fn main() {
             }
             if flags.contains('c') {
                 t.connect_threshold = 0.0;
+            }
+            if flags.contains('b') {
+                t.beam_points = true;
             }
 
             if let Some(k) = flags

@@ -294,8 +294,8 @@ pub fn write_exr(
     write_exr_with(path, width, height, channels, &[])
 }
 
-/// [`write_exr`] with text attributes `(name, value)` in the header ([`attribute`]; ASCII names and
-/// values).
+/// [`write_exr`] with text attributes `(name, value)` in the header ([`attribute`]; OpenEXR's text
+/// holds characters up to U+00FF, others are an error).
 pub fn write_exr_with(
     path: &Path,
     width: usize,
@@ -322,7 +322,8 @@ pub fn write_exr_with(
     let mut layer_attributes = LayerAttributes::default();
     for (name, value) in attributes {
         let text = |t: &str| {
-            Text::new_or_none(t).ok_or_else(|| encode(format!("attribute {t}: not ASCII")))
+            Text::new_or_none(t)
+                .ok_or_else(|| encode(format!("attribute {t}: characters beyond U+00FF")))
         };
         layer_attributes
             .other
@@ -783,6 +784,24 @@ pub fn preview_path(path: &Path) -> std::path::PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn exr_text_attributes_round_trip_and_plain_files_have_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let (plain, marked) = (dir.path().join("p.exr"), dir.path().join("m.exr"));
+        let v = vec![1.0; 6];
+        write_exr(&plain, 3, 2, &[(channel::R, &v)]).unwrap();
+        let attributes = [(attribute::MIRROR, "rows"), ("sssfit:other", "x y")];
+        write_exr_with(&marked, 3, 2, &[(channel::R, &v)], &attributes).unwrap();
+        assert!(read_exr(&plain).unwrap().attributes.is_empty());
+        let back = read_exr(&marked).unwrap();
+        assert_eq!(back.attribute(attribute::MIRROR), Some("rows"));
+        assert_eq!(back.attribute("sssfit:other"), Some("x y"));
+        assert_eq!(back.attributes.len(), 2);
+        // A character beyond U+00FF is an error, not a panic.
+        let bad = write_exr_with(&marked, 3, 2, &[(channel::R, &v)], &[("a", "\u{3b1}")]);
+        assert!(bad.is_err());
+    }
 
     #[test]
     fn exr_round_trip_keeps_every_channel_to_f32_precision() {

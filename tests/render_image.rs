@@ -355,10 +355,10 @@ fn the_beam_points_do_not_change_the_image_of_a_thin_sphere() {
     // points by multiple importance sampling, the same expected image.
     let toml = "[sphere]\nradius = 1.0\n[camera]\nwidth = 16\nheight = 16\n";
     for sigma_a in [0.001, 0.01] {
-        let both = renderer(toml, sigma_a, 0.3);
-        assert!(both.tracer().beam_points);
-        let mut connection = both.clone();
-        connection.tracer_mut().beam_points = false;
+        let connection = renderer(toml, sigma_a, 0.3);
+        assert!(!connection.tracer().beam_points, "off by default");
+        let mut both = connection.clone();
+        both.tracer_mut().beam_points = true;
         let a = both.render(&settings(2048, 11), true).unwrap();
         let b = connection.render(&settings(2048, 12), true).unwrap();
         let mask = &a.radiance.mask;

@@ -39,11 +39,6 @@ use tracer::{Medium, PathSample, Source, Tracer};
 /// The optical radius `sigma_t R` from which the weight window uses the importance proxy.
 pub const THICK: f64 = 5.0;
 
-/// The optical radius `sigma_t R` below which the beam points ([`Tracer::beam_points`]) are a second
-/// strategy for the vertices after the first: in thin spheres the beam's fold caustics and its axis are
-/// not attenuated away, and their spikes make the fireflies of the beam connection.
-pub const BEAM_POINTS_BELOW: f64 = 1.0;
-
 /// The largest `K` for which the local chord probabilities are tabulated (their setup costs grow like
 /// `K^2`); beyond it chords are evaluated in turn by Russian roulette.
 pub const SHARES_MAX_CHORDS: usize = 40;
@@ -391,9 +386,10 @@ impl Renderer {
                 shares,
                 force_below: tracer::FORCE_BELOW,
                 connect_threshold: tracer::CONNECT_THRESHOLD,
-                beam_points: matches!(scene.light, Light::Directional { .. })
-                    && eta > 1.0
-                    && sigma_t * scene.sphere.radius < BEAM_POINTS_BELOW,
+                // Off: measured at R = 1 mm (docs/benchmarks.md, "Mirror symmetry and beam points"), it
+                // lowers the median pixel's variance 6-7% at 6-16% more time per sample, and the
+                // worst pixels are single scattering, which it cannot reach.
+                beam_points: false,
             },
             sigma_t,
             sigma_s: material.sigma_s,

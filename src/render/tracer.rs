@@ -178,7 +178,9 @@ pub struct Tracer {
     /// multiple importance sampling (the balance heuristic): at every scattering vertex a point of the
     /// beam is sampled with a density proportional to its fluence ([`Beam::sample_point`]) and joined
     /// to the vertex by a straight segment. It removes the spikes of the beam's fold caustics and axis
-    /// from the vertices it can reach (docs/renderer.md, "Beam points").
+    /// from the vertices it can reach (docs/renderer.md, "Beam points"). Off by default
+    /// ([`crate::render::Renderer::new`]): in the thin sphere it was measured on it did not shorten the
+    /// time to a given standard error.
     pub beam_points: bool,
 }
 
