@@ -20,6 +20,7 @@ mod fit;
 mod forward;
 mod lanes;
 mod linear_input;
+mod lm_starts;
 mod locate;
 mod path_fit;
 mod path_model;

@@ -27,6 +27,9 @@ pub enum LmTermination {
     /// Several trial points in a row could not be evaluated (outside the region where the model is
     /// defined or trusted): the minimum lies beyond it.
     Infeasible,
+    /// An accepted step ended held on a face of the box (the gradient pushing outward): the minimum
+    /// within the box lies on that face (only with [`LmSettings::stop_at_faces`]).
+    AtFace,
 }
 
 impl LmTermination {
@@ -34,7 +37,10 @@ impl LmTermination {
     pub fn converged(self) -> bool {
         !matches!(
             self,
-            LmTermination::MaxIterations | LmTermination::NoProgress | LmTermination::Infeasible
+            LmTermination::MaxIterations
+                | LmTermination::NoProgress
+                | LmTermination::Infeasible
+                | LmTermination::AtFace
         )
     }
 }
@@ -57,6 +63,10 @@ pub struct LmSettings {
     /// slightly different cost (a fit's next re-centring phase) starts from that one's last damping
     /// ([`LmOutcome::damping`]).
     pub initial_damping: f64,
+    /// Stop ([`LmTermination::AtFace`]) when an accepted step ends held on a face of the box: for a
+    /// caller whose box is a trust region around a model's reference, which rebuilds the model there
+    /// rather than minimise along the face a cost it does not trust beyond it.
+    pub stop_at_faces: bool,
 }
 
 impl Default for LmSettings {
@@ -68,6 +78,7 @@ impl Default for LmSettings {
             max_iterations: 200,
             max_infeasible: 10,
             initial_damping: 1e-3,
+            stop_at_faces: false,
         }
     }
 }
@@ -266,7 +277,7 @@ impl Iteration {
             return Some(LmTermination::Infeasible);
         }
         match evaluated.and_then(|point| self.gain(point, &delta)) {
-            Some((point, rho)) => self.accept(trial, point, rho, settings),
+            Some((point, rho)) => self.accept(trial, point, rho, settings, domain),
             None => {
                 self.reject();
                 None
@@ -305,13 +316,14 @@ impl Iteration {
     }
 
     /// Move to the trial point, and lower the damping by Nielsen's rule; `Some` where the decrease was
-    /// below the tolerance.
+    /// below the tolerance, or where the point is held on a face of the box and the settings stop there.
     fn accept(
         &mut self,
         trial: DVector<f64>,
         point: LmPoint,
         rho: f64,
         settings: &LmSettings,
+        domain: &Domain,
     ) -> Option<LmTermination> {
         let decrease = (self.cost - point.cost) / self.cost.abs();
         self.p = trial;
@@ -320,7 +332,11 @@ impl Iteration {
         self.g = point.gradient;
         self.lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
         self.nu = 2.0;
-        (decrease < settings.f_tol).then_some(LmTermination::SmallCostDecrease)
+        if decrease < settings.f_tol {
+            return Some(LmTermination::SmallCostDecrease);
+        }
+        (settings.stop_at_faces && domain.active(&self.p, &self.g).contains(&true))
+            .then_some(LmTermination::AtFace)
     }
 
     /// A rejected step: more damping, faster each time.

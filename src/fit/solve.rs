@@ -1,8 +1,8 @@
 //! One solve: a solver run from a point on a fixed problem, within a box.
 
-use super::lm::{LmPoint, LmSettings, LmTermination, levenberg_marquardt_model};
+use super::lm::{LmOutcome, LmPoint, LmSettings, LmTermination, levenberg_marquardt_model};
 use super::options::{FitError, Method, SIGMA_RANGE};
-use super::problem::{Bounds, LeastSquares, ln_bounds};
+use super::problem::{Bounds, LeastSquares, ln_bounds, on_trust_face};
 use super::report::{Solve, SolverStop};
 use super::solvers;
 use nalgebra::{DMatrix, DVector};
@@ -34,43 +34,97 @@ pub(crate) fn solve<P: LeastSquares>(
     max_iterations: usize,
 ) -> Result<Solve, String> {
     match method {
-        Method::Lm => {
-            let cold = LmSettings::default().initial_damping;
-            let settings = LmSettings {
-                max_iterations,
-                x_tol: problem.step_tolerance(),
-                initial_damping: start.damping.map_or(cold, |d| d.min(cold)),
-                ..LmSettings::default()
-            };
-            let out = levenberg_marquardt_model(&p0, &bounds.0, &bounds.1, &settings, |p| {
-                let p = [p[0], p[1]];
-                let o = problem.objective_at(p);
-                if !problem.trusts_at(p) || !o.is_finite() {
-                    return None;
-                }
-                Some(LmPoint {
-                    cost: o.cost,
-                    gradient: DVector::from_column_slice(&o.gradient),
-                    normal: DMatrix::from_fn(2, 2, |i, k| o.normal[(i, k)]),
-                })
-            })
-            .ok_or("the residuals at the starting point are not finite")?;
-            Ok(Solve {
-                p: [out.params[0], out.params[1]],
-                iterations: out.iterations,
-                residual_evaluations: out.evaluations,
-                jacobian_evaluations: out.evaluations,
-                stop: SolverStop::Lm(out.termination),
-                left_trust: out.termination == LmTermination::Infeasible,
-                damping: Some(out.damping),
-            })
-        }
+        Method::Lm => lm(problem, p0, start, bounds, max_iterations),
         Method::Lbfgs => solvers::lbfgs(problem, p0, scale, bounds, max_iterations),
         Method::NelderMead => {
             let size = if start.first { 0.5 } else { 0.05 };
             solvers::nelder_mead(problem, p0, scale, size, bounds, max_iterations)
         }
     }
+}
+
+/// Levenberg-Marquardt from `p0` within `bounds` (less [`FACE_MARGIN`]), stopping where it is held on
+/// a face of the trust box (the driver rebuilds the model there); on a face of the physical range it
+/// goes on along the face.
+fn lm<P: LeastSquares>(
+    problem: &P,
+    p0: [f64; 2],
+    start: Start,
+    bounds: Bounds,
+    max_iterations: usize,
+) -> Result<Solve, String> {
+    let cold = LmSettings::default().initial_damping;
+    let settings = LmSettings {
+        max_iterations,
+        x_tol: problem.step_tolerance(),
+        initial_damping: start.damping.map_or(cold, |d| d.min(cold)),
+        stop_at_faces: true,
+        ..LmSettings::default()
+    };
+    let inner = inside(bounds);
+    let run = |p0: [f64; 2], settings: &LmSettings| {
+        levenberg_marquardt_model(&p0, &inner.0, &inner.1, settings, |p| {
+            let p = [p[0], p[1]];
+            let o = problem.objective_at(p);
+            if !problem.trusts_at(p) || !o.is_finite() {
+                return None;
+            }
+            Some(LmPoint {
+                cost: o.cost,
+                gradient: DVector::from_column_slice(&o.gradient),
+                normal: DMatrix::from_fn(2, 2, |i, k| o.normal[(i, k)]),
+            })
+        })
+        .ok_or("the residuals at the starting point are not finite")
+    };
+    let mut out = run(p0, &settings)?;
+    let p = [out.params[0], out.params[1]];
+    if out.termination == LmTermination::AtFace && !on_trust_face(p, &bounds) {
+        // Held on a face of the physical range, not of the trust box: a boundary solution,
+        // minimised to the end along the face.
+        let rest = LmSettings {
+            stop_at_faces: false,
+            initial_damping: out.damping,
+            max_iterations: max_iterations.saturating_sub(out.iterations),
+            ..settings
+        };
+        let more = run(p, &rest)?;
+        out = LmOutcome {
+            iterations: out.iterations + more.iterations,
+            evaluations: out.evaluations + more.evaluations,
+            ..more
+        };
+    }
+    Ok(Solve {
+        p: [out.params[0], out.params[1]],
+        iterations: out.iterations,
+        residual_evaluations: out.evaluations,
+        jacobian_evaluations: out.evaluations,
+        stop: SolverStop::Lm(out.termination),
+        left_trust: out.termination == LmTermination::Infeasible,
+        damping: Some(out.damping),
+    })
+}
+
+/// How far inside the trust box Levenberg-Marquardt's box lies, in `ln sigma`. A trial point projected
+/// onto a face of the trust box itself fails the model's own trust test about half the time
+/// (`|ln exp(p) - ln sigma_ref| <= half`, rounded: measured, every step held on the face of a far
+/// start's first phase was rejected as infeasible at random, 59 of its 71 iterations). Rounding there is
+/// a few units in the last place of `ln sigma` (at most 21 in magnitude: 4e-15 each), so 1e-13 clears
+/// it, and it stays well within the 1e-12 by which a phase that ends there is still on the face
+/// ([`on_trust_face`]).
+const FACE_MARGIN: f64 = 1e-13;
+
+/// `bounds` with every face of the trust box moved inward by [`FACE_MARGIN`] (the faces of the physical
+/// range stay: a boundary solution ends exactly at the lower limit).
+fn inside(bounds: Bounds) -> Bounds {
+    let (lo, hi) = ln_bounds();
+    let low = |b: f64| if b > lo { b + FACE_MARGIN } else { b };
+    let high = |b: f64| if b < hi { b - FACE_MARGIN } else { b };
+    (
+        [low(bounds.0[0]), low(bounds.0[1])],
+        [high(bounds.1[0]), high(bounds.1[1])],
+    )
 }
 
 /// An estimate that is not finite or reached the upper limit is a divergence.
