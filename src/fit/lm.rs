@@ -168,6 +168,7 @@ pub fn levenberg_marquardt_model(
         iterations: 0,
         evaluations: 1,
         infeasible: 0,
+        rejected: None,
     };
     loop {
         if let Some(termination) = lm.step(&domain, settings, &mut evaluate) {
@@ -214,6 +215,8 @@ struct Iteration {
     evaluations: usize,
     /// Trial points in a row that could not be evaluated.
     infeasible: usize,
+    /// The last trial point, where it was rejected.
+    rejected: Option<DVector<f64>>,
 }
 
 impl Iteration {
@@ -265,6 +268,19 @@ impl Iteration {
         if delta.norm() <= settings.x_tol * (self.p.norm() + settings.x_tol) {
             return Some(LmTermination::SmallStep);
         }
+        // A trial point within 1% (of the step) of the one just rejected would be rejected again: a
+        // step clipped by the box stays where it was while the damping is still small (measured: the
+        // first three trials of a far start's first phase were one corner of the box). More damping,
+        // no evaluation, and no iteration counted.
+        if self
+            .rejected
+            .as_ref()
+            .is_some_and(|r| (&trial - r).norm() <= 0.01 * (r - &self.p).norm())
+        {
+            self.iterations -= 1;
+            self.reject();
+            return None;
+        }
         // 2. The gain ratio at the trial point.
         let evaluated = evaluate(trial.as_slice());
         self.evaluations += 1;
@@ -277,8 +293,12 @@ impl Iteration {
             return Some(LmTermination::Infeasible);
         }
         match evaluated.and_then(|point| self.gain(point, &delta)) {
-            Some((point, rho)) => self.accept(trial, point, rho, settings, domain),
+            Some((point, rho)) => {
+                self.rejected = None;
+                self.accept(trial, point, rho, settings, domain)
+            }
             None => {
+                self.rejected = Some(trial);
                 self.reject();
                 None
             }
