@@ -451,4 +451,60 @@ mod tests {
             "{out:?}"
         );
     }
+
+    /// With `stop_at_faces`, the minimisation stops where it is first held on a face (the minimum of
+    /// the box lies on it), before converging along the face; without, it converges there.
+    #[test]
+    fn stops_where_it_is_held_on_a_face() {
+        let run = |stop_at_faces: bool| {
+            let settings = LmSettings {
+                stop_at_faces,
+                ..LmSettings::default()
+            };
+            levenberg_marquardt(&[0.0, 0.0], &[-1.0, -1.0], &[0.5, 1.0], &settings, |p| {
+                // Curved, so that the step to the face leaves the other coordinate unconverged.
+                let r = DVector::from_vec(vec![p[0] - 2.0, p[1] - 0.25 + 0.5 * p[0] * p[0]]);
+                Some((r, DMatrix::from_row_slice(2, 2, &[1.0, 0.0, p[0], 1.0])))
+            })
+            .unwrap()
+        };
+        let held = run(true);
+        assert_eq!(held.termination, LmTermination::AtFace, "{held:?}");
+        assert!(!held.termination.converged());
+        assert!((held.params[0] - 0.5).abs() < 1e-12, "{held:?}");
+        let free = run(false);
+        assert!(free.termination.converged(), "{free:?}");
+        assert!(
+            (free.params[0] - 0.5).abs() < 1e-12 && (free.params[1] - 0.125).abs() < 1e-8,
+            "{free:?}"
+        );
+        assert!(held.evaluations < free.evaluations);
+    }
+
+    /// A step clipped by the box to the trial point just rejected is not evaluated again: the damping
+    /// grows until the trial moves.
+    #[test]
+    fn a_clipped_step_is_not_tried_twice() {
+        let mut trials = Vec::new();
+        let out = levenberg_marquardt(&[0.0], &[-0.5], &[0.5], &LmSettings::default(), |p| {
+            trials.push(p[0]);
+            // The Gauss-Newton step from 0 points far beyond the face at 0.5, where the cost is
+            // higher than at 0 (a steep wall past 0.3).
+            let wall = if p[0] > 0.3 {
+                100.0 * (p[0] - 0.3)
+            } else {
+                0.0
+            };
+            let r = DVector::from_vec(vec![p[0] - 5.0 + wall, 0.1 * p[0]]);
+            let d = if p[0] > 0.3 { 101.0 } else { 1.0 };
+            Some((r, DMatrix::from_row_slice(2, 1, &[d, 0.1])))
+        })
+        .unwrap();
+        // The face, rejected, is never the next trial again (without the rule it was, at each small
+        // damping: the step from 0 is clipped to 0.5 until the damping is large).
+        for pair in trials.windows(2) {
+            assert!(pair[0] != 0.5 || pair[1] != 0.5, "{trials:?}");
+        }
+        assert!(out.params[0] > 0.2, "{out:?}");
+    }
 }

@@ -144,3 +144,29 @@ pub(crate) fn check_range(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{FACE_MARGIN, inside};
+
+    /// A point on a face of the box moved inside passes the models' trust test
+    /// (`|ln exp(p) - ln sigma_ref| <= half`, `ImageModel::trusts`) at every reference of the range,
+    /// where one on the face itself fails it for some.
+    #[test]
+    fn points_on_the_inner_faces_are_trusted() {
+        let half = 1.5;
+        let mut failed_on_face = 0;
+        for k in 0..2000 {
+            let reference = 1e-8 * 1.0137f64.powi(k);
+            let centre = reference.ln();
+            let bounds = ([centre - half; 2], [centre + half; 2]);
+            let inner = inside(bounds);
+            let trusted = |p: f64| (p.exp().ln() - reference.ln()).abs() <= half;
+            assert!(trusted(inner.0[0]) && trusted(inner.1[0]), "{reference}");
+            failed_on_face += usize::from(!trusted(bounds.0[0]) || !trusted(bounds.1[0]));
+            assert!(inner.0[0] - bounds.0[0] <= FACE_MARGIN * 1.01);
+        }
+        // The rounding the margin is there for.
+        assert!(failed_on_face > 0);
+    }
+}
