@@ -268,10 +268,10 @@ impl Iteration {
         if delta.norm() <= settings.x_tol * (self.p.norm() + settings.x_tol) {
             return Some(LmTermination::SmallStep);
         }
-        // A trial point within 1% (of the step) of the one just rejected would be rejected again: a
-        // step clipped by the box stays where it was while the damping is still small (measured: the
-        // first three trials of a far start's first phase were one corner of the box). More damping,
-        // no evaluation, and no iteration counted.
+        // A trial point within 1% (of the step) of the one just rejected for its cost would be rejected
+        // again: a step clipped by the box stays where it was while the damping is still small
+        // (measured: the first three trials of a far start's first phase were one corner of the box).
+        // More damping, no evaluation, and no iteration counted.
         if self
             .rejected
             .as_ref()
@@ -292,13 +292,17 @@ impl Iteration {
         if self.infeasible >= settings.max_infeasible {
             return Some(LmTermination::Infeasible);
         }
+        let feasible = evaluated.is_some();
         match evaluated.and_then(|point| self.gain(point, &delta)) {
             Some((point, rho)) => {
                 self.rejected = None;
                 self.accept(trial, point, rho, settings, domain)
             }
             None => {
-                self.rejected = Some(trial);
+                // Only a trial rejected for its cost: one the model could not evaluate counts toward
+                // `max_infeasible`, every such trial evaluated (a Monte Carlo model's trusted region
+                // is not a box, and the run of them tells the caller the minimum lies beyond it).
+                self.rejected = feasible.then_some(trial);
                 self.reject();
                 None
             }
