@@ -27,6 +27,9 @@ pub enum LmTermination {
     /// Several trial points in a row could not be evaluated (outside the region where the model is
     /// defined or trusted): the minimum lies beyond it.
     Infeasible,
+    /// An accepted step ended held on a face of the box (the gradient pushing outward): the minimum
+    /// within the box lies on that face (only with [`LmSettings::stop_at_faces`]).
+    AtFace,
 }
 
 impl LmTermination {
@@ -34,7 +37,10 @@ impl LmTermination {
     pub fn converged(self) -> bool {
         !matches!(
             self,
-            LmTermination::MaxIterations | LmTermination::NoProgress | LmTermination::Infeasible
+            LmTermination::MaxIterations
+                | LmTermination::NoProgress
+                | LmTermination::Infeasible
+                | LmTermination::AtFace
         )
     }
 }
@@ -57,6 +63,10 @@ pub struct LmSettings {
     /// slightly different cost (a fit's next re-centring phase) starts from that one's last damping
     /// ([`LmOutcome::damping`]).
     pub initial_damping: f64,
+    /// Stop ([`LmTermination::AtFace`]) when an accepted step ends held on a face of the box: for a
+    /// caller whose box is a trust region around a model's reference, which rebuilds the model there
+    /// rather than minimise along the face a cost it does not trust beyond it.
+    pub stop_at_faces: bool,
 }
 
 impl Default for LmSettings {
@@ -68,6 +78,7 @@ impl Default for LmSettings {
             max_iterations: 200,
             max_infeasible: 10,
             initial_damping: 1e-3,
+            stop_at_faces: false,
         }
     }
 }
@@ -157,6 +168,7 @@ pub fn levenberg_marquardt_model(
         iterations: 0,
         evaluations: 1,
         infeasible: 0,
+        rejected: None,
     };
     loop {
         if let Some(termination) = lm.step(&domain, settings, &mut evaluate) {
@@ -203,6 +215,8 @@ struct Iteration {
     evaluations: usize,
     /// Trial points in a row that could not be evaluated.
     infeasible: usize,
+    /// The last trial point, where it was rejected.
+    rejected: Option<DVector<f64>>,
 }
 
 impl Iteration {
@@ -254,6 +268,19 @@ impl Iteration {
         if delta.norm() <= settings.x_tol * (self.p.norm() + settings.x_tol) {
             return Some(LmTermination::SmallStep);
         }
+        // A trial point within 1% (of the step) of the one just rejected for its cost would be rejected
+        // again: a step clipped by the box stays where it was while the damping is still small
+        // (measured: the first three trials of a far start's first phase were one corner of the box).
+        // More damping, no evaluation, and no iteration counted.
+        if self
+            .rejected
+            .as_ref()
+            .is_some_and(|r| (&trial - r).norm() <= 0.01 * (r - &self.p).norm())
+        {
+            self.iterations -= 1;
+            self.reject();
+            return None;
+        }
         // 2. The gain ratio at the trial point.
         let evaluated = evaluate(trial.as_slice());
         self.evaluations += 1;
@@ -265,9 +292,17 @@ impl Iteration {
         if self.infeasible >= settings.max_infeasible {
             return Some(LmTermination::Infeasible);
         }
+        let feasible = evaluated.is_some();
         match evaluated.and_then(|point| self.gain(point, &delta)) {
-            Some((point, rho)) => self.accept(trial, point, rho, settings),
+            Some((point, rho)) => {
+                self.rejected = None;
+                self.accept(trial, point, rho, settings, domain)
+            }
             None => {
+                // Only a trial rejected for its cost: one the model could not evaluate counts toward
+                // `max_infeasible`, every such trial evaluated (a Monte Carlo model's trusted region
+                // is not a box, and the run of them tells the caller the minimum lies beyond it).
+                self.rejected = feasible.then_some(trial);
                 self.reject();
                 None
             }
@@ -305,13 +340,14 @@ impl Iteration {
     }
 
     /// Move to the trial point, and lower the damping by Nielsen's rule; `Some` where the decrease was
-    /// below the tolerance.
+    /// below the tolerance, or where the point is held on a face of the box and the settings stop there.
     fn accept(
         &mut self,
         trial: DVector<f64>,
         point: LmPoint,
         rho: f64,
         settings: &LmSettings,
+        domain: &Domain,
     ) -> Option<LmTermination> {
         let decrease = (self.cost - point.cost) / self.cost.abs();
         self.p = trial;
@@ -320,7 +356,11 @@ impl Iteration {
         self.g = point.gradient;
         self.lambda *= (1.0 - (2.0 * rho - 1.0).powi(3)).max(1.0 / 3.0);
         self.nu = 2.0;
-        (decrease < settings.f_tol).then_some(LmTermination::SmallCostDecrease)
+        if decrease < settings.f_tol {
+            return Some(LmTermination::SmallCostDecrease);
+        }
+        (settings.stop_at_faces && domain.active(&self.p, &self.g).contains(&true))
+            .then_some(LmTermination::AtFace)
     }
 
     /// A rejected step: more damping, faster each time.
@@ -414,5 +454,61 @@ mod tests {
             (out.params[0] - 0.5).abs() < 1e-12 && (out.params[1] - 0.25).abs() < 1e-8,
             "{out:?}"
         );
+    }
+
+    /// With `stop_at_faces`, the minimisation stops where it is first held on a face (the minimum of
+    /// the box lies on it), before converging along the face; without, it converges there.
+    #[test]
+    fn stops_where_it_is_held_on_a_face() {
+        let run = |stop_at_faces: bool| {
+            let settings = LmSettings {
+                stop_at_faces,
+                ..LmSettings::default()
+            };
+            levenberg_marquardt(&[0.0, 0.0], &[-1.0, -1.0], &[0.5, 1.0], &settings, |p| {
+                // Curved, so that the step to the face leaves the other coordinate unconverged.
+                let r = DVector::from_vec(vec![p[0] - 2.0, p[1] - 0.25 + 0.5 * p[0] * p[0]]);
+                Some((r, DMatrix::from_row_slice(2, 2, &[1.0, 0.0, p[0], 1.0])))
+            })
+            .unwrap()
+        };
+        let held = run(true);
+        assert_eq!(held.termination, LmTermination::AtFace, "{held:?}");
+        assert!(!held.termination.converged());
+        assert!((held.params[0] - 0.5).abs() < 1e-12, "{held:?}");
+        let free = run(false);
+        assert!(free.termination.converged(), "{free:?}");
+        assert!(
+            (free.params[0] - 0.5).abs() < 1e-12 && (free.params[1] - 0.125).abs() < 1e-8,
+            "{free:?}"
+        );
+        assert!(held.evaluations < free.evaluations);
+    }
+
+    /// A step clipped by the box to the trial point just rejected is not evaluated again: the damping
+    /// grows until the trial moves.
+    #[test]
+    fn a_clipped_step_is_not_tried_twice() {
+        let mut trials = Vec::new();
+        let out = levenberg_marquardt(&[0.0], &[-0.5], &[0.5], &LmSettings::default(), |p| {
+            trials.push(p[0]);
+            // The Gauss-Newton step from 0 points far beyond the face at 0.5, where the cost is
+            // higher than at 0 (a steep wall past 0.3).
+            let wall = if p[0] > 0.3 {
+                100.0 * (p[0] - 0.3)
+            } else {
+                0.0
+            };
+            let r = DVector::from_vec(vec![p[0] - 5.0 + wall, 0.1 * p[0]]);
+            let d = if p[0] > 0.3 { 101.0 } else { 1.0 };
+            Some((r, DMatrix::from_row_slice(2, 1, &[d, 0.1])))
+        })
+        .unwrap();
+        // The face, rejected, is never the next trial again (without the rule it was, at each small
+        // damping: the step from 0 is clipped to 0.5 until the damping is large).
+        for pair in trials.windows(2) {
+            assert!(pair[0] != 0.5 || pair[1] != 0.5, "{trials:?}");
+        }
+        assert!(out.params[0] > 0.2, "{out:?}");
     }
 }
