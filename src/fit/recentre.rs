@@ -69,15 +69,6 @@ impl Recentring {
     }
 }
 
-/// Whether the re-centrings have settled after one that moved the estimate by `moved` (in `ln sigma`),
-/// the one before by `previous` (infinite after the first re-centring).
-///
-/// Settled when the move is below 1e-9, or when the re-centrings contract (each move at most a tenth of
-/// the one before, the rate `c = moved / previous`) and the distance to their fixed point that the rate
-/// predicts, `moved c / (1 - c)`, is below 1e-8, a hundredth of the accuracy of a self-fit. Measured on
-/// the fit benchmark (2026-12-17): the moves fall by about 1e-3 per re-centring (5e-1, 2e-3, 2e-6 at
-/// R = 1 mm), so the second rule saves the last re-centring, whose solve did not move the estimate at all
-/// (0.2 of 1.4 s at R = 1 mm).
 /// Whether the estimate `p` after a phase is where it was two phases ago (`before`, the previous
 /// phase's reference), a move of `moved` ago: the re-centrings alternate. Equal to within a
 /// millionth of the move.
@@ -87,6 +78,15 @@ fn alternates(p: [f64; 2], before: Option<[f64; 2]>, moved: f64) -> bool {
     })
 }
 
+/// Whether the re-centrings have settled after one that moved the estimate by `moved` (in `ln sigma`),
+/// the one before by `previous` (infinite after the first re-centring).
+///
+/// Settled when the move is below 1e-9, or when the re-centrings contract (each move at most a tenth of
+/// the one before, the rate `c = moved / previous`) and the distance to their fixed point that the rate
+/// predicts, `moved c / (1 - c)`, is below 1e-8, a hundredth of the accuracy of a self-fit. Measured on
+/// the fit benchmark (2026-12-17): the moves fall by about 1e-3 per re-centring (5e-1, 2e-3, 2e-6 at
+/// R = 1 mm), so the second rule saves the last re-centring, whose solve did not move the estimate at all
+/// (0.2 of 1.4 s at R = 1 mm).
 fn settles(moved: f64, previous: f64) -> bool {
     let c = moved / previous;
     moved < 1e-9 || (previous.is_finite() && c <= 0.1 && moved * c / (1.0 - c) < 1e-8)
