@@ -96,6 +96,7 @@ fn run_phases<R: Rebuild>(
             start,
             bounds,
             options.max_iterations,
+            rule.deadline(options),
         )
         .map_err(diverged)?;
         counts.add(&s);

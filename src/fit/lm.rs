@@ -30,6 +30,8 @@ pub enum LmTermination {
     /// An accepted step ended held on a face of the box (the gradient pushing outward): the minimum
     /// within the box lies on that face (only with [`LmSettings::stop_at_faces`]).
     AtFace,
+    /// The deadline ([`LmSettings::deadline`]) passed.
+    TimeLimit,
 }
 
 impl LmTermination {
@@ -41,6 +43,7 @@ impl LmTermination {
                 | LmTermination::NoProgress
                 | LmTermination::Infeasible
                 | LmTermination::AtFace
+                | LmTermination::TimeLimit
         )
     }
 }
@@ -67,6 +70,9 @@ pub struct LmSettings {
     /// caller whose box is a trust region around a model's reference, which rebuilds the model there
     /// rather than minimise along the face a cost it does not trust beyond it.
     pub stop_at_faces: bool,
+    /// Stop ([`LmTermination::TimeLimit`]) at the first iteration that starts after this instant: a
+    /// caller with a time limit (a path fit, whose evaluations reweight every path) bounds its solve.
+    pub deadline: Option<std::time::Instant>,
 }
 
 impl Default for LmSettings {
@@ -79,6 +85,7 @@ impl Default for LmSettings {
             max_infeasible: 10,
             initial_damping: 1e-3,
             stop_at_faces: false,
+            deadline: None,
         }
     }
 }
@@ -251,6 +258,12 @@ impl Iteration {
         }
         if self.iterations >= settings.max_iterations {
             return Some(LmTermination::MaxIterations);
+        }
+        if settings
+            .deadline
+            .is_some_and(|d| std::time::Instant::now() >= d)
+        {
+            return Some(LmTermination::TimeLimit);
         }
         // Damping beyond 1e16 times the curvature: steps below rounding, no decrease possible.
         if self.lambda > 1e16 {
@@ -437,6 +450,32 @@ mod tests {
     }
 
     /// With the minimum outside the box, the fit stops on the box face.
+    #[test]
+    fn a_passed_deadline_stops_the_solve_unconverged_where_it_is() {
+        let rosenbrock = |p: &[f64]| {
+            let (x, y) = (p[0], p[1]);
+            let r = DVector::from_vec(vec![10.0 * (y - x * x), 1.0 - x]);
+            let j = DMatrix::from_row_slice(2, 2, &[-20.0 * x, 10.0, -1.0, 0.0]);
+            Some((r, j))
+        };
+        let settings = LmSettings {
+            deadline: Some(std::time::Instant::now()),
+            ..LmSettings::default()
+        };
+        let out = levenberg_marquardt(&[-1.2, 1.0], &[-10.0; 2], &[10.0; 2], &settings, rosenbrock)
+            .unwrap();
+        assert_eq!(out.termination, LmTermination::TimeLimit);
+        assert!(!out.termination.converged());
+        assert_eq!((out.iterations, out.params[0]), (0, -1.2), "{out:?}");
+        // A deadline far ahead changes nothing.
+        let later = LmSettings {
+            deadline: Some(std::time::Instant::now() + std::time::Duration::from_secs(3600)),
+            ..LmSettings::default()
+        };
+        let free = levenberg_marquardt(&[-1.2, 1.0], &[-10.0; 2], &[10.0; 2], &later, rosenbrock);
+        assert!(free.unwrap().termination.converged());
+    }
+
     #[test]
     fn stays_in_the_box() {
         let out = levenberg_marquardt(

@@ -73,6 +73,11 @@ pub(crate) trait Rebuild {
     /// Check the model's settings, before any work.
     fn check(&self, options: &FitOptions) -> Result<(), FitError>;
 
+    /// When every solve must end (a fit with a time limit); `None` by default.
+    fn deadline(&self, _options: &FitOptions) -> Option<std::time::Instant> {
+        None
+    }
+
     /// Where the fit of channel `channel` from `init` (mm^-1) starts its phases (mm^-1).
     fn start(
         &mut self,

@@ -23,13 +23,14 @@
 
 use super::driver;
 use super::joint::{JointObservation, JointProblem};
+use super::lm::LmTermination;
 use super::options::{
     FitError, FitOptions, Method, PathError, PathFitOptions, PathStart, SIGMA_RANGE,
 };
 use super::problem::{LeastSquares, ln_bounds, on_trust_face};
 use super::rebuild::{AtOptimum, Next, Phase, Rebuild};
 use super::recentre::Recentring;
-use super::report::{ChannelFit, Cut, End, PathFitDetails, Records, TimeLimit};
+use super::report::{ChannelFit, Cut, End, PathFitDetails, Records, SolverStop, TimeLimit};
 use super::statistics::{Optimum, covariance_at, noise_at};
 use crate::forward::IntegratorConfig;
 use crate::image_model::{ImageModel, ModelKind};
@@ -606,6 +607,12 @@ impl Rebuild for Recording {
     // The path fits start every solve at the cold damping (the records change between phases).
     const CARRY_DAMPING: bool = false;
 
+    /// The fit's time limit bounds its solves too: a solve on a record reweights every path at each
+    /// evaluation (a 2 s fit's solve had run 46 iterations, 15 s past its limit).
+    fn deadline(&self, options: &FitOptions) -> Option<Instant> {
+        options.path.time_limit.map(|t| self.started + t)
+    }
+
     fn kind(&self) -> ModelKind {
         ModelKind::Path
     }
@@ -662,9 +669,12 @@ impl Rebuild for Recording {
     ) -> Result<Next, FitError> {
         self.ess = smallest_ess(problem, p);
         let step = step_in_stderr(problem, p);
+        // A solve cut by the deadline has not settled, whatever its step.
+        let cut = phase.solve.stop == SolverStop::Lm(LmTermination::TimeLimit);
         let settled = (self.ess >= SETTLED_ESS || step <= SETTLED_STEP)
             && !on_trust_face(p, &phase.bounds)
-            && !phase.solve.left_trust;
+            && !phase.solve.left_trust
+            && !cut;
         self.say(problem, p, phase.solve.iterations, step, settled);
         let path = &options.path;
         let snapshot = problem.members().iter().any(|m| m.model().is_snapshot());

@@ -23,7 +23,9 @@ pub(crate) struct Start {
 
 /// Run one solver from `p0` on a fixed problem, within `bounds`; `scale` normalises the cost for the
 /// argmin solvers, and `start` says which phase this is ([`Start`]). Levenberg-Marquardt also rejects
-/// trial points where the model is not trusted ([`ImageModel::trusts`]).
+/// trial points where the model is not trusted ([`ImageModel::trusts`]), and stops at `deadline` (the
+/// argmin solvers, used for comparisons, run to their own ends).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn solve<P: LeastSquares>(
     problem: &P,
     method: Method,
@@ -32,9 +34,10 @@ pub(crate) fn solve<P: LeastSquares>(
     start: Start,
     bounds: Bounds,
     max_iterations: usize,
+    deadline: Option<std::time::Instant>,
 ) -> Result<Solve, String> {
     match method {
-        Method::Lm => lm(problem, p0, start, bounds, max_iterations),
+        Method::Lm => lm(problem, p0, start, bounds, max_iterations, deadline),
         Method::Lbfgs => solvers::lbfgs(problem, p0, scale, bounds, max_iterations),
         Method::NelderMead => {
             let size = if start.first { 0.5 } else { 0.05 };
@@ -52,10 +55,12 @@ fn lm<P: LeastSquares>(
     start: Start,
     bounds: Bounds,
     max_iterations: usize,
+    deadline: Option<std::time::Instant>,
 ) -> Result<Solve, String> {
     let cold = LmSettings::default().initial_damping;
     let settings = LmSettings {
         max_iterations,
+        deadline,
         x_tol: problem.step_tolerance(),
         initial_damping: start.damping.map_or(cold, |d| d.min(cold)),
         stop_at_faces: true,
