@@ -88,7 +88,7 @@ def test_a_photograph_of_a_prediction_gives_the_coefficients_and_the_exposure(mo
     # Every pixel of the image is fitted: the sphere's and, for the offset, the background's.
     (o,) = report["observations"]
     assert o["pixels"] == 32 * 32 and o["background"] > 0 and o["left_out"] == {"mask": 0, "saturated": 0,
-                                                                                "nonfinite": 0}
+                                                                                "nonfinite": 0, "mirror": 0}
     # The same noise model given instead of estimated: no reweighting of its own, the same estimate
     # within a fraction of its standard error.
     given = sssfit.fit(s, model, photo, init=(0.01, 0.5), exposure="free", offset="free",
