@@ -20,6 +20,17 @@ fn renderer(toml: &str, sigma_a: f64, sigma_s: f64) -> Renderer {
     Renderer::new(&scene, &material).unwrap()
 }
 
+/// The z statistics of two renders `a` and `b` over the pixels that `keep` selects.
+fn agreement(a: &Rendered, b: &Rendered, keep: impl Fn(usize) -> bool) -> ZStats {
+    ZStats::new(
+        &a.radiance.values,
+        &a.stderr,
+        &b.radiance.values,
+        &b.stderr,
+        keep,
+    )
+}
+
 fn settings(spp: u64, seed: u64) -> RenderSettings {
     RenderSettings {
         spp,
@@ -166,13 +177,7 @@ fn the_variance_reductions_do_not_change_the_image() {
         let a = fast.render(&settings(spp, 3), true).unwrap();
         let b = plain.render(&settings(spp, 4), true).unwrap();
         let mask = &a.radiance.mask;
-        let stats = ZStats::new(
-            &a.radiance.values,
-            &a.stderr,
-            &b.radiance.values,
-            &b.stderr,
-            |p| mask[p],
-        );
+        let stats = agreement(&a, &b, |p| mask[p]);
         println!("R {radius}: {stats:?}");
         stats.assert_agree(&format!("variance reductions, R {radius}"));
     }
@@ -326,21 +331,11 @@ fn a_mirrored_render_copies_its_primary_half_and_agrees_with_an_unmirrored_one()
     // 2. Against an independent unmirrored render, over every sphere pixel (the copies included): the
     //    same expected image within the standard errors.
     let mask = &m.radiance.mask;
-    let all = ZStats::new(
-        &m.radiance.values,
-        &m.stderr,
-        &other_seed.radiance.values,
-        &other_seed.stderr,
-        |p| mask[p],
-    );
+    let all = agreement(&m, &other_seed, |p| mask[p]);
     // The sums over the primary half only: the copies are not independent of their partners.
-    let half = ZStats::new(
-        &m.radiance.values,
-        &m.stderr,
-        &other_seed.radiance.values,
-        &other_seed.stderr,
-        |p| mask[p] && mirror.is_primary(p / w, p % w, w, h),
-    );
+    let half = agreement(&m, &other_seed, |p| {
+        mask[p] && mirror.is_primary(p / w, p % w, w, h)
+    });
     println!("mirrored vs unmirrored: all {all:?}, primary half {half:?}");
     assert!(
         all.max_abs < 5.0 && (0.8..=1.25).contains(&all.rms),
@@ -362,13 +357,7 @@ fn the_beam_points_do_not_change_the_image_of_a_thin_sphere() {
         let a = both.render(&settings(2048, 11), true).unwrap();
         let b = connection.render(&settings(2048, 12), true).unwrap();
         let mask = &a.radiance.mask;
-        let stats = ZStats::new(
-            &a.radiance.values,
-            &a.stderr,
-            &b.radiance.values,
-            &b.stderr,
-            |p| mask[p],
-        );
+        let stats = agreement(&a, &b, |p| mask[p]);
         println!("sigma_a {sigma_a}: {stats:?}");
         stats.assert_agree(&format!("beam points, sigma_a {sigma_a}"));
     }
