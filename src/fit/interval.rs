@@ -40,6 +40,15 @@ pub const CHI2_95: f64 = Z95 * Z95;
 /// at a one-sided 95% bound.
 pub const CHI2_90: f64 = 2.705_543_454_095_404;
 
+/// How close (in units of `s^2`) to its threshold the profile cost at an interval's end is: the
+/// thresholds are 2.71 and 3.84 `s^2`, and where the profile is quadratic an error of `0.01 s^2`
+/// moves the end by `0.01 / (2 x 1.96)` standard errors, 0.13% of the half-width.
+const END_TOL: f64 = 1e-2;
+
+/// How far (in units of `s^2`) the profile cost is minimised over the other coefficient: a tenth of
+/// [`END_TOL`].
+const MINIMUM_TOL: f64 = 1e-3;
+
 /// What kind of interval an estimate has.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -203,30 +212,56 @@ impl<P: LeastSquares> Profile<'_, P> {
         let (lo, hi) = ln_bounds();
         let limit = if direction > 0.0 { hi } else { lo };
         // 1. Steps that double from 0.05 in ln sigma until the cost passes the target: a bracket.
-        let (mut inside, mut u) = (self.p[k], self.p[1 - k]);
+        let (mut inside, mut u, mut below) = (self.p[k], self.p[1 - k], self.cost);
         let mut step = 0.05;
-        let outside = loop {
+        let (outside, above) = loop {
             let t = (inside + direction * step).clamp(lo, hi);
             let Some((cost, at)) = self.at(k, t, u) else {
                 return Side::Untrusted(inside);
             };
             if cost >= target {
-                break t;
+                break (t, cost);
             }
             if t == limit {
                 return Side::Open;
             }
-            (inside, u) = (t, at);
+            (inside, u, below) = (t, at, cost);
             step *= 2.0;
         };
-        // 2. Bisection to 1e-4 in ln sigma (0.01% of the coefficient).
+        // 2. False position with the Illinois modification (the profile is smooth: a handful of points
+        //    instead of bisection's fourteen), bisection where the outer end is not trusted; until
+        //    the cost is within END_TOL s^2 of the target, or the bracket within 1e-4 in ln sigma.
         let (mut a, mut b) = (inside, outside);
+        let (mut fa, mut fb) = (below - target, Some(above - target));
+        let mut kept = None;
         while (b - a).abs() > 1e-4 {
-            let m = 0.5 * (a + b);
-            match self.at(k, m, u) {
-                Some((cost, at)) if cost < target => (a, u) = (m, at),
-                _ => b = m,
+            let m = match fb {
+                Some(fb) => a + (b - a) * (-fa / (fb - fa)).clamp(0.01, 0.99),
+                None => 0.5 * (a + b),
+            };
+            let Some((cost, at)) = self.at(k, m, u) else {
+                (b, fb) = (m, None);
+                continue;
+            };
+            let f = cost - target;
+            if f.abs() <= END_TOL * self.s2 {
+                return Side::At(m);
             }
+            // Illinois: the end kept twice in a row has its value halved, so that the next point
+            // falls on its side and the bracket closes from both ends.
+            let inner = f < 0.0;
+            if inner {
+                (a, fa, u) = (m, f, at);
+                if kept == Some(true) {
+                    fb = fb.map(|v| 0.5 * v);
+                }
+            } else {
+                (b, fb) = (m, Some(f));
+                if kept == Some(false) {
+                    fa *= 0.5;
+                }
+            }
+            kept = Some(inner);
         }
         Side::At(0.5 * (a + b))
     }
@@ -254,21 +289,211 @@ impl<P: LeastSquares> Profile<'_, P> {
             if curvature.is_nan() || curvature <= 0.0 {
                 break;
             }
-            let mut step = -o.gradient[1 - k] / curvature;
-            let mut moved = false;
-            for _ in 0..20 {
-                let next = (u + step).clamp(lo, hi);
+            // 1. The Newton step, and the decrease `(2 alpha - alpha^2) g^2 / c` that the quadratic
+            //    model predicts for its fraction `alpha`: halved while that decrease is worth having.
+            //    Below MINIMUM_TOL s^2 the profile is known well enough, and a Monte Carlo model's cost
+            //    would only be chased into its noise (whose gradient is not the corrected one given):
+            //    a path fit's intervals took 19 s so, twenty halvings at every Newton step.
+            let g = o.gradient[1 - k];
+            let full = g * g / curvature;
+            let mut alpha = 1.0;
+            let (mut moved, mut beyond) = (false, f64::INFINITY);
+            while (2.0 * alpha - alpha * alpha) * full > MINIMUM_TOL * self.s2 {
+                let next = (u - alpha * g / curvature).clamp(lo, hi);
                 let c = self.problem.cost_at(point(next));
-                if c < cost && trusted(point(next)) {
-                    (u, cost, moved) = (next, c, true);
-                    break;
+                if c < cost {
+                    if trusted(point(next)) {
+                        (u, cost, moved) = (next, c, true);
+                        break;
+                    }
+                    beyond = beyond.min(c);
                 }
-                step *= 0.5;
+                alpha *= 0.5;
             }
+            // 2. A lower cost where the model is not trusted than the best where it is: the minimum
+            //    lies beyond the trusted region, and the profile here is not known (the cost at the
+            //    edge would only bound it from above, and make the interval too narrow).
+            if beyond < cost - END_TOL * self.s2 {
+                return None;
+            }
+            let step = alpha * g / curvature;
             if !moved || step.abs() < 1e-7 {
                 break;
             }
         }
         Some((cost, u))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fit::problem::{Bounds, Objective};
+    use nalgebra::Matrix2;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    /// Residuals `(e^p0 - 1) / w` and `(p1 - p0) / v`: the optimum at the origin with cost 0, and the
+    /// profile of `p0` (where `p1 = p0` zeroes the second) `P(t) = (e^t - 1)^2 / w^2`, not quadratic.
+    /// Trusted where `p < trust` (both); every evaluation counted.
+    struct Skewed {
+        w: f64,
+        v: f64,
+        trust: [f64; 2],
+        evaluations: AtomicUsize,
+    }
+
+    impl Skewed {
+        fn residuals(&self, p: [f64; 2]) -> ([f64; 2], [[f64; 2]; 2]) {
+            self.evaluations.fetch_add(1, Ordering::Relaxed);
+            let e = p[0].exp();
+            (
+                [(e - 1.0) / self.w, (p[1] - p[0]) / self.v],
+                [[e / self.w, 0.0], [-1.0 / self.v, 1.0 / self.v]],
+            )
+        }
+    }
+
+    impl LeastSquares for Skewed {
+        fn residual_count(&self) -> usize {
+            2
+        }
+        fn objective_at(&self, p: [f64; 2]) -> Objective {
+            let (r, j) = self.residuals(p);
+            let mut normal = Matrix2::zeros();
+            let mut gradient = [0.0; 2];
+            for i in 0..2 {
+                for a in 0..2 {
+                    gradient[a] += j[i][a] * r[i];
+                    for b in 0..2 {
+                        normal[(a, b)] += j[i][a] * j[i][b];
+                    }
+                }
+            }
+            Objective {
+                cost: r.iter().map(|x| x * x).sum(),
+                gradient,
+                normal,
+                expected_normal: None,
+                residuals: r.to_vec(),
+                jacobian: j.to_vec(),
+            }
+        }
+        fn cost_at(&self, p: [f64; 2]) -> f64 {
+            self.residuals(p).0.iter().map(|x| x * x).sum()
+        }
+        fn residuals_and_jacobian_at(&self, p: [f64; 2]) -> (Vec<f64>, Vec<[f64; 2]>) {
+            let (r, j) = self.residuals(p);
+            (r.to_vec(), j.to_vec())
+        }
+        fn trusts_at(&self, p: [f64; 2]) -> bool {
+            p[0] < self.trust[0] && p[1] < self.trust[1]
+        }
+        fn step_tolerance(&self) -> f64 {
+            1e-10
+        }
+        fn trust_bounds(&self) -> Bounds {
+            ln_bounds_box()
+        }
+        fn reference_at(&self) -> [f64; 2] {
+            [0.0; 2]
+        }
+    }
+
+    fn ln_bounds_box() -> Bounds {
+        let (lo, hi) = ln_bounds();
+        ([lo; 2], [hi; 2])
+    }
+
+    fn profile(problem: &Skewed, monte_carlo: bool) -> Profile<'_, Skewed> {
+        Profile {
+            problem,
+            p: [0.0; 2],
+            cost: 0.0,
+            s2: 1.0,
+            monte_carlo,
+        }
+    }
+
+    #[test]
+    fn the_ends_are_where_the_closed_form_profile_reaches_its_threshold_in_few_evaluations() {
+        let problem = Skewed {
+            w: 0.5,
+            v: 0.1,
+            trust: [f64::INFINITY; 2],
+            evaluations: AtomicUsize::new(0),
+        };
+        let profile = profile(&problem, false);
+        // (e^t - 1)^2 / w^2 = 3.84: e^t = 1 +- w sqrt(3.84).
+        let half = problem.w * CHI2_95.sqrt();
+        for (direction, exact) in [(1.0, (1.0 + half).ln()), (-1.0, (1.0 - half).ln())] {
+            problem.evaluations.store(0, Ordering::Relaxed);
+            let Side::At(t) = profile.end(0, direction, CHI2_95) else {
+                panic!("side {direction} not found");
+            };
+            // END_TOL s^2 of the cost, through the profile's slope 2 (e^t - 1) e^t / w^2.
+            let e = exact.exp();
+            let slope = (2.0 * (e - 1.0) * e / (problem.w * problem.w)).abs();
+            assert!(
+                (t - exact).abs() <= END_TOL / slope + 1e-9,
+                "{t} against {exact}"
+            );
+            // The bisection to 1e-4 with a Newton minimum at every point took hundreds.
+            let n = problem.evaluations.load(Ordering::Relaxed);
+            assert!(n <= 60, "{n} evaluations on side {direction}");
+        }
+    }
+
+    #[test]
+    fn a_side_that_leaves_the_trusted_region_first_is_open_and_says_where() {
+        let problem = Skewed {
+            w: 0.5,
+            v: 0.1,
+            trust: [0.3, f64::INFINITY],
+            evaluations: AtomicUsize::new(0),
+        };
+        // Deterministic models ignore the trust; a Monte Carlo one stops at its edge.
+        assert!(matches!(
+            profile(&problem, false).end(0, 1.0, CHI2_95),
+            Side::At(_)
+        ));
+        match profile(&problem, true).end(0, 1.0, CHI2_95) {
+            Side::Untrusted(t) => assert!(t < 0.3 && t > 0.1, "{t}"),
+            other => panic!("{other:?}"),
+        }
+        // The other side is inside the trust and found as before.
+        let exact = (1.0 - problem.w * CHI2_95.sqrt()).ln();
+        let Side::At(t) = profile(&problem, true).end(0, -1.0, CHI2_95) else {
+            panic!("the lower side")
+        };
+        let e = exact.exp();
+        let slope = 2.0 * (1.0 - e) * e / (problem.w * problem.w);
+        assert!((t - exact).abs() <= END_TOL / slope, "{t} against {exact}");
+    }
+
+    #[test]
+    fn a_profile_whose_minimum_lies_beyond_the_trusted_region_is_not_known_there() {
+        // The profile of p0 at t minimises over p1 at p1 = t, beyond p1 < 0.02 for every t >= 0.05:
+        // held at the edge the cost would rise past the threshold at once (9 s^2 at t = 0.05), an
+        // upper end 5% above the estimate where the profile's is 68%. The side is open instead.
+        let problem = Skewed {
+            w: 0.5,
+            v: 0.1,
+            trust: [f64::INFINITY, 0.02],
+            evaluations: AtomicUsize::new(0),
+        };
+        match profile(&problem, true).end(0, 1.0, CHI2_95) {
+            Side::Untrusted(t) => assert!(t < 0.05, "{t}"),
+            other => panic!("{other:?}"),
+        }
+        // Below the estimate the minimum (p1 = t < 0) is trusted: the closed form.
+        let exact = (1.0 - problem.w * CHI2_95.sqrt()).ln();
+        let Side::At(t) = profile(&problem, true).end(0, -1.0, CHI2_95) else {
+            panic!("the lower side")
+        };
+        let e = exact.exp();
+        assert!(
+            (t - exact).abs() <= END_TOL / (2.0 * (1.0 - e) * e / 0.25),
+            "{t}"
+        );
     }
 }
