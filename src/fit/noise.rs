@@ -24,11 +24,16 @@ use crate::image_model::{Evaluation, ImageModel};
 const VARIANCE_FLOOR: f64 = 1e-6;
 
 /// The relative noise (root mean square residual over the mean signal) below which an image is taken
-/// as noise-free and its weights are left as they are: no sensor is this quiet (a 20-bit
-/// quantisation step at full scale is 1e-6), so the residuals are the model's own numerical error (a
-/// quadrature's, at 1e-8 here), which a noise model does not describe, and weights made from it would
-/// only chase rounding.
-pub(crate) const NOISE_FREE: f64 = 1e-6;
+/// as noise-free and its weights are left as they are. No photograph is this quiet: shot noise alone
+/// is `1 / sqrt(electrons)` relative, so 1e-4 needs 1e8 photo-electrons in every pixel (a thousand
+/// exposures of a full well of 1e5, averaged). Below it the residuals are the forward model's own
+/// numerical error (the quadrature's under the error control at 1e-3: 1e-5 to 1e-4 relative, docs/
+/// benchmarks.md), which grows with the signal as no sensor's noise does: a noise model fitted to it
+/// changed the weights by 7% to 24% at every reweighting and moved a self-fit by two of its standard
+/// errors each time, up to the driver's limit of 12 ("Error-controlled fits at the same final
+/// accuracy"). An image this quiet is fitted with the weights it has (equal ones, without standard
+/// errors), still without bias, and its standard errors still come from its residuals.
+pub(crate) const NOISE_FREE: f64 = 1e-4;
 
 /// The weights have settled when no pixel's relative weight (its share of the mean) moves by more
 /// than this.
