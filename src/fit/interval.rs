@@ -125,7 +125,7 @@ pub(crate) fn intervals<M: ImageModel>(
                 level: 0.95,
                 lower: None,
                 upper: upper.value(),
-                note: Some(format!("{} at its lower limit{}", names[k], upper.note())),
+                note: Some(format!("{} at its lower limit{}", names[k], upper.note("above"))),
             };
         }
         let quadratic = Interval {
@@ -152,7 +152,7 @@ pub(crate) fn intervals<M: ImageModel>(
             level: 0.95,
             lower: lower.value(),
             upper: upper.value(),
-            note: Some(format!("{why}{}{}", lower.note(), upper.note())),
+            note: Some(format!("{why}{}", Side::notes(lower, upper))),
         }
     })
 }
@@ -178,14 +178,26 @@ impl Side {
         }
     }
 
-    /// What an interval's note says of this side.
-    fn note(self) -> String {
+    /// What an interval's note says of this side, `below` or `above` the estimate.
+    fn note(self, side: &str) -> String {
         match self {
             Side::Untrusted(t) => format!(
-                "; open beyond {:.3e}, where the record is no longer trusted (a record there would tell)",
+                "; open {side} {:.3e}, where the record is no longer trusted (a record there would tell)",
                 t.exp()
             ),
             _ => String::new(),
+        }
+    }
+
+    /// What an interval's note says of its two sides: one sentence where both end untrusted at the
+    /// same point (the estimate itself at the edge of the trusted region).
+    fn notes(lower: Side, upper: Side) -> String {
+        match (lower, upper) {
+            (Side::Untrusted(a), Side::Untrusted(b)) if a == b => format!(
+                "; open on both sides of {:.3e}, the edge of the region where the record is trusted (a record there would tell)",
+                a.exp()
+            ),
+            _ => format!("{}{}", lower.note("below"), upper.note("above")),
         }
     }
 }
@@ -495,5 +507,19 @@ mod tests {
             (t - exact).abs() <= END_TOL / (2.0 * (1.0 - e) * e / 0.25),
             "{t}"
         );
+    }
+
+    #[test]
+    fn the_notes_name_the_side_and_say_it_once_where_both_end_at_the_estimate() {
+        let (a, b) = (Side::Untrusted(-1.0), Side::Untrusted(0.5));
+        let two = Side::notes(a, b);
+        assert!(
+            two.contains("open below 3.679e-1") && two.contains("open above 1.649e0"),
+            "{two}"
+        );
+        let both = Side::notes(a, a);
+        assert_eq!(both.matches("3.679e-1").count(), 1, "{both}");
+        assert!(both.contains("open on both sides"), "{both}");
+        assert_eq!(Side::notes(Side::At(0.0), Side::Open), "");
     }
 }
