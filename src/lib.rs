@@ -15,6 +15,7 @@
 //! | [`derivatives`] | exact derivatives with respect to (sigma_a, sigma_s) or their logs, by seeding the material |
 //! | [`models`] | the BSSRDF trait and the two models, directional and classic dipole; many queries at once; the queries format |
 //! | [`scene`], [`image`], [`camera`] | the scene TOML: sphere, light, camera, pixel mapping, mirror symmetry; images, OpenEXR and PNG files, masks; the synthetic camera (an image of radiance made into a photograph) |
+//! | [`mesh`] | closed triangle meshes: OBJ files, validation, exact ray queries through a BVH, test shapes |
 //! | [`image_model`], [`locate`] | the one interface of a model of the image ([`image_model::ImageModel`]) and the models by name; a camera image's sphere, light and window found, and its scene |
 //! | [`forward`] | the BSSRDF image integral and its Jacobian ([`forward::ImageIntegral`], [`forward::BssrdfImage`]), three integrators, the error control |
 //! | [`render`] | the ground-truth renderer: a volumetric path tracer of the sphere with the refracted beam, and the derivatives of its estimate |
@@ -52,6 +53,7 @@ pub mod io;
 pub mod lanes;
 pub mod locate;
 pub mod material;
+pub mod mesh;
 pub mod models;
 pub mod numerics;
 pub mod path_model;

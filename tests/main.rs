@@ -22,6 +22,7 @@ mod lanes;
 mod linear_input;
 mod lm_starts;
 mod locate;
+mod mesh;
 mod path_fit;
 mod path_model;
 mod photograph;
