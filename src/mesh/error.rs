@@ -46,7 +46,7 @@ pub enum MeshError {
     },
     /// A triangle has zero (or, against the mesh's size, negligible) area, or uses a vertex twice.
     #[error(
-        "triangle {triangle} is degenerate: area {area:e} mm^2, below {threshold:e} mm^2 \
+        "triangle {triangle} is degenerate: area {area:.3e} mm^2, below {threshold:.3e} mm^2 \
          (1e-12 times the squared diagonal of the mesh's bounding box)"
     )]
     Degenerate {
