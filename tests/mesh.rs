@@ -319,11 +319,22 @@ fn bad_meshes_are_refused_with_their_reason() {
     let inward: Vec<[usize; 3]> = t.iter().map(|&[a, b, c]| [a, c, b]).collect();
     let (e, m) = refused(v.clone(), inward);
     assert!(
-        matches!(e, MeshError::Inward { volume } if (volume + 1.0).abs() < 1e-15),
+        matches!(e, MeshError::Inward { volume, triangle: 0 } if (volume + 1.0).abs() < 1e-15),
         "{m}"
     );
     assert!(
         m.contains("the normals point inward; reverse the winding"),
+        "{m}"
+    );
+    // A second, separate cube wound inside out beside an outward one: its part is named, although the
+    // total volume (1 - 1/8) is positive.
+    let mut v2 = v.clone();
+    v2.extend(v.iter().map(|p| 0.5 * *p + DVec3::splat(3.0)));
+    let mut t2 = t.clone();
+    t2.extend(t.iter().map(|&[a, b, c]| [a + 8, c + 8, b + 8]));
+    let (e, m) = refused(v2, t2);
+    assert!(
+        matches!(e, MeshError::Inward { volume, triangle: 12 } if (volume + 0.125).abs() < 1e-14),
         "{m}"
     );
     // A NaN vertex, by index.

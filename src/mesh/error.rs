@@ -108,11 +108,16 @@ pub enum MeshError {
         /// Where the contradiction was found.
         triangle: usize,
     },
-    /// The enclosed volume is negative.
-    #[error("the normals point inward; reverse the winding (the enclosed volume is {volume} mm^3)")]
+    /// A connected part of the mesh encloses a negative volume: it is wound inside out.
+    #[error(
+        "the normals point inward; reverse the winding (the part of the mesh with triangle {triangle} \
+         encloses {volume} mm^3)"
+    )]
     Inward {
-        /// The signed volume.
+        /// The signed volume of that part.
         volume: f64,
+        /// The first triangle of that part.
+        triangle: usize,
     },
     /// A generated sphere or ellipsoid asked for more subdivisions than the generators make.
     #[error("{subdivisions} subdivisions asked for; at most 9 (5.2 million triangles)")]

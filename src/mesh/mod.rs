@@ -82,7 +82,7 @@ pub struct Hit {
 impl Mesh {
     /// The mesh of `vertices` (mm) and `triangles` (indices into `vertices`, counter-clockwise seen
     /// from outside), validated: finite vertices, indices in range, no degenerate triangle, closed,
-    /// two-manifold, consistently wound, and outward (positive enclosed volume).
+    /// two-manifold, consistently wound, and outward (every connected part encloses a positive volume).
     pub fn new(vertices: Vec<DVec3>, triangles: Vec<[usize; 3]>) -> Result<Mesh, MeshError> {
         topology::check_vertices(&vertices)?;
         topology::check_indices(vertices.len(), &triangles)?;
@@ -109,15 +109,26 @@ impl Mesh {
             normals.push(cross / (2.0 * area));
             areas.push(area);
         }
-        topology::check_edges(&triangles)?;
-        // The divergence theorem: each triangle with the origin spans a signed tetrahedron.
-        let volume = triangles
-            .iter()
-            .map(|t| vertices[t[0]].dot(vertices[t[1]].cross(vertices[t[2]])))
-            .sum::<f64>()
-            / 6.0;
-        if volume.is_nan() || volume <= 0.0 {
-            return Err(MeshError::Inward { volume });
+        let parts = topology::check_edges(&triangles)?;
+        // The divergence theorem: each triangle with the origin spans a signed tetrahedron. Each
+        // connected part must enclose a positive volume: an inward part is refused even beside a
+        // larger outward one (so a hollow object, a shell inside a shell, is refused too).
+        let tetrahedron = |t: &[usize; 3]| vertices[t[0]].dot(vertices[t[1]].cross(vertices[t[2]]));
+        let mut volume = 0.0;
+        for part in &parts {
+            let v = part
+                .iter()
+                .map(|&i| tetrahedron(&triangles[i]))
+                .sum::<f64>()
+                / 6.0;
+            if v.is_nan() || v <= 0.0 {
+                let triangle = part.iter().copied().min().unwrap_or(0);
+                return Err(MeshError::Inward {
+                    volume: v,
+                    triangle,
+                });
+            }
+            volume += v;
         }
         let boxes: Vec<(DVec3, DVec3)> = triangles
             .iter()

@@ -75,8 +75,10 @@ fn edge_uses(triangles: &[[usize; 3]]) -> HashMap<(usize, usize), EdgeUse> {
 }
 
 /// Every edge shared by exactly two triangles, running opposite ways in them. The problems are looked
-/// for in the triangles' order, so the one reported does not depend on hashing.
-pub(super) fn check_edges(triangles: &[[usize; 3]]) -> Result<(), MeshError> {
+/// for in the triangles' order, so the one reported does not depend on hashing. Returns the connected
+/// parts of the mesh (their triangles, each part's in walk order), in the order of their first
+/// triangles.
+pub(super) fn check_edges(triangles: &[[usize; 3]]) -> Result<Vec<Vec<usize>>, MeshError> {
     let map = edge_uses(triangles);
     for (i, t) in triangles.iter().enumerate() {
         for (a, b) in edges(t) {
@@ -107,8 +109,9 @@ pub(super) fn check_edges(triangles: &[[usize; 3]]) -> Result<(), MeshError> {
 fn orientation(
     triangles: &[[usize; 3]],
     map: &HashMap<(usize, usize), EdgeUse>,
-) -> Result<(), MeshError> {
+) -> Result<Vec<Vec<usize>>, MeshError> {
     let mut parity: Vec<Option<bool>> = vec![None; triangles.len()];
+    let mut parts = Vec::new();
     for seed in 0..triangles.len() {
         if parity[seed].is_some() {
             continue;
@@ -143,8 +146,9 @@ fn orientation(
             }
         }
         flipped_in(triangles, map, &part, &parity)?;
+        parts.push(part);
     }
-    Ok(())
+    Ok(parts)
 }
 
 /// The error for a connected part whose triangles do not all have the same parity.
@@ -180,4 +184,62 @@ fn flipped_in(
         component: part.len(),
         edge,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The six-vertex triangulation of the real projective plane: closed (every edge in exactly two
+    /// triangles) and not orientable, whatever the windings.
+    #[test]
+    fn the_projective_plane_is_refused_as_non_orientable() {
+        let faces = [
+            [1, 2, 3],
+            [1, 3, 4],
+            [1, 4, 5],
+            [1, 5, 6],
+            [1, 6, 2],
+            [2, 3, 5],
+            [3, 4, 6],
+            [4, 5, 2],
+            [5, 6, 3],
+            [6, 2, 4],
+        ];
+        let triangles: Vec<[usize; 3]> = faces.iter().map(|f| f.map(|k| k - 1)).collect();
+        let map = edge_uses(&triangles);
+        assert_eq!(map.len(), 15);
+        assert!(map.values().all(|u| u.count == 2));
+        for flip in 0..triangles.len() {
+            let mut t = triangles.clone();
+            t[flip].swap(0, 1);
+            assert!(matches!(
+                check_edges(&t),
+                Err(MeshError::NonOrientable { .. })
+            ));
+        }
+    }
+
+    /// Two separate tetrahedra, the second wound inside out: each part is consistent on its own, so the
+    /// walk passes (the volumes' signs are the caller's); one triangle of the second reversed is named
+    /// within its part of four.
+    #[test]
+    fn each_connected_part_is_oriented_on_its_own() {
+        let tetra = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]];
+        let mut t: Vec<[usize; 3]> = tetra.to_vec();
+        t.extend(tetra.iter().map(|&[a, b, c]| [a + 4, c + 4, b + 4]));
+        let parts = check_edges(&t).unwrap();
+        assert_eq!(parts.len(), 2);
+        assert_eq!((parts[0].len(), parts[1].len(), parts[1][0]), (4, 4, 4));
+        t[5].swap(1, 2);
+        match check_edges(&t) {
+            Err(MeshError::Flipped {
+                triangle,
+                flipped,
+                component,
+                ..
+            }) => assert_eq!((triangle, flipped, component), (5, 1, 4)),
+            other => panic!("{other:?}"),
+        }
+    }
 }
