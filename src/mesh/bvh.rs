@@ -11,6 +11,12 @@ use glam::DVec3;
 const LEAF_SIZE: usize = 4;
 /// The number of bins of the surface area heuristic along the chosen axis.
 const BINS: usize = 12;
+/// The deepest node: a node this deep is a leaf, however many primitives it holds. A traversal's
+/// stack then never holds more than `MAX_DEPTH + 1` nodes (each level pushes at most one node beside
+/// the one it descends into), so it lives on the call stack with no allocation. Balanced trees of a
+/// million triangles are about 20 deep; the limit only matters for pathological inputs, where it costs
+/// time, never answers (a leaf tests all its primitives).
+const MAX_DEPTH: usize = 48;
 
 /// A node: its box, and either its primitives (`order[first..first + count]`, `count > 0`) or, for an
 /// interior node (`count == 0`), its second child (the first is the next node).
@@ -20,6 +26,24 @@ struct Node {
     max: DVec3,
     first: usize,
     count: usize,
+}
+
+/// A traversal's nodes still to visit, on the call stack (its size is bounded by `MAX_DEPTH`).
+struct Stack {
+    items: [usize; MAX_DEPTH + 2],
+    len: usize,
+}
+
+impl Stack {
+    fn push(&mut self, n: usize) {
+        self.items[self.len] = n;
+        self.len += 1;
+    }
+
+    fn pop(&mut self) -> Option<usize> {
+        self.len = self.len.checked_sub(1)?;
+        Some(self.items[self.len])
+    }
 }
 
 /// The hierarchy: nodes depth first and the primitives in leaf order.
@@ -51,7 +75,7 @@ impl Bvh {
             .collect();
         let mut order: Vec<usize> = (0..boxes.len()).collect();
         let mut nodes = Vec::with_capacity(2 * boxes.len() / LEAF_SIZE + 1);
-        build_node(&padded, &mut order, 0, &mut nodes);
+        build_node(&padded, &mut order, 0, 0, &mut nodes);
         Bvh { nodes, order }
     }
 
@@ -69,7 +93,10 @@ impl Bvh {
     ) {
         let inv = direction.recip();
         let mut bound = t_max;
-        let mut stack = Vec::with_capacity(64);
+        let mut stack = Stack {
+            items: [0; MAX_DEPTH + 2],
+            len: 0,
+        };
         if self
             .entry(0, origin, direction, inv, t_min, bound)
             .is_some()
@@ -131,8 +158,15 @@ impl Bvh {
     }
 }
 
-/// Build the node over `order[..]` (whose items start at `offset` in the final order) and its subtree.
-fn build_node(boxes: &[(DVec3, DVec3)], order: &mut [usize], offset: usize, nodes: &mut Vec<Node>) {
+/// Build the node over `order[..]` (whose items start at `offset` in the final order), `depth` below
+/// the root, and its subtree.
+fn build_node(
+    boxes: &[(DVec3, DVec3)],
+    order: &mut [usize],
+    offset: usize,
+    depth: usize,
+    nodes: &mut Vec<Node>,
+) {
     let (min, max) = union(boxes, order);
     let index = nodes.len();
     nodes.push(Node {
@@ -141,16 +175,16 @@ fn build_node(boxes: &[(DVec3, DVec3)], order: &mut [usize], offset: usize, node
         first: offset,
         count: order.len(),
     });
-    if order.len() <= LEAF_SIZE {
+    if order.len() <= LEAF_SIZE || depth >= MAX_DEPTH {
         return;
     }
     let Some(mid) = split(boxes, order, half_area(min, max)) else {
         return;
     };
     let (left, right) = order.split_at_mut(mid);
-    build_node(boxes, left, offset, nodes);
+    build_node(boxes, left, offset, depth + 1, nodes);
     let second = nodes.len();
-    build_node(boxes, right, offset + mid, nodes);
+    build_node(boxes, right, offset + mid, depth + 1, nodes);
     nodes[index].first = second;
     nodes[index].count = 0;
 }
