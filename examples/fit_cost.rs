@@ -6,10 +6,12 @@
 //! `cargo run --release --example fit_cost -- [--repeat N] [--unweighted]` prints the table of
 //! docs/benchmarks.md ("Error-controlled fits at the same final accuracy"); `--unweighted` fits the
 //! plain squared error (no noise model). The rules (fixed 256, 512, 1024 and 2048 points, the error
-//! control at its default tolerance) alternate, fit by fit, `N` times each (default 3, after one untimed
-//! fit); the table gives the medians of the wall times. Its last column compares the error control
-//! with the cheapest fixed rule whose estimate is at least as accurate (the larger of the two relative
-//! errors against the truth), and with the fixed rule of 256 points.
+//! control at tolerances 1e-2, 3e-3 and its default 1e-3) alternate, fit by fit, `N` times each
+//! (default 3, after one untimed fit); the table gives the medians of the wall times. Its last column
+//! compares each error control with the cheapest fixed rule whose estimate is at least as accurate (the
+//! larger of the two relative errors against the truth). A second table gives issue 32's bar the other
+//! way round: the cheapest error control at least as accurate as the fixed rule of 256 points, and its
+//! wall time over that rule's.
 
 use sssfit::fit::{ChannelFit, FitOptions, Observation, fit};
 use sssfit::forward::{ImageIntegral, IntegratorConfig, IntegratorKind};
@@ -61,23 +63,22 @@ impl Timed {
     }
 }
 
-/// The error control's wall time against the cheapest fixed rule at least as accurate (its name and
-/// the ratio), or against the finest where none is.
-fn against_equal_accuracy(timed: &[(String, Timed)], truth: [f64; 2]) -> String {
-    let (controlled, fixed) = timed.split_last().unwrap();
-    let target = controlled.1.error(truth);
-    let equal = fixed
+/// The wall time of `this` against the cheapest of `others` at least as accurate (its name and the
+/// ratio), or against the most accurate where none is.
+fn against_equal_accuracy(this: &Timed, others: &[(String, Timed)], truth: [f64; 2]) -> String {
+    let target = this.error(truth);
+    let equal = others
         .iter()
         .filter(|(_, t)| t.error(truth) <= target)
         .min_by(|a, b| a.1.wall.total_cmp(&b.1.wall));
     match equal {
-        Some((name, t)) => format!("{:.2} ({name})", controlled.1.wall / t.wall),
+        Some((name, t)) => format!("{:.2} ({name})", this.wall / t.wall),
         None => {
-            let (name, t) = fixed.last().unwrap();
-            format!(
-                "< {:.2} (none; {name} less accurate)",
-                controlled.1.wall / t.wall
-            )
+            let (name, t) = others
+                .iter()
+                .min_by(|a, b| a.1.error(truth).total_cmp(&b.1.error(truth)))
+                .unwrap();
+            format!("< {:.2} (none; {name} less accurate)", this.wall / t.wall)
         }
     }
 }
@@ -97,12 +98,23 @@ fn main() {
         ("fixed 512".to_string(), quadrature(512)),
         ("fixed 1024".to_string(), quadrature(1024)),
         ("fixed 2048".to_string(), quadrature(2048)),
+        (
+            "tolerance 1e-2".to_string(),
+            IntegratorConfig::with_tolerance(1e-2),
+        ),
+        (
+            "tolerance 3e-3".to_string(),
+            IntegratorConfig::with_tolerance(3e-3),
+        ),
         ("tolerance 1e-3".to_string(), IntegratorConfig::default()),
     ];
+    // The first `FIXED` rules are fixed, the others the error control.
+    const FIXED: usize = 4;
     println!(
         "| R (mm) | model | rule | wall median (s) | iterations | phases | noise reweightings | rel. error sigma_a | rel. error sigma_s | wall / fixed 256 | error control / fixed rule of equal accuracy |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut summary = Vec::new();
     for radius in [1.0, 5.0, 10.0, 100.0] {
         let scene = Scene::paper_default(radius).unwrap();
         for model in BssrdfKind::ALL {
@@ -145,8 +157,8 @@ fn main() {
                 let c = &t.fit;
                 let e = t.relative(truth);
                 let reweightings = c.noise.first().map_or(0, |n| n.reweightings);
-                let equal = match i + 1 == timed.len() {
-                    true => against_equal_accuracy(&timed, truth),
+                let equal = match i >= FIXED {
+                    true => against_equal_accuracy(t, &timed[..FIXED], truth),
                     false => String::new(),
                 };
                 println!(
@@ -159,6 +171,30 @@ fn main() {
                     t.wall / fixed
                 );
             }
+            // The bar of issue 32: the cheapest error control at least as accurate as fixed 256, its
+            // wall time over fixed 256's.
+            let (_, fixed_256) = &timed[0];
+            let target = fixed_256.error(truth);
+            let cheapest = timed[FIXED..]
+                .iter()
+                .filter(|(_, t)| t.error(truth) <= target)
+                .min_by(|a, b| a.1.wall.total_cmp(&b.1.wall));
+            summary.push(match cheapest {
+                Some((name, t)) => format!(
+                    "| {radius} | {model} | {target:.1e} | {name} | {:.1e} | {:.2} |",
+                    t.error(truth),
+                    t.wall / fixed_256.wall
+                ),
+                None => format!("| {radius} | {model} | {target:.1e} | none as accurate | | |"),
+            });
         }
+    }
+    println!();
+    println!(
+        "| R (mm) | model | fixed 256: larger rel. error | the cheapest error control as accurate | its error | its wall / fixed 256 |"
+    );
+    println!("|---|---|---|---|---|---|");
+    for line in summary {
+        println!("{line}");
     }
 }
