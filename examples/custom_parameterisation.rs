@@ -47,7 +47,7 @@ fn main() {
         observed[k] *= 3.0;
     }
     // 2. The library's residuals, with a forward model around the caller's starting point.
-    let mask = scene.sphere_mask();
+    let mask = scene.object_mask();
     let pixels: Vec<usize> = (0..mask.len()).filter(|&k| mask[k]).collect();
     let image = BssrdfImage::new(
         &scene,

@@ -57,7 +57,8 @@ fn main() {
                 .and_then(|i| flags[i + 1..i + 2].parse::<usize>().ok())
             {
                 // Keep only chords 0..=k (a truncation study; the image changes).
-                let (c, rr) = (scene.sphere.center, scene.sphere.radius);
+                let sphere = *scene.sphere("the truncation study").unwrap();
+                let (c, rr) = (sphere.center, sphere.radius);
                 let (l, e0) = scene.directional_light().unwrap();
                 let sigma_t = sigma_a + 0.3;
                 let trunc = sssfit::render::beam::Truncation {

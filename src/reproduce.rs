@@ -249,7 +249,7 @@ pub fn run_cases(
                 width: scene.camera.width,
                 height: scene.camera.height,
                 values: obs.channels[0].values.clone(),
-                mask: scene.sphere_mask(),
+                mask: scene.object_mask(),
             };
             progress.println(&format!(
                 "R = {radius} mm, truth ({}, {}): {} in {:.1} s; directional ({:.4e}, {:.4e}), dipole ({:.4e}, {:.4e}), path ({:.4e}, {:.4e})",
@@ -421,7 +421,7 @@ fn profile_row(scene: &Scene) -> Vec<(usize, f64)> {
                 .map(|v| (row * scene.camera.width + j, v))
         })
         .map(|(k, v)| {
-            let x = v.xo - scene.sphere.center;
+            let x = v.xo - scene.body.origin();
             (k, x.dot(e).atan2(x.dot(w_l)).to_degrees())
         })
         .collect()

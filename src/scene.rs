@@ -1,4 +1,5 @@
-//! The scene: a sphere, a light, a camera and the fixed material constants, read from TOML.
+//! The scene: a body (a sphere or a closed triangle mesh), a light, a camera and the fixed material
+//! constants, read from TOML.
 //!
 //! The format is that of `docs/scene-format.md`; every tool of the project (forward model, renderer,
 //! fits) reads it, so that an image made by one can be fitted by another.
@@ -7,6 +8,7 @@
 //! |---|---|---|---|
 //! | `[sphere]` | `radius` | required | radius `R` (mm), `> 0` |
 //! | | `center` | `[0, 0, 0]` | centre (mm) |
+//! | `[mesh]` | `path` | required | in place of `[sphere]`: a Wavefront OBJ file (mm), relative to the scene file's folder |
 //! | `[light]` | `kind` | `"directional"` | `"directional"` or `"constant"` (uniform environment) |
 //! | | `direction` | `[0, 0, 1]` | directional: unit vector from the scene **toward** the light |
 //! | | `irradiance` | `1` | directional: irradiance on a plane perpendicular to the beam |
@@ -15,8 +17,8 @@
 //! | | `direction` | `[sin 45, 0, cos 45]` | unit vector from the sphere centre **toward** the camera |
 //! | | `up` | `[0, 1, 0]` | up vector (not parallel to `direction`) |
 //! | | `width`, `height` | `128` | image size in pixels |
-//! | | `extent` | `2.2 R` | orthographic: full width of the view (mm) |
-//! | | `distance` | required for pinhole | pinhole: eye distance from the sphere centre (mm), `> R` |
+//! | | `extent` | `2.2 R` (required for a mesh) | orthographic: full width of the view (mm) |
+//! | | `distance` | required for pinhole | pinhole: eye distance from the sphere centre (mm), `> R`, or from a mesh's origin (outside it) |
 //! | | `fov_deg` | required for pinhole | pinhole: horizontal field of view (degrees), in (0, 180) |
 //! | | `look_at` | the sphere's centre | the point at the frame's centre (mm): orthographic, the view is centred on it; pinhole, the optical axis runs from the eye toward it |
 //! | | `frame` | `[bin width, bin height]` | the camera's whole frame in pixels, across which `extent` or `fov_deg` spans |
@@ -29,9 +31,11 @@
 //! Missing sections take their defaults, so that the paper's scene needs only `[sphere] radius`.
 //! Direction vectors are normalised on load; unknown keys are errors.
 
+use crate::mesh::Mesh;
 use glam::DVec3;
 use serde::Deserialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// A scene that cannot be read or is not valid.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -55,6 +59,17 @@ pub enum SceneError {
         /// What is wrong with it.
         problem: String,
     },
+    /// The mesh of a `[mesh]` section cannot be read or is not a valid closed mesh.
+    #[error("invalid scene: `mesh.path` = {path}: {problem}")]
+    Mesh {
+        /// The OBJ file, as resolved against the scene file's folder.
+        path: String,
+        /// What is wrong with it ([`crate::mesh::MeshError`]'s message).
+        problem: String,
+    },
+    /// A model or tool that works only on a sphere was given a mesh scene.
+    #[error("{0} needs a [sphere] scene; mesh scenes are not yet supported by it")]
+    NeedsSphere(&'static str),
 }
 
 fn invalid(key: &str, problem: impl Into<String>) -> SceneError {
@@ -99,6 +114,109 @@ impl Sphere {
             Some(t1)
         } else {
             None
+        }
+    }
+}
+
+/// The mesh of a `[mesh]` scene: the closed triangle mesh and the file it was read from.
+#[derive(Debug, Clone)]
+pub struct SceneMesh {
+    /// The OBJ file, absolute (resolved against the scene file's folder, or the working directory for
+    /// a scene given as text, then canonicalised), so that [`Scene::to_toml`] reloads from anywhere.
+    pub path: PathBuf,
+    /// The mesh (shared: a scene is cloned into every model of the image).
+    pub mesh: Arc<Mesh>,
+    /// The largest distance of a vertex from the origin of the mesh's coordinates (mm): every point of
+    /// the mesh lies within it.
+    pub radius: f64,
+}
+
+impl SceneMesh {
+    /// The scene's mesh `mesh`, read from `path`.
+    pub fn new(path: PathBuf, mesh: Mesh) -> Self {
+        let radius = mesh
+            .vertices()
+            .iter()
+            .map(|v| v.length())
+            .fold(0.0, f64::max);
+        Self {
+            path,
+            mesh: Arc::new(mesh),
+            radius,
+        }
+    }
+}
+
+impl PartialEq for SceneMesh {
+    fn eq(&self, other: &Self) -> bool {
+        self.path == other.path
+            && (Arc::ptr_eq(&self.mesh, &other.mesh)
+                || (self.mesh.vertices() == other.mesh.vertices()
+                    && self.mesh.triangles() == other.mesh.triangles()))
+    }
+}
+
+/// The object of the scene: the homogeneous medium's boundary.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Body {
+    /// A sphere (`[sphere]`).
+    Sphere(Sphere),
+    /// A closed, outward oriented triangle mesh (`[mesh]`).
+    Mesh(SceneMesh),
+}
+
+/// Where a ray from outside meets the body: its distance, the point and the outward normal there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyHit {
+    /// The distance along the ray (in units of its direction's length).
+    pub t: f64,
+    /// The point (mm).
+    pub point: DVec3,
+    /// The outward unit normal (a mesh's face normal).
+    pub normal: DVec3,
+}
+
+impl Body {
+    /// The origin of the pixel mapping: the sphere's centre, or the origin of the mesh's coordinates.
+    pub fn origin(&self) -> DVec3 {
+        match self {
+            Body::Sphere(s) => s.center,
+            Body::Mesh(_) => DVec3::ZERO,
+        }
+    }
+
+    /// A radius about [`Body::origin`] within which the whole body lies: the sphere's radius, or the
+    /// mesh's farthest vertex.
+    pub fn bounding_radius(&self) -> f64 {
+        match self {
+            Body::Sphere(s) => s.radius,
+            Body::Mesh(m) => m.radius,
+        }
+    }
+
+    /// The first point where the ray `origin + t dir` (`t > 0`, unit `dir`, `origin` outside the body)
+    /// enters the body, or `None` if it misses.
+    pub fn intersect(&self, origin: DVec3, dir: DVec3) -> Option<BodyHit> {
+        match self {
+            Body::Sphere(s) => s.intersect(origin, dir).map(|t| {
+                let point = origin + t * dir;
+                BodyHit {
+                    t,
+                    point,
+                    normal: s.normal(point),
+                }
+            }),
+            Body::Mesh(m) => m
+                .mesh
+                .intersect(origin, dir, 0.0, f64::INFINITY)
+                // From outside a closed outward mesh the first crossing enters; one that does not (a
+                // ray grazing an edge at rounding level) is taken as a miss.
+                .filter(|h| h.entering)
+                .map(|h| BodyHit {
+                    t: h.t,
+                    point: h.point,
+                    normal: h.normal,
+                }),
         }
     }
 }
@@ -285,10 +403,10 @@ pub struct SurfaceView {
 }
 
 /// A complete, validated scene.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
-    /// The sphere.
-    pub sphere: Sphere,
+    /// The object: a sphere or a mesh.
+    pub body: Body,
     /// The light.
     pub light: Light,
     /// The camera.
@@ -307,38 +425,58 @@ impl Scene {
     /// 45 degrees away in the x-z plane, orthographic, extent `2.2 R`, 128 x 128 pixels, eta 1.33, g 0.
     pub fn paper_default(radius: f64) -> Result<Scene, SceneError> {
         SceneFile {
-            sphere: SphereFile {
+            sphere: Some(SphereFile {
                 radius: Some(radius),
                 center: None,
-            },
+            }),
             ..SceneFile::default()
         }
-        .validate()
+        .validate(Path::new(""))
     }
 
-    /// Parse and validate a scene from TOML text.
+    /// Parse and validate a scene from TOML text (a `[mesh]` path relative to the working directory).
     pub fn from_toml(text: &str) -> Result<Scene, SceneError> {
-        let file: SceneFile = toml::from_str(text).map_err(|e| SceneError::Toml(e.to_string()))?;
-        file.validate()
+        Self::from_toml_in(text, Path::new(""))
     }
 
-    /// Read a scene file.
+    /// Parse and validate a scene from TOML text whose `[mesh]` path is relative to the folder `base`.
+    pub fn from_toml_in(text: &str, base: &Path) -> Result<Scene, SceneError> {
+        let file: SceneFile = toml::from_str(text).map_err(|e| SceneError::Toml(e.to_string()))?;
+        file.validate(base)
+    }
+
+    /// Read a scene file (a `[mesh]` path relative to the file's folder).
     pub fn from_file(path: &Path) -> Result<Scene, SceneError> {
         let text = std::fs::read_to_string(path).map_err(|e| SceneError::Io {
             path: path.display().to_string(),
             message: e.to_string(),
         })?;
-        Self::from_toml(&text)
+        Self::from_toml_in(&text, path.parent().unwrap_or(Path::new("")))
+    }
+
+    /// The sphere, for `what` (a model or tool that works only on a sphere, named in the error), or
+    /// [`SceneError::NeedsSphere`] for a mesh scene.
+    pub fn sphere(&self, what: &'static str) -> Result<&Sphere, SceneError> {
+        match &self.body {
+            Body::Sphere(s) => Ok(s),
+            Body::Mesh(_) => Err(SceneError::NeedsSphere(what)),
+        }
     }
 
     /// The scene as TOML, in the format it is read from.
     pub fn to_toml(&self) -> String {
         let v = |x: DVec3| format!("[{:?}, {:?}, {:?}]", x.x, x.y, x.z);
-        let mut s = format!(
-            "[sphere]\nradius = {:?}\ncenter = {}\n\n[light]\n",
-            self.sphere.radius,
-            v(self.sphere.center)
-        );
+        let mut s = match &self.body {
+            Body::Sphere(sphere) => format!(
+                "[sphere]\nradius = {:?}\ncenter = {}\n\n[light]\n",
+                sphere.radius,
+                v(sphere.center)
+            ),
+            Body::Mesh(m) => format!(
+                "[mesh]\npath = {}\n\n[light]\n",
+                toml::Value::String(m.path.to_string_lossy().into_owned())
+            ),
+        };
         match self.light {
             Light::Directional {
                 direction,
@@ -373,7 +511,7 @@ impl Scene {
             c.height,
         );
         if c.look != DVec3::ZERO {
-            s += &format!("look_at = {}\n", v(self.sphere.center + c.look));
+            s += &format!("look_at = {}\n", v(self.body.origin() + c.look));
         }
         if let Some((w, h)) = c.frame {
             s += &format!("frame = [{w}, {h}]\n");
@@ -398,39 +536,58 @@ impl Scene {
 
     /// The view of the point `(dx, dy)` in `[0, 1)^2` of pixel `(row, column)`.
     pub fn view(&self, row: usize, column: usize, dx: f64, dy: f64) -> Option<SurfaceView> {
-        let ray = self.camera.ray(self.sphere.center, row, column, dx, dy);
+        let ray = self.camera.ray(self.body.origin(), row, column, dx, dy);
+        let sphere = match &self.body {
+            Body::Sphere(sphere) => sphere,
+            Body::Mesh(m) => {
+                // An orthographic ray starts in the plane through the origin, across the mesh: move its
+                // start back by twice the bounding radius, in front of every point of the mesh.
+                let start = match self.camera.projection {
+                    Projection::Orthographic { .. } => {
+                        ray.origin + 2.0 * m.radius * self.camera.back
+                    }
+                    Projection::Pinhole { .. } => ray.origin,
+                };
+                let hit = self.body.intersect(start, ray.dir)?;
+                return Some(SurfaceView {
+                    xo: hit.point,
+                    no: hit.normal,
+                    wo: -ray.dir,
+                });
+            }
+        };
         let xo = match self.camera.projection {
             Projection::Orthographic { .. } => {
                 // The ray starts in the plane through the centre: x_o = p + sqrt(R^2 - |p - c|^2) back.
-                let d2 = (ray.origin - self.sphere.center).length_squared();
-                let r2 = self.sphere.radius * self.sphere.radius;
+                let d2 = (ray.origin - sphere.center).length_squared();
+                let r2 = sphere.radius * sphere.radius;
                 if d2 >= r2 {
                     return None;
                 }
                 ray.origin + (r2 - d2).sqrt() * self.camera.back
             }
             Projection::Pinhole { .. } => {
-                let t = self.sphere.intersect(ray.origin, ray.dir)?;
+                let t = sphere.intersect(ray.origin, ray.dir)?;
                 ray.origin + t * ray.dir
             }
         };
         Some(SurfaceView {
             xo,
-            no: self.sphere.normal(xo),
+            no: sphere.normal(xo),
             wo: -ray.dir,
         })
     }
 
-    /// The mask of sphere pixels, row-major: those whose centre ray hits the sphere, or where a pixel
-    /// averages several points ([`Scene::point_scene`]), any of whose points' rays does.
-    pub fn sphere_mask(&self) -> Vec<bool> {
+    /// The mask of the object's pixels, row-major: those whose centre ray hits the body, or where a
+    /// pixel averages several points ([`Scene::point_scene`]), any of whose points' rays does.
+    pub fn object_mask(&self) -> Vec<bool> {
         let (w, h) = (self.camera.width, self.camera.height);
         match self.point_scene() {
             None => (0..w * h)
                 .map(|k| self.pixel_view(k / w, k % w).is_some())
                 .collect(),
             Some((points, n)) => {
-                let fine = points.sphere_mask();
+                let fine = points.object_mask();
                 let mut mask = vec![false; w * h];
                 for (k, hit) in fine.iter().enumerate() {
                     let (row, column) = (k / (w * n), k % (w * n));
@@ -462,7 +619,7 @@ impl Scene {
         let c = &self.camera;
         let m = n / c.bin;
         let (fw, fh) = c.frame_size();
-        let mut points = *self;
+        let mut points = self.clone();
         points.camera = Camera {
             width: c.width * n,
             height: c.height * n,
@@ -489,8 +646,10 @@ impl Scene {
     /// The mirror symmetry of the image, if the scene has one: the plane through the sphere centre that
     /// contains the light and camera directions, when the camera frame maps it onto the middle row
     /// ([`Mirror::Rows`]: pixel rows `i` and `H - 1 - i` see mirror points) or the middle column.
+    ///
+    /// A mesh has no mirror symmetry that the scene knows of: `None`.
     pub fn mirror(&self) -> Option<Mirror> {
-        if !self.camera.is_centred() {
+        if matches!(self.body, Body::Mesh(_)) || !self.camera.is_centred() {
             return None;
         }
         let (w_l, _) = self.directional_light()?;
@@ -556,8 +715,8 @@ impl Mirror {
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SceneFile {
-    #[serde(default)]
-    sphere: SphereFile,
+    sphere: Option<SphereFile>,
+    mesh: Option<MeshFile>,
     #[serde(default)]
     light: LightFile,
     #[serde(default)]
@@ -571,6 +730,12 @@ struct SceneFile {
 struct SphereFile {
     radius: Option<f64>,
     center: Option<[f64; 3]>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MeshFile {
+    path: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -654,21 +819,58 @@ fn pixels(key: &str, n: Option<i64>) -> Result<usize, SceneError> {
 }
 
 impl SceneFile {
-    /// The scene the file describes, each section checked in the order of the file format: the sphere,
-    /// the light, the camera (whose defaults depend on the radius), then the material constants. The
-    /// first invalid key is the error.
-    fn validate(self) -> Result<Scene, SceneError> {
-        let sphere = self.sphere.validate()?;
+    /// The scene the file describes, each section checked in the order of the file format: the body
+    /// (a `[sphere]` or a `[mesh]`, whose path is relative to `base`), the light, the camera (whose
+    /// defaults depend on the radius), then the material constants. The first invalid key is the error.
+    fn validate(self, base: &Path) -> Result<Scene, SceneError> {
+        let body = match (self.sphere, self.mesh) {
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    "mesh",
+                    "and [sphere] are both given: a scene has one body, a [sphere] or a [mesh]",
+                ));
+            }
+            (None, Some(mesh)) => Body::Mesh(mesh.validate(base)?),
+            // No body: the paper's scene needs only the radius, so name the key that is missing.
+            (sphere, None) => Body::Sphere(sphere.unwrap_or_default().validate()?),
+        };
         let light = self.light.validate()?;
-        let camera = self.camera.validate(&sphere)?;
+        let camera = self.camera.validate(&body)?;
         let (eta, g) = self.material.validate()?;
         Ok(Scene {
-            sphere,
+            body,
             light,
             camera,
             eta,
             g,
         })
+    }
+}
+
+impl MeshFile {
+    /// The mesh: a `path` that is required, relative to `base` (or absolute), to a Wavefront OBJ file
+    /// that [`Mesh::load`] reads and validates; its errors name the file and the problem.
+    fn validate(self, base: &Path) -> Result<SceneMesh, SceneError> {
+        let given = self
+            .path
+            .ok_or_else(|| invalid("mesh.path", "is missing (a Wavefront OBJ file)"))?;
+        let path = base.join(&given);
+        let mesh = Mesh::load(&path).map_err(|e| SceneError::Mesh {
+            path: format!("{:?}", path.display().to_string()),
+            problem: match e {
+                // These two name the file themselves; the scene's error names it once.
+                crate::mesh::MeshError::Unreadable { source, .. } => {
+                    format!("cannot read it: {source}")
+                }
+                crate::mesh::MeshError::Malformed { message, .. } => {
+                    format!("malformed OBJ file: {message}")
+                }
+                other => other.to_string(),
+            },
+        })?;
+        // The file was just read, so it exists; canonicalising can fail only in a race.
+        let path = std::fs::canonicalize(&path).unwrap_or(path);
+        Ok(SceneMesh::new(path, mesh))
     }
 }
 
@@ -715,7 +917,7 @@ impl LightFile {
 }
 
 impl CameraFile {
-    /// The camera of `sphere`, in four steps:
+    /// The camera of `body`, in four steps:
     ///
     /// 1. The projection of its `kind` ([`CameraFile::projection`]).
     /// 2. The optical axis: `toward` from `direction`, `back` the unit vector from `look_at` toward the
@@ -724,9 +926,9 @@ impl CameraFile {
     ///    the axis.
     /// 3. The image size, `width` and `height`.
     /// 4. The window of the frame ([`CameraFile::window`]).
-    fn validate(self, sphere: &Sphere) -> Result<Camera, SceneError> {
+    fn validate(self, body: &Body) -> Result<Camera, SceneError> {
         // 1. The projection.
-        let projection = self.projection(sphere.radius)?;
+        let projection = self.projection(body)?;
         // 2. The optical axis.
         let s45 = std::f64::consts::FRAC_1_SQRT_2;
         let toward = direction(
@@ -734,7 +936,7 @@ impl CameraFile {
             self.direction.unwrap_or([s45, 0.0, s45]),
         )?;
         let look = match self.look_at {
-            Some(p) => point("camera.look_at", p)? - sphere.center,
+            Some(p) => point("camera.look_at", p)? - body.origin(),
             None => DVec3::ZERO,
         };
         let back = match projection {
@@ -846,15 +1048,26 @@ impl CameraFile {
     }
 
     /// The projection of its `kind` (orthographic by default), with the keys of the other kind refused:
-    /// an orthographic extent `> 0` (`2.2 R` by default), or a pinhole camera's distance (required,
-    /// outside the sphere of radius `radius`) and field of view (required, in (0, 180) degrees).
-    fn projection(&self, radius: f64) -> Result<Projection, SceneError> {
+    /// an orthographic extent `> 0` (`2.2 R` by default for a sphere, required for a mesh), or a
+    /// pinhole camera's distance (required, the eye outside the body) and field of view (required, in
+    /// (0, 180) degrees).
+    fn projection(&self, body: &Body) -> Result<Projection, SceneError> {
         match self.kind.as_deref().unwrap_or("orthographic") {
             "orthographic" => {
                 not_for("camera.distance", self.distance, "orthographic")?;
                 not_for("camera.fov_deg", self.fov_deg, "orthographic")?;
+                let extent = match (self.extent, body) {
+                    (Some(extent), _) => extent,
+                    (None, Body::Sphere(sphere)) => 2.2 * sphere.radius,
+                    (None, Body::Mesh(_)) => {
+                        return Err(invalid(
+                            "camera.extent",
+                            "is required for a [mesh] scene (there is no radius to default it from)",
+                        ));
+                    }
+                };
                 Ok(Projection::Orthographic {
-                    extent: positive("camera.extent", self.extent.unwrap_or(2.2 * radius))?,
+                    extent: positive("camera.extent", extent)?,
                 })
             }
             "pinhole" => {
@@ -865,12 +1078,7 @@ impl CameraFile {
                         invalid("camera.distance", "is required for a pinhole camera")
                     })?,
                 )?;
-                if distance <= radius {
-                    return Err(invalid(
-                        "camera.distance",
-                        format!("= {distance} puts the eye inside the sphere (radius {radius})"),
-                    ));
-                }
+                self.eye_outside(body, distance)?;
                 let fov_deg = finite(
                     "camera.fov_deg",
                     self.fov_deg.ok_or_else(|| {
@@ -889,6 +1097,38 @@ impl CameraFile {
                 "camera.kind",
                 format!("= \"{other}\" is unknown (expected \"orthographic\" or \"pinhole\")"),
             )),
+        }
+    }
+}
+
+impl CameraFile {
+    /// Refuse a pinhole camera whose eye, `distance` from the body's origin along `direction`, is
+    /// inside the body (for a mesh also on it, as far as [`Mesh::contains`] can tell).
+    fn eye_outside(&self, body: &Body, distance: f64) -> Result<(), SceneError> {
+        match body {
+            Body::Sphere(sphere) if distance <= sphere.radius => Err(invalid(
+                "camera.distance",
+                format!(
+                    "= {distance} puts the eye inside the sphere (radius {})",
+                    sphere.radius
+                ),
+            )),
+            Body::Mesh(m) => {
+                let s45 = std::f64::consts::FRAC_1_SQRT_2;
+                let toward = direction(
+                    "camera.direction",
+                    self.direction.unwrap_or([s45, 0.0, s45]),
+                )?;
+                if m.mesh.contains(distance * toward) {
+                    Err(invalid(
+                        "camera.distance",
+                        format!("= {distance} puts the eye inside the mesh"),
+                    ))
+                } else {
+                    Ok(())
+                }
+            }
+            Body::Sphere(_) => Ok(()),
         }
     }
 }

@@ -67,9 +67,9 @@ fn noise_check(noise_fraction: f64) -> Result<(), SensitivityError> {
 pub struct Sensitivity {
     /// The model.
     pub model: BssrdfKind,
-    /// The sphere's radius (mm).
+    /// The sphere's radius (mm; a mesh's: the radius about its origin within which it lies).
     pub radius: f64,
-    /// The curvature `1/R` (mm^-1).
+    /// The curvature `1/R` (mm^-1; a mesh's: of that bounding sphere, not of its surface).
     pub curvature: f64,
     /// `sigma_a` at which the Jacobian is taken (mm^-1).
     pub sigma_a: f64,
@@ -132,7 +132,7 @@ pub fn analyse_model<F: ImageModel>(
     exposure_free: bool,
 ) -> Sensitivity {
     let (values, jacobian) = forward.value_and_jacobian(material);
-    let mask = forward.scene().sphere_mask();
+    let mask = forward.scene().object_mask();
     let image_max = (0..values.len())
         .filter(|&k| mask[k])
         .fold(0.0f64, |m, k| m.max(values[k]));
@@ -164,8 +164,8 @@ pub fn analyse_model<F: ImageModel>(
     let b = Bounds::of(&fisher, [material.sigma_a, material.sigma_s]);
     Sensitivity {
         model,
-        radius: forward.scene().sphere.radius,
-        curvature: 1.0 / forward.scene().sphere.radius,
+        radius: forward.scene().body.bounding_radius(),
+        curvature: 1.0 / forward.scene().body.bounding_radius(),
         sigma_a: material.sigma_a,
         sigma_s: material.sigma_s,
         noise,

@@ -45,7 +45,7 @@ proptest! {
         if dup < lines.len() { let l = lines[dup].clone(); lines.insert(dup, l); }
         match Scene::from_toml(&lines.join("\n")) {
             Ok(s) => {
-                prop_assert!(s.sphere.radius > 0.0 && s.sphere.radius.is_finite());
+                prop_assert!(s.sphere("the test").unwrap().radius > 0.0 && s.sphere("the test").unwrap().radius.is_finite());
                 prop_assert!((s.camera.back.length() - 1.0).abs() < 1e-12 && (s.camera.up.length() - 1.0).abs() < 1e-12);
                 prop_assert!(s.camera.width > 0 && s.camera.height > 0);
                 prop_assert!(s.eta > 0.0 && s.g.abs() < 1.0);

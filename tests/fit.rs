@@ -135,7 +135,7 @@ fn bad_observations_are_refused_with_a_clear_message() {
         "{e}"
     );
     // Non-finite values in sphere pixels: refused, or left out on request.
-    let mask = scene.sphere_mask();
+    let mask = scene.object_mask();
     let first = mask.iter().position(|m| *m).unwrap();
     let mut nan = clean.clone();
     for (_, v) in nan.channels.iter_mut() {
@@ -495,7 +495,7 @@ fn bad_joint_fits_name_the_observation() {
     };
     // A single non-RGB channel beside an RGB observation.
     let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], BssrdfKind::Dipole, truth);
-    let scene = observations[1].scene;
+    let scene = observations[1].scene.clone();
     let y = predicted(&scene, BssrdfKind::Dipole, truth, None);
     let y = ExrImage {
         channels: vec![("Y".into(), y.channel(channel::R).unwrap().to_vec())],
@@ -532,9 +532,9 @@ fn a_grey_observation_joins_an_rgb_one_in_every_channel() {
     // joint fit has three channels, and the grey first image takes part in each of them.
     let truth = [0.02, 0.5];
     let mut observations = joint_observations(&[(2.0, 16), (10.0, 16)], BssrdfKind::Dipole, truth);
-    let scene = observations[1].scene;
+    let scene = observations[1].scene.clone();
     let mut rgb = predicted(&scene, BssrdfKind::Dipole, truth, None);
-    let background = scene.sphere_mask().iter().position(|m| !m).unwrap();
+    let background = scene.object_mask().iter().position(|m| !m).unwrap();
     rgb.channels[2].1[background] += 1.0;
     observations[1].observation = Observation::from_exr(&rgb, "rgb", &scene, false).unwrap();
     assert_eq!(observations[1].observation.channels.len(), 3);

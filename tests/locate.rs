@@ -202,7 +202,7 @@ fn an_off_centre_sphere_is_located_in_an_orthographic_frame() {
     assert_eq!(l.sampling, sssfit::locate::Sampling::Centre);
     // The scene found predicts the same image: the same sphere pixels but at the rim.
     let again = predicted(&l.scene, BssrdfKind::Directional, SIGMA, None);
-    let (a, b) = (scene.sphere_mask(), l.scene.sphere_mask());
+    let (a, b) = (scene.object_mask(), l.scene.object_mask());
     let differ = a.iter().zip(&b).filter(|(x, y)| x != y).count();
     assert!(differ <= 6, "{differ} pixels in or out of the sphere");
     let (p, q) = (
@@ -240,7 +240,7 @@ fn rendered(scene: &Scene) -> ExrImage {
 
 /// The frame's point where a pinhole `scene` (axis -z, the camera's frame the world's) sees `p`.
 fn seen_at(scene: &Scene, p: DVec3) -> (f64, f64) {
-    let eye = scene.sphere.center + 60.0 * scene.camera.toward;
+    let eye = scene.sphere("the test").unwrap().center + 60.0 * scene.camera.toward;
     let d = p - eye;
     let t = 2.0 * 10f64.to_radians().tan();
     let (w, h) = scene.camera.frame_size();
@@ -263,7 +263,7 @@ fn an_off_centre_sphere_is_located_in_a_pinhole_frame() {
         &options(lens, LightGiven::Angle(45.0)),
     )
     .unwrap();
-    let centre = seen_at(&scene, scene.sphere.center);
+    let centre = seen_at(&scene, scene.sphere("the test").unwrap().center);
     assert_located(&l, centre, 60.0);
     // A render of it (centre rays, Monte Carlo noise).
     let r = locate(
@@ -273,7 +273,7 @@ fn an_off_centre_sphere_is_located_in_a_pinhole_frame() {
     )
     .unwrap();
     assert_located(&r, centre, 60.0);
-    let (a, b) = (scene.sphere_mask(), l.scene.sphere_mask());
+    let (a, b) = (scene.object_mask(), l.scene.object_mask());
     let differ = a.iter().zip(&b).filter(|(x, y)| x != y).count();
     assert!(differ <= 8, "{differ} pixels in or out of the sphere");
 }
@@ -318,13 +318,13 @@ fn the_light_is_found_from_the_glint_within_a_degree() {
     assert!(se > 0.0 && se < 1.0, "{se}");
     // Pinhole: the point whose normal halves the directions to the eye and to the lamp.
     let scene = pinhole(200, 150, DVec3::new(0.05, -0.03, -1.0));
-    let eye = scene.sphere.center + 60.0 * scene.camera.toward;
+    let eye = scene.sphere("the test").unwrap().center + 60.0 * scene.camera.toward;
     let mut n = scene.camera.toward;
     for _ in 0..50 {
-        let p = scene.sphere.center + 5.0 * n;
+        let p = scene.sphere("the test").unwrap().center + 5.0 * n;
         n = ((eye - p).normalize() + light).normalize();
     }
-    let glint = seen_at(&scene, scene.sphere.center + 5.0 * n);
+    let glint = seen_at(&scene, scene.sphere("the test").unwrap().center + 5.0 * n);
     let exr = with_glint(
         &predicted(&scene, BssrdfKind::Directional, SIGMA, None),
         glint,
@@ -441,7 +441,7 @@ fn a_binned_pixel_is_the_mean_of_its_frame_pixels_and_an_area_pixel_of_its_squar
     // 1. Binned 2 x 2 from (4, 2): each pixel the mean of its four frame pixels (their centre rays).
     let binned = window_of(&frame, (4, 2), (16, 16), 2, "centre");
     let means = model_image(&binned);
-    let mask = binned.sphere_mask();
+    let mask = binned.object_mask();
     for i in 0..16 {
         for j in 0..16 {
             let block: Vec<f64> = (0..4)

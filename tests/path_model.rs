@@ -50,7 +50,10 @@ fn settings(spp: u64, seed: u64) -> RenderSettings {
 /// and `dL/dsigma_s = L / sigma_s + dL/dsigma_a`.
 fn single_scattering(scene: &Scene, sigma_a: f64, sigma_s: f64) -> Vec<[f64; 3]> {
     let (w_l, e0) = scene.directional_light().unwrap();
-    let (c, radius) = (scene.sphere.center, scene.sphere.radius);
+    let (c, radius) = (
+        scene.sphere("the test").unwrap().center,
+        scene.sphere("the test").unwrap().radius,
+    );
     let sigma_t = sigma_a + sigma_s;
     let (w, h) = (scene.camera.width, scene.camera.height);
     (0..w * h)
@@ -201,7 +204,7 @@ fn at_its_reference_the_path_model_is_the_render_of_the_same_paths() {
         );
     }
     // The mirror partners take the values of their computed pixels.
-    let mask = s.sphere_mask();
+    let mask = s.object_mask();
     assert!(model.computed_pixels().len() < mask.iter().filter(|m| **m).count());
     assert!(
         model
@@ -348,7 +351,7 @@ fn a_record_stopped_by_its_time_limit_is_the_record_of_the_samples_it_made() {
     let s = scene(SMALL);
     let m = material(&s, 0.02, 0.8);
     let renderer = Renderer::new(&s, &m).unwrap();
-    let mask = s.sphere_mask();
+    let mask = s.object_mask();
     let pixels: Vec<usize> = (0..mask.len()).filter(|&k| mask[k]).collect();
     let limited = cut_by(9, Duration::from_millis(300));
     let (cut, stats) = record_pixels(&renderer, &pixels, &limited, &Progress::hidden()).unwrap();

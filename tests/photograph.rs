@@ -50,7 +50,7 @@ fn photograph(exr: &ExrImage, scene: &Scene, camera: &Camera, name: &str) -> Joi
     };
     JointObservation::new(
         name,
-        *scene,
+        scene.clone(),
         Observation::select(&image, name, scene, &selection).unwrap(),
     )
 }
@@ -174,7 +174,7 @@ fn a_joint_fit_of_photographs_with_an_exposure_each_or_one_shared() {
                 &images[i],
                 &scenes[i],
                 &cam,
-                &format!("R{}", scenes[i].sphere.radius),
+                &format!("R{}", scenes[i].sphere("the test").unwrap().radius),
             )
         })
         .collect();
@@ -215,7 +215,7 @@ fn a_joint_fit_of_photographs_with_an_exposure_each_or_one_shared() {
                     &images[i],
                     &scenes[i],
                     &cam,
-                    &format!("R{}", scenes[i].sphere.radius),
+                    &format!("R{}", scenes[i].sphere("the test").unwrap().radius),
                 );
                 o.exposure = (!shared).then_some(ratios[i]);
                 o
@@ -325,7 +325,7 @@ fn masks_and_saturation_choose_the_pixels() {
         .iter()
         .map(|&v| v as f64)
         .collect();
-    let sphere: usize = scene.sphere_mask().iter().filter(|m| **m).count();
+    let sphere: usize = scene.object_mask().iter().filter(|m| **m).count();
     // 1. A mask of the left half: the right half's sphere pixels are left out, and counted.
     let left: Vec<bool> = (0..400).map(|k| k % 20 < 10).collect();
     let mask = Mask {

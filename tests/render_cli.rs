@@ -502,7 +502,7 @@ fn a_mirrored_render_says_so_and_a_fit_uses_each_mirror_pair_once() {
     // 1. The mirrored file's fitted pixels are the primary sphere pixels, its copies left out.
     let (w, h) = (24, 24);
     let primary = |k: usize| Mirror::Rows.is_primary(k / w, k % w, w, h);
-    let sphere = scene.sphere_mask();
+    let sphere = scene.object_mask();
     let obs_m = Observation::read(&m_path, &scene, false).unwrap();
     let expected: Vec<usize> = (0..w * h).filter(|&k| sphere[k] && primary(k)).collect();
     assert_eq!(obs_m.pixels, expected);

@@ -47,7 +47,10 @@ fn power_in(eta: f64, radius: f64, sigma_t: f64, chords: usize, e0: f64) -> f64 
 /// `Phi_out` from `samples_per_batch` camera paths per batch, and its standard error.
 fn power_out(renderer: &Renderer, samples_per_batch: usize, seed: u64) -> (f64, f64) {
     let scene = renderer.scene();
-    let (c, radius) = (scene.sphere.center, scene.sphere.radius);
+    let (c, radius) = (
+        scene.sphere("the test").unwrap().center,
+        scene.sphere("the test").unwrap().radius,
+    );
     let batches: Vec<f64> = (0..BATCHES)
         .into_par_iter()
         .map(|batch| {

@@ -50,7 +50,10 @@ fn hg(g: f64, cos: f64) -> f64 {
 /// `s(y)` is the distance from `y` to the surface toward the light.
 fn single_scattering(scene: &Scene, sigma_a: f64, sigma_s: f64) -> Vec<f64> {
     let (w_l, e0) = scene.directional_light().unwrap();
-    let (c, radius) = (scene.sphere.center, scene.sphere.radius);
+    let (c, radius) = (
+        scene.sphere("the test").unwrap().center,
+        scene.sphere("the test").unwrap().radius,
+    );
     let sigma_t = sigma_a + sigma_s;
     let (w, h) = (scene.camera.width, scene.camera.height);
     (0..w * h)

@@ -34,7 +34,11 @@ fn photons(
     seed: u64,
 ) -> Vec<[Vec<f64>; 2]> {
     let (l, e0) = scene.directional_light().unwrap();
-    let (c, radius, eta) = (scene.sphere.center, scene.sphere.radius, scene.eta);
+    let (c, radius, eta) = (
+        scene.sphere("the test").unwrap().center,
+        scene.sphere("the test").unwrap().radius,
+        scene.eta,
+    );
     let cam = scene.camera;
     let sssfit::scene::Projection::Orthographic { extent } = cam.projection else {
         panic!("orthographic only")

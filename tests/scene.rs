@@ -29,7 +29,7 @@ g = 0.0
 #[test]
 fn the_full_example_parses_and_directions_are_normalised() {
     let s = Scene::from_toml(FULL).unwrap();
-    assert_eq!(s.sphere.radius, 10.0);
+    assert_eq!(s.sphere("the test").unwrap().radius, 10.0);
     assert_eq!(
         s.light,
         Light::Directional {
@@ -85,7 +85,7 @@ fn the_pixel_mapping_follows_the_format() {
     let left = s.pixel_view(h / 2, 8).unwrap();
     assert!(top.xo.dot(s.camera.up) > 9.0 && left.xo.dot(s.camera.right) < -9.0);
     // The sphere covers 10/11 of the frame width: the fraction of sphere pixels is pi (10/22)^2.
-    let frac = s.sphere_mask().iter().filter(|m| **m).count() as f64 / (w * h) as f64;
+    let frac = s.object_mask().iter().filter(|m| **m).count() as f64 / (w * h) as f64;
     assert!(
         (frac - std::f64::consts::PI * (10.0f64 / 22.0).powi(2)).abs() < 2e-3,
         "{frac}"

@@ -122,7 +122,7 @@ fn joint_fisher(scenes: &[Scene], sigma: [f64; 2], noise_fraction: f64) -> nalge
             let m = Material::new(sigma[0], sigma[1], scene.g, scene.eta).unwrap();
             let image = BssrdfImage::new(scene, BssrdfKind::Directional, integrator(), &m).unwrap();
             let values = image.evaluate(&m);
-            let mask = scene.sphere_mask();
+            let mask = scene.object_mask();
             let pixels: Vec<usize> = (0..values.len()).filter(|&k| mask[k]).collect();
             let max = pixels.iter().fold(0.0f64, |a, &k| a.max(values[k]));
             let w = vec![1.0 / (noise_fraction * max); pixels.len()];
@@ -175,7 +175,7 @@ fn the_information_of_a_set_is_the_sum_of_its_members_and_never_worse_than_the_b
                 let names: Vec<String> = subset.iter().map(|&i| labels[i].clone()).collect();
                 let set = combine(&rows, &names, noise).unwrap();
                 // 1. The sum of the members' information, as the joint problem's Jacobian gives it.
-                let chosen: Vec<Scene> = subset.iter().map(|&i| scenes[i]).collect();
+                let chosen: Vec<Scene> = subset.iter().map(|&i| scenes[i].clone()).collect();
                 let reference = joint_fisher(&chosen, sigma, noise);
                 for (x, y) in set.fisher.iter().zip(reference.as_slice()) {
                     assert!(

@@ -361,7 +361,7 @@ impl PyForwardModel {
 
     /// The mask of sphere pixels, `(height, width)` booleans.
     fn mask<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray2<bool>> {
-        image_array(py, self.scene.shape(), self.scene.scene.sphere_mask())
+        image_array(py, self.scene.shape(), self.scene.scene.object_mask())
     }
 
     fn __repr__(&self) -> String {

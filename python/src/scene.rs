@@ -98,16 +98,16 @@ impl PyScene {
             .map(|material| PyMaterial { material })
     }
 
-    /// The sphere's radius (mm).
+    /// The sphere's radius (mm; a mesh's: the radius about its origin within which it lies).
     #[getter]
     fn radius(&self) -> f64 {
-        self.scene.sphere.radius
+        self.scene.body.bounding_radius()
     }
 
-    /// The sphere's centre (mm).
+    /// The sphere's centre (mm; a mesh's: the origin of its coordinates).
     #[getter]
     fn center(&self) -> (f64, f64, f64) {
-        self.scene.sphere.center.into()
+        self.scene.body.origin().into()
     }
 
     /// The image width in pixels.
@@ -161,14 +161,14 @@ impl PyScene {
 
     /// The mask of sphere pixels (centre ray hits the sphere), `(height, width)` booleans.
     fn mask<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
-        image_array(py, self.shape(), self.scene.sphere_mask())
+        image_array(py, self.shape(), self.scene.object_mask())
     }
 
     /// `Scene(radius=..., W x H pixels, ...)`.
     pub fn __repr__(&self) -> String {
         format!(
             "Scene(radius={:?}, {} x {} pixels, {} light, {} camera, eta={:?}, g={:?})",
-            self.scene.sphere.radius,
+            self.scene.body.bounding_radius(),
             self.scene.camera.width,
             self.scene.camera.height,
             self.light(),

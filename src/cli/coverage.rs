@@ -153,7 +153,7 @@ pub(super) fn run(args: &CoverageArgs, quiet: bool) -> Result<(), CliError> {
     let text = table(&scene, &settings, &result);
     let report = Report {
         model: settings.model,
-        radius: scene.sphere.radius,
+        radius: scene.body.bounding_radius(),
         width: scene.camera.width,
         height: scene.camera.height,
         truth: settings.truth,
@@ -258,7 +258,7 @@ fn table(scene: &Scene, settings: &CoverageSettings, result: &Study) -> String {
     let mut s = format!(
         "Coverage of the intervals: model {}, R = {} mm, {} x {} pixels, truth sigma_a = {}, sigma_s = {} mm^-1, {} replicates (seed {}), {observations}\n\n",
         settings.model,
-        scene.sphere.radius,
+        scene.body.bounding_radius(),
         scene.camera.width,
         scene.camera.height,
         settings.truth[0],

@@ -4,6 +4,7 @@
 use super::{CliError, SceneArgs, scene_material};
 use crate::image::{Image, attribute, channel, preview_path, write_exr_with, write_png_preview};
 use crate::render::{RenderSettings, Rendered, Renderer};
+use crate::scene::Body;
 use crate::setting::{Key, threads, time_limit};
 use std::path::{Path, PathBuf};
 
@@ -121,22 +122,27 @@ pub(super) fn run(args: &RenderArgs, quiet: bool) -> Result<(), CliError> {
     // 1. Validate every input before any work.
     let (renderer, settings) = prepare(args)?;
     let scene = renderer.scene();
-    let sphere_pixels = scene.sphere_mask().iter().filter(|m| **m).count();
+    let object_pixels = scene.object_mask().iter().filter(|m| **m).count();
+    let body = match &scene.body {
+        Body::Sphere(sphere) => format!("{object_pixels} on the sphere), R = {} mm", sphere.radius),
+        Body::Mesh(m) => format!(
+            "{object_pixels} on the mesh), mesh {} ({} triangles)",
+            m.path.display(),
+            m.mesh.triangles().len()
+        ),
+    };
     println!(
-        "render: {} x {} pixels ({sphere_pixels} on the sphere), R = {} mm, sigma_a = {}, sigma_s = {} mm^-1, eta = {}, g = {}",
-        scene.camera.width,
-        scene.camera.height,
-        scene.sphere.radius,
-        args.sigma_a,
-        args.sigma_s,
-        scene.eta,
-        scene.g
+        "render: {} x {} pixels ({body}, sigma_a = {}, sigma_s = {} mm^-1, eta = {}, g = {}",
+        scene.camera.width, scene.camera.height, args.sigma_a, args.sigma_s, scene.eta, scene.g
     );
     match renderer.truncation() {
         Some(t) => println!(
             "beam: K = {} internal reflections kept; dropped fraction of the beam's interaction power D_K = {:.2e}",
             t.k, t.dropped
         ),
+        None if scene.directional_light().is_some() => {
+            println!("light: directional, through an index-matched mesh (shadow rays, no beam)")
+        }
         None => println!("light: constant environment (no beam)"),
     }
     match scene.mirror() {

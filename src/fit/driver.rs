@@ -474,7 +474,7 @@ pub(crate) fn fit_all<R: Rebuild>(
             .iter()
             .map(|o| ObservationInfo {
                 name: o.name.clone(),
-                radius: o.scene.sphere.radius,
+                radius: o.scene.body.bounding_radius(),
                 pixels: o.observation.pixels.len(),
                 background: o.observation.background,
                 left_out: o.observation.left_out,

@@ -175,6 +175,6 @@ pub fn fit(
     observation: &Observation,
     options: &FitOptions,
 ) -> Result<(FitReport, Predictions), FitError> {
-    let one = JointObservation::new("observation", *scene, observation.clone());
+    let one = JointObservation::new("observation", scene.clone(), observation.clone());
     fit_joint(&[one], model, options)
 }

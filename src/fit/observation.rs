@@ -344,7 +344,7 @@ fn fitted_pixels(
     mirror: Option<Mirror>,
 ) -> Result<(Vec<usize>, usize, LeftOut), ObservationError> {
     let (w, h) = (scene.camera.width, scene.camera.height);
-    let sphere = scene.sphere_mask();
+    let sphere = scene.object_mask();
     let allowed = match &selection.mask {
         Some(m) if (m.width, m.height) != (w, h) => {
             return Err(ObservationError::Other(format!(

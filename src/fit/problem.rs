@@ -427,7 +427,7 @@ impl<M: ImageModel> FitProblem<M> {
             values: self
                 .response
                 .apply(self.model.evaluate(&self.material(sigma[0], sigma[1]))),
-            mask: scene.sphere_mask(),
+            mask: scene.object_mask(),
         }
     }
 }

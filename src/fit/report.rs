@@ -159,7 +159,7 @@ pub struct FitReport {
 pub struct ObservationInfo {
     /// The observation's name (its file, or the manifest's `name`).
     pub name: String,
-    /// The radius of its sphere (mm).
+    /// The radius of its sphere (mm; a mesh's: the radius about its origin within which it lies).
     pub radius: f64,
     /// Its fitted pixels.
     pub pixels: usize,

@@ -44,7 +44,7 @@ impl BssrdfImage {
             &[kind],
         )?;
         let mut image = Self::from_integral(integral, kind, reference);
-        image.pixels = points.map(|(_, n)| Box::new((*scene, n)));
+        image.pixels = points.map(|(_, n)| Box::new((scene.clone(), n)));
         Ok(image)
     }
 

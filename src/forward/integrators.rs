@@ -23,7 +23,7 @@ use crate::models::refracted_direction;
 use crate::numerics::gauss_legendre_on;
 use crate::rng;
 use crate::scalar::{Real, Vector};
-use crate::scene::{Scene, SurfaceView};
+use crate::scene::{Scene, Sphere, SurfaceView};
 use glam::DVec3;
 use rand::RngExt;
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
@@ -224,11 +224,17 @@ pub struct Azimuth {
 }
 
 impl SamplingContext {
-    /// The context of a scene with a directional light.
-    pub fn new(scene: &Scene, w_l: DVec3, irradiance: f64, map: RadialMap) -> Self {
+    /// The context of a scene with a directional light, whose body is `sphere`.
+    pub fn new(
+        scene: &Scene,
+        sphere: &Sphere,
+        w_l: DVec3,
+        irradiance: f64,
+        map: RadialMap,
+    ) -> Self {
         Self {
-            center: scene.sphere.center,
-            radius: scene.sphere.radius,
+            center: sphere.center,
+            radius: sphere.radius,
             w_l,
             irradiance,
             eta: scene.eta,
@@ -946,7 +952,8 @@ mod tests {
             scene.camera.height = 32;
             let (w_l, irradiance) = scene.directional_light().unwrap();
             let map = RadialMap::for_profile(&m.coefficients(), radius);
-            let ctx = SamplingContext::new(&scene, w_l, irradiance, map);
+            let sphere = *scene.sphere("the test").unwrap();
+            let ctx = SamplingContext::new(&scene, &sphere, w_l, irradiance, map);
             for index in 0..32 * 32 {
                 let Some(view) = scene.pixel_view(index / 32, index % 32) else {
                     continue;

@@ -36,7 +36,7 @@ use crate::material::{Coefficients, Material};
 use crate::models::{BssrdfKind, BssrdfModel, Query};
 use crate::progress::Progress;
 use crate::scalar::{Grad2, Scalar, Vector, grad2_from_parts, grad2_parts};
-use crate::scene::{Mirror, Scene};
+use crate::scene::{Mirror, Scene, SceneError};
 use crate::setting::{ConflictError, Front, Key, Message, SettingError};
 use kernels::{
     BuildGeometry, ChunkedGeometry, GeometryCache, KeptSum, SampleSum, SampleTerms, query,
@@ -66,7 +66,13 @@ pub enum ForwardError {
         "the image integral is of one ray per pixel, and this scene's pixels are means of {0} x {0} points (`bin`, `pixel = \"area\"`): fit it, or predict its frame without them"
     )]
     PointPixels(usize),
+    /// The scene is not one the image integral covers (a mesh: [`SceneError::NeedsSphere`]).
+    #[error(transparent)]
+    Scene(#[from] SceneError),
 }
+
+/// What the image integral is called in the error of a mesh scene ([`SceneError::NeedsSphere`]).
+pub const SPHERE_ONLY: &str = "the dipole models' image integral (directional, dipole)";
 
 impl Message for ForwardError {
     fn message(&self, front: Front) -> String {
@@ -392,6 +398,7 @@ fn check_build(
     models: &[BssrdfKind],
 ) -> Result<(), ForwardError> {
     config.validate()?;
+    scene.sphere(SPHERE_ONLY)?;
     if scene.point_scene().is_some() {
         return Err(ForwardError::PointPixels(scene.points_per_side()));
     }
@@ -442,14 +449,15 @@ impl ImageIntegral {
         let (w_l, irradiance) = scene
             .directional_light()
             .ok_or(ForwardError::UnsupportedLight("constant"))?;
-        let map = RadialMap::for_profile(&reference.coefficients(), scene.sphere.radius);
-        let mut context = SamplingContext::new(scene, w_l, irradiance, map);
+        let sphere = *scene.sphere(SPHERE_ONLY)?;
+        let map = RadialMap::for_profile(&reference.coefficients(), sphere.radius);
+        let mut context = SamplingContext::new(scene, &sphere, w_l, irradiance, map);
         context.lit_cap_only = config.lit_cap_only;
         context.kernel = config.kernel;
         context.subdivide_pieces = config.adaptive_tolerance().is_some();
         let (width, height) = (scene.camera.width, scene.camera.height);
         let mirror = scene.mirror().filter(|_| config.use_mirror);
-        let mask = scene.sphere_mask();
+        let mask = scene.object_mask();
         let mut pixels = Vec::new();
         let mut primary_slot = vec![None; width * height];
         for row in 0..height {
@@ -476,14 +484,14 @@ impl ImageIntegral {
                 }
             })
             .collect();
-        let optical_radius = reference.coefficients().sigma_t_p * scene.sphere.radius;
+        let optical_radius = reference.coefficients().sigma_t_p * sphere.radius;
         let adaptive = config.adaptive_tolerance();
         let (_, n_theta) = match adaptive {
             Some(_) => quadrature_split(config.top_level(), optical_radius),
             None => config.quadrature_split(optical_radius),
         };
         let mut model = Self {
-            scene: *scene,
+            scene: scene.clone(),
             config,
             context,
             mask,
@@ -542,15 +550,14 @@ impl ImageIntegral {
                 &levels.models,
             );
         }
-        let optical_radius = reference.coefficients().sigma_t_p * self.scene.sphere.radius;
+        let optical_radius = reference.coefficients().sigma_t_p * self.context.radius;
         let same_split = self.config.quadrature_split(optical_radius)
             == self.config.quadrature_split(self.optical_radius);
         let Some(azimuths) = self.azimuths.as_ref().filter(|_| same_split) else {
             return Self::build(&self.scene, self.config, reference, self.progress.clone());
         };
         let mut model = self.clone_without_samples();
-        model.context.map =
-            RadialMap::for_profile(&reference.coefficients(), self.scene.sphere.radius);
+        model.context.map = RadialMap::for_profile(&reference.coefficients(), self.context.radius);
         model.optical_radius = optical_radius;
         model.reference = *reference;
         model.azimuths = Some(Arc::clone(azimuths));
@@ -563,7 +570,7 @@ impl ImageIntegral {
     /// of the default scene, 44 MB and up to 120 MB of geometry, cost its page faults at every
     /// re-centring of a fit). The same sample sets as [`ImageIntegral::recentred`], bit for bit.
     pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
-        let optical_radius = reference.coefficients().sigma_t_p * self.scene.sphere.radius;
+        let optical_radius = reference.coefficients().sigma_t_p * self.context.radius;
         let same_split = self.config.quadrature_split(optical_radius)
             == self.config.quadrature_split(self.optical_radius);
         let in_place = self.levels.is_none() && same_split && self.cache.is_some();
@@ -571,8 +578,7 @@ impl ImageIntegral {
             *self = self.recentred(reference)?;
             return Ok(());
         };
-        self.context.map =
-            RadialMap::for_profile(&reference.coefficients(), self.scene.sphere.radius);
+        self.context.map = RadialMap::for_profile(&reference.coefficients(), self.context.radius);
         self.optical_radius = optical_radius;
         self.reference = *reference;
         self.geometry = std::mem::take(&mut self.geometry).recycled();
@@ -596,7 +602,7 @@ impl ImageIntegral {
     /// A copy that shares nothing of the sample sets (for [`ImageIntegral::recentred`]).
     fn clone_without_samples(&self) -> Self {
         Self {
-            scene: self.scene,
+            scene: self.scene.clone(),
             config: self.config,
             context: self.context.clone(),
             mask: self.mask.clone(),

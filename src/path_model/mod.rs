@@ -94,7 +94,7 @@ pub struct PathModel {
 impl Clone for PathModel {
     fn clone(&self) -> Self {
         Self {
-            scene: self.scene,
+            scene: self.scene.clone(),
             reference: self.reference,
             settings: self.settings,
             pixels: self.pixels.clone(),
@@ -164,7 +164,7 @@ impl PathModel {
         statistics: RecordStatistics,
     ) -> Self {
         let mut model = Self {
-            scene: *scene,
+            scene: scene.clone(),
             reference: *reference,
             settings: RecordSettings {
                 spp: statistics.spp,
@@ -305,7 +305,7 @@ impl PathModel {
 /// computed pixel it copies.
 fn computed_pixels(scene: &Scene) -> (Vec<usize>, Vec<Option<usize>>) {
     let (width, height) = (scene.camera.width, scene.camera.height);
-    let mask = scene.sphere_mask();
+    let mask = scene.object_mask();
     let mirror = scene.mirror();
     let mut pixels = Vec::new();
     let mut slot = vec![None; width * height];

@@ -24,9 +24,10 @@ use crate::image::Image;
 use crate::material::Material;
 use crate::progress::Progress;
 use crate::rng::stream2;
-use crate::scene::{Light, Mirror, PixelSampling, Projection, Scene};
+use crate::scene::{Body, Light, Mirror, PixelSampling, Projection, Scene};
 use crate::setting::{Front, Key, Message, SettingError};
 use beam::{Beam, Truncation};
+use glam::DVec3;
 use importance::Importance;
 use phase::Phase;
 use rand::RngExt;
@@ -34,7 +35,7 @@ use rayon::prelude::*;
 use shares::ChordShares;
 use std::time::{Duration, Instant};
 pub use tracer::Score;
-use tracer::{Medium, PathSample, Source, Tracer};
+use tracer::{Medium, MeshBoundary, PathSample, Source, Tracer};
 
 /// The optical radius `sigma_t R` from which the weight window uses the importance proxy.
 pub const THICK: f64 = 5.0;
@@ -51,6 +52,12 @@ pub enum RenderError {
         "material.eta = {0} is below 1: the renderer needs eta >= 1 (a sphere optically denser than its surroundings, or index-matched)"
     )]
     EtaBelowOne(f64),
+    /// A mesh scene with `eta != 1`: refraction and the Fresnel terms at triangles, and an unbiased
+    /// light connection through them, are not implemented.
+    #[error(
+        "material.eta = {0}: the renderer draws a [mesh] scene only index-matched (eta = 1); refraction at the triangles of a mesh is not yet implemented"
+    )]
+    MeshEta(f64),
     /// A setting is out of its domain.
     #[error(transparent)]
     Setting(#[from] SettingError),
@@ -307,6 +314,44 @@ impl tracer::Score for GradientSample {
     }
 }
 
+/// The light and the variance reduction tables of a sphere scene: the source (the refracted beam of a
+/// directional light, or the environment), the weight window's importance proxy and the local chord
+/// probabilities, each where it pays.
+fn sphere_tables(
+    scene: &Scene,
+    medium: &Medium,
+) -> (Source, Option<Importance>, Option<ChordShares>) {
+    let (c, r, eta, sigma_t) = (medium.center, medium.radius, medium.eta, medium.sigma_t);
+    // The weight window's importance proxy pays off where the beam is absorbed in a thin layer
+    // under the lit surface and the image spans orders of magnitude; in thinner spheres the fluence
+    // varies little and plain Russian roulette is as good.
+    let importance = match (scene.light, sigma_t * r >= THICK) {
+        (Light::Directional { direction, .. }, true) => Some(Importance::new(
+            c,
+            r,
+            direction,
+            medium.sigma_tr,
+            medium.transport_mean_free_path,
+            eta,
+        )),
+        _ => None,
+    };
+    match scene.light {
+        Light::Directional {
+            direction,
+            irradiance,
+        } => {
+            let beam = Beam::new(c, r, direction, irradiance, eta, sigma_t);
+            // Local chord probabilities where several chords are kept and not attenuated away.
+            let k = beam.truncation().k;
+            let shares = ((1..=SHARES_MAX_CHORDS).contains(&k) && sigma_t * r < THICK)
+                .then(|| ChordShares::new(&beam, c, r, direction));
+            (Source::Beam(Box::new(beam)), importance, shares)
+        }
+        Light::Constant { radiance } => (Source::Environment(radiance), importance, None),
+    }
+}
+
 /// Running mean and sum of squared deviations of batch means (Welford).
 #[derive(Debug, Clone, Copy, Default)]
 struct Welford {
@@ -330,6 +375,10 @@ impl Welford {
 
 impl Renderer {
     /// The renderer of `scene` with the coefficients of `material` (its `eta` and `g` are the scene's).
+    ///
+    /// A mesh scene is rendered index-matched only (`eta = 1`, else [`RenderError::MeshEta`]): the
+    /// light reaches an interior point along a straight shadow ray ([`Source::Parallel`]), and the
+    /// sphere's tables (the weight window's importance proxy, the chord probabilities) are not used.
     pub fn new(scene: &Scene, material: &Material) -> Result<Self, RenderError> {
         let eta = scene.eta;
         if eta < 1.0 {
@@ -337,9 +386,10 @@ impl Renderer {
         }
         let sigma_t = material.sigma_a + material.sigma_s;
         let sigma_t_reduced = material.sigma_a + material.sigma_s * (1.0 - scene.g);
+        let (center, radius) = (scene.body.origin(), scene.body.bounding_radius());
         let medium = Medium {
-            center: scene.sphere.center,
-            radius: scene.sphere.radius,
+            center,
+            radius,
             eta,
             sigma_t,
             albedo: material.sigma_s / sigma_t,
@@ -347,37 +397,35 @@ impl Renderer {
             sigma_tr: (3.0 * material.sigma_a * sigma_t_reduced).sqrt(),
             transport_mean_free_path: 1.0 / sigma_t_reduced,
         };
-        // The weight window's importance proxy pays off where the beam is absorbed in a thin layer
-        // under the lit surface and the image spans orders of magnitude; in thinner spheres the fluence
-        // varies little and plain Russian roulette is as good.
-        let importance = match (scene.light, sigma_t * scene.sphere.radius >= THICK) {
-            (Light::Directional { direction, .. }, true) => Some(Importance::new(
-                scene.sphere.center,
-                scene.sphere.radius,
-                direction,
-                medium.sigma_tr,
-                medium.transport_mean_free_path,
-                eta,
-            )),
-            _ => None,
-        };
-        let (source, shares) = match scene.light {
-            Light::Directional {
-                direction,
-                irradiance,
-            } => {
-                let (c, r) = (scene.sphere.center, scene.sphere.radius);
-                let beam = Beam::new(c, r, direction, irradiance, eta, sigma_t);
-                // Local chord probabilities where several chords are kept and not attenuated away.
-                let k = beam.truncation().k;
-                let shares = ((1..=SHARES_MAX_CHORDS).contains(&k) && sigma_t * r < THICK)
-                    .then(|| ChordShares::new(&beam, c, r, direction));
-                (Source::Beam(Box::new(beam)), shares)
+        let (source, importance, shares, mesh) = match &scene.body {
+            Body::Sphere(_) => {
+                let (source, importance, shares) = sphere_tables(scene, &medium);
+                (source, importance, shares, None)
             }
-            Light::Constant { radiance } => (Source::Environment(radiance), None),
+            Body::Mesh(m) => {
+                if eta != 1.0 {
+                    return Err(RenderError::MeshEta(eta));
+                }
+                let source = match scene.light {
+                    Light::Directional {
+                        direction,
+                        irradiance,
+                    } => Source::Parallel {
+                        direction,
+                        irradiance,
+                    },
+                    Light::Constant { radiance } => Source::Environment(radiance),
+                };
+                // The importance proxy is the diffusion fluence under a sphere's lit hemisphere, on
+                // its meridional half-plane, and the chord probabilities are of the sphere's beam:
+                // neither describes a mesh, so a mesh's paths go by plain Russian roulette (every
+                // variance reduction is exact in expectation, so the image does not change).
+                let boundary = MeshBoundary::new(std::sync::Arc::clone(&m.mesh));
+                (source, None, None, Some(boundary))
+            }
         };
         Ok(Self {
-            scene: *scene,
+            scene: scene.clone(),
             tracer: Tracer {
                 medium,
                 source,
@@ -390,6 +438,7 @@ impl Renderer {
                 // lowers the median pixel's variance 6-7% at 6-16% more time per sample, and the
                 // worst pixels are single scattering, which it cannot reach.
                 beam_points: false,
+                mesh,
             },
             sigma_t,
             sigma_s: material.sigma_s,
@@ -416,7 +465,7 @@ impl Renderer {
     pub fn truncation(&self) -> Option<Truncation> {
         match &self.tracer.source {
             Source::Beam(beam) => Some(beam.truncation()),
-            Source::Environment(_) => None,
+            Source::Environment(_) | Source::Parallel { .. } => None,
         }
     }
 
@@ -462,10 +511,13 @@ impl Renderer {
         };
         match self.scene.view(row, column, dx, dy) {
             None => (0, 0.0),
-            Some(v) => (
-                self.tracer.trace(v.xo, v.no, v.wo, rng, score),
-                self.unscattered(v.no.dot(v.wo)),
-            ),
+            Some(v) => {
+                let unscattered = match &self.tracer.mesh {
+                    None => self.unscattered(v.no.dot(v.wo)),
+                    Some(mesh) => self.unscattered_mesh(mesh, v.xo, v.wo),
+                };
+                (self.tracer.trace(v.xo, v.no, v.wo, rng, score), unscattered)
+            }
         }
     }
 
@@ -492,8 +544,19 @@ impl Renderer {
         let f = fresnel::reflectance_external(eta, cos_o);
         // 1 - sin^2/eta^2 >= 1 - 1/eta^2 >= 0 for eta >= 1; the clamp only guards rounding.
         let cos_t = (1.0 - (1.0 - cos_o * cos_o) / (eta * eta)).max(0.0).sqrt();
-        let a = (-self.sigma_t * 2.0 * self.scene.sphere.radius * cos_t).exp();
+        let a = (-self.sigma_t * 2.0 * self.tracer.medium.radius * cos_t).exp();
         (f + (1.0 - f) * (1.0 - f) * a / (1.0 - f * a)) * radiance
+    }
+
+    /// The unscattered radiance along a camera ray that enters an index-matched mesh at `xo` from the
+    /// direction `wo` (toward the camera): for a constant environment of radiance `L`,
+    /// `exp(-sigma_t l) L` with `l` the ray's length inside the mesh (all its pieces); 0 for a
+    /// directional light, as for the sphere.
+    fn unscattered_mesh(&self, mesh: &MeshBoundary, xo: DVec3, wo: DVec3) -> f64 {
+        let Source::Environment(radiance) = self.tracer.source else {
+            return 0.0;
+        };
+        (-self.sigma_t * mesh.inside_length(xo, -wo)).exp() * radiance
     }
 
     /// Whether pixel `(row, column)` can receive samples that hit the sphere.
@@ -510,7 +573,8 @@ impl Renderer {
                 let (x0, y0) = camera.image_plane(row, column, 0.0, 1.0);
                 let (x1, y1) = camera.image_plane(row, column, 1.0, 0.0);
                 let (cx, cy) = camera.center_plane();
-                let r = self.scene.sphere.radius / extent;
+                // A mesh lies within its bounding radius: its pixels are a subset of that disk's.
+                let r = self.scene.body.bounding_radius() / extent;
                 let nx = cx.clamp(x0, x1) - cx;
                 let ny = cy.clamp(y0, y1) - cy;
                 nx * nx + ny * ny < r * r
@@ -643,7 +707,7 @@ impl Renderer {
             }
         }
         let count = settings.batches as f64;
-        let mask = self.scene.sphere_mask();
+        let mask = self.scene.object_mask();
         let image = |stats: &[Welford]| {
             let mut img = Image::zeros(width, height, mask.clone());
             for &p in work {

@@ -31,10 +31,12 @@ use super::importance::Importance;
 use super::phase::Phase;
 use super::shares::ChordShares;
 use crate::fresnel;
+use crate::mesh::{Hit, Mesh};
 use crate::rng::Rng;
 use glam::DVec3;
 use rand::RngExt;
 use std::f64::consts::PI;
+use std::sync::Arc;
 
 /// Beam connections whose attenuation bound `exp(-sigma_t s_min)` is at least this are always made;
 /// weaker ones by Russian roulette with probability `bound / CONNECT_THRESHOLD`. A connection made with
@@ -81,14 +83,65 @@ pub enum Source {
     Beam(Box<Beam>),
     /// A uniform environment of this radiance.
     Environment(f64),
+    /// A directional light seen through an index-matched boundary (a mesh at `eta = 1`): the light
+    /// reaching an interior point is the parallel beam attenuated along the straight shadow ray, whose
+    /// length inside the medium may be in several pieces (a non-convex mesh).
+    Parallel {
+        /// Unit vector toward the light, `w_L`.
+        direction: DVec3,
+        /// Irradiance on a plane perpendicular to the beam, `E0`.
+        irradiance: f64,
+    },
+}
+
+/// A closed triangle mesh as the medium's boundary, with the offset of every ray query that starts on
+/// it (docs/meshes.md): a query from a point just put on a triangle starts at `t > eps`, so that it
+/// cannot find the same triangle again at a rounding-sized distance.
+#[derive(Debug, Clone)]
+pub struct MeshBoundary {
+    /// The mesh.
+    pub mesh: Arc<Mesh>,
+    /// `1e-9` times the diagonal of the mesh's bounding box (mm).
+    pub eps: f64,
+}
+
+impl MeshBoundary {
+    /// The boundary of `mesh`.
+    pub fn new(mesh: Arc<Mesh>) -> Self {
+        let (lo, hi) = mesh.bounds();
+        // The new origin lies within ~1e-16 of the scene's size of the triangle just crossed; 1e-9 of
+        // the diagonal is far above that and far below any feature of a valid mesh.
+        let eps = 1e-9 * (hi - lo).length();
+        Self { mesh, eps }
+    }
+
+    /// The next crossing of the surface from `p` (on it or inside) along the unit direction `d`.
+    #[inline]
+    pub fn next(&self, p: DVec3, d: DVec3) -> Option<Hit> {
+        self.mesh.intersect(p, d, self.eps, f64::INFINITY)
+    }
+
+    /// The length of the ray from `p` along the unit direction `d` that lies inside the medium: the
+    /// sum of its segments that end in an exit (`!entering`), through every exit and re-entry of a
+    /// non-convex mesh.
+    pub fn inside_length(&self, mut p: DVec3, d: DVec3) -> f64 {
+        let mut length = 0.0;
+        while let Some(hit) = self.next(p, d) {
+            if !hit.entering {
+                length += hit.t;
+            }
+            p = hit.point;
+        }
+        length
+    }
 }
 
 /// The homogeneous medium and its boundary.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Medium {
-    /// Centre of the sphere.
+    /// Centre of the sphere (a mesh's: the origin of its coordinates; [`Tracer::mesh`]).
     pub center: DVec3,
-    /// Radius `R`.
+    /// Radius `R` (a mesh's: the radius about the origin within which it lies).
     pub radius: f64,
     /// Relative index of refraction, `eta >= 1`.
     pub eta: f64,
@@ -182,6 +235,10 @@ pub struct Tracer {
     /// ([`crate::render::Renderer::new`]): in the thin sphere it was measured on it did not shorten the
     /// time to a given standard error.
     pub beam_points: bool,
+    /// The boundary where it is a mesh (`None`: the sphere of [`Medium`]). The mesh's paths are
+    /// index-matched (`eta = 1`, [`crate::render::Renderer::new`]): at the boundary a path leaves, and
+    /// goes on in a straight line to wherever it enters the mesh again.
+    pub mesh: Option<MeshBoundary>,
 }
 
 impl Tracer {
@@ -210,10 +267,13 @@ impl Tracer {
         if cos_o <= 0.0 {
             return 0;
         }
-        // 1. Refract into the sphere: L_air = T L_inside / eta^2.
+        // 1. Refract into the sphere: L_air = T L_inside / eta^2 (a mesh is index-matched: straight on).
         let start = PathState {
             p: xo,
-            d: refract_in(-wo, no, cos_o, eta),
+            d: match self.mesh {
+                None => refract_in(-wo, no, cos_o, eta),
+                Some(_) => -wo,
+            },
             beta: fresnel::transmittance_external(eta, cos_o) / (eta * eta),
             vertices: 0,
             length: 0.0,
@@ -269,7 +329,15 @@ impl Tracer {
         let mut vertices = 0;
         loop {
             // 2. Free flight and distance to the boundary.
-            let t_b = exit_distance(s.p - center, s.d, radius);
+            let t_b = match &self.mesh {
+                None => exit_distance(s.p - center, s.d, radius),
+                Some(m) => match m.next(s.p, s.d) {
+                    Some(hit) => hit.t,
+                    // A closed watertight mesh has a crossing ahead of every inside point; without one
+                    // (a point rounded onto the outside of a face) the path has left: it ends.
+                    None => return vertices,
+                },
+            };
             let t = self.free_flight(&mut s, t_b, copies, budget, rng);
             if t < t_b {
                 // 3. A scattering vertex.
@@ -300,7 +368,11 @@ impl Tracer {
                 s.d = d;
             } else {
                 // 4. An internal boundary hit.
-                if !self.reflect(&mut s, t_b, score, rng) {
+                let goes_on = match &self.mesh {
+                    None => self.reflect(&mut s, t_b, score, rng),
+                    Some(m) => self.pass_through(m, &mut s, t_b, score),
+                };
+                if !goes_on {
                     return vertices;
                 }
                 // 5. Russian roulette on the weight as radiance in air times the relative importance.
@@ -365,6 +437,22 @@ impl Tracer {
         score: &mut S,
         rng: &mut Rng,
     ) {
+        if let (
+            Source::Parallel {
+                direction,
+                irradiance,
+            },
+            Some(mesh),
+        ) = (&self.source, &self.mesh)
+        {
+            // The shadow ray toward the light: the beam travels along -w_L, the path came along d.
+            let inside = mesh.inside_length(s.p, *direction);
+            let c = s.beta
+                * self.medium.phase.eval(direction.dot(s.d))
+                * irradiance
+                * (-self.medium.sigma_t * inside).exp();
+            score.add(c, s.vertices, s.length + inside);
+        }
         if let Source::Beam(beam) = &self.source {
             let (beta, n, length) = (s.beta, s.vertices, s.length);
             let mis = straight.filter(|_| self.beam_points);
@@ -495,6 +583,37 @@ impl Tracer {
             self.skip_orbit(s, n, cos_i, rng);
         }
         true
+    }
+
+    /// Step 4 on an index-matched mesh: the path `s` leaves the medium after `t_b` and flies on in a
+    /// straight line through air (no attenuation, nothing scattered); where it enters the mesh again
+    /// (a non-convex mesh) it goes on from there, otherwise it escapes: with a constant environment it
+    /// scores `beta L_env` (after at least one scattering), and it ends. Returns whether it goes on.
+    #[inline]
+    fn pass_through<S: Score>(
+        &self,
+        mesh: &MeshBoundary,
+        s: &mut PathState,
+        t_b: f64,
+        score: &mut S,
+    ) -> bool {
+        s.p += t_b * s.d;
+        s.length += t_b;
+        s.straight_phase = None;
+        match mesh.next(s.p, s.d) {
+            Some(hit) => {
+                s.p = hit.point;
+                true
+            }
+            None => {
+                if let Source::Environment(radiance) = self.source
+                    && s.vertices >= 1
+                {
+                    score.add(s.beta * radiance, s.vertices, s.length);
+                }
+                false
+            }
+        }
     }
 
     /// Total internal reflection of the path `s` at the surface point of normal `n`, with the incidence

@@ -46,7 +46,7 @@ pub fn predicted(
 pub fn noisy(exr: &ExrImage, scene: &Scene, sigma: f64, seed: u64) -> ExrImage {
     use rand::RngExt;
     let mut rng = sssfit::rng::stream(seed, 0);
-    let mask = scene.sphere_mask();
+    let mask = scene.object_mask();
     let clean = exr.channel(channel::R).unwrap();
     let values: Vec<f32> = clean
         .iter()
