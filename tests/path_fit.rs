@@ -294,3 +294,73 @@ fn a_snapshot_cut_by_its_cap_says_so_and_the_share_stays_above_the_target() {
         p.variance_share
     );
 }
+
+/// The path model on a mesh scene (an icosphere of 3 subdivisions, index-matched): the fit of a
+/// render of ours recovers the material within its standard errors, alone and jointly with a sphere.
+/// The directional dipole does not apply to a mesh, so the fit starts from the initial guess.
+#[test]
+fn a_path_fit_of_a_mesh_recovers_the_material_alone_and_jointly_with_a_sphere() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ico.obj");
+    sssfit::mesh::Mesh::icosphere(2.0, 3)
+        .unwrap()
+        .write_obj(&path)
+        .unwrap();
+    let truth = [0.02, 0.8];
+    let tomls = [
+        format!(
+            "[mesh]\npath = {:?}\n[camera]\nwidth = 16\nheight = 16\nextent = 4.4\n[material]\neta = 1.0\n",
+            path.display().to_string()
+        ),
+        "[sphere]\nradius = 5.0\n[camera]\nwidth = 16\nheight = 16\nextent = 11.0\n[material]\neta = 1.0\n".to_string(),
+    ];
+    let observations: Vec<JointObservation> = tomls
+        .iter()
+        .enumerate()
+        .map(|(k, toml)| {
+            let s = scene(toml);
+            let exr = observed(&s, truth, 1024, 30 + k as u64);
+            JointObservation {
+                name: format!("body {k}"),
+                observation: Observation::from_exr(&exr, "render", &s, false).unwrap(),
+                scene: s,
+                exposure: None,
+            }
+        })
+        .collect();
+    let mesh = &observations[0];
+    let (single, _) = fit(
+        &mesh.scene,
+        ModelKind::Path,
+        &mesh.observation,
+        &options(256, 5),
+    )
+    .unwrap();
+    let fitted = fit_path(&observations, &options(256, 6)).unwrap();
+    for (what, c) in [
+        ("mesh", &single.channels[0]),
+        ("mesh + sphere", &fitted.report.channels[0]),
+    ] {
+        let p = c.path.as_ref().unwrap();
+        let (z, rel) = errors(c, truth);
+        println!(
+            "{what}: ({:.5} +- {:.1e}, {:.5} +- {:.1e}) z {z:.2?} rel {rel:.4?}, records {:?}, start {}, {}",
+            c.sigma_a,
+            c.stderr_sigma_a,
+            c.sigma_s,
+            c.stderr_sigma_s,
+            p.records,
+            p.start_from,
+            c.termination
+        );
+        assert!(c.converged, "{what}: {c:?}");
+        assert!(
+            p.start_from.starts_with("initial guess"),
+            "{}",
+            p.start_from
+        );
+        for (k, zk) in z.iter().enumerate() {
+            assert!(zk.abs() < 4.0, "{what}, coefficient {k}: z = {zk}");
+        }
+    }
+}

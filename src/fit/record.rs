@@ -556,16 +556,19 @@ fn at_lower_limit(f: &ChannelFit) -> bool {
 }
 
 /// Step 1: the (joint) directional-dipole fit of the images with a coarse fixed rule, where it applies
-/// and converges inside the range; otherwise the initial guess. Returns the start and what it is.
+/// (every scene a sphere under a directional light) and converges inside the range; otherwise the
+/// initial guess. Returns the start and what it is.
 fn dipole_start(
     observations: &[JointObservation],
     channel: &str,
     options: &FitOptions,
     init: [f64; 2],
 ) -> ([f64; 2], String) {
-    let directional = observations
-        .iter()
-        .all(|o| o.scene.directional_light().is_some());
+    // The dipole models' image integral needs a directional light and a sphere.
+    let directional = observations.iter().all(|o| {
+        o.scene.directional_light().is_some()
+            && matches!(o.scene.body, crate::scene::Body::Sphere(_))
+    });
     if options.path.start == PathStart::Init || !directional {
         return (init, "initial guess".into());
     }
