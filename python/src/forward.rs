@@ -245,7 +245,7 @@ impl PyForwardModel {
             time_limit: None,
         };
         // 2. The sample set, or the record of paths, without the GIL.
-        let s = scene.scene;
+        let s = scene.scene.clone();
         let model = py.detach(|| match kind.bssrdf() {
             Some(bssrdf) => BssrdfImage::new(&s, bssrdf, config, &reference)
                 .map(Model::Bssrdf)
