@@ -91,7 +91,7 @@ fn an_icosphere_converges_to_the_sphere() {
         );
         // Inscribed: the mesh holds less medium and is lit over a smaller area.
         assert!(d < 0.0 || d.abs() < 4.0 * se, "the icosphere is brighter");
-        if let Some(p) = previous.filter(|_| d.abs() > 6.0 * se) {
+        if let Some(p) = previous.filter(|_| d.abs() > 5.0 * se) {
             let ratio = p / d;
             println!("  the difference fell {ratio:.2} times");
             assert!(
