@@ -245,7 +245,7 @@ impl PyForwardModel {
             time_limit: None,
         };
         // 2. The sample set, or the record of paths, without the GIL.
-        let s = scene.scene;
+        let s = scene.scene.clone();
         let model = py.detach(|| match kind.bssrdf() {
             Some(bssrdf) => BssrdfImage::new(&s, bssrdf, config, &reference)
                 .map(Model::Bssrdf)
@@ -361,7 +361,7 @@ impl PyForwardModel {
 
     /// The mask of sphere pixels, `(height, width)` booleans.
     fn mask<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray2<bool>> {
-        image_array(py, self.scene.shape(), self.scene.scene.sphere_mask())
+        image_array(py, self.scene.shape(), self.scene.scene.object_mask())
     }
 
     fn __repr__(&self) -> String {
