@@ -23,7 +23,7 @@
 //! | [`fit`] | the least-squares problems, the solvers, and one fit driver for every model |
 //! | [`sensitivity`] | Fisher information against curvature, of sets of images, and the design search |
 //! | [`export`], [`plot`] | `.npy` export for the cross-checks; PNG plots |
-//! | [`reproduce`], [`coverage`] | the paper's experiment: renders, fits, tables and figures; how often the fits' intervals cover the truth over replicate observations |
+//! | [`reproduce`], [`coverage`], [`batch`] | the paper's experiment: renders, fits, tables and figures; how often the fits' intervals cover the truth over replicate observations; many runs of the command line from one manifest, resumable, one job per task of a job array |
 //! | [`cli`] | the `sssfit` command line |
 //!
 //! ## Example
@@ -39,6 +39,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod batch;
 pub mod camera;
 pub mod cli;
 pub mod coverage;

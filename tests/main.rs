@@ -8,6 +8,7 @@ mod common;
 mod render_support;
 
 mod bad_input;
+mod batch;
 mod cli_bssrdf;
 mod cli_error;
 mod cli_fit;

@@ -4,6 +4,7 @@
 //! atomically ([`crate::io::write_atomic`]), and exits with code 2 on bad input (a usage error, a
 //! malformed or missing input file, an invalid value), 1 on any other failure, 0 on success.
 
+mod batch;
 mod bssrdf;
 mod coverage;
 mod design;
@@ -22,6 +23,7 @@ use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+pub use batch::{BatchArgs, CliCommands};
 pub use bssrdf::BssrdfArgs;
 pub use coverage::CoverageArgs;
 pub use design::DesignArgs;
@@ -79,6 +81,9 @@ pub enum Command {
     /// lamp's glint or as given) and write the scene that describes it, optionally with the image
     /// cropped to the sphere and binned.
     Locate(LocateArgs),
+    /// Run the jobs of a manifest (fits, renders, ... each in its own folder), resumably; one of them
+    /// with --index (a task of a job array); a summary of every job (docs/batch.md).
+    Batch(BatchArgs),
 }
 
 /// How an image other than OpenEXR is read (`--linear`, `--srgb`): refused unless declared.
@@ -192,6 +197,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Render(args) => render::run(&args, cli.quiet),
         Command::Photograph(args) => photograph::run(&args, cli.quiet),
         Command::Locate(args) => locate::run(&args, cli.quiet),
+        Command::Batch(args) => batch::run(&args, cli.quiet),
     }
 }
 
