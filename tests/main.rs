@@ -34,6 +34,7 @@ mod render_beam_photons;
 mod render_cli;
 mod render_energy;
 mod render_image;
+mod render_parts;
 mod render_photons;
 mod reproduce;
 mod scale_invariance;

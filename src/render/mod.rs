@@ -7,12 +7,14 @@
 //! | [`phase`] | the Henyey-Greenstein phase function and its sampling |
 //! | [`tracer`] | one camera path: refraction, free flights, the beam connection, Fresnel at the boundary, Russian roulette |
 //! | [`Renderer`] | the image: per-pixel samples in independent batches, standard errors from the batch means, seeded streams per (pixel, batch) |
+//! | [`RenderPart`] | some of a render's batches rendered alone ([`Renderer::render_batches`]), and the parts merged into the render ([`Renderer::merge`]) |
 //!
 //! An image holds, per pixel, the radiance along the pixel's centre ray (or its average over the pixel
 //! square, with jitter) from light that scattered at least once inside the sphere, and its standard error
 //! from the spread of independent batch means. The result depends only on the seed, never on the number of
 //! threads: every (pixel, batch) has its own random stream, and sums run in a fixed order.
 
+mod batches;
 pub mod beam;
 pub mod importance;
 pub mod phase;
@@ -26,6 +28,7 @@ use crate::progress::Progress;
 use crate::rng::stream2;
 use crate::scene::{Light, Mirror, PixelSampling, Projection, Scene};
 use crate::setting::{Front, Key, Message, SettingError};
+pub use batches::{PartError, RenderPart};
 use beam::{Beam, Truncation};
 use importance::Importance;
 use phase::Phase;
@@ -532,17 +535,8 @@ impl Renderer {
     pub fn render(&self, settings: &RenderSettings, quiet: bool) -> Result<Rendered, RenderError> {
         settings.validate()?;
         let start = Instant::now();
-        let camera = &self.scene.camera;
-        let (width, height) = (camera.width, camera.height);
         let mirror = self.scene.mirror().filter(|_| settings.mirror);
-        // The same streams as an unmirrored render: its primary half is bit-identical to this one's.
-        let work: Vec<usize> = (0..width * height)
-            .filter(|&p| {
-                let (row, column) = (p / width, p % width);
-                mirror.is_none_or(|m: Mirror| m.is_primary(row, column, width, height))
-                    && self.pixel_needs_samples(row, column, settings.jitter)
-            })
-            .collect();
+        let work = self.work(settings);
         let progress = Progress::new(work.len() as u64 * settings.spp, "render", quiet);
         let mut renderer = self.clone();
         renderer.tracer.max_order = settings.max_order.unwrap_or(u32::MAX);
@@ -580,6 +574,22 @@ impl Renderer {
             rendered.copy_mirror(m);
         }
         Ok(rendered)
+    }
+
+    /// The pixels that are traced, in order: those that can receive samples that hit the sphere, and of
+    /// a mirrored render only the primary ones (with the same streams as an unmirrored render: its
+    /// primary half is bit-identical to this one's).
+    fn work(&self, settings: &RenderSettings) -> Vec<usize> {
+        let camera = &self.scene.camera;
+        let (width, height) = (camera.width, camera.height);
+        let mirror = self.scene.mirror().filter(|_| settings.mirror);
+        (0..width * height)
+            .filter(|&p| {
+                let (row, column) = (p / width, p % width);
+                mirror.is_none_or(|m: Mirror| m.is_primary(row, column, width, height))
+                    && self.pixel_needs_samples(row, column, settings.jitter)
+            })
+            .collect()
     }
 
     /// Add `m` samples to the batch of `cell`, continuing its stream.
