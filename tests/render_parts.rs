@@ -67,7 +67,7 @@ fn the_merge_of_any_split_is_the_render() {
     for mirror in [false, true] {
         let s = settings(mirror);
         let whole = r.render(&s, true).unwrap();
-        for split in [vec![0..6], vec![0..1, 1..4, 4..6], vec![0..3, 3..6]] {
+        for split in [&[0..6][..], &[0..1, 1..4, 4..6], &[0..3, 3..6]] {
             let mut parts: Vec<RenderPart> = split
                 .iter()
                 .map(|b| r.render_batches(&s, b.clone(), true).unwrap())
