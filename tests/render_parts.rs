@@ -67,10 +67,11 @@ fn the_merge_of_any_split_is_the_render() {
     for mirror in [false, true] {
         let s = settings(mirror);
         let whole = r.render(&s, true).unwrap();
-        for split in [&[0..6][..], &[0..1, 1..4, 4..6], &[0..3, 3..6]] {
+        // As (first, end) pairs: one part, three, two.
+        for split in [&[(0, 6)][..], &[(0, 1), (1, 4), (4, 6)], &[(0, 3), (3, 6)]] {
             let mut parts: Vec<RenderPart> = split
                 .iter()
-                .map(|b| r.render_batches(&s, b.clone(), true).unwrap())
+                .map(|&(a, b)| r.render_batches(&s, a..b, true).unwrap())
                 .collect();
             // Any order, and through bytes (as another process sends them).
             parts.reverse();
