@@ -330,3 +330,18 @@ fn bad_manifests_are_refused_with_nothing_written() {
     assert!(String::from_utf8_lossy(&empty.stderr).contains("no [[job]] tables"));
     assert!(!out.exists());
 }
+
+#[test]
+fn a_failed_task_of_an_array_says_where_its_record_is() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    setup(d);
+    let failed = batch(d, "out", &["--index", "2"]);
+    assert_eq!(failed.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(stderr.contains("job 2 (`bad`) failed: see") && stderr.contains(".failed/bad.json"));
+    let record = json(&d.join("out/.failed/bad.json"));
+    assert_eq!(record["status"], "failed");
+    assert_eq!(record["job"]["name"], "bad");
+    assert!(!d.join("out/bad").exists() && !d.join("out/summary.csv").exists());
+}

@@ -154,14 +154,18 @@ pub(super) fn run(args: &BatchArgs, quiet: bool) -> Result<(), CliError> {
     if args.index.is_none() {
         return write_summary(&manifest, args);
     }
-    match failed {
-        0 => Ok(()),
-        _ => Err(CliError::Failure(format!(
-            "job {} (`{}`) failed: see {}",
-            args.index.unwrap_or(0),
-            manifest.jobs[args.index.unwrap_or(0)].name,
-            batch::FAILED_FOLDER
-        ))),
+    match (failed, args.index) {
+        (0, _) | (_, None) => Ok(()),
+        (_, Some(i)) => {
+            let name = &manifest.jobs[i].name;
+            Err(CliError::Failure(format!(
+                "job {i} (`{name}`) failed: see {}",
+                args.out
+                    .join(batch::FAILED_FOLDER)
+                    .join(format!("{name}.json"))
+                    .display()
+            )))
+        }
     }
 }
 
