@@ -12,7 +12,7 @@
 //! | [`scene`] | `Scene` (TOML file, TOML text or keyword sections; `paper_default`) and `Material` |
 //! | [`forward`] | `ForwardModel` (a fixed sample set: values and exact Jacobians, batched) and `predict` |
 //! | [`bssrdf`] | `bssrdf`: a model and its derivatives at a list of queries |
-//! | [`render`] | `render`: the ground-truth path tracer with standard errors |
+//! | [`render`] | `render`: the ground-truth path tracer with standard errors; `render_batches`, `merge_batches`: a render split by its batches and merged |
 //! | [`fit`] | `fit` and `fit_joint`: the least-squares fit of one image or several, its report as a dict |
 //! | [`sensitivity`] | `sensitivity`, `sensitivity_sweep`, `sensitivity_set`, `design`: Fisher information and Cramer-Rao bounds, and which images to take |
 //! | [`exr`] | `read_exr`, `write_exr` in the scene format's channels; `read_image` (PNG and TIFF as declared) |
@@ -44,6 +44,8 @@ fn _sssfit(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(forward::default_samples, m)?)?;
     m.add_function(wrap_pyfunction!(bssrdf::bssrdf, m)?)?;
     m.add_function(wrap_pyfunction!(render::render, m)?)?;
+    m.add_function(wrap_pyfunction!(render::render_batches, m)?)?;
+    m.add_function(wrap_pyfunction!(render::merge_batches, m)?)?;
     m.add_function(wrap_pyfunction!(fit::fit, m)?)?;
     m.add_function(wrap_pyfunction!(fit::fit_joint, m)?)?;
     m.add_function(wrap_pyfunction!(photograph::photograph, m)?)?;

@@ -91,6 +91,12 @@ impl PyScene {
         self.scene.to_toml()
     }
 
+    /// Pickling (to send a scene to another process, as Dask does): `Scene.from_toml` of its TOML.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        let from_toml = slf.get_type().getattr("from_toml")?;
+        Ok((from_toml, (slf.get().scene.to_toml(),)))
+    }
+
     /// The material of this scene with the given coefficients (mm^-1).
     #[pyo3(name = "material")]
     fn py_material(&self, sigma_a: f64, sigma_s: f64) -> PyResult<PyMaterial> {

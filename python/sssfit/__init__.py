@@ -24,6 +24,8 @@ raises ``ValueError`` with the command line's message; the GIL is released while
 ``read_image``            PNG and TIFF images of radiance, read only as declared (linear or sRGB)
 ``sssfit.jax``            ``predict`` as a JAX function (``jit``, ``grad``, ``jacfwd``, ``vmap``)
 ``sssfit.torch``          ``predict`` as a PyTorch operator with autograd (needs torch)
+``sssfit.dask``           ``render`` split over Dask workers (byte for byte), fits and batch jobs as tasks
+                          (needs dask[distributed]: ``pip install './python[dask]'``)
 ========================  ===========================================================================
 """
 

@@ -17,6 +17,8 @@ __all__ = [
     "default_samples",
     "bssrdf",
     "render",
+    "render_batches",
+    "merge_batches",
     "fit",
     "fit_joint",
     "sensitivity",
@@ -79,6 +81,7 @@ class Scene:
     @staticmethod
     def from_file(path: _PathLike) -> Scene: ...
     def to_toml(self) -> str: ...
+    def __reduce__(self) -> tuple[Any, tuple[str]]: ...
     def material(self, sigma_a: float, sigma_s: float) -> Material: ...
     def mask(self) -> NDArray[np.bool_]: ...
     @property
@@ -178,6 +181,36 @@ def render(
     gradients: bool = False,
     threads: int | None = None,
     progress: bool = False,
+) -> _Rendered: ...
+def render_batches(
+    scene: Scene,
+    sigma_a: float,
+    sigma_s: float,
+    batch_range: tuple[int, int],
+    *,
+    spp: int = 256,
+    batches: int = 16,
+    seed: int = 1,
+    jitter: bool = False,
+    max_order: int | None = None,
+    unscattered: bool = False,
+    gradients: bool = False,
+    threads: int | None = None,
+    progress: bool = False,
+) -> bytes: ...
+def merge_batches(
+    scene: Scene,
+    sigma_a: float,
+    sigma_s: float,
+    parts: Sequence[bytes],
+    *,
+    spp: int = 256,
+    batches: int = 16,
+    seed: int = 1,
+    jitter: bool = False,
+    max_order: int | None = None,
+    unscattered: bool = False,
+    gradients: bool = False,
 ) -> _Rendered: ...
 def fit(
     scene: Scene,

@@ -28,6 +28,30 @@ except ImportError as e:
     assert done.returncode == 0 and done.stdout.startswith("ok: sssfit.torch.predict needs PyTorch"), done.stderr
 
 
+def test_the_package_imports_without_dask() -> None:
+    # With dask hidden, `import sssfit, sssfit.dask` works, and its functions say how to install it.
+    code = """
+import sys
+sys.modules["dask"] = None
+sys.modules["distributed"] = None
+import sssfit, sssfit.dask
+try:
+    sssfit.dask.render(None, 0.01, 0.3, client=None)
+except ImportError as e:
+    print("ok:", e)
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.startswith("ok: sssfit.dask needs dask.distributed"), done.stderr
+
+
+def test_a_scene_pickles(small_scene: sssfit.Scene) -> None:
+    # Dask sends scenes to its workers by pickle: through their TOML, the same scene.
+    import pickle
+
+    for scene in (small_scene, sssfit.Scene.paper_default(3.0)):
+        assert pickle.loads(pickle.dumps(scene)) == scene
+
+
 def test_type_information_is_installed() -> None:
     package = Path(sssfit.__file__).parent
     assert (package / "py.typed").is_file()
