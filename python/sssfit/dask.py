@@ -20,9 +20,12 @@ import json
 import subprocess
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import TYPE_CHECKING, Any, Optional, Union
 
 from . import _sssfit
+
+if TYPE_CHECKING:
+    from ._sssfit import _Rendered
 
 _MISSING = (
     "sssfit.dask needs dask.distributed: pip install './python[dask]' (or pip install 'dask[distributed]')"
@@ -72,7 +75,7 @@ def render(
     gradients: bool = False,
     parts: Optional[int] = None,
     threads: Optional[int] = None,
-) -> dict[str, Any]:
+) -> _Rendered:
     """``sssfit.render(scene, sigma_a, sigma_s, spp=..., batches=..., seed=..., ...)`` on the workers of
     ``client``: the batches split into ``parts`` contiguous ranges (default: one per worker), each
     rendered by ``sssfit._sssfit.render_batches`` on a worker (in ``threads`` threads, default all its
@@ -81,7 +84,7 @@ def render(
     ``seconds`` differs (the sum of the parts' times). No ``time_limit``: each part would stop at its own
     count."""
     _distributed()
-    settings = dict(
+    settings: dict[str, Any] = dict(
         spp=spp, batches=batches, seed=seed, jitter=jitter, max_order=max_order,
         unscattered=unscattered, gradients=gradients,
     )
