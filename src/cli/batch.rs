@@ -53,8 +53,9 @@ pub struct CliCommands {
 }
 
 impl CliCommands {
-    /// The path options of every command, read from the command line's own definition: those of
-    /// [`OUTPUTS`] are outputs, every other option that takes a path an input.
+    /// The path options of every command, read from the command line's own definition: those of the
+    /// table of output options (docs/batch.md) are outputs, every other option that takes a path an
+    /// input.
     pub fn new() -> Self {
         let cli = <Cli as clap::CommandFactory>::command();
         let mut paths = BTreeMap::new();
