@@ -8,6 +8,7 @@ mod common;
 mod render_support;
 
 mod bad_input;
+mod batch;
 mod cli_bssrdf;
 mod cli_error;
 mod cli_fit;
@@ -34,6 +35,7 @@ mod render_cli;
 mod render_energy;
 mod render_image;
 mod render_mesh;
+mod render_parts;
 mod render_photons;
 mod reproduce;
 mod scale_invariance;
