@@ -23,6 +23,7 @@ mod linear_input;
 mod lm_starts;
 mod locate;
 mod mesh;
+mod mesh_dipole;
 mod path_fit;
 mod path_model;
 mod photograph;

@@ -21,6 +21,7 @@ mod error_control;
 mod integrators;
 mod kernels;
 mod lane_kernels;
+mod mesh_integral;
 
 pub use crate::lanes::{Isa, Kernel};
 pub use bssrdf_image::{BSSRDF_TRUST, BssrdfImage};
@@ -29,6 +30,7 @@ pub use integrators::{
     Azimuth, GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
 };
 pub use lane_kernels::ImageKernels;
+pub use mesh_integral::{DEFAULT_MESH_RATIO, MeshIntegral, MeshQuadrature, MeshSample};
 
 use crate::image::Image;
 use crate::lanes::{self, Lanes, Widen};
@@ -66,6 +68,11 @@ pub enum ForwardError {
         "the image integral is of one ray per pixel, and this scene's pixels are means of {0} x {0} points (`bin`, `pixel = \"area\"`): fit it, or predict its frame without them"
     )]
     PointPixels(usize),
+    /// A mesh that no pixel's centre ray hits ([`MeshIntegral`]).
+    #[error(
+        "no pixel of the camera sees the mesh: check the camera's direction and extent (or distance) against the mesh's coordinates"
+    )]
+    MeshNotSeen,
 }
 
 impl Message for ForwardError {

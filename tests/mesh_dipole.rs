@@ -1,0 +1,287 @@
+//! The dipole image integral on a mesh (`MeshIntegral`) against independent values: icospheres
+//! converging to the sphere's image integral (both dipoles, two radii) at the rate the geometry
+//! predicts, exact derivatives against central differences, translation invariance, the shadow test
+//! on convex and non-convex meshes, an ellipsoid's mirror symmetry, and the typed errors.
+
+use glam::DVec3;
+use sssfit::forward::{
+    ForwardError, ImageIntegral, IntegratorConfig, MeshIntegral, MeshQuadrature,
+};
+use sssfit::material::Material;
+use sssfit::mesh::Mesh;
+use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole};
+use sssfit::scene::{Light, PixelSampling, Scene};
+
+fn scene(radius: f64, size: usize) -> Scene {
+    let mut s = Scene::paper_default(radius).unwrap();
+    s.camera.width = size;
+    s.camera.height = size;
+    s
+}
+
+fn material() -> Material {
+    Material::new(0.02, 0.8, 0.0, 1.33).unwrap()
+}
+
+fn convex(ratio: f64) -> MeshQuadrature {
+    MeshQuadrature {
+        shadows: false,
+        ..MeshQuadrature::with_ratio(ratio)
+    }
+}
+
+/// The rms of `a - b` over the pixels both see, relative to `b`'s largest value.
+fn rms(a: &[f64], b: &[f64], mask_a: &[bool], mask_b: &[bool]) -> f64 {
+    let peak = b.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
+    let (mut sum, mut n) = (0.0, 0);
+    for k in 0..a.len() {
+        if mask_a[k] && mask_b[k] {
+            sum += ((a[k] - b[k]) / peak).powi(2);
+            n += 1;
+        }
+    }
+    (sum / n as f64).sqrt()
+}
+
+/// Icospheres of 320 to 20480 triangles against the sphere: the rms error over the pixels both see
+/// falls with every subdivision (each halves the edges h). The face normals err by O(h) (the image's
+/// error at a pixel is first order in h, of either sign across a facet), the areas and the points by
+/// O(h^2): the rms error falls about as h, i.e. by about 2 per subdivision; measured (R = 5 mm,
+/// directional): 3.3e-2, 1.9e-2, 7.1e-3, 3.1e-3, a factor 1.7 to 2.7 (the quadrature adds a few 1e-3
+/// at the default ratio, here halved).
+fn converges<M: BssrdfModel>(model: &M, radius: f64) -> Vec<f64> {
+    let s = scene(radius, 24);
+    let m = material();
+    let sphere = ImageIntegral::new(&s, IntegratorConfig::with_tolerance(1e-4), &m).unwrap();
+    let truth = sphere.image(model, &m);
+    let errors: Vec<f64> = (2..=5)
+        .map(|subdivisions| {
+            let mesh = Mesh::icosphere(radius, subdivisions).unwrap();
+            let mi = MeshIntegral::new(&s, &mesh, convex(0.2), &m).unwrap();
+            let image = mi.image(model, &m);
+            rms(&image.values, &truth.values, &image.mask, &truth.mask)
+        })
+        .collect();
+    println!("{} R = {radius}: rms errors {errors:?}", model.name());
+    for pair in errors.windows(2).skip(1) {
+        assert!(pair[1] < pair[0] / 1.4, "{errors:?}");
+    }
+    assert!(errors[3] < 6e-3, "{errors:?}");
+    // The observed order in h over the last two subdivisions: about 1 (0.5 to 2).
+    let order = (errors[1] / errors[3]).log2() / 2.0;
+    assert!((0.5..=2.0).contains(&order), "order {order}: {errors:?}");
+    errors
+}
+
+#[test]
+fn icosphere_converges_directional_5mm() {
+    converges(&DirectionalDipole, 5.0);
+}
+
+#[test]
+fn icosphere_converges_dipole_5mm() {
+    converges(&ClassicDipole, 5.0);
+}
+
+#[test]
+fn icosphere_converges_directional_2mm() {
+    converges(&DirectionalDipole, 2.0);
+}
+
+#[test]
+fn icosphere_converges_dipole_2mm() {
+    converges(&ClassicDipole, 2.0);
+}
+
+/// The Jacobian from dual numbers against central differences of the same fixed quadrature.
+fn derivatives_match<M: BssrdfModel>(model: &M) {
+    let s = scene(3.0, 12);
+    let m = material();
+    let mesh = Mesh::ellipsoid(DVec3::new(3.0, 2.0, 2.5), 3).unwrap();
+    let mi = MeshIntegral::new(&s, &mesh, MeshQuadrature::with_ratio(0.5), &m).unwrap();
+    let (value, jacobian) = mi.image_and_jacobian(model, &m);
+    // The values of the dual numbers are those of f64, to rounding.
+    let plain = mi.image(model, &m);
+    let top = plain.values.iter().fold(0.0, |a: f64, v| a.max(*v));
+    for (x, y) in value.values.iter().zip(&plain.values) {
+        assert!((x - y).abs() <= 1e-13 * top, "{x} vs {y}");
+    }
+    for (i, jac) in jacobian.iter().enumerate() {
+        let step = 1e-5 * [m.sigma_a, m.sigma_s][i];
+        let at = |d: f64| {
+            let mut p = m;
+            if i == 0 {
+                p.sigma_a += d;
+            } else {
+                p.sigma_s += d;
+            }
+            mi.image(model, &p).values
+        };
+        let (plus, minus) = (at(step), at(-step));
+        let peak = jac.values.iter().fold(0.0, |a: f64, v| a.max(v.abs()));
+        assert!(peak > 0.0);
+        for k in 0..plus.len() {
+            let fd = (plus[k] - minus[k]) / (2.0 * step);
+            assert!(
+                (fd - jac.values[k]).abs() <= 1e-6 * peak,
+                "d/dsigma_{i} pixel {k}: {} vs {fd}",
+                jac.values[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn derivatives_match_central_differences_directional() {
+    derivatives_match(&DirectionalDipole);
+}
+
+#[test]
+fn derivatives_match_central_differences_dipole() {
+    derivatives_match(&ClassicDipole);
+}
+
+/// The mesh and the camera moved together by the same offset: the same image (to rounding).
+#[test]
+fn translation_invariance() {
+    let m = material();
+    let s = scene(2.0, 16);
+    let mesh = Mesh::ellipsoid(DVec3::new(2.0, 1.5, 1.8), 3).unwrap();
+    let offset = DVec3::new(0.7, -1.3, 0.4);
+    let moved = Mesh::new(
+        mesh.vertices().iter().map(|&v| v + offset).collect(),
+        mesh.triangles().to_vec(),
+    )
+    .unwrap();
+    let mut s_moved = s;
+    s_moved.camera.look = offset;
+    for shadows in [false, true] {
+        let q = MeshQuadrature {
+            shadows,
+            ..MeshQuadrature::with_ratio(0.5)
+        };
+        let a = MeshIntegral::new(&s, &mesh, q, &m).unwrap();
+        let b = MeshIntegral::new(&s_moved, &moved, q, &m).unwrap();
+        assert_eq!(a.mask(), b.mask());
+        let (ia, ib) = (
+            a.image(&DirectionalDipole, &m),
+            b.image(&DirectionalDipole, &m),
+        );
+        let peak = ia.values.iter().fold(0.0, |x: f64, v| x.max(*v));
+        for (x, y) in ia.values.iter().zip(&ib.values) {
+            assert!((x - y).abs() <= 1e-9 * peak, "{x} vs {y}");
+        }
+    }
+}
+
+/// A convex mesh shadows nothing: the shadow test leaves the image bit for bit as it was. Two disjoint
+/// spheres, a small one between the light and a large one, do shadow: the large one's image is
+/// darker with the test, nowhere brighter.
+#[test]
+fn shadows_only_where_the_mesh_hides_the_light() {
+    let m = material();
+    let s = scene(2.0, 16);
+    let mesh = Mesh::ellipsoid(DVec3::new(2.0, 1.6, 1.8), 3).unwrap();
+    let on = MeshIntegral::new(&s, &mesh, MeshQuadrature::with_ratio(0.5), &m).unwrap();
+    let off = MeshIntegral::new(&s, &mesh, convex(0.5), &m).unwrap();
+    assert_eq!(
+        on.image(&DirectionalDipole, &m),
+        off.image(&DirectionalDipole, &m)
+    );
+
+    let big = Mesh::icosphere(2.0, 3).unwrap();
+    let small = Mesh::icosphere(0.8, 2).unwrap();
+    let mut vertices = big.vertices().to_vec();
+    let n = vertices.len();
+    vertices.extend(
+        small
+            .vertices()
+            .iter()
+            .map(|&v| v + DVec3::new(0.0, 0.0, 3.2)),
+    );
+    let mut triangles = big.triangles().to_vec();
+    triangles.extend(small.triangles().iter().map(|t| t.map(|k| k + n)));
+    let pair = Mesh::new(vertices, triangles).unwrap();
+    let on = MeshIntegral::new(&s, &pair, MeshQuadrature::with_ratio(0.5), &m).unwrap();
+    let off = MeshIntegral::new(&s, &pair, convex(0.5), &m).unwrap();
+    let (a, b) = (on.image(&ClassicDipole, &m), off.image(&ClassicDipole, &m));
+    let mut darker = 0;
+    for (x, y) in a.values.iter().zip(&b.values) {
+        assert!(x <= y, "{x} > {y}");
+        darker += usize::from(x < &(0.99 * y));
+    }
+    assert!(darker > 0);
+    assert!(on.sample_count() < off.sample_count());
+}
+
+/// An ellipsoid symmetric under the scene's mirror plane (y = 0: it holds the light and the camera)
+/// has a mirror-symmetric image: to the quadrature's error (the tree of the far field is not
+/// symmetric), which falls with the ratio.
+#[test]
+fn ellipsoid_image_is_mirror_symmetric() {
+    let m = material();
+    let s = scene(3.0, 16);
+    let mirror = s.mirror().expect("the paper's scene has a mirror plane");
+    let mesh = Mesh::ellipsoid(DVec3::new(3.0, 2.0, 2.5), 3).unwrap();
+    let (w, h) = (s.camera.width, s.camera.height);
+    let asymmetry = |ratio: f64| {
+        let mi = MeshIntegral::new(&s, &mesh, convex(ratio), &m).unwrap();
+        let image = mi.image(&DirectionalDipole, &m);
+        let peak = image.values.iter().fold(0.0, |x: f64, v| x.max(*v));
+        let mut worst = 0.0f64;
+        for k in 0..w * h {
+            let (r, c) = mirror.partner(k / w, k % w, w, h);
+            assert_eq!(image.mask[k], image.mask[r * w + c]);
+            worst = worst.max((image.values[k] - image.values[r * w + c]).abs() / peak);
+        }
+        worst
+    };
+    let (coarse, fine) = (asymmetry(0.5), asymmetry(0.125));
+    println!("asymmetry: {coarse:.2e} at ratio 0.5, {fine:.2e} at 0.125");
+    assert!(fine < 2e-3, "{fine}");
+    assert!(fine < coarse, "{fine} vs {coarse}");
+}
+
+#[test]
+fn refuses_bad_settings_and_scenes() {
+    let m = material();
+    let s = scene(2.0, 8);
+    let mesh = Mesh::icosphere(2.0, 1).unwrap();
+    for ratio in [0.0, -1.0, 1.5, f64::NAN] {
+        let e = MeshIntegral::new(&s, &mesh, MeshQuadrature::with_ratio(ratio), &m).unwrap_err();
+        assert!(
+            matches!(e, ForwardError::Setting(ref x) if x.key.0 == "mesh_ratio"),
+            "{e}"
+        );
+    }
+    let deep = MeshQuadrature {
+        max_depth: 0,
+        ..MeshQuadrature::default()
+    };
+    assert!(matches!(
+        MeshIntegral::new(&s, &mesh, deep, &m),
+        Err(ForwardError::Setting(_))
+    ));
+    let mut constant = s;
+    constant.light = Light::Constant { radiance: 1.0 };
+    assert!(matches!(
+        MeshIntegral::new(&constant, &mesh, MeshQuadrature::default(), &m),
+        Err(ForwardError::UnsupportedLight(_))
+    ));
+    let away = Mesh::new(
+        mesh.vertices()
+            .iter()
+            .map(|&v| v + DVec3::new(50.0, 0.0, 0.0))
+            .collect(),
+        mesh.triangles().to_vec(),
+    )
+    .unwrap();
+    let e = MeshIntegral::new(&s, &away, MeshQuadrature::default(), &m).unwrap_err();
+    assert!(matches!(e, ForwardError::MeshNotSeen), "{e}");
+    let mut area = s;
+    area.camera.pixel = PixelSampling::Area;
+    assert!(matches!(
+        MeshIntegral::new(&area, &mesh, MeshQuadrature::default(), &m),
+        Err(ForwardError::PointPixels(_))
+    ));
+}
