@@ -285,3 +285,22 @@ fn refuses_bad_settings_and_scenes() {
         Err(ForwardError::PointPixels(_))
     ));
 }
+
+/// The same bytes whatever the thread count: built and evaluated on one thread and on three.
+#[test]
+fn same_bytes_whatever_the_thread_count() {
+    let m = material();
+    let s = scene(2.0, 12);
+    let mesh = Mesh::ellipsoid(DVec3::new(2.0, 1.5, 1.8), 3).unwrap();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mi = MeshIntegral::new(&s, &mesh, MeshQuadrature::with_ratio(0.5), &m).unwrap();
+            mi.image_and_jacobian(&DirectionalDipole, &m)
+        })
+    };
+    assert_eq!(run(1), run(3));
+}
