@@ -58,9 +58,9 @@ pub struct MeshQuadrature {
     pub shadows: bool,
 }
 
-/// The default ratio: the quadrature's error is a few 1e-3 of the image's largest value (R = 5 mm,
-/// sigma_a = 0.02, sigma_s = 0.8 per mm; it falls about as `ratio^2.5`), with about 6000 points per
-/// pixel (docs/benchmarks.md, "The dipole image on a mesh").
+/// The default ratio: the quadrature's error is 2e-3 to 7e-3 of the image's largest value for the
+/// directional dipole, below 2e-5 for the classic dipole (R = 5 mm, sigma_a = 0.02, sigma_s = 0.8 per
+/// mm), with about 6000 points per pixel (docs/benchmarks.md, "The dipole image on a mesh").
 pub const DEFAULT_MESH_RATIO: f64 = 0.25;
 
 impl Default for MeshQuadrature {
