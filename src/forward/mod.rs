@@ -21,6 +21,7 @@ mod error_control;
 mod integrators;
 mod kernels;
 mod lane_kernels;
+mod mesh_integral;
 
 pub use crate::lanes::{Isa, Kernel};
 pub use bssrdf_image::{BSSRDF_TRUST, BssrdfImage};
@@ -29,6 +30,7 @@ pub use integrators::{
     Azimuth, GaussRules, IntegratorKind, PixelGeometry, RadialMap, Sample, SamplingContext,
 };
 pub use lane_kernels::ImageKernels;
+pub use mesh_integral::{DEFAULT_MESH_RATIO, MeshIntegral, MeshQuadrature, MeshSample};
 
 use crate::image::Image;
 use crate::lanes::{self, Lanes, Widen};
@@ -69,6 +71,11 @@ pub enum ForwardError {
     /// The scene is not one the image integral covers (a mesh: [`SceneError::NeedsSphere`]).
     #[error(transparent)]
     Scene(#[from] SceneError),
+    /// A mesh that no pixel's centre ray hits ([`MeshIntegral`]).
+    #[error(
+        "no pixel of the camera sees the mesh: check the camera's direction and extent (or distance) against the mesh's coordinates"
+    )]
+    MeshNotSeen,
 }
 
 /// What the image integral is called in the error of a mesh scene ([`SceneError::NeedsSphere`]).
