@@ -4,12 +4,16 @@
 //! on convex and non-convex meshes, an ellipsoid's mirror symmetry, and the typed errors.
 
 use glam::DVec3;
+use sssfit::fit::{FitOptions, JointObservation, Observation, fit, fit_joint};
 use sssfit::forward::{
-    ForwardError, ImageIntegral, IntegratorConfig, MeshIntegral, MeshQuadrature,
+    BssrdfImage, ForwardError, ImageIntegral, IntegratorConfig, IntegratorKind, MeshIntegral,
+    MeshQuadrature,
 };
+use sssfit::image::ExrImage;
+use sssfit::image_model::ImageModel;
 use sssfit::material::Material;
 use sssfit::mesh::Mesh;
-use sssfit::models::{BssrdfModel, ClassicDipole, DirectionalDipole};
+use sssfit::models::{BssrdfKind, BssrdfModel, ClassicDipole, DirectionalDipole};
 use sssfit::scene::{Light, PixelSampling, Scene};
 
 fn scene(radius: f64, size: usize) -> Scene {
@@ -303,4 +307,73 @@ fn same_bytes_whatever_the_thread_count() {
         })
     };
     assert_eq!(run(1), run(3));
+}
+
+/// The observation of `scene` predicted by the forward model of `model` at `truth` (as the fits'
+/// own `BssrdfImage`, the sphere's with the fixed rule of 256 points, stored in f32).
+fn predicted_observation(scene: &Scene, model: BssrdfKind, truth: [f64; 2]) -> Observation {
+    let m = Material::new(truth[0], truth[1], scene.g, scene.eta).unwrap();
+    let image = BssrdfImage::new(scene, model, fixed_256(), &m).unwrap();
+    let values = image.evaluate(&m);
+    let exr = ExrImage::grey(
+        scene.camera.width,
+        scene.camera.height,
+        values.iter().map(|&v| v as f32).collect(),
+        None,
+    );
+    Observation::from_exr(&exr, "prediction", scene, false).unwrap()
+}
+
+/// Self-fits of both dipoles on a mesh scene (an icosphere read from an OBJ file through `[mesh]`):
+/// the coefficients recovered to 1e-6 from the default start, alone and jointly with a sphere scene
+/// (issue 33: "self-fits on mesh scenes recover the coefficients to 1e-6 (dipoles)").
+#[test]
+fn dipole_self_fits_on_a_mesh_scene_alone_and_jointly_with_a_sphere() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ico.obj");
+    Mesh::icosphere(2.0, 2).unwrap().write_obj(&path).unwrap();
+    let mesh_scene = Scene::from_toml(&format!(
+        "[mesh]\npath = {:?}\n[camera]\nwidth = 16\nheight = 16\nextent = 4.4\n",
+        path.display().to_string()
+    ))
+    .unwrap();
+    let sphere_scene = Scene::from_toml(
+        "[sphere]\nradius = 5.0\n[camera]\nwidth = 16\nheight = 16\nextent = 11.0\n",
+    )
+    .unwrap();
+    let truth = [0.02, 0.8];
+    let options = FitOptions {
+        weighted: false,
+        integrator: fixed_256(),
+        ..FitOptions::default()
+    };
+    for model in BssrdfKind::ALL {
+        let observations: Vec<JointObservation> = [&mesh_scene, &sphere_scene]
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                let o = predicted_observation(s, model, truth);
+                JointObservation::new(format!("body {k}"), (*s).clone(), o)
+            })
+            .collect();
+        let (single, _) = fit(&mesh_scene, model, &observations[0].observation, &options).unwrap();
+        let (joint, _) = fit_joint(&observations, model, &options).unwrap();
+        for (what, c) in [
+            ("mesh", &single.channels[0]),
+            ("mesh + sphere", &joint.channels[0]),
+        ] {
+            let rel = [
+                (c.sigma_a - truth[0]) / truth[0],
+                (c.sigma_s - truth[1]) / truth[1],
+            ];
+            assert!(
+                rel[0].abs() < 1e-6 && rel[1].abs() < 1e-6,
+                "{model} on {what}: relative errors {rel:?}"
+            );
+        }
+    }
+}
+
+fn fixed_256() -> IntegratorConfig {
+    IntegratorConfig::of(IntegratorKind::Quadrature, 256)
 }

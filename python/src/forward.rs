@@ -93,8 +93,8 @@ fn broadcast_shape(a: &[usize], b: &[usize]) -> PyResult<Vec<usize>> {
 enum Model {
     /// The image integral of an analytic BSSRDF over a sample set.
     Bssrdf(BssrdfImage),
-    /// The renderer's paths, recorded and reweighted.
-    Path(PathModel),
+    /// The renderer's paths, recorded and reweighted (boxed: far larger than a BSSRDF image).
+    Path(Box<PathModel>),
 }
 
 impl Model {
@@ -117,7 +117,7 @@ impl Model {
     fn image_model(&self) -> &dyn ModelInfo {
         match self {
             Model::Bssrdf(m) => m,
-            Model::Path(m) => m,
+            Model::Path(m) => m.as_ref(),
         }
     }
 }
@@ -251,7 +251,7 @@ impl PyForwardModel {
                 .map(Model::Bssrdf)
                 .map_err(|e| e.to_string()),
             None => PathModel::record(&s, &reference, record, &Progress::hidden())
-                .map(Model::Path)
+                .map(|m| Model::Path(Box::new(m)))
                 .map_err(|e| e.to_string()),
         });
         Ok(Self {
@@ -367,7 +367,10 @@ impl PyForwardModel {
     fn __repr__(&self) -> String {
         let settings = match &self.model {
             Model::Bssrdf(m) => {
-                let config = m.integral().config();
+                let Some(integral) = m.integral() else {
+                    return format!("ForwardModel({:?}, mesh quadrature)", m.kind().name());
+                };
+                let config = integral.config();
                 match config.adaptive_tolerance() {
                     Some(t) => format!("integrator={:?}, tolerance={t:?}", config.kind.name()),
                     None => format!(

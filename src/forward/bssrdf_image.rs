@@ -1,25 +1,35 @@
 //! The image of an analytic BSSRDF: the image integral ([`ImageIntegral`]) of the directional or the
 //! classic dipole over a sample set built for a reference material, behind the image-model interface
 //! ([`ImageModel`]). Trusted within a factor `e^1.5` of the reference in each coefficient
-//! ([`BSSRDF_TRUST`]); re-centred on a new reference by [`BssrdfImage::recentre`].
+//! ([`BSSRDF_TRUST`]); re-centred on a new reference by [`BssrdfImage::recentre`]. On a mesh scene the
+//! integral is [`MeshIntegral`] with its default quadrature (docs/forward-model.md, "On a mesh"): the
+//! integrator settings of the sphere's quadrature do not apply there, and it has no error estimate.
 
-use super::{ForwardError, ImageIntegral, IntegratorConfig};
+use super::{ForwardError, ImageIntegral, IntegratorConfig, MeshIntegral, MeshQuadrature};
 use crate::image_model::ImageModel;
 use crate::material::Material;
 use crate::models::{BssrdfKind, ClassicDipole, DirectionalDipole};
 use crate::scalar::Single;
-use crate::scene::Scene;
+use crate::scene::{Body, Scene};
 
 /// The image of an analytic BSSRDF model: the image integral ([`ImageIntegral`]) of the directional or
 /// the classic dipole over a sample set built for a reference material.
 #[derive(Debug, Clone)]
 pub struct BssrdfImage {
-    integral: ImageIntegral,
+    integral: Integral,
     kind: BssrdfKind,
     reference: Material,
     /// Where a pixel is the mean of `n x n` points ([`Scene::point_scene`]): the scene, whose image
     /// this is, and `n`; the integral is then over the points' scene.
     pixels: Option<Box<(Scene, usize)>>,
+}
+
+/// The image integral of a sphere scene or of a mesh scene (both boxed: they differ in size, and a
+/// model is moved into every fit's problem).
+#[derive(Debug, Clone)]
+enum Integral {
+    Sphere(Box<ImageIntegral>),
+    Mesh(Box<MeshIntegral>),
 }
 
 /// The half-width of the trust box of a BSSRDF image, in `ln sigma`: within a factor `e^1.5 = 4.5` of the
@@ -34,6 +44,16 @@ impl BssrdfImage {
         config: IntegratorConfig,
         reference: &Material,
     ) -> Result<Self, ForwardError> {
+        if let Body::Mesh(m) = &scene.body {
+            let mesh =
+                MeshIntegral::build(scene, m.mesh.clone(), MeshQuadrature::default(), reference)?;
+            return Ok(Self {
+                integral: Integral::Mesh(Box::new(mesh)),
+                kind,
+                reference: *reference,
+                pixels: None,
+            });
+        }
         // A pixel that is the mean of several points: the integral over the points.
         let points = scene.point_scene();
         let integral = ImageIntegral::build_for(
@@ -52,16 +72,27 @@ impl BssrdfImage {
     /// centre ray's).
     pub fn from_integral(integral: ImageIntegral, kind: BssrdfKind, reference: &Material) -> Self {
         Self {
-            integral,
+            integral: Integral::Sphere(Box::new(integral)),
             kind,
             reference: *reference,
             pixels: None,
         }
     }
 
-    /// The image integral and its sample set.
-    pub fn integral(&self) -> &ImageIntegral {
-        &self.integral
+    /// The image integral and its sample set (`None` on a mesh scene: [`BssrdfImage::mesh_integral`]).
+    pub fn integral(&self) -> Option<&ImageIntegral> {
+        match &self.integral {
+            Integral::Sphere(i) => Some(i.as_ref()),
+            Integral::Mesh(_) => None,
+        }
+    }
+
+    /// The image integral over a mesh (`None` on a sphere scene).
+    pub fn mesh_integral(&self) -> Option<&MeshIntegral> {
+        match &self.integral {
+            Integral::Sphere(_) => None,
+            Integral::Mesh(m) => Some(m.as_ref()),
+        }
     }
 
     /// The BSSRDF model.
@@ -70,18 +101,27 @@ impl BssrdfImage {
     }
 
     /// The quadrature's estimate of its relative error per pixel at `material`
-    /// ([`ImageIntegral::error_estimate`]; `None` for mc and qmc).
+    /// ([`ImageIntegral::error_estimate`]; `None` for mc and qmc, and on a mesh).
     pub fn error_estimate(&self, material: &Material) -> Option<super::ErrorEstimate> {
+        let Integral::Sphere(integral) = &self.integral else {
+            return None;
+        };
         match self.kind {
-            BssrdfKind::Directional => self.integral.error_estimate(&DirectionalDipole, material),
-            BssrdfKind::Dipole => self.integral.error_estimate(&ClassicDipole, material),
+            BssrdfKind::Directional => integral.error_estimate(&DirectionalDipole, material),
+            BssrdfKind::Dipole => integral.error_estimate(&ClassicDipole, material),
         }
     }
 
     /// Rebuild the sample set around a new reference material (same scene and integrator settings;
-    /// the quadrature keeps what does not depend on the material, [`ImageIntegral::recentred`]).
+    /// the quadrature keeps what does not depend on the material, [`ImageIntegral::recentred`]; a
+    /// mesh's quadrature is chosen again for it).
     pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
-        self.integral.recentre(reference)?;
+        match &mut self.integral {
+            Integral::Sphere(integral) => integral.recentre(reference)?,
+            Integral::Mesh(m) => {
+                **m = MeshIntegral::build(m.scene(), m.shared_mesh(), *m.settings(), reference)?
+            }
+        }
         self.reference = *reference;
         Ok(())
     }
@@ -89,7 +129,10 @@ impl BssrdfImage {
 
 impl ImageModel for BssrdfImage {
     fn scene(&self) -> &Scene {
-        self.pixels.as_ref().map_or(self.integral.scene(), |p| &p.0)
+        match &self.integral {
+            Integral::Sphere(integral) => self.pixels.as_ref().map_or(integral.scene(), |p| &p.0),
+            Integral::Mesh(m) => m.scene(),
+        }
     }
 
     fn name(&self) -> &'static str {
@@ -98,9 +141,11 @@ impl ImageModel for BssrdfImage {
 
     fn evaluate<T: Single>(&self, material: &Material<T>) -> Vec<T> {
         let c = material.coefficients();
-        let points = match self.kind {
-            BssrdfKind::Directional => self.integral.evaluate(&DirectionalDipole, &c),
-            BssrdfKind::Dipole => self.integral.evaluate(&ClassicDipole, &c),
+        let points = match (&self.integral, self.kind) {
+            (Integral::Sphere(i), BssrdfKind::Directional) => i.evaluate(&DirectionalDipole, &c),
+            (Integral::Sphere(i), BssrdfKind::Dipole) => i.evaluate(&ClassicDipole, &c),
+            (Integral::Mesh(m), BssrdfKind::Directional) => m.evaluate(&DirectionalDipole, &c),
+            (Integral::Mesh(m), BssrdfKind::Dipole) => m.evaluate(&ClassicDipole, &c),
         };
         match self.pixels.as_deref() {
             None => points,

@@ -597,6 +597,11 @@ impl MeshIntegral {
         &self.mesh
     }
 
+    /// The mesh, shared (to build the integral again at another reference).
+    pub fn shared_mesh(&self) -> Arc<Mesh> {
+        self.mesh.clone()
+    }
+
     /// The quadrature's settings.
     pub fn settings(&self) -> &MeshQuadrature {
         &self.settings
