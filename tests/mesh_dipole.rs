@@ -377,3 +377,42 @@ fn dipole_self_fits_on_a_mesh_scene_alone_and_jointly_with_a_sphere() {
 fn fixed_256() -> IntegratorConfig {
     IntegratorConfig::of(IntegratorKind::Quadrature, 256)
 }
+
+/// The sensitivity on a mesh scene equals that of its own image model: the Fisher information from
+/// `BssrdfImage`'s exact Jacobian against the one summed from `MeshIntegral::image_and_jacobian`
+/// (an independent path to the same derivatives), for a noise of 1% of the image maximum.
+#[test]
+fn sensitivity_on_a_mesh_scene_is_the_mesh_integral_s_fisher_information() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ico.obj");
+    let mesh = Mesh::icosphere(2.0, 2).unwrap();
+    mesh.write_obj(&path).unwrap();
+    let s = Scene::from_toml(&format!(
+        "[mesh]\npath = {:?}\n[camera]\nwidth = 12\nheight = 12\nextent = 4.4\n",
+        path.display().to_string()
+    ))
+    .unwrap();
+    let m = Material::new(0.02, 0.8, s.g, s.eta).unwrap();
+    let got =
+        sssfit::sensitivity::analyse(&s, BssrdfKind::Dipole, &m, 0.01, fixed_256(), false).unwrap();
+    let integral = MeshIntegral::new(&s, &mesh, MeshQuadrature::default(), &m).unwrap();
+    let (image, [da, ds]) = integral.image_and_jacobian(&ClassicDipole, &m);
+    let peak = image.values.iter().copied().fold(0.0, f64::max);
+    let var = (0.01 * peak).powi(2);
+    let mut fisher = [0.0; 4];
+    for k in 0..image.values.len() {
+        let j = [da.values[k], ds.values[k]];
+        fisher[0] += j[0] * j[0] / var;
+        fisher[1] += j[0] * j[1] / var;
+        fisher[3] += j[1] * j[1] / var;
+    }
+    fisher[2] = fisher[1];
+    for (a, b) in got.fisher.iter().zip(fisher) {
+        assert!(
+            (a - b).abs() <= 1e-9 * b.abs().max(fisher[0]),
+            "{:?} against {fisher:?}",
+            got.fisher
+        );
+    }
+    assert!(got.crb_sigma_a.is_finite() && got.crb_sigma_a > 0.0);
+}
