@@ -2,7 +2,7 @@
 //! its errors, the models that need a sphere, and `sssfit render` on a mesh and on bad meshes.
 
 use crate::common::cli::{assert_success, sssfit};
-use sssfit::forward::{BssrdfImage, IntegratorConfig};
+use sssfit::forward::{BssrdfImage, ImageIntegral, IntegratorConfig};
 use sssfit::image::read_exr;
 use sssfit::material::Material;
 use sssfit::mesh::Mesh;
@@ -115,13 +115,16 @@ fn a_mesh_scene_refuses_what_it_cannot_be() {
         "[mesh]\npath = \"obj/ico.obj\"\n[camera]\nkind = \"pinhole\"\nfov_deg = 30.0\ndistance = 8.0\n",
     );
     Scene::from_file(Path::new(&file)).unwrap();
-    // The dipole models' image integral needs a sphere: a typed error, no panic.
+    // The sphere's image integral needs a sphere: a typed error, no panic; the dipoles' image model
+    // of the fits takes the mesh's own integral instead (tests/mesh_dipole.rs).
     let file = write(dir.path(), "s.toml", MESH_SCENE);
     let scene = Scene::from_file(Path::new(&file)).unwrap();
     let material = Material::new(0.01, 1.0, 0.0, 1.0).unwrap();
     let config = IntegratorConfig::default();
-    let err = BssrdfImage::new(&scene, BssrdfKind::Directional, config, &material).unwrap_err();
+    let err = ImageIntegral::new(&scene, config, &material).unwrap_err();
     assert!(err.to_string().contains("needs a [sphere] scene"), "{err}");
+    let image = BssrdfImage::new(&scene, BssrdfKind::Directional, config, &material).unwrap();
+    assert!(image.mesh_integral().is_some() && image.integral().is_none());
     assert!(matches!(
         scene.sphere("this"),
         Err(SceneError::NeedsSphere("this"))
