@@ -10,6 +10,11 @@ independent renderer, so this is a fit without the inverse crime.
 
 `--spp-scale K` multiplies the path model's samples per pixel (default 1: 1024 for the directional
 scenes, 4096 for the constant environment, whose image separates sigma_a from sigma_s less well).
+The fixture m6 is a mesh (a turned ellipsoid, issue 33): the path model fits it on the same triangles
+Mitsuba rendered, with a snapshot to a model share of 0.75 (a mesh path costs about 13 times a sphere's
+and has no mirror half, so the default 0.5 takes about 8 minutes; 0.75 about 2); the dipoles are not
+fitted to it (on a mesh their quadrature grows with sigma_t'^2 as the fit wanders toward the dipole's
+biased optimum, and a fit of this image did not end in 16 minutes).
 Exit status 1 if a path fit misses.
 """
 from __future__ import annotations
@@ -25,15 +30,19 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 FIXTURES = os.path.join(os.path.dirname(HERE), "fixtures")
 
 # Samples per pixel of the path model's last record, per fixture.
-PATH_SPP = {"m1_R10_eta1": 1024, "m2_R3_eta1": 1024, "m3_R5_eta133_constant": 4096}
+PATH_SPP = {"m1_R10_eta1": 1024, "m2_R3_eta1": 1024, "m3_R5_eta133_constant": 4096,
+            "m6_ellipsoid_eta1": 1024}
+# Further options of the path fit, per fixture.
+PATH_ARGS = {"m6_ellipsoid_eta1": ["--model-noise-share", "0.75"]}
 
 
-def fit(binary: str, name: str, model: str, out: str, spp: int | None) -> tuple[dict, float]:
+def fit(binary: str, name: str, model: str, out: str, spp: int | None, extra=()) -> tuple[dict, float]:
     report = os.path.join(out, f"{name}_{model}.json")
     cmd = [binary, "-q", "fit", "--scene", os.path.join(FIXTURES, f"{name}.toml"), "--observed",
            os.path.join(FIXTURES, f"{name}.exr"), "--model", model, "--report", report]
     if spp is not None:
         cmd += ["--spp", str(spp)]
+    cmd += list(extra)
     t = time.time()
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     with open(report) as f:
@@ -53,10 +62,10 @@ def main(argv=None) -> int:
         with open(os.path.join(FIXTURES, f"{name}.json")) as f:
             meta = json.load(f)
         truth = (meta["sigma_a"], meta["sigma_s"])
-        path, seconds = fit(args.bin, name, "path", args.out, spp * args.spp_scale)
-        # The BSSRDF models need a directional light.
+        path, seconds = fit(args.bin, name, "path", args.out, spp * args.spp_scale, PATH_ARGS.get(name, ()))
+        # The BSSRDF models need a directional light (and are too slow on the mesh, above).
         dipoles = ({m: fit(args.bin, name, m, args.out, None)[0] for m in ("directional", "dipole")}
-                   if meta["light"] == "directional" else {})
+                   if meta["light"] == "directional" and "mesh" not in meta else {})
         estimate = (path["sigma_a"], path["sigma_s"])
         stderr = (path["stderr_sigma_a"], path["stderr_sigma_s"])
         rel = [e / t - 1.0 for e, t in zip(estimate, truth)]
@@ -65,7 +74,8 @@ def main(argv=None) -> int:
         ok &= passed
         rows.append({"fixture": name, "truth": truth, "path": path, "seconds": seconds, "z": z,
                      "relative_error": rel, "pass": passed, **{m: d for m, d in dipoles.items()}})
-        print(f"{name} (sigma_t R = {meta['sigma_t_R']:.2f}, Mitsuba {meta['spp']} spp): "
+        shape = f"mesh {meta['mesh']}, sigma_t R_bound" if "mesh" in meta else "sigma_t R"
+        print(f"{name} ({shape} = {meta['sigma_t_R']:.2f}, Mitsuba {meta['spp']} spp): "
               f"{'PASS' if passed else 'FAIL'} in {seconds:.1f} s")
         records = path["path"]["records"]
         print(f"    truth         sigma_a = {truth[0]:.5g}, sigma_s = {truth[1]:.5g}")

@@ -64,6 +64,10 @@ class Case:
     # distance from the sphere's centre along the camera direction; None: orthographic.
     fov_deg: float | None = None
     distance: float | None = None
+    # A triangle mesh in place of the sphere (issue 33): the OBJ file's path (absolute, or relative to
+    # the folder the scene TOML is written to); `radius` is then its bounding radius about the origin
+    # (for the rays' start), `center` the origin, and `extent` is required.
+    mesh: str | None = None
 
     @property
     def sigma_t(self) -> float:
@@ -99,7 +103,10 @@ class Case:
 
     def toml(self) -> str:
         c = ", ".join(repr(x) for x in self.center)
-        lines = ["[sphere]", f"radius = {self.radius!r}", f"center = [{c}]", "", "[light]"]
+        if self.mesh is None:
+            lines = ["[sphere]", f"radius = {self.radius!r}", f"center = [{c}]", "", "[light]"]
+        else:
+            lines = ["[mesh]", f"path = {json.dumps(self.mesh)}", "", "[light]"]
         if self.kind == "directional":
             d = ", ".join(repr(x) for x in self.light)
             lines += ['kind = "directional"', f"direction = [{d}]", "irradiance = 1.0"]
@@ -127,11 +134,21 @@ class Case:
         return "\n".join(lines) + "\n"
 
 
+# The turned ellipsoid of sssfit_xc/meshes.py, as committed in crosscheck/fixtures, and its bounding
+# radius about the origin (mm).
+ELLIPSOID_OBJ = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "fixtures",
+                             "ellipsoid_6x4x3.obj")
+ELLIPSOID_BOUND = 6.0
+
 CASES = [
     Case("a1_R10", "directional", 10.0, 0.02, 0.5, 1.0),
     Case("a2_R2", "directional", 2.0, 0.1, 2.0, 1.0),
     Case("a3_offcentre_tilted", "directional", 3.0, 0.05, 1.0, 1.0, center=(1.0, -0.5, 0.3),
          light=(0.3, 0.2, 1.0), width=64, height=48),
+    # A turned ellipsoid mesh (semi-axes 6, 4, 3 mm, 5120 triangles, crosscheck/fixtures; issue 33;
+    # sigma_t a = 3.7).
+    Case("a4_ellipsoid_mesh", "directional", ELLIPSOID_BOUND, 0.02, 0.6, 1.0, extent=14.0,
+         mesh=ELLIPSOID_OBJ),
     Case("b1_R4", "constant", 4.0, 0.03, 0.8, 1.33),
     Case("b2_R1", "constant", 1.0, 0.05, 0.5, 1.33),
 ]
@@ -148,8 +165,11 @@ def camera_frame(width: int, height: int):
     return back, right, up2
 
 
-def sphere_mask(case: Case) -> np.ndarray:
-    """Pixels whose centre ray hits the sphere."""
+def sphere_mask(case: Case, folder: str = ".") -> np.ndarray:
+    """Pixels whose centre ray hits the sphere (a mesh: the mesh, by Mitsuba's ray queries; its OBJ path
+    relative to `folder`)."""
+    if case.mesh is not None:
+        return mesh_mask(case, folder)
     if case.fov_deg is not None:
         eye, d = case.pinhole_rays()
         oc = eye - np.array(case.center, dtype=float)
@@ -165,13 +185,14 @@ def sphere_mask(case: Case) -> np.ndarray:
     return sx * sx + sy * sy < case.radius * case.radius
 
 
-def mitsuba_render(case: Case, spp_per_pass: int, passes: int, sigma_s: float, sigma_a: float, seed0: int):
-    """Mitsuba's centre-ray image (mean and standard error over `passes` independent passes)."""
+def mitsuba_render(case: Case, spp_per_pass: int, passes: int, sigma_s: float, sigma_a: float, seed0: int,
+                   folder: str = "."):
+    """Mitsuba's centre-ray image (mean and standard error over `passes` independent passes); a mesh's
+    OBJ path is relative to `folder`."""
     import drjit as dr
     import mitsuba as mi
 
     sigma_t = sigma_a + sigma_s
-    c = [float(x) for x in case.center]
     medium = {"type": "homogeneous", "sigma_t": sigma_t, "albedo": sigma_s / sigma_t, "scale": 1.0}
     if case.eta == 1.0:
         bsdf = {"type": "null"}
@@ -187,10 +208,47 @@ def mitsuba_render(case: Case, spp_per_pass: int, passes: int, sigma_s: float, s
         "type": "scene",
         "integrator": {"type": "volpath", "max_depth": -1},
         "light": emitter,
-        "sphere": {"type": "sphere", "center": c, "radius": case.radius, "bsdf": bsdf,
-                   "interior": medium},
+        "object": object_shape(case, folder) | {"bsdf": bsdf, "interior": medium},
     })
     integrator = scene.integrator()
+    ray, pixel, n = centre_rays(case, spp_per_pass)
+    means = []
+    for k in range(passes):
+        sampler = mi.load_dict({"type": "independent"})
+        sampler.seed(seed0 + k, n)
+        value, _, _ = integrator.sample(scene, sampler, ray, None, True)
+        acc = dr.zeros(mi.Float, case.width * case.height)
+        dr.scatter_reduce(dr.ReduceOp.Add, acc, value[0], pixel)
+        means.append(np.array(acc, dtype=np.float64).reshape(case.height, case.width) / spp_per_pass)
+    means = np.array(means)
+    return means.mean(axis=0), means.std(axis=0, ddof=1) / math.sqrt(passes)
+
+
+def object_shape(case: Case, folder: str) -> dict:
+    """Mitsuba's shape of the case: its sphere, or its OBJ mesh with face normals (the flat triangles
+    sssfit draws; at eta = 1 the normals do not matter)."""
+    if case.mesh is None:
+        return {"type": "sphere", "center": [float(x) for x in case.center], "radius": case.radius}
+    return {"type": "obj", "filename": os.path.join(folder, case.mesh), "face_normals": True}
+
+
+def mesh_mask(case: Case, folder: str) -> np.ndarray:
+    """The pixels whose centre ray hits the case's mesh (Mitsuba's ray query)."""
+    import mitsuba as mi
+
+    scene = mi.load_dict({"type": "scene", "object": object_shape(case, folder)})
+    ray, _, _ = centre_rays(case, 1)
+    hit = np.array(scene.ray_intersect(ray).is_valid(), dtype=bool)
+    return hit.reshape(case.height, case.width)
+
+
+def centre_rays(case: Case, spp_per_pass: int):
+    """The centre rays of the scene format, one lane per (pixel, sample): the rays, each lane's pixel,
+    and the number of lanes."""
+    import drjit as dr
+    import mitsuba as mi
+
+    c = [float(x) for x in case.center]
     w, h = case.width, case.height
     back, right, up2 = camera_frame(w, h)
     ext = case.view_extent
@@ -212,16 +270,7 @@ def mitsuba_render(case: Case, spp_per_pass: int, passes: int, sigma_s: float, s
         d = d.reshape(-1, 3)
         dirs = dr.gather(mi.Vector3f, mi.Vector3f(d[:, 0], d[:, 1], d[:, 2]), pixel)
         ray = mi.Ray3f(to_v(eye), dirs)
-    means = []
-    for k in range(passes):
-        sampler = mi.load_dict({"type": "independent"})
-        sampler.seed(seed0 + k, n)
-        value, _, _ = integrator.sample(scene, sampler, ray, None, True)
-        acc = dr.zeros(mi.Float, w * h)
-        dr.scatter_reduce(dr.ReduceOp.Add, acc, value[0], pixel)
-        means.append(np.array(acc, dtype=np.float64).reshape(h, w) / spp_per_pass)
-    means = np.array(means)
-    return means.mean(axis=0), means.std(axis=0, ddof=1) / math.sqrt(passes)
+    return ray, pixel, n
 
 
 def read_exr(path: str):

@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from . import meshes
 from .mitsuba_compare import Case, mitsuba_render, sphere_mask
 
 FIXTURES = [
@@ -43,6 +44,11 @@ FIXTURES = [
     # --spp-per-pass 128.
     Case("m5_R5_eta1_pinhole", "directional", 5.0, 0.02, 0.6, 1.0, width=200, height=150,
          fov_deg=20.0, distance=60.0, look=(1.7677669529663687, -1.5, -1.7677669529663687)),
+    # A mesh (issue 33): the turned ellipsoid of meshes.py (semi-axes 6, 4, 3 mm, 5120 triangles, no axis
+    # along the light or the camera), lit at 45 degrees from the camera, index-matched (sigma_t a = 3.7;
+    # the OBJ file is written beside the fixture). Made with --passes 64 --spp-per-pass 512.
+    Case("m6_ellipsoid_eta1", "directional", meshes.bounding_radius(meshes.ellipsoid()[0]), 0.02, 0.6,
+         1.0, extent=14.0, mesh="ellipsoid_6x4x3.obj"),
 ]
 
 
@@ -57,15 +63,15 @@ def write_exr(path: str, value: np.ndarray, stderr: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
-def render_fixture(case: Case, passes: int, spp_per_pass: int, seed: int):
-    """The scattered image and its standard error (0 outside the sphere)."""
+def render_fixture(case: Case, passes: int, spp_per_pass: int, seed: int, folder: str):
+    """The scattered image and its standard error (0 outside the object; a mesh's OBJ file in `folder`)."""
     if case.kind == "directional":
-        value, se = mitsuba_render(case, spp_per_pass, passes, case.sigma_s, case.sigma_a, seed)
+        value, se = mitsuba_render(case, spp_per_pass, passes, case.sigma_s, case.sigma_a, seed, folder)
     else:
         full, se_full = mitsuba_render(case, spp_per_pass, passes, case.sigma_s, case.sigma_a, seed)
         unsc, se_unsc = mitsuba_render(case, 2 * spp_per_pass, passes, 0.0, case.sigma_t, seed + 10 * passes)
         value, se = full - unsc, np.sqrt(se_full**2 + se_unsc**2)
-    mask = sphere_mask(case)
+    mask = sphere_mask(case, folder)
     return np.where(mask, value, 0.0), np.where(mask, se, 0.0)
 
 
@@ -84,13 +90,15 @@ def main(argv=None) -> int:
     for case in FIXTURES:
         if args.only and args.only not in case.name:
             continue
+        if case.mesh is not None:
+            meshes.write_obj(os.path.join(args.out, case.mesh), *meshes.ellipsoid())
         t = time.time()
-        value, se = render_fixture(case, args.passes, args.spp_per_pass, args.seed)
+        value, se = render_fixture(case, args.passes, args.spp_per_pass, args.seed, args.out)
         seconds = time.time() - t
         write_exr(os.path.join(args.out, f"{case.name}.exr"), value, se)
         with open(os.path.join(args.out, f"{case.name}.toml"), "w") as f:
             f.write(case.toml())
-        mask = sphere_mask(case)
+        mask = sphere_mask(case, args.out)
         rel = se[mask & (value > 0)] / value[mask & (value > 0)]
         meta = {
             "name": case.name,
@@ -100,6 +108,7 @@ def main(argv=None) -> int:
             "sigma_s": case.sigma_s,
             "eta": case.eta,
             "sigma_t_R": case.sigma_t * case.radius,
+            **({"mesh": case.mesh} if case.mesh is not None else {}),
             "renderer": f"Mitsuba {mi.__version__} volpath, llvm_ad_rgb, centre rays",
             "passes": args.passes,
             "spp": args.passes * args.spp_per_pass,
