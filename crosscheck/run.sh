@@ -125,8 +125,8 @@ fi
 # ---- Reference renderer against Mitsuba 3 (issue 4) -----------------------------------------------
 # `sssfit render` vs Mitsuba 3's volpath: index-matched spheres under the directional light, and eta = 1.33
 # under a constant environment (scattered vs full - unscattered, Mitsuba's unscattered vs the analytic
-# one); statistic: per-pixel z, max |z| < 5, rms z in [0.8, 1.25], sums within 4 standard errors
-# (sssfit_xc/mitsuba_compare.py). About 35 s on 2 cores.
+# one); and a turned ellipsoid mesh (eta = 1, directional); statistic: per-pixel z, max |z| < 5, rms z in
+# [0.8, 1.25], sums within 4 standard errors (sssfit_xc/mitsuba_compare.py). About 70 s on 2 cores.
 #   CROSSCHECK_MITSUBA=0        skip it
 #   CROSSCHECK_MITSUBA_FULL=1   full precision (16x the samples, about 10 min)
 if [ "${CROSSCHECK_MITSUBA:-1}" != 0 ]; then
@@ -145,8 +145,9 @@ fi
 
 # ---- Fits of Mitsuba 3 observations with the path model (issue 12) --------------------------------
 # `sssfit fit --model path` on the fixtures of crosscheck/fixtures (Mitsuba 3 renders at 65536 spp, made
-# by sssfit_xc/mitsuba_fixtures.py): the true coefficients within 3 standard errors and 3%, the dipole
-# fits of the same images beside them (sssfit_xc/fit_fixtures.py). About 40 s on 2 cores.
+# by sssfit_xc/mitsuba_fixtures.py; m6 a turned ellipsoid mesh): the true coefficients within 3 standard
+# errors and 3%, the dipole fits of the sphere images beside them (sssfit_xc/fit_fixtures.py). About
+# 3 to 6 minutes on 2 cores.
 #   CROSSCHECK_FIXTURES=0       skip it
 if [ "${CROSSCHECK_FIXTURES:-1}" != 0 ]; then
     if [ -x "$BIN" ] && "$BIN" fit --help 2>/dev/null | grep -q -- "--spp"; then

@@ -13,8 +13,7 @@ scenes, 4096 for the constant environment, whose image separates sigma_a from si
 The fixture m6 is a mesh (a turned ellipsoid, issue 33): the path model fits it on the same triangles
 Mitsuba rendered, with a snapshot to a model share of 0.75 (a mesh path costs about 13 times a sphere's
 and has no mirror half, so the default 0.5 takes about 8 minutes; 0.75 about 2); the dipoles are not
-fitted to it (on a mesh their quadrature grows with sigma_t'^2 as the fit wanders toward the dipole's
-biased optimum, and a fit of this image did not end in 16 minutes).
+fitted to it (a directional-dipole fit of this image did not end in 16 CPU minutes; not yet understood).
 Exit status 1 if a path fit misses.
 """
 from __future__ import annotations
