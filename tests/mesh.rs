@@ -5,7 +5,10 @@
 use glam::DVec3;
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use sssfit::mesh::{Mesh, MeshError, ellipsoid_mean_curvature};
+use sssfit::mesh::{
+    Mesh, MeshError, ellipsoid_mean_curvature, ellipsoid_surface_point, torus_mean_curvature,
+    torus_surface_point,
+};
 use std::f64::consts::PI;
 
 /// A random unit vector (uniform on the sphere, by rejection from the cube).
@@ -465,4 +468,186 @@ fn ellipsoid_mean_curvature_against_its_parametric_surface() {
             "u {u} v {v}: {fd} against {exact}"
         );
     }
+}
+
+/// The torus's point at angles (u about the axis, v about the tube from the outer equator).
+fn torus_point(major: f64, minor: f64, u: f64, v: f64) -> DVec3 {
+    let rho = major + minor * v.cos();
+    DVec3::new(rho * u.cos(), rho * u.sin(), minor * v.sin())
+}
+
+/// The torus's implicit function `F = (sqrt(x^2 + y^2) - R)^2 + z^2 - r^2`: negative inside, zero on
+/// the surface, its gradient outward.
+fn torus_implicit(major: f64, minor: f64, x: DVec3) -> f64 {
+    (x.truncate().length() - major).powi(2) + x.z * x.z - minor * minor
+}
+
+/// Generated tori are valid meshes (Mesh::new's validation: closed, manifold, outward), and their
+/// area and volume approach `4 pi^2 R r` and `2 pi^2 R r^2` as h^2: each doubling of the grid divides
+/// the error by about 4. Bad radii and grids are refused.
+#[test]
+fn torus_is_valid_and_its_area_and_volume_converge_as_h_squared() {
+    let (major, minor) = (2.0, 0.8);
+    let area = 4.0 * PI * PI * major * minor;
+    let volume = 2.0 * PI * PI * major * minor * minor;
+    let mut previous: Option<(f64, f64)> = None;
+    for n in [16usize, 32, 64, 128, 256] {
+        let mesh = Mesh::torus(major, minor, 2 * n, n).unwrap();
+        assert_eq!(mesh.triangles().len(), 4 * n * n);
+        let errors = (area - mesh.area(), volume - mesh.volume());
+        println!(
+            "torus {} x {n}: area error {:.3e}, volume error {:.3e}",
+            2 * n,
+            errors.0,
+            errors.1
+        );
+        // Inscribed in the tube's circles: less area and volume than the torus.
+        assert!(errors.0 > 0.0 && errors.1 > 0.0, "{errors:?}");
+        if let Some(p) = previous {
+            let ratios = (p.0 / errors.0, p.1 / errors.1);
+            assert!((3.8..4.2).contains(&ratios.0), "{ratios:?}");
+            assert!((3.8..4.2).contains(&ratios.1), "{ratios:?}");
+        }
+        previous = Some(errors);
+    }
+    assert!(previous.unwrap().0 < 1e-3 * area);
+    for (major, minor, around, across) in [
+        (1.0, 1.0, 8, 8),
+        (1.0, 0.0, 8, 8),
+        (1.0, -0.5, 8, 8),
+        (f64::INFINITY, 0.5, 8, 8),
+        (f64::NAN, 0.5, 8, 8),
+        (1.0, f64::NAN, 8, 8),
+        (1.0, 0.5, 2, 8),
+        (1.0, 0.5, 8, 2),
+        (1.0, 0.5, 1 << 20, 1 << 20),
+        (1.0, 0.5, usize::MAX, usize::MAX),
+    ] {
+        let e = Mesh::torus(major, minor, around, across).unwrap_err();
+        assert!(matches!(e, MeshError::BadTorus { .. }), "{e}");
+        assert!(e.to_string().contains("0 < minor < major"), "{e}");
+    }
+}
+
+/// The torus's closed form against Goldman's mean curvature of the implicit surface `F = 0`,
+/// `H = (|grad F|^2 tr Hess F - grad F^T Hess F grad F) / (2 |grad F|^3)`, with the gradient and the
+/// Hessian of `F` by central differences (an evaluation independent of the principal curvatures), at
+/// random points of two tori, one with `R < 2r` (its curvature takes both signs); and both closed
+/// forms give the sphere's 1/R (the ellipsoid with equal axes, the torus with `R = 0`).
+#[test]
+fn torus_mean_curvature_against_goldman_by_finite_differences() {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(12);
+    let step = 1e-4;
+    for (major, minor) in [(2.0, 0.8), (2.5, 1.75)] {
+        let (mut negative, mut positive) = (0, 0);
+        for _ in 0..200 {
+            let (u, v) = (rng.random_range(-PI..PI), rng.random_range(-PI..PI));
+            let x = torus_point(major, minor, u, v);
+            let f = |d: DVec3| torus_implicit(major, minor, x + step * d);
+            let axes = [DVec3::X, DVec3::Y, DVec3::Z];
+            let grad = DVec3::from_array(axes.map(|e| (f(e) - f(-e)) / (2.0 * step)));
+            let mut hess = [[0.0; 3]; 3];
+            for a in 0..3 {
+                for b in 0..3 {
+                    let (ea, eb) = (axes[a], axes[b]);
+                    hess[a][b] =
+                        (f(ea + eb) - f(ea - eb) - f(eb - ea) + f(-ea - eb)) / (4.0 * step * step);
+                }
+            }
+            let g = grad.to_array();
+            let trace = hess[0][0] + hess[1][1] + hess[2][2];
+            let ghg: f64 = (0..3)
+                .flat_map(|a| (0..3).map(move |b| (a, b)))
+                .map(|(a, b)| g[a] * hess[a][b] * g[b])
+                .sum();
+            let g2 = grad.length_squared();
+            let goldman = (g2 * trace - ghg) / (2.0 * g2 * g2.sqrt());
+            let exact = torus_mean_curvature(major, minor, x);
+            // The closed form through v as in its doc comment.
+            let through_v =
+                (major + 2.0 * minor * v.cos()) / (2.0 * minor * (major + minor * v.cos()));
+            assert!((exact - through_v).abs() < 1e-12, "{exact} vs {through_v}");
+            assert!(
+                (goldman - exact).abs() < 1e-6 / minor,
+                "R {major} r {minor} u {u} v {v}: {goldman} against {exact}"
+            );
+            negative += usize::from(exact < 0.0);
+            positive += usize::from(exact > 0.0);
+        }
+        if major < 2.0 * minor {
+            assert!(negative > 10 && positive > 10, "{negative} {positive}");
+        } else {
+            assert_eq!(negative, 0);
+        }
+    }
+    // The sphere limits: 1/R.
+    for _ in 0..100 {
+        let x = 1.6 * unit(&mut rng);
+        assert!((torus_mean_curvature(0.0, 1.6, x) - 1.0 / 1.6).abs() < 1e-12);
+        assert!((ellipsoid_mean_curvature(DVec3::splat(1.6), x) - 1.0 / 1.6).abs() < 1e-12);
+    }
+}
+
+/// The surface points of the mesh's points: on the analytic surface (F = 0 to rounding), with the
+/// sphere's curvature 1/R where the axes are equal; the torus's the nearest point (`x - p` along the
+/// outward normal, `grad F` at `p`, at the distance `| |x - c| - r |`); and for the points where rays
+/// meet the meshes, within the meshes' sagitta of the hit point. `None` where there is no direction.
+#[test]
+fn surface_points_lie_on_the_analytic_surfaces() {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(13);
+    let axes = DVec3::new(3.0, 2.0, 1.2);
+    for _ in 0..200 {
+        let x = rng.random_range(0.2..4.0) * unit(&mut rng);
+        let p = ellipsoid_surface_point(axes, x).unwrap();
+        assert!(((p * p / (axes * axes)).element_sum() - 1.0).abs() < 1e-14);
+        assert!(p.normalize().dot(x.normalize()) > 1.0 - 1e-14);
+        let q = ellipsoid_surface_point(DVec3::splat(1.5), x).unwrap();
+        assert!((q.length() - 1.5).abs() < 1e-14);
+        assert!((ellipsoid_mean_curvature(DVec3::splat(1.5), q) - 1.0 / 1.5).abs() < 1e-14);
+    }
+    let (major, minor) = (2.5, 1.75);
+    for _ in 0..200 {
+        let x = rng.random_range(0.5..4.0) * unit(&mut rng);
+        let p = torus_surface_point(major, minor, x).unwrap();
+        assert!(torus_implicit(major, minor, p).abs() < 1e-13);
+        let c = DVec3::new(x.x, x.y, 0.0).normalize() * major;
+        let distance = ((x - c).length() - minor).abs();
+        assert!(((x - p).length() - distance).abs() < 1e-13);
+        let normal = (p - c).normalize();
+        assert!((x - p).cross(normal).length() < 1e-12);
+    }
+    assert!(ellipsoid_surface_point(axes, DVec3::ZERO).is_none());
+    assert!(torus_surface_point(major, minor, DVec3::new(0.0, 0.0, 1.0)).is_none());
+    assert!(torus_surface_point(major, minor, DVec3::new(major, 0.0, 0.0)).is_none());
+    assert!(torus_surface_point(major, minor, DVec3::NAN).is_none());
+    // Rays onto the meshes: the hit points lie within a sagitta of the surface, h^2 / (8 r) for the
+    // longest edge h (the tube's curvature 1/r bounds both principal curvatures' magnitudes here).
+    let torus = Mesh::torus(major, minor, 96, 48).unwrap();
+    let ellipsoid = Mesh::ellipsoid(axes, 5).unwrap();
+    let longest = |m: &Mesh| {
+        m.triangles()
+            .iter()
+            .flat_map(|t| {
+                (0..3).map(move |k| (m.vertices()[t[k]] - m.vertices()[t[(k + 1) % 3]]).length())
+            })
+            .fold(0.0, f64::max)
+    };
+    let (h_torus, h_ellipsoid) = (longest(&torus), longest(&ellipsoid));
+    let mut hits = 0;
+    for _ in 0..500 {
+        let w = unit(&mut rng);
+        let start = -10.0 * w + rng.random_range(-2.0..2.0) * unit(&mut rng);
+        if let Some(hit) = torus.intersect(start, w, 0.0, f64::INFINITY) {
+            let p = torus_surface_point(major, minor, hit.point).unwrap();
+            assert!((p - hit.point).length() <= h_torus * h_torus / (8.0 * minor) * 1.01);
+            hits += 1;
+        }
+        if let Some(hit) = ellipsoid.intersect(start, w, 0.0, f64::INFINITY) {
+            let p = ellipsoid_surface_point(axes, hit.point).unwrap();
+            // The radial offset over the smallest radius of curvature (c^2 / a here) bounds the sagitta.
+            let r_min = 1.2 * 1.2 / 3.0;
+            assert!((p - hit.point).length() <= h_ellipsoid * h_ellipsoid / (8.0 * r_min) * 3.0);
+        }
+    }
+    assert!(hits > 100, "{hits}");
 }

@@ -125,4 +125,20 @@ pub enum MeshError {
         /// The subdivisions asked for.
         subdivisions: u32,
     },
+    /// A generated torus with radii or a grid it cannot have.
+    #[error(
+        "no torus of major radius {major} mm, minor radius {minor} mm on a grid of {around} x {across}: \
+         the radii must satisfy 0 < minor < major (finite), the grid at least 3 x 3 and at most \
+         5242880 triangles (2 around across)"
+    )]
+    BadTorus {
+        /// The major radius asked for (mm).
+        major: f64,
+        /// The minor radius asked for (mm).
+        minor: f64,
+        /// The steps about the axis asked for.
+        around: usize,
+        /// The steps about the tube asked for.
+        across: usize,
+    },
 }

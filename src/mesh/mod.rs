@@ -25,7 +25,9 @@ mod topology;
 mod triangle;
 
 pub use error::MeshError;
-pub use shapes::ellipsoid_mean_curvature;
+pub use shapes::{
+    ellipsoid_mean_curvature, ellipsoid_surface_point, torus_mean_curvature, torus_surface_point,
+};
 
 use glam::DVec3;
 use std::path::Path;
@@ -41,6 +43,10 @@ const DEGENERATE_AREA: f64 = 1e-12;
 /// 1e-16 of the distances involved) from culling a triangle that lies on a box's face, for ray origins
 /// up to about a million mesh sizes away.
 const BOX_PAD: f64 = 1e-9;
+
+/// The most triangles [`Mesh::torus`] makes (as many as 9 subdivisions of the icosphere make, 5.2
+/// million): a bound on the memory a generated shape may ask for.
+pub const TORUS_MAX_TRIANGLES: usize = 20 * (1 << 18);
 
 /// Directions of the rays of the inside test, tried in turn until one crosses no edge or vertex
 /// exactly: unit vectors of no simple relation to the axes or to one another.
@@ -181,6 +187,29 @@ impl Mesh {
         }
         let (unit, triangles) = shapes::unit_icosphere(subdivisions);
         Mesh::new(unit.into_iter().map(|v| v * semi_axes).collect(), triangles)
+    }
+
+    /// A torus about the z axis through the origin, of major radius `major` (mm, the tube's centre to
+    /// the axis) and minor radius `minor` (mm, the tube's), `0 < minor < major`: a grid of `around`
+    /// steps about the axis by `across` steps about the tube (each at least 3), two triangles per
+    /// cell (`2 around across` triangles, at most [`TORUS_MAX_TRIANGLES`]), every vertex on the torus.
+    /// Its area and volume approach `4 pi^2 R r` and `2 pi^2 R r^2` as the grid is refined; its mean
+    /// curvature takes both signs when `R < 2r` ([`torus_mean_curvature`]).
+    pub fn torus(major: f64, minor: f64, around: usize, across: usize) -> Result<Mesh, MeshError> {
+        let triangles = around.checked_mul(across).and_then(|n| n.checked_mul(2));
+        let radii = major.is_finite() && minor > 0.0 && minor < major;
+        let grid =
+            around >= 3 && across >= 3 && triangles.is_some_and(|n| n <= TORUS_MAX_TRIANGLES);
+        if !radii || !grid {
+            return Err(MeshError::BadTorus {
+                major,
+                minor,
+                around,
+                across,
+            });
+        }
+        let (vertices, triangles) = shapes::torus_grid(major, minor, around, across);
+        Mesh::new(vertices, triangles)
     }
 
     /// The vertices (mm).
