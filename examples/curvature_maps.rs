@@ -1,7 +1,8 @@
 //! The error of the dipoles against curvature on one object (issue 33, "Error against curvature on
 //! one object"; docs/results.md): per-pixel maps, scatter plots and a table binned by the mean
 //! curvature at each pixel's exit point, for a turned ellipsoid, a turned torus (whose mean curvature
-//! takes both signs) and a sphere of the ellipsoid's mean radius.
+//! takes both signs) and a sphere of the ellipsoid's volume; and, for the sphere results' prediction
+//! from `1/R`, the dipoles' median relative error on spheres of several radii (`--spheres`).
 //!
 //! The setting is the paper's: directional light along +z, camera 45 degrees away, orthographic,
 //! `eta = 1` (the renderer draws meshes index-matched only), `sigma_s = 0.3` mm^-1, `sigma_a = 0.01`
@@ -29,7 +30,7 @@
 //! `curvature_<shape>_sa<..>.csv` into `--tables` (default `target/curvature_maps`).
 //!
 //!     cargo run --release --example curvature_maps [-- --spp 4096 --size 64 --sigma-a 0.01,0.001
-//!         --sigma-s 0.3 --bins 8 --fits 0 --out docs/figures --tables target/curvature_maps]
+//!         --sigma-s 0.3 --bins 8 --fits 0 --spheres 2,3,5,8 --out docs/figures --tables target/curvature_maps]
 //!
 //! The default (4096 samples per pixel in 16 batches) takes about two minutes per shape in release on
 //! 2 shared cores; `--spp` scales the render's time linearly and its standard errors as `1/sqrt`.
@@ -60,6 +61,7 @@ struct Args {
     sigma_s: f64,
     bins: usize,
     fits: bool,
+    spheres: Vec<f64>,
     out: PathBuf,
     tables: PathBuf,
 }
@@ -78,6 +80,7 @@ fn args() -> Args {
         sigma_s: 0.3,
         bins: 8,
         fits: false,
+        spheres: vec![2.0, 3.0, 5.0, 8.0],
         out: PathBuf::from("docs/figures"),
         tables: PathBuf::from("target/curvature_maps"),
     };
@@ -91,6 +94,13 @@ fn args() -> Args {
             "--sigma-a" => a.sigma_a = value.split(',').map(|s| parse(flag, s)).collect(),
             "--sigma-s" => a.sigma_s = parse(flag, value),
             "--bins" => a.bins = parse(flag, value),
+            "--spheres" => {
+                a.spheres = value
+                    .split(',')
+                    .filter(|s| !s.is_empty())
+                    .map(|s| parse(flag, s))
+                    .collect()
+            }
             "--fits" => a.fits = parse::<u8>(flag, value) != 0,
             "--out" => a.out = PathBuf::from(value),
             "--tables" => a.tables = PathBuf::from(value),
@@ -147,15 +157,25 @@ fn shapes() -> Vec<Shape> {
             }),
         },
         Shape {
-            name: "sphere",
             label: format!("sphere R = {radius:.3} mm (the ellipsoid's volume)"),
-            mesh: rotated(Mesh::icosphere(radius, 5).unwrap(), rot),
-            curvature: Box::new(move |x| {
-                let a = DVec3::splat(radius);
-                ellipsoid_surface_point(a, back * x).map(|p| ellipsoid_mean_curvature(a, p))
-            }),
+            ..sphere(radius)
         },
     ]
+}
+
+/// A sphere of `radius` (mm; an icosphere of 5 subdivisions, turned like the others).
+fn sphere(radius: f64) -> Shape {
+    let rot = rotation();
+    let back = rot.transpose();
+    Shape {
+        name: "sphere",
+        label: format!("sphere R = {radius} mm"),
+        mesh: rotated(Mesh::icosphere(radius, 5).unwrap(), rot),
+        curvature: Box::new(move |x| {
+            let a = DVec3::splat(radius);
+            ellipsoid_surface_point(a, back * x).map(|p| ellipsoid_mean_curvature(a, p))
+        }),
+    }
 }
 
 /// The paper's scene (light +z, camera 45 degrees away, orthographic) holding `mesh`, index-matched,
@@ -584,7 +604,7 @@ fn write_maps(
 /// Scatter plots against the mean curvature: the relative error of both dipoles (left) and the
 /// pixels' information shares (right), the y ranges clipped to the 0.5 and 99.5th percentiles (a
 /// point beyond is drawn at the edge); hollow markers are the pixels near the silhouette.
-fn write_scatter(path: &Path, title: &str, maps: &Maps) {
+fn write_scatter(path: &Path, title: &str, maps: &Maps, refs: &[SphereRef]) {
     fonts();
     let (w, h) = (1400u32, 560u32);
     let mut buffer = vec![255u8; (w * h * 3) as usize];
@@ -638,7 +658,7 @@ fn write_scatter(path: &Path, title: &str, maps: &Maps) {
                 format!("{title}: information share per pixel"),
             ),
         ];
-        for (area, series, y_label, caption) in panes {
+        for (pane, (area, series, y_label, caption)) in panes.into_iter().enumerate() {
             let all = series.iter().flat_map(|s| s.1.iter().copied());
             let (y0, y1) = (quantile(all.clone(), 0.005), quantile(all, 0.995));
             let pad = 0.05 * (y1 - y0).max(1e-12);
@@ -689,6 +709,29 @@ fn write_scatter(path: &Path, title: &str, maps: &Maps) {
                     .label(label.as_str())
                     .legend(move |(x, y)| Circle::new((x + 8, y), 4, color.filled()));
             }
+            if pane == 0 && !refs.is_empty() {
+                // The spheres' medians (away from the silhouette) at H = 1/R.
+                for (d, color) in [(0usize, RGBColor(0, 60, 110)), (1, RGBColor(140, 50, 0))] {
+                    let label =
+                        format!("sphere R = 1/H, median ({})", ["directional", "dipole"][d]);
+                    let points: Vec<(f64, f64)> = refs
+                        .iter()
+                        .map(|r| (1.0 / r.radius, r.medians[1][d].clamp(y0 - pad, y1 + pad)))
+                        .collect();
+                    chart
+                        .draw_series(LineSeries::new(points.clone(), color.stroke_width(2)))
+                        .unwrap();
+                    chart
+                        .draw_series(
+                            points
+                                .iter()
+                                .map(|&p| TriangleMarker::new(p, 7, color.filled())),
+                        )
+                        .unwrap()
+                        .label(label)
+                        .legend(move |(x, y)| TriangleMarker::new((x + 8, y), 5, color.filled()));
+                }
+            }
             chart
                 .configure_series_labels()
                 .background_style(WHITE.mix(0.85))
@@ -702,7 +745,7 @@ fn write_scatter(path: &Path, title: &str, maps: &Maps) {
     write_png_rgb(path, w as usize, h as usize, &buffer).unwrap();
 }
 
-fn figures(shape: &Shape, maps: &Maps, tag: &str, a: &Args) {
+fn figures(shape: &Shape, maps: &Maps, tag: &str, a: &Args, refs: &[SphereRef]) {
     let rel = [maps.relative(0), maps.relative(1)];
     let of_max = [maps.of_max(0), maps.of_max(1)];
     // The relative errors' scale from the pixels away from the silhouette, where the truth is not
@@ -779,6 +822,7 @@ fn figures(shape: &Shape, maps: &Maps, tag: &str, a: &Args) {
         &a.out.join(format!("curvature_scatter_{stem}.png")),
         &shape.label,
         maps,
+        refs,
     );
     let bins = table(maps, a.bins);
     print_and_write(
@@ -791,13 +835,61 @@ fn figures(shape: &Shape, maps: &Maps, tag: &str, a: &Args) {
     );
 }
 
+/// The median relative error of both dipoles on a sphere of one radius: the sphere results'
+/// prediction at the mean curvature `1/R`.
+struct SphereRef {
+    radius: f64,
+    /// Over all the sphere's pixels, then over those away from the silhouette.
+    medians: [[f64; 2]; 2],
+}
+
+fn sphere_refs(m: &Material, a: &Args, tag: &str) -> Vec<SphereRef> {
+    let mut refs = Vec::new();
+    let mut text =
+        String::from("radius,h,dir_median,dip_median,dir_median_inner,dip_median_inner\n");
+    println!(
+        "\nspheres ({tag}): | R (mm) | 1/R | dir median | dip median | dir median inner | dip median inner |"
+    );
+    for &radius in &a.spheres {
+        let maps = compute(&sphere(radius), m, a);
+        let rel = [maps.relative(0), maps.relative(1)];
+        let inner: Vec<bool> = (0..maps.mask.len())
+            .map(|k| maps.mask[k] && maps.cos_o[k] > INNER)
+            .collect();
+        let medians =
+            [&maps.mask, &inner].map(|mask| [0, 1].map(|d| quantile(masked(&rel[d], mask), 0.5)));
+        println!(
+            "| {radius} | {:.3} | {:+.3} | {:+.3} | {:+.3} | {:+.3} |",
+            1.0 / radius,
+            medians[0][0],
+            medians[0][1],
+            medians[1][0],
+            medians[1][1]
+        );
+        text += &format!(
+            "{radius},{},{},{},{},{}\n",
+            1.0 / radius,
+            medians[0][0],
+            medians[0][1],
+            medians[1][0],
+            medians[1][1]
+        );
+        refs.push(SphereRef { radius, medians });
+    }
+    std::fs::create_dir_all(&a.tables).unwrap();
+    std::fs::write(a.tables.join(format!("curvature_spheres_{tag}.csv")), text).unwrap();
+    refs
+}
+
 fn main() {
     let a = args();
     for &sigma_a in &a.sigma_a {
         let m = Material::new(sigma_a, a.sigma_s, 0.0, 1.0).unwrap();
+        let tag = format!("sa{sigma_a}");
+        let refs = sphere_refs(&m, &a, &tag);
         for shape in shapes() {
             let maps = compute(&shape, &m, &a);
-            figures(&shape, &maps, &format!("sa{sigma_a}"), &a);
+            figures(&shape, &maps, &tag, &a, &refs);
         }
     }
 }
