@@ -157,7 +157,7 @@ pub fn ellipsoid_surface_point(semi_axes: DVec3, x: DVec3) -> Option<DVec3> {
 /// non-finite input.
 pub fn torus_surface_point(major: f64, minor: f64, x: DVec3) -> Option<DVec3> {
     let rho = x.truncate().length();
-    if !(rho > 0.0) || !x.is_finite() {
+    if !x.is_finite() || rho == 0.0 {
         return None;
     }
     let c = DVec3::new(major * x.x / rho, major * x.y / rho, 0.0);
