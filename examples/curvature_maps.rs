@@ -29,11 +29,17 @@
 //! into `--out` (default `docs/figures`), and the binned table printed and written as
 //! `curvature_<shape>_sa<..>.csv` into `--tables` (default `target/curvature_maps`).
 //!
-//!     cargo run --release --example curvature_maps [-- --spp 4096 --size 64 --sigma-a 0.01,0.001
-//!         --sigma-s 0.3 --bins 8 --fits 0 --spheres 2,3,5,8 --out docs/figures --tables target/curvature_maps]
+//!     cargo run --release --example curvature_maps [-- --spp 1024 --size 64 --sigma-a 0.01,0.001
+//!         --sigma-s 0.3 --bins 8 --fits 0 --spheres 2,5 --out docs/figures --tables target/curvature_maps
+//!         --spheres-from target/curvature_maps/curvature_spheres_sa0.01.csv]
 //!
-//! The default (4096 samples per pixel in 16 batches) takes about two minutes per shape in release on
-//! 2 shared cores; `--spp` scales the render's time linearly and its standard errors as `1/sqrt`.
+//! The default (1024 samples per pixel in 16 batches, `sigma_a = 0.01`, spheres of 2 and 5 mm, five
+//! renders) took about 5 minutes in the dev profile on 2 shared cores (docs/benchmarks.md); the
+//! render's time grows linearly with `--spp` and its standard errors fall as `1/sqrt(spp)` (2.5% per
+//! pixel at 1024, 1.3% at 4096). docs/results.md used `--spp 4096 --spheres 2,3,5,8` for `sigma_a =
+//! 0.01` (23 minutes) and the default for 0.001. `--fits 1` also fits both dipoles to the truth image
+//! (slow on a mesh: not run for docs/results.md). `--spheres-from` reads the spheres' medians of an
+//! earlier run (its `curvature_spheres_<..>.csv`) instead of rendering them again.
 
 use glam::{DMat3, DVec3};
 use plotters::prelude::*;
@@ -62,6 +68,7 @@ struct Args {
     bins: usize,
     fits: bool,
     spheres: Vec<f64>,
+    spheres_from: Option<PathBuf>,
     out: PathBuf,
     tables: PathBuf,
 }
@@ -74,13 +81,14 @@ fn parse<T: std::str::FromStr>(flag: &str, value: &str) -> T {
 
 fn args() -> Args {
     let mut a = Args {
-        spp: 4096,
+        spp: 1024,
         size: 64,
         sigma_a: vec![0.01],
         sigma_s: 0.3,
         bins: 8,
         fits: false,
-        spheres: vec![2.0, 3.0, 5.0, 8.0],
+        spheres: vec![2.0, 5.0],
+        spheres_from: None,
         out: PathBuf::from("docs/figures"),
         tables: PathBuf::from("target/curvature_maps"),
     };
@@ -101,6 +109,7 @@ fn args() -> Args {
                     .map(|s| parse(flag, s))
                     .collect()
             }
+            "--spheres-from" => a.spheres_from = Some(PathBuf::from(value)),
             "--fits" => a.fits = parse::<u8>(flag, value) != 0,
             "--out" => a.out = PathBuf::from(value),
             "--tables" => a.tables = PathBuf::from(value),
@@ -526,6 +535,15 @@ impl Scale {
     }
 }
 
+/// A colour bar's tick: three decimals, or scientific for the small and the large.
+fn tick(v: f64) -> String {
+    if v != 0.0 && !(0.01..1000.0).contains(&v.abs()) {
+        format!("{v:.2e}")
+    } else {
+        format!("{v:.3}")
+    }
+}
+
 fn fonts() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
@@ -592,8 +610,7 @@ fn write_maps(
                 (0.5 * (lo + hi), y0 + cell / 2 - 6),
                 (lo, y0 + cell - 12),
             ] {
-                root.draw(&text(&format!("{v:.3}"), bx + 17, y, 12))
-                    .unwrap();
+                root.draw(&text(&tick(v), bx + 17, y, 12)).unwrap();
             }
         }
         root.present().unwrap();
@@ -843,7 +860,29 @@ struct SphereRef {
     medians: [[f64; 2]; 2],
 }
 
+/// The spheres' medians from a CSV file written by [`sphere_refs`] (`--spheres-from`), instead of
+/// rendering them again.
+fn read_refs(path: &Path) -> Vec<SphereRef> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|line| {
+            let v: Vec<f64> = line
+                .split(',')
+                .map(|x| parse("--spheres-from", x))
+                .collect();
+            SphereRef {
+                radius: v[0],
+                medians: [[v[2], v[3]], [v[4], v[5]]],
+            }
+        })
+        .collect()
+}
+
 fn sphere_refs(m: &Material, a: &Args, tag: &str) -> Vec<SphereRef> {
+    if let Some(path) = &a.spheres_from {
+        return read_refs(path);
+    }
     let mut refs = Vec::new();
     let mut text =
         String::from("radius,h,dir_median,dip_median,dir_median_inner,dip_median_inner\n");
