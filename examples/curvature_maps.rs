@@ -34,7 +34,7 @@
 //!         --spheres-from target/curvature_maps/curvature_spheres_sa0.01.csv]
 //!
 //! The default (1024 samples per pixel in 16 batches, `sigma_a = 0.01`, spheres of 2 and 5 mm, five
-//! renders) took about 5 minutes in the dev profile on 2 shared cores (docs/benchmarks.md); the
+//! renders) took about 4 minutes in the dev profile on 2 shared cores (docs/benchmarks.md); the
 //! render's time grows linearly with `--spp` and its standard errors fall as `1/sqrt(spp)` (2.5% per
 //! pixel at 1024, 1.3% at 4096). docs/results.md used `--spp 4096 --spheres 2,3,5,8` for `sigma_a =
 //! 0.01` (23 minutes) and the default for 0.001. `--fits 1` also fits both dipoles to the truth image
