@@ -204,3 +204,30 @@ fn a_missing_queries_file_is_an_input_error() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown model"));
 }
+
+/// A reader that closes the pipe early (`sssfit bssrdf ... | head`) ends the process by SIGPIPE, as
+/// any Unix filter, with no panic on stderr: the output (about 2 MB) does not fit in the pipe's
+/// buffer, so the process is still writing when the pipe closes.
+#[cfg(unix)]
+#[test]
+fn a_closed_pipe_ends_the_command_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::{Command, Stdio};
+    let dir = tempfile::tempdir().unwrap();
+    let one = query(0.01, 1.0, [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]);
+    let queries = Value::Array(vec![one; 20_000]);
+    let path = dir.path().join("q.json");
+    std::fs::write(&path, queries.to_string()).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sssfit"))
+        .args(["bssrdf", "--model", "dipole", "--queries"])
+        .arg(&path)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{:?}", out.status);
+}

@@ -203,6 +203,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
 
 /// The entry point of the binary: parse the arguments, run, print any error and map it to an exit code.
 pub fn main() -> ExitCode {
+    restore_sigpipe();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
@@ -217,5 +218,17 @@ pub fn main() -> ExitCode {
             eprintln!("sssfit: error: {e}");
             ExitCode::from(e.exit_code())
         }
+    }
+}
+
+/// Let a closed pipe end the process quietly, as it does any Unix filter (`sssfit render | head`):
+/// Rust's runtime ignores SIGPIPE, so the next write to stdout fails and `println!` panics. The
+/// outputs are written before anything is printed, so nothing is left half-written.
+fn restore_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called once at the start of `main`, before any thread exists; `signal` with `SIG_DFL`
+    // only resets the disposition of one signal.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
