@@ -416,3 +416,113 @@ fn sensitivity_on_a_mesh_scene_is_the_mesh_integral_s_fisher_information() {
     }
     assert!(got.crb_sigma_a.is_finite() && got.crb_sigma_a > 0.0);
 }
+
+/// The rms error against `fine` of the images of `a` (plain) and `b` (grown), for `model`.
+fn far_field_errors<M: BssrdfModel>(
+    model: &M,
+    m: &Material,
+    fine: &MeshIntegral,
+    a: &MeshIntegral,
+    b: &MeshIntegral,
+) -> (f64, f64) {
+    let reference = fine.image(model, m);
+    let err = |mi: &MeshIntegral| {
+        let image = mi.image(model, m);
+        rms(
+            &image.values,
+            &reference.values,
+            &image.mask,
+            &reference.mask,
+        )
+    };
+    (err(a), err(b))
+}
+
+/// The far field's growth beyond a diffusion length (`MeshQuadrature::decay`): where the sphere is
+/// many diffusion lengths across (R = 5 mm at sigma_tr = 1.6 per mm) it takes a fraction of the plain
+/// quadrature's points at the same error against a finer plain quadrature, for both dipoles; where it
+/// is about one across (the default material, sigma_tr = 0.22) it changes next to nothing.
+#[test]
+fn the_far_field_grows_where_the_integrand_has_decayed() {
+    let s = scene(5.0, 8);
+    let mesh = Mesh::icosphere(5.0, 2).unwrap();
+    let plain = |ratio| MeshQuadrature {
+        decay: false,
+        ..convex(ratio)
+    };
+    for (m, fewest) in [
+        (Material::new(0.2, 4.0, 0.0, 1.33).unwrap(), 3.0),
+        (material(), 1.0),
+    ] {
+        let fine = MeshIntegral::new(&s, &mesh, plain(0.25), &m).unwrap();
+        let a = MeshIntegral::new(&s, &mesh, plain(0.5), &m).unwrap();
+        let b = MeshIntegral::new(&s, &mesh, convex(0.5), &m).unwrap();
+        let fewer = a.sample_count() as f64 / b.sample_count() as f64;
+        for (name, (e_plain, e_grown)) in [
+            (
+                "directional",
+                far_field_errors(&DirectionalDipole, &m, &fine, &a, &b),
+            ),
+            (
+                "dipole",
+                far_field_errors(&ClassicDipole, &m, &fine, &a, &b),
+            ),
+        ] {
+            println!(
+                "{name} sigma_tr {:.2}: points {} -> {} ({fewer:.1}x fewer), rms {e_plain:.2e} -> {e_grown:.2e}",
+                m.coefficients().sigma_tr,
+                a.sample_count(),
+                b.sample_count()
+            );
+            assert!(
+                e_grown <= 1.2 * e_plain + 1e-6,
+                "{name}: {e_grown:e} vs {e_plain:e}"
+            );
+        }
+        assert!(fewer >= fewest, "{fewer}");
+    }
+}
+
+/// The quadrature is chosen on a grid of the reference's scales (a quarter octave): references
+/// closer than a cell give the same points, so the image at a fixed material is the same to the bit
+/// and a fit's re-centrings settle exactly (without the grid the directional dipole's fit of the
+/// turned-ellipsoid fixture still moved by 2e-3 in ln sigma after 20 re-centrings); a reference
+/// farther away gets other points. And a fit of an image its model cannot match (the directional
+/// dipole to the classic dipole's image) ends settled, in a few re-centrings.
+#[test]
+fn the_quadrature_is_chosen_on_a_grid_of_scales() {
+    let s = scene(2.0, 12);
+    let mesh = Mesh::icosphere(2.0, 2).unwrap();
+    let m = material();
+    let image_at = |reference: &Material| {
+        MeshIntegral::new(&s, &mesh, MeshQuadrature::default(), reference)
+            .unwrap()
+            .image(&DirectionalDipole, &m)
+            .values
+    };
+    let base = image_at(&m);
+    let near = Material::new(m.sigma_a * 1.001, m.sigma_s * 1.001, 0.0, m.eta).unwrap();
+    let far = Material::new(m.sigma_a * 1.5, m.sigma_s * 1.5, 0.0, m.eta).unwrap();
+    assert_eq!(image_at(&near), base);
+    assert_ne!(image_at(&far), base);
+
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("ico.obj");
+    mesh.write_obj(&path).unwrap();
+    let scene = Scene::from_toml(&format!(
+        "[mesh]\npath = {:?}\n[camera]\nwidth = 16\nheight = 16\nextent = 4.4\n",
+        path.display().to_string()
+    ))
+    .unwrap();
+    let observed = predicted_observation(&scene, BssrdfKind::Dipole, [0.02, 0.8]);
+    let options = FitOptions {
+        weighted: false,
+        ..FitOptions::default()
+    };
+    let (report, _) = fit(&scene, BssrdfKind::Directional, &observed, &options).unwrap();
+    let c = &report.channels[0];
+    assert!(c.converged, "{}", c.termination);
+    assert!(c.phases < options.max_phases, "{} phases", c.phases);
+    // The mismatch is real: the estimate is far from the classic dipole's coefficients.
+    assert!((c.sigma_a / 0.02 - 1.0).abs() > 0.1, "{}", c.sigma_a);
+}

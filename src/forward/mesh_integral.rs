@@ -56,6 +56,10 @@ pub struct MeshQuadrature {
     /// shadow of the mesh itself (a ray toward the light). `false` treats every triangle facing the
     /// light as lit: the same image for a convex mesh, cheaper.
     pub shadows: bool,
+    /// Let the pieces grow beyond a diffusion length from `x_o`, where the integrand decays
+    /// exponentially, by `exp((sigma_tr d - 1) / 3)`. `false` keeps the plain scale everywhere: the
+    /// far field then costs points in proportion to the lit area over the diffusion length squared.
+    pub decay: bool,
 }
 
 /// The default ratio: the quadrature's error is 2e-3 to 7e-3 of the image's largest value for the
@@ -69,6 +73,7 @@ impl Default for MeshQuadrature {
             ratio: DEFAULT_MESH_RATIO,
             max_depth: 16,
             shadows: true,
+            decay: true,
         }
     }
 }
@@ -150,6 +155,41 @@ const SHADOW_START: f64 = 1e-9;
 /// flat (a planar cluster): its two sigma points coincide with the centroid and take the mean normal,
 /// since the regression of the normal on that coordinate divides by the eigenvalue.
 const FLAT: f64 = 1e-12;
+
+/// Beyond this many diffusion lengths `1 / sigma_tr` from `x_o` the pieces may grow
+/// ([`decay_growth`]); within it the quadrature is the one the error figures of docs/benchmarks.md
+/// were measured with.
+const DECAY_START: f64 = 1.0;
+
+/// The order of a piece's error in its size: the far field's sigma points are exact for integrands
+/// quadratic in position, so a node of size `h` errs by about `(sigma_tr h)^3` of its own weight.
+const DECAY_ORDER: f64 = 3.0;
+
+/// How much larger than the local scale a piece may be at `sigma_tr d` diffusion lengths from `x_o`:
+/// `exp((sigma_tr d - DECAY_START) / DECAY_ORDER)` beyond [`DECAY_START`], 1 within it. Both dipoles
+/// fall at least like `exp(-sigma_tr d)` there (their sources lie no nearer than `d`), so a piece of
+/// that size errs by the same share of the pixel as a piece of the plain scale one diffusion length
+/// away. Without it the far field holds about `A (sigma_tr / ratio)^2` points for a lit area `A`,
+/// which grows without bound with the coefficients: 328797 points per pixel at sigma_tr = 3.9 per mm on
+/// an icosphere of 5 mm, against 8123 with the growth at the same error (docs/benchmarks.md, "The far
+/// field of the mesh quadrature").
+fn decay_growth(diffusion_lengths: f64) -> f64 {
+    ((diffusion_lengths - DECAY_START).max(0.0) / DECAY_ORDER).exp()
+}
+
+/// The grid the reference's two scales are rounded to, in `ln`: a quarter of an octave (19%).
+const SCALE_GRID: f64 = std::f64::consts::LN_2 / 4.0;
+
+/// `x` rounded to [`SCALE_GRID`] in `ln x`. A fit re-centres the quadrature on its estimate: without the
+/// grid every re-centring moves the pieces a little, the image at a fixed coefficient by up to the
+/// quadrature's own error (a few 1e-3 of the peak for the directional dipole), and so the estimate, which
+/// then never settles (the directional dipole's fit of a turned ellipsoid moved by 2e-3 in ln sigma
+/// after 20 re-centrings). On the grid, re-centrings within one cell give the same quadrature, and the
+/// estimate settles exactly. A scale within half a cell of the reference's is as good a choice: the
+/// settings are tolerances on the size of a piece, not exact.
+fn on_scale_grid(x: f64) -> f64 {
+    ((x.ln() / SCALE_GRID).round() * SCALE_GRID).exp()
+}
 
 /// The weighted moments of a set of lit triangles: sums, merged by addition.
 #[derive(Debug, Clone, Copy, Default)]
@@ -290,9 +330,15 @@ struct Quadrature<'a> {
 }
 
 impl Quadrature<'_> {
-    /// The local scale of the integrand at distance `d` from `x_o` (module documentation).
+    /// The local scale of the integrand at distance `d` from `x_o` (module documentation), widened
+    /// beyond [`DECAY_START`] diffusion lengths by [`decay_growth`].
     fn scale(&self, d: f64) -> f64 {
-        self.core.max(d / (1.0 + self.sigma_tr * d))
+        let scale = self.core.max(d / (1.0 + self.sigma_tr * d));
+        if self.settings.decay {
+            scale * decay_growth(self.sigma_tr * d)
+        } else {
+            scale
+        }
     }
 
     /// Whether the point `x` on a lit triangle sees the light.
@@ -553,8 +599,8 @@ impl MeshIntegral {
             lit: Vec::new(),
             nodes: Vec::new(),
             settings,
-            core: 1.0 / c.sigma_t_p,
-            sigma_tr: c.sigma_tr,
+            core: on_scale_grid(1.0 / c.sigma_t_p),
+            sigma_tr: on_scale_grid(c.sigma_tr),
             shadow_start: SHADOW_START * (hi - lo).length(),
         };
         let candidates: Vec<usize> = (0..mesh.triangles().len())
