@@ -85,7 +85,7 @@ impl ReproduceSettings {
             truths: vec![[0.001, 0.3], [0.01, 0.3]],
             size: 128,
             // About 1.4% median per-pixel standard error at every radius (docs/benchmarks.md, reference
-            // renderer), in about 35 minutes for the eight renders on 2 cores (docs/results.md).
+            // renderer), in about 30 minutes for the eight renders on 2 cores (docs/benchmarks.md).
             spp: vec![4096, 4096, 4096, 4096],
             batches: 16,
             seed: 1,
@@ -94,9 +94,14 @@ impl ReproduceSettings {
             integrator: IntegratorConfig::of(crate::forward::IntegratorKind::Quadrature, 256),
             weighted: false,
             // 128 x 128 pixels at 1024 samples take up to 3 GB at R = 100 mm, sigma_a = 0.001.
+            // No snapshot (a model share of 1): at this size a snapshot to the fit's default share of
+            // 0.5 costs up to 64 records of 1024 samples per path fit, several renders' worth each
+            // (measured: the fits of one case over 11 minutes, docs/benchmarks.md), so Table 4's
+            // intervals hold the records' noise; `--model-noise-share` asks for narrower ones.
             path: PathFitOptions {
                 spp: 1024,
                 max_bytes: 8 << 30,
+                model_noise_share: 1.0,
                 ..PathFitOptions::default()
             },
         }
@@ -240,10 +245,27 @@ pub fn run_cases(
             };
             let mut fits = Vec::new();
             let mut predictions = Vec::new();
+            let source = if cached {
+                "cached".to_string()
+            } else {
+                format!("rendered in {render_seconds:.1} s")
+            };
+            progress.println(&format!(
+                "R = {radius} mm, truth ({}, {}): {source}",
+                truth[0], truth[1]
+            ));
             for model in MODELS {
                 let (report, predicted) = fit(&scene, model, &obs, &options)?;
+                let channel = &report.channels[0];
+                progress.println(&format!(
+                    "R = {radius} mm, truth ({}, {}): {} fit in {:.1} s",
+                    truth[0],
+                    truth[1],
+                    model.name(),
+                    channel.wall_seconds
+                ));
                 predictions.extend(predicted.of(0));
-                fits.push(report.channels[0].clone());
+                fits.push(channel.clone());
             }
             let observed = Image {
                 width: scene.camera.width,
@@ -252,11 +274,9 @@ pub fn run_cases(
                 mask: scene.object_mask(),
             };
             progress.println(&format!(
-                "R = {radius} mm, truth ({}, {}): {} in {:.1} s; directional ({:.4e}, {:.4e}), dipole ({:.4e}, {:.4e}), path ({:.4e}, {:.4e})",
+                "R = {radius} mm, truth ({}, {}): directional ({:.4e}, {:.4e}), dipole ({:.4e}, {:.4e}), path ({:.4e}, {:.4e})",
                 truth[0],
                 truth[1],
-                if cached { "cached" } else { "rendered" },
-                render_seconds,
                 fits[0].sigma_a,
                 fits[0].sigma_s,
                 fits[1].sigma_a,
@@ -284,14 +304,16 @@ pub fn run_cases(
     Ok(cases)
 }
 
+/// The paper's estimate for model `model` (of [`MODELS`]) at `radius`: its Tables 2 and 3 have the
+/// two dipoles at the ground truth `(0.001, 0.3)`; it has no path model.
 fn paper_value(model: usize, truth: [f64; 2], radius: f64) -> Option<(f64, f64)> {
     if truth != [0.001, 0.3] {
         return None;
     }
-    let table = if model == 0 {
-        &PAPER_TABLE2
-    } else {
-        &PAPER_TABLE3
+    let table = match MODELS[model] {
+        ModelKind::Directional => &PAPER_TABLE2,
+        ModelKind::Dipole => &PAPER_TABLE3,
+        ModelKind::Path => return None,
     };
     table.iter().find(|r| r.0 == radius).map(|r| (r.1, r.2))
 }

@@ -54,7 +54,11 @@ fn the_quick_reproduction_writes_every_table_and_figure() {
         assert!(lines.iter().all(|l| l.split(',').count() == columns));
         let md = std::fs::read_to_string(out.join(format!("{stem}.md"))).unwrap();
         assert!(
-            md.contains("| 0.001 | 0.3 | 100 |") && md.contains("0.2895") == (stem == "table2"),
+            // The paper's values beside its own tables only: Table 2's R = 1 mm sigma_a, Table 3's
+            // sigma_s (the path model has no paper values).
+            md.contains("| 0.001 | 0.3 | 100 |")
+                && md.contains("0.2895") == (stem == "table2")
+                && md.contains("0.2938") == (stem == "table3"),
             "{md}"
         );
     }

@@ -20,6 +20,10 @@ pub struct ReproduceArgs {
     /// Weight the fits by the renderer's standard errors instead of the paper's plain squared error.
     #[arg(long)]
     pub weighted: bool,
+    /// The path model's fits: the largest share of each coefficient's variance that the model's own
+    /// noise may have, reached by a snapshot (default: the mode's own; the full run makes none, 1).
+    #[arg(long)]
+    pub model_noise_share: Option<f64>,
 }
 
 pub(super) fn run(args: &ReproduceArgs, quiet: bool) -> Result<(), CliError> {
@@ -38,6 +42,13 @@ pub(super) fn run(args: &ReproduceArgs, quiet: bool) -> Result<(), CliError> {
         }
         settings.spp = vec![spp; settings.radii.len()];
     }
+    if let Some(share) = args.model_noise_share {
+        settings.path.model_noise_share = share;
+    }
+    settings
+        .path
+        .validate()
+        .map_err(|e| CliError::Input(e.to_string()))?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| CliError::Failure(format!("cannot create {}: {e}", args.out.display())))?;
     let start = Instant::now();
