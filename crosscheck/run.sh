@@ -17,6 +17,7 @@
 #   CROSSCHECK_SLOW=1      also the end-to-end sphere radiance checks (adds ~1-2 min)
 #   CROSSCHECK_PHOTOGRAPHS=0  skip the photograph fits (step 10)
 #   CROSSCHECK_LOCATED=0      skip the located fit (step 11)
+#   CROSSCHECK_LOCATED_BASELINE=1  the located fits also with the fixtures' own scenes (about 85 s)
 #   CROSSCHECK_SEED=N      seed of the query generator (default 20240601)
 #   CROSSCHECK_ETA1_BRANCH=reference|high|low
 #                          moment-fit branch rule at eta == 1 exactly (default reference = the authors'
@@ -183,12 +184,16 @@ fi
 # The fixtures m4 and m5 (Mitsuba 3: a sphere off-centre in a larger frame, orthographic and through a
 # pinhole aimed past it): `sssfit locate` finds it (centre within 0.2 px, extent or distance within 0.3%),
 # crops it and writes the scene and the fit mask; the path model measures sigma_a and sigma_s within 3%
-# (sssfit_xc/fit_located.py). About 1 minute on 2 cores.
+# (sssfit_xc/fit_located.py). About 80 s on 2 cores.
 #   CROSSCHECK_LOCATED=0        skip it
+#   CROSSCHECK_LOCATED_BASELINE=1  also fit with the fixtures' own scenes, for comparison (about 85 s)
 if [ "${CROSSCHECK_LOCATED:-1}" != 0 ]; then
     if [ -x "$BIN" ] && "$BIN" locate --help >/dev/null 2>&1; then
         step "camera images located and fitted (Mitsuba 3 fixtures m4, m5)"
-        "$PY" -m sssfit_xc.fit_located --bin "$BIN" --out "$OUT/located" || FAILED+=("fit_located")
+        LOCATED_ARGS=()
+        if [ "${CROSSCHECK_LOCATED_BASELINE:-0}" = 1 ]; then LOCATED_ARGS=(--baseline); fi
+        "$PY" -m sssfit_xc.fit_located --bin "$BIN" --out "$OUT/located" "${LOCATED_ARGS[@]}" \
+            || FAILED+=("fit_located")
     else
         echo
         echo "SKIP: located fit: '$BIN locate --help' failed (no 'locate' subcommand)."

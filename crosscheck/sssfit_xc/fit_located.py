@@ -7,9 +7,10 @@ aimed past it (200 x 150, 47 pixels). sssfit is told only the radius, the lamp's
 the field of view: `locate` finds the sphere (its centre within 0.2
 pixel and the extent within 0.3% of the truth), crops the frame to it and writes the scene and the mask
 of the pixels to fit; the path model fitted with them must measure sigma_a and sigma_s within 3% (issue
-30). The fit with the fixture's own scene is printed beside it. About 40 s on 2 cores.
+30). With `--baseline` the fit with the fixture's own scene is printed beside it (what the located
+scene's error costs; about 85 s more, so CI leaves it out). About 80 s on 2 cores without it.
 
-    python -m sssfit_xc.fit_located --bin ../target/release/sssfit --out out/located [--binning N]
+    python -m sssfit_xc.fit_located --bin ../target/release/sssfit --out out/located [--binning N] [--baseline]
 
 `--binning 2` crops and bins 2 x 2 (the scene says so, and the path model averages each binned pixel's
 four frame pixels). Exit status 1 if a check fails.
@@ -92,9 +93,10 @@ def check(args, name: str, centre: tuple[float, float], scale: float, lens: list
     # The located scene with locate's mask (the band about the outline left out: there a pixel's light
     # changes fastest with the geometry, whose error no standard error holds); the fixture's own scene
     # with every pixel.
-    for label, scene, observed, mask in [
-            ("located scene and mask, crop", out("located.toml"), out("crop.exr"), out("mask.png")),
-            ("fixture's scene", os.path.join(FIXTURES, f"{name}.toml"), image, None)]:
+    fits = [("located scene and mask, crop", out("located.toml"), out("crop.exr"), out("mask.png"))]
+    if args.baseline:
+        fits.append(("fixture's scene", os.path.join(FIXTURES, f"{name}.toml"), image, None))
+    for label, scene, observed, mask in fits:
         c, seconds = fit(args.bin, scene, observed, out(f"fit_{label.split()[0]}.json"), mask)
         words = []
         for key in ("sigma_a", "sigma_s"):
@@ -113,6 +115,8 @@ def main(argv=None) -> int:
     ap.add_argument("--bin", required=True, help="the sssfit binary")
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--binning", type=int, default=1, help="bin the crop N x N")
+    ap.add_argument("--baseline", action="store_true",
+                    help="also fit with the fixture's own scene and every pixel, for comparison")
     args = ap.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     ok = all([check(args, *t) for t in truths()])
