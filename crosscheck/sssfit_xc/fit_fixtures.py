@@ -12,8 +12,8 @@ independent renderer, so this is a fit without the inverse crime.
 scenes, 4096 for the constant environment, whose image separates sigma_a from sigma_s less well).
 The fixture m6 is a mesh (a turned ellipsoid, issue 33): the path model fits it on the same triangles
 Mitsuba rendered, with a snapshot to a model share of 0.75 (a mesh path costs about 13 times a sphere's
-and has no mirror half, so the default 0.5 takes about 8 minutes; 0.75 about 2); the dipoles are not
-fitted to it (a directional-dipole fit of this image did not end in 16 CPU minutes; not yet understood).
+and has no mirror half, so the default 0.5 takes about 8 minutes; 0.75 about 2); the dipoles are fitted
+to it on the same triangles (`forward::MeshIntegral`, about 35 s for both).
 Exit status 1 if a path fit misses.
 """
 from __future__ import annotations
@@ -62,9 +62,9 @@ def main(argv=None) -> int:
             meta = json.load(f)
         truth = (meta["sigma_a"], meta["sigma_s"])
         path, seconds = fit(args.bin, name, "path", args.out, spp * args.spp_scale, PATH_ARGS.get(name, ()))
-        # The BSSRDF models need a directional light (and are too slow on the mesh, above).
+        # The BSSRDF models need a directional light.
         dipoles = ({m: fit(args.bin, name, m, args.out, None)[0] for m in ("directional", "dipole")}
-                   if meta["light"] == "directional" and "mesh" not in meta else {})
+                   if meta["light"] == "directional" else {})
         estimate = (path["sigma_a"], path["sigma_s"])
         stderr = (path["stderr_sigma_a"], path["stderr_sigma_s"])
         rel = [e / t - 1.0 for e, t in zip(estimate, truth)]
