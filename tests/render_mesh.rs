@@ -3,7 +3,6 @@
 //! vanishes in a white furnace.
 
 use crate::render_support::{basis, mean_se, unit};
-use glam::DVec3;
 use rand::RngExt;
 use rayon::prelude::*;
 use sssfit::material::Material;
@@ -129,34 +128,6 @@ fn an_icosphere_converges_to_the_sphere() {
     assert!(max < 5.0, "max |z| {max}");
 }
 
-/// A torus about the z axis (radii `major` > `minor`), `nu x nv` quads of two triangles each, wound
-/// outward.
-fn torus(major: f64, minor: f64, nu: usize, nv: usize) -> Mesh {
-    let mut vertices = Vec::new();
-    for i in 0..nu {
-        for j in 0..nv {
-            let (u, v) = (TAU * i as f64 / nu as f64, TAU * j as f64 / nv as f64);
-            let rho = major + minor * v.cos();
-            vertices.push(DVec3::new(rho * u.cos(), rho * u.sin(), minor * v.sin()));
-        }
-    }
-    let index = |i: usize, j: usize| (i % nu) * nv + j % nv;
-    let mut triangles = Vec::new();
-    for i in 0..nu {
-        for j in 0..nv {
-            let (a, b, c, d) = (
-                index(i, j),
-                index(i + 1, j),
-                index(i + 1, j + 1),
-                index(i, j + 1),
-            );
-            triangles.push([a, b, c]);
-            triangles.push([a, c, d]);
-        }
-    }
-    Mesh::new(vertices, triangles).unwrap()
-}
-
 /// Energy balance with `sigma_a = 0` on a non-convex mesh (a torus, light from a tilted direction):
 /// all the light the beam loses to scattering leaves the object. The power the beam loses is
 /// `E0 int (1 - exp(-sigma_t l(x))) dA` over the plane across the beam, `l(x)` the length of the
@@ -168,7 +139,10 @@ fn torus(major: f64, minor: f64, nu: usize, nv: usize) -> Mesh {
 fn a_torus_without_absorption_conserves_energy() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("torus.obj");
-    torus(1.0, 0.45, 48, 24).write_obj(&path).unwrap();
+    Mesh::torus(1.0, 0.45, 48, 24)
+        .unwrap()
+        .write_obj(&path)
+        .unwrap();
     let toml = format!(
         "[mesh]\npath = {:?}\n[light]\ndirection = [0.5, 0.2, 1.0]\nirradiance = 1.7\n[camera]\nextent = 3.2\n[material]\neta = 1.0\n",
         path.display().to_string()
@@ -249,7 +223,10 @@ fn a_torus_without_absorption_conserves_energy() {
 fn a_torus_in_a_white_furnace_is_invisible() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("torus.obj");
-    torus(1.0, 0.45, 48, 24).write_obj(&path).unwrap();
+    Mesh::torus(1.0, 0.45, 48, 24)
+        .unwrap()
+        .write_obj(&path)
+        .unwrap();
     let toml = format!(
         "[mesh]\npath = {:?}\n[light]\nkind = \"constant\"\nradiance = 2.0\n[camera]\nwidth = 12\nheight = 12\nextent = 3.2\ndirection = [1.0, 0.0, 0.3]\n[material]\neta = 1.0\n",
         path.display().to_string()

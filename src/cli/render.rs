@@ -226,7 +226,7 @@ fn report(r: &Rendered, settings: &RenderSettings) {
     if !relative.is_empty() {
         let pct = |q: f64| 100.0 * relative[((relative.len() - 1) as f64 * q) as usize];
         println!(
-            "relative standard error over the sphere pixels: median {:.2}%, 90th percentile {:.2}%, max {:.2}%",
+            "relative standard error over the object's pixels: median {:.2}%, 90th percentile {:.2}%, max {:.2}%",
             pct(0.5),
             pct(0.9),
             pct(1.0)
