@@ -365,3 +365,64 @@ fn the_beam_points_do_not_change_the_image_of_a_thin_sphere() {
         stats.assert_agree(&format!("beam points, sigma_a {sigma_a}"));
     }
 }
+
+/// The image at a higher absorption, reweighted from the paths of a lower one
+/// (`RenderSettings::reweight_sigma_a`), against a direct render at that absorption with other
+/// streams: the paper's two ground truths (sigma_a 0.001 and 0.01, sigma_s 0.3), on a thin sphere
+/// (forced collisions, chord probabilities) and a thick one (the weight window).
+#[test]
+fn an_absorption_reweighted_from_the_same_paths_agrees_with_a_direct_render() {
+    for (radius, spp) in [(1.0, 1024), (30.0, 256)] {
+        let toml = format!("[sphere]\nradius = {radius}\n[camera]\nwidth = 16\nheight = 16\n");
+        let low = renderer(&toml, 0.001, 0.3);
+        let high = renderer(&toml, 0.01, 0.3);
+        let both = low
+            .render(
+                &RenderSettings {
+                    reweight_sigma_a: Some(0.01),
+                    ..settings(spp, 3)
+                },
+                true,
+            )
+            .unwrap();
+        // The paths and the image at the material's own absorption are those of a plain render.
+        let plain = low.render(&settings(spp, 3), true).unwrap();
+        assert_eq!(both.radiance.values, plain.radiance.values);
+        let (image, stderr) = both.reweighted.clone().unwrap();
+        let direct = high.render(&settings(spp, 4), true).unwrap();
+        let mask = &direct.radiance.mask;
+        let stats = ZStats::new(
+            &image.values,
+            &stderr,
+            &direct.radiance.values,
+            &direct.stderr,
+            |p| mask[p],
+        );
+        println!("R {radius}: {stats:?}");
+        stats.assert_agree(&format!("reweighted absorption, R {radius}"));
+        // More absorption, less light, in every pixel.
+        assert!((0..mask.len()).all(|p| image.values[p] <= both.radiance.values[p]));
+    }
+}
+
+/// Reweighting to the material's own absorption is the render itself, bit for bit (every weight is
+/// `exp(0) = 1`), and an absorption below the material's, a NaN, or a split render are refused by name.
+#[test]
+fn reweighting_to_the_same_absorption_is_the_render_itself_and_bad_ones_are_refused() {
+    let toml = "[sphere]\nradius = 5\n[camera]\nwidth = 8\nheight = 8\n";
+    let r = renderer(toml, 0.01, 0.3);
+    let with = |a: f64| RenderSettings {
+        reweight_sigma_a: Some(a),
+        ..settings(32, 1)
+    };
+    let same = r.render(&with(0.01), true).unwrap();
+    let (image, stderr) = same.reweighted.unwrap();
+    assert_eq!(image.values, same.radiance.values);
+    assert_eq!(stderr, same.stderr);
+    for bad in [0.005, f64::NAN, -1.0] {
+        let e = r.render(&with(bad), true).unwrap_err().to_string();
+        assert!(e.contains("reweight") && e.contains("sigma"), "{e}");
+    }
+    let e = r.render_batches(&with(0.02), 0..2, true).unwrap_err();
+    assert!(e.to_string().contains("split by batches"), "{e}");
+}

@@ -47,6 +47,7 @@ fn settings(
         gradients,
         // Python's render returns arrays, not a file that could say so: every pixel traced.
         mirror: false,
+        reweight_sigma_a: None,
     };
     settings.validate().map_err(errors::core)?;
     settings.check_light(&scene.scene).map_err(errors::core)?;

@@ -111,6 +111,7 @@ fn prepare(args: &RenderArgs) -> Result<(Renderer, RenderSettings), CliError> {
         unscattered: args.unscattered.is_some(),
         gradients: args.gradients,
         mirror: args.mirror,
+        reweight_sigma_a: None,
     };
     settings.validate().map_err(|e| input(&e))?;
     settings.check_light(&scene).map_err(|e| input(&e))?;

@@ -118,6 +118,7 @@ impl RenderPart {
                     unscattered: f(k + 16),
                     vertices: u(k + 24),
                     d_sigma: [f(k + 32), f(k + 40)],
+                    reweighted: 0.0,
                 }
             })
             .collect();
@@ -140,6 +141,13 @@ fn check_split(settings: &RenderSettings) -> Result<(), PartError> {
             Key("time_limit"),
             settings.time_limit.map_or(0.0, |t| t.as_secs_f64()),
             "a render split by batches has no time limit (each part would stop at its own count)",
+        ))));
+    }
+    if let Some(sigma_a) = settings.reweight_sigma_a {
+        return Err(PartError::Render(RenderError::Setting(SettingError::new(
+            Key("reweight_sigma_a"),
+            sigma_a,
+            "a render split by batches does not carry the reweighted image (its parts hold no such sums)",
         ))));
     }
     Ok(())

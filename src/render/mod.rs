@@ -112,6 +112,14 @@ pub struct RenderSettings {
     /// independent pixels at half the variance), hence off by default (docs/renderer.md, "Mirror
     /// symmetry").
     pub mirror: bool,
+    /// Also estimate, from the same paths, the image of the material with this absorption
+    /// coefficient instead (mm^-1, at least the material's): every contribution
+    /// `c = C sigma_s^n exp(-sigma_t l)` ([`tracer::Score`]) reweighted by
+    /// `exp(-(sigma_a' - sigma_a) l)`, which is unbiased since the paths' density does not depend on
+    /// the image's coefficients, and of bounded variance since the weights are at most 1
+    /// (docs/renderer.md, "Another absorption from the same paths"). The image holds the scattered
+    /// light only (the unscattered part and the derivatives are of the material's own coefficients).
+    pub reweight_sigma_a: Option<f64>,
 }
 
 impl Default for RenderSettings {
@@ -126,6 +134,7 @@ impl Default for RenderSettings {
             unscattered: false,
             gradients: false,
             mirror: false,
+            reweight_sigma_a: None,
         }
     }
 }
@@ -155,6 +164,15 @@ impl RenderSettings {
                 "spp",
                 &self.spp,
                 "must be a multiple of the number of batches",
+            );
+        }
+        if let Some(sigma_a) = self.reweight_sigma_a
+            && !(sigma_a.is_finite() && sigma_a >= 0.0)
+        {
+            return setting(
+                "reweight_sigma_a",
+                &sigma_a,
+                "must be a finite absorption coefficient >= 0 (mm^-1)",
             );
         }
         if self.max_order == Some(0) {
@@ -190,6 +208,9 @@ pub struct Rendered {
     /// The derivative images `dL/dsigma_a` and `dL/dsigma_s` with their standard errors, if they were
     /// asked for.
     pub gradients: Option<[(Image, Vec<f64>); 2]>,
+    /// The scattered radiance at the absorption coefficient [`RenderSettings::reweight_sigma_a`] and its
+    /// standard errors, from the same paths, if it was asked for.
+    pub reweighted: Option<(Image, Vec<f64>)>,
     /// Per pixel, the largest single sample as a share of the sum of all its samples (a firefly detector;
     /// 0 where the sum is 0).
     pub max_share: Vec<f64>,
@@ -218,10 +239,11 @@ pub struct Renderer {
     tracer: Tracer,
     sigma_t: f64,
     sigma_s: f64,
+    sigma_a: f64,
 }
 
-/// Per pixel and batch: the sum of the samples, the largest sample, the unscattered sum and the sums of
-/// the derivatives.
+/// Per pixel and batch: the sum of the samples, the largest sample, the unscattered sum, the sums of
+/// the derivatives and the sum of the samples reweighted to another absorption.
 #[derive(Debug, Clone, Copy, Default)]
 struct PixelBatch {
     sum: f64,
@@ -229,6 +251,7 @@ struct PixelBatch {
     unscattered: f64,
     vertices: u64,
     d_sigma: [f64; 2],
+    reweighted: f64,
 }
 
 /// One (pixel, batch): its stream, continued from round to round, and its running sums.
@@ -314,6 +337,23 @@ impl tracer::Score for GradientSample {
         self.value += c;
         self.n_value += f64::from(n) * c;
         self.l_value += l * c;
+    }
+}
+
+/// A sample's value and derivatives ([`GradientSample`]) and its value at the absorption coefficient
+/// raised by `delta` (mm^-1): the sum of `c exp(-delta l)`.
+#[derive(Debug, Clone, Copy, Default)]
+struct ReweightedSample {
+    gradient: GradientSample,
+    delta: f64,
+    reweighted: f64,
+}
+
+impl tracer::Score for ReweightedSample {
+    #[inline]
+    fn add(&mut self, c: f64, n: u32, l: f64) {
+        self.gradient.add(c, n, l);
+        self.reweighted += c * (-self.delta * l).exp();
     }
 }
 
@@ -445,6 +485,7 @@ impl Renderer {
             },
             sigma_t,
             sigma_s: material.sigma_s,
+            sigma_a: material.sigma_a,
         })
     }
 
@@ -598,6 +639,7 @@ impl Renderer {
     /// `spp` it reports.
     pub fn render(&self, settings: &RenderSettings, quiet: bool) -> Result<Rendered, RenderError> {
         settings.validate()?;
+        self.check_reweight(settings)?;
         let start = Instant::now();
         let mirror = self.scene.mirror().filter(|_| settings.mirror);
         let work = self.work(settings);
@@ -656,23 +698,47 @@ impl Renderer {
             .collect()
     }
 
+    /// A reweighted absorption below the material's would weigh a path by `exp(+delta l)`, without bound
+    /// for the long paths of a thick sphere: its variance may be infinite.
+    fn check_reweight(&self, settings: &RenderSettings) -> Result<(), RenderError> {
+        match settings.reweight_sigma_a {
+            Some(sigma_a) if sigma_a < self.sigma_a => {
+                Err(RenderError::Setting(SettingError::new(
+                    Key("reweight_sigma_a"),
+                    sigma_a,
+                    format!(
+                        "must be at least the material's sigma_a = {} (a lower absorption weighs long paths without bound)",
+                        self.sigma_a
+                    ),
+                )))
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// Add `m` samples to the batch of `cell`, continuing its stream.
     fn advance(&self, cell: &mut Cell, m: u64, settings: &RenderSettings, progress: &Progress) {
         let width = self.scene.camera.width;
         let (row, column) = (cell.pixel / width, cell.pixel % width);
         let acc = &mut cell.acc;
+        let delta = settings.reweight_sigma_a.map(|a| a - self.sigma_a);
         for _ in 0..m {
-            let mut sample = GradientSample::default();
-            let (vertices, direct) = if settings.gradients {
-                self.trace_pixel(row, column, settings.jitter, &mut cell.rng, &mut sample)
+            let mut full = ReweightedSample {
+                delta: delta.unwrap_or(0.0),
+                ..ReweightedSample::default()
+            };
+            let (vertices, direct) = if settings.gradients || delta.is_some() {
+                self.trace_pixel(row, column, settings.jitter, &mut cell.rng, &mut full)
             } else {
                 // Values only: the sink that keeps no n or l.
                 let mut value = PathSample::default();
                 let out = self.trace_pixel(row, column, settings.jitter, &mut cell.rng, &mut value);
-                sample.value = value.value;
+                full.gradient.value = value.value;
                 out
             };
+            let sample = full.gradient;
             let d = sample.derivatives(self.sigma_s);
+            acc.reweighted += full.reweighted;
             acc.sum += sample.value;
             acc.max = acc.max.max(sample.value);
             acc.unscattered += direct;
@@ -699,6 +765,7 @@ impl Renderer {
         let mut scattered = vec![Welford::default(); n];
         let mut unscattered = vec![Welford::default(); n];
         let mut derivatives = [vec![Welford::default(); n], vec![Welford::default(); n]];
+        let mut reweighted = vec![Welford::default(); n];
         let mut sums = vec![0.0; n];
         let mut maxima = vec![0.0f64; n];
         let mut vertices = 0u64;
@@ -711,6 +778,7 @@ impl Renderer {
                 for (d, sum) in derivatives.iter_mut().zip(r.d_sigma) {
                     d[p].push(count, sum / done as f64);
                 }
+                reweighted[p].push(count, r.reweighted / done as f64);
                 sums[p] += r.sum;
                 maxima[p] = maxima[p].max(r.max);
                 vertices += r.vertices;
@@ -743,6 +811,7 @@ impl Renderer {
             gradients: settings
                 .gradients
                 .then(|| [image(&derivatives[0]), image(&derivatives[1])]),
+            reweighted: settings.reweight_sigma_a.map(|_| image(&reweighted)),
             max_share,
             batches: settings.batches,
             spp: settings.batches * done,
@@ -776,6 +845,7 @@ impl Rendered {
             .unscattered
             .iter_mut()
             .chain(self.gradients.iter_mut().flatten())
+            .chain(self.reweighted.iter_mut())
         {
             copy(&mut image.values);
             copy(se);
