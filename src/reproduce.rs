@@ -164,16 +164,56 @@ fn fnv(text: &str) -> u64 {
     })
 }
 
-/// Render (or load from the cache) the observation of `scene` at `truth`.
-fn observation(
-    cache: &Path,
+/// Where a case's observation comes from: a render of its own ground truth, which may carry the image
+/// of a second ground truth that differs from it in `sigma_a` only (a higher one, reweighted from the
+/// same paths: [`RenderSettings::reweight_sigma_a`]), or that second image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Source {
+    /// Rendered alone.
+    Alone,
+    /// Rendered, with the image of this ground truth reweighted from its paths.
+    Carries([f64; 2]),
+    /// Reweighted from the paths of the render of this ground truth.
+    CarriedBy([f64; 2]),
+}
+
+/// The source of `truth`'s observation among `truths`: the ground truths of one `sigma_s`, in
+/// increasing `sigma_a`, go in pairs, the first of each pair carrying the second (so every weight
+/// `exp(-(sigma_a' - sigma_a) l)` is at most 1). The paper's two truths at each radius are one pair:
+/// one render instead of two, at about the same standard errors (docs/benchmarks.md, "Two
+/// absorptions from one set of paths").
+fn source(truths: &[[f64; 2]], truth: [f64; 2]) -> Source {
+    let mut group: Vec<[f64; 2]> = truths
+        .iter()
+        .copied()
+        .filter(|t| t[1] == truth[1])
+        .collect();
+    group.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    group.dedup();
+    let k = group
+        .iter()
+        .position(|&t| t == truth)
+        .expect("truth among truths");
+    match (k % 2, group.get(k ^ 1)) {
+        (0, Some(&other)) => Source::Carries(other),
+        (1, Some(&other)) => Source::CarriedBy(other),
+        _ => Source::Alone,
+    }
+}
+
+/// The cache key of the observation of `scene` at `truth` (`from`: the ground truth whose paths it
+/// was reweighted from).
+fn cache_key(
     scene: &Scene,
     truth: [f64; 2],
     render: &RenderSettings,
-    quiet: bool,
-) -> Result<(PathBuf, bool, f64), ReproduceError> {
-    let key = format!(
-        "{}\nsigma_a={:?} sigma_s={:?} spp={} batches={} seed={} jitter={}\nrenderer={} version={}",
+    from: Option<[f64; 2]>,
+) -> String {
+    let reweighted = from.map_or(String::new(), |f| {
+        format!("\nreweighted from sigma_a={:?}", f[0])
+    });
+    format!(
+        "{}\nsigma_a={:?} sigma_s={:?} spp={} batches={} seed={} jitter={}\nrenderer={} version={}{reweighted}",
         scene.to_toml(),
         truth[0],
         truth[1],
@@ -183,31 +223,104 @@ fn observation(
         render.jitter,
         env!("SSSFIT_RENDER_HASH"),
         env!("CARGO_PKG_VERSION")
-    );
-    let path = cache.join(format!("render-{:016x}.exr", fnv(&key)));
-    if path.exists() {
-        return Ok((path, true, 0.0));
-    }
-    let material = Material::new(truth[0], truth[1], scene.g, scene.eta)
-        .map_err(|e| ReproduceError::Setting(e.to_string()))?;
-    let start = Instant::now();
-    let rendered = Renderer::new(scene, &material)?.render(render, quiet)?;
-    let v = &rendered.radiance.values;
+    )
+}
+
+/// Write an observation and its cache key beside it.
+fn write_observation(
+    path: &Path,
+    key: &str,
+    scene: &Scene,
+    values: &[f64],
+    stderr: &[f64],
+) -> Result<(), ReproduceError> {
     write_exr(
-        &path,
+        path,
         scene.camera.width,
         scene.camera.height,
         &[
-            (channel::R, v),
-            (channel::G, v),
-            (channel::B, v),
-            (channel::STDERR, &rendered.stderr),
+            (channel::R, values),
+            (channel::G, values),
+            (channel::B, values),
+            (channel::STDERR, stderr),
         ],
     )
     .map_err(|e| ReproduceError::Output(e.to_string()))?;
     crate::io::write_bytes_atomic(&path.with_extension("key.txt"), key.as_bytes())
-        .map_err(|e| ReproduceError::Output(e.to_string()))?;
-    Ok((path, false, start.elapsed().as_secs_f64()))
+        .map_err(|e| ReproduceError::Output(e.to_string()))
+}
+
+/// Render (or load from the cache) the observation of `scene` at `truth`, made as `source` says: a
+/// render that carries a second truth writes that truth's observation too. Returns its path, whether
+/// it was in the cache, and the render's time (s; 0 when cached).
+fn observation(
+    cache: &Path,
+    scene: &Scene,
+    truth: [f64; 2],
+    source: Source,
+    render: &RenderSettings,
+    quiet: bool,
+) -> Result<(PathBuf, bool, f64), ReproduceError> {
+    let file = |key: &str| cache.join(format!("render-{:016x}.exr", fnv(key)));
+    // The render that makes this observation: of `truth` itself, or of the truth that carries it.
+    let (rendered_truth, carried) = match source {
+        Source::Alone => (truth, None),
+        Source::Carries(other) => (truth, Some(other)),
+        Source::CarriedBy(other) => (other, Some(truth)),
+    };
+    let key = cache_key(scene, rendered_truth, render, None);
+    let carried_key = carried.map(|c| cache_key(scene, c, render, Some(rendered_truth)));
+    let wanted = if carried == Some(truth) {
+        file(carried_key.as_deref().expect("carried"))
+    } else {
+        file(&key)
+    };
+    if file(&key).exists() && carried_key.as_deref().is_none_or(|k| file(k).exists()) {
+        return Ok((wanted, true, 0.0));
+    }
+    let material = Material::new(rendered_truth[0], rendered_truth[1], scene.g, scene.eta)
+        .map_err(|e| ReproduceError::Setting(e.to_string()))?;
+    let start = Instant::now();
+    let settings = RenderSettings {
+        reweight_sigma_a: carried.map(|c| c[0]),
+        ..*render
+    };
+    let rendered = Renderer::new(scene, &material)?.render(&settings, quiet)?;
+    write_observation(
+        &file(&key),
+        &key,
+        scene,
+        &rendered.radiance.values,
+        &rendered.stderr,
+    )?;
+    if let (Some(k), Some((image, stderr))) = (&carried_key, &rendered.reweighted) {
+        write_observation(&file(k), k, scene, &image.values, stderr)?;
+    }
+    Ok((wanted, false, start.elapsed().as_secs_f64()))
+}
+
+/// How a case's observation was made, for its line on stderr.
+fn made_by(source: Source, cached: bool, seconds: f64) -> String {
+    let rendered = format!("rendered in {seconds:.1} s");
+    match source {
+        // Its carrier was rendered (and timed) first, unless the cache had lost this one.
+        Source::CarriedBy(from) if cached => {
+            format!(
+                "reweighted from the paths of truth ({}, {})",
+                from[0], from[1]
+            )
+        }
+        Source::CarriedBy(from) => format!(
+            "reweighted from the paths of truth ({}, {}), {rendered}",
+            from[0], from[1]
+        ),
+        _ if cached => "cached".to_string(),
+        Source::Carries(other) => format!(
+            "{rendered}, with truth ({}, {}) reweighted from its paths",
+            other[0], other[1]
+        ),
+        Source::Alone => rendered,
+    }
 }
 
 /// Run every case (render or load, then fit the three models with lm).
@@ -231,7 +344,9 @@ pub fn run_cases(
                 seed: settings.seed,
                 ..RenderSettings::default()
             };
-            let (path, cached, render_seconds) = observation(&cache, &scene, truth, &render, true)?;
+            let source = source(&settings.truths, truth);
+            let (path, cached, render_seconds) =
+                observation(&cache, &scene, truth, source, &render, true)?;
             let obs = Observation::read(&path, &scene, false).map_err(FitError::from)?;
             let options = FitOptions {
                 method: Method::Lm,
@@ -245,13 +360,9 @@ pub fn run_cases(
             };
             let mut fits = Vec::new();
             let mut predictions = Vec::new();
-            let source = if cached {
-                "cached".to_string()
-            } else {
-                format!("rendered in {render_seconds:.1} s")
-            };
+            let made = made_by(source, cached, render_seconds);
             progress.println(&format!(
-                "R = {radius} mm, truth ({}, {}): {source}",
+                "R = {radius} mm, truth ({}, {}): {made}",
                 truth[0], truth[1]
             ));
             for model in MODELS {
@@ -741,4 +852,23 @@ fn write_summary(
     let name = "summary.md";
     write_text(out, name, &s)?;
     Ok(name.into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Source, source};
+
+    /// The truths of one `sigma_s` pair up in increasing `sigma_a`, the lower carrying the higher; an
+    /// odd one out, or a truth alone in its `sigma_s`, is rendered alone.
+    #[test]
+    fn truths_pair_up_by_sigma_s_in_increasing_sigma_a() {
+        let truths = [[0.01, 0.3], [0.001, 0.3], [0.1, 0.3], [0.02, 1.0]];
+        assert_eq!(source(&truths, [0.001, 0.3]), Source::Carries([0.01, 0.3]));
+        assert_eq!(
+            source(&truths, [0.01, 0.3]),
+            Source::CarriedBy([0.001, 0.3])
+        );
+        assert_eq!(source(&truths, [0.1, 0.3]), Source::Alone);
+        assert_eq!(source(&truths, [0.02, 1.0]), Source::Alone);
+    }
 }

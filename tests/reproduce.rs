@@ -97,6 +97,18 @@ fn the_quick_reproduction_writes_every_table_and_figure() {
         })
         .count();
     assert_eq!(cached, 8);
+    // At each radius the truth sigma_a = 0.01 is reweighted from the paths of sigma_a = 0.001 (one
+    // render per radius), and its key says so.
+    let reweighted = std::fs::read_dir(out.join("cache"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.to_string_lossy().ends_with(".key.txt"))
+        .filter(|p| {
+            let key = std::fs::read_to_string(p).unwrap();
+            key.contains("sigma_a=0.01 ") && key.contains("reweighted from sigma_a=0.001")
+        })
+        .count();
+    assert_eq!(reweighted, 4);
     let table = std::fs::read_to_string(out.join("table2.csv")).unwrap();
     let second = run();
     assert_success(&second);
