@@ -85,7 +85,8 @@ impl ReproduceSettings {
             truths: vec![[0.001, 0.3], [0.01, 0.3]],
             size: 128,
             // About 1.4% median per-pixel standard error at every radius (docs/benchmarks.md, reference
-            // renderer), in about 30 minutes for the eight renders on 2 cores (docs/benchmarks.md).
+            // renderer), in about 15 minutes for the four renders (one per radius, making both ground
+            // truths' observations) on 2 cores (docs/benchmarks.md).
             spp: vec![4096, 4096, 4096, 4096],
             batches: 16,
             seed: 1,
