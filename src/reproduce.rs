@@ -271,12 +271,12 @@ fn observation(
     };
     let key = cache_key(scene, rendered_truth, render, None);
     let carried_key = carried.map(|c| cache_key(scene, c, render, Some(rendered_truth)));
-    let wanted = if carried == Some(truth) {
-        file(carried_key.as_deref().expect("carried"))
-    } else {
-        file(&key)
+    let (path, carried_path) = (file(&key), carried_key.as_deref().map(file));
+    let wanted = match (source, &carried_path) {
+        (Source::CarriedBy(_), Some(p)) => p.clone(),
+        _ => path.clone(),
     };
-    if file(&key).exists() && carried_key.as_deref().is_none_or(|k| file(k).exists()) {
+    if path.exists() && carried_path.as_ref().is_none_or(|p| p.exists()) {
         return Ok((wanted, true, 0.0));
     }
     let material = Material::new(rendered_truth[0], rendered_truth[1], scene.g, scene.eta)
@@ -288,14 +288,16 @@ fn observation(
     };
     let rendered = Renderer::new(scene, &material)?.render(&settings, quiet)?;
     write_observation(
-        &file(&key),
+        &path,
         &key,
         scene,
         &rendered.radiance.values,
         &rendered.stderr,
     )?;
-    if let (Some(k), Some((image, stderr))) = (&carried_key, &rendered.reweighted) {
-        write_observation(&file(k), k, scene, &image.values, stderr)?;
+    if let (Some(k), Some(p), Some((image, stderr))) =
+        (&carried_key, &carried_path, &rendered.reweighted)
+    {
+        write_observation(p, k, scene, &image.values, stderr)?;
     }
     Ok((wanted, false, start.elapsed().as_secs_f64()))
 }

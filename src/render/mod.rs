@@ -723,22 +723,33 @@ impl Renderer {
         let acc = &mut cell.acc;
         let delta = settings.reweight_sigma_a.map(|a| a - self.sigma_a);
         for _ in 0..m {
-            let mut full = ReweightedSample {
-                delta: delta.unwrap_or(0.0),
-                ..ReweightedSample::default()
+            let mut sample = GradientSample::default();
+            let mut reweighted = 0.0;
+            let (jitter, rng) = (settings.jitter, &mut cell.rng);
+            // The cheapest sink that keeps what is asked for: an `exp` per contribution only where
+            // another absorption is, `n` and `l` only where derivatives or the reweighting need them.
+            let (vertices, direct) = match delta {
+                Some(delta) => {
+                    let mut full = ReweightedSample {
+                        delta,
+                        ..ReweightedSample::default()
+                    };
+                    let out = self.trace_pixel(row, column, jitter, rng, &mut full);
+                    (sample, reweighted) = (full.gradient, full.reweighted);
+                    out
+                }
+                None if settings.gradients => {
+                    self.trace_pixel(row, column, jitter, rng, &mut sample)
+                }
+                None => {
+                    let mut value = PathSample::default();
+                    let out = self.trace_pixel(row, column, jitter, rng, &mut value);
+                    sample.value = value.value;
+                    out
+                }
             };
-            let (vertices, direct) = if settings.gradients || delta.is_some() {
-                self.trace_pixel(row, column, settings.jitter, &mut cell.rng, &mut full)
-            } else {
-                // Values only: the sink that keeps no n or l.
-                let mut value = PathSample::default();
-                let out = self.trace_pixel(row, column, settings.jitter, &mut cell.rng, &mut value);
-                full.gradient.value = value.value;
-                out
-            };
-            let sample = full.gradient;
             let d = sample.derivatives(self.sigma_s);
-            acc.reweighted += full.reweighted;
+            acc.reweighted += reweighted;
             acc.sum += sample.value;
             acc.max = acc.max.max(sample.value);
             acc.unscattered += direct;
