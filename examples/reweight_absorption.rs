@@ -15,16 +15,11 @@
 //!
 //! Defaults: 32 x 32 pixels, 256 samples per pixel.
 
+use sssfit::image::quantile;
 use sssfit::material::Material;
 use sssfit::render::{RenderSettings, Rendered, Renderer};
 use sssfit::scene::Scene;
 use std::time::Instant;
-
-/// The `q` quantile of `values` (sorted in place).
-fn quantile(values: &mut [f64], q: f64) -> f64 {
-    values.sort_by(f64::total_cmp);
-    values[((values.len() - 1) as f64 * q).round() as usize]
-}
 
 /// A render and its wall time (s).
 fn timed(r: &Renderer, s: &RenderSettings) -> (Rendered, f64) {
@@ -69,10 +64,8 @@ fn main() {
         let lit: Vec<usize> = (0..se.len())
             .filter(|&p| se[p] > 0.0 && direct.stderr[p] > 0.0)
             .collect();
-        let mut ratio: Vec<f64> = lit.iter().map(|&p| se[p] / direct.stderr[p]).collect();
-        let median = quantile(&mut ratio, 0.5);
-        let p10 = quantile(&mut ratio, 0.1);
-        let p90 = quantile(&mut ratio, 0.9);
+        let ratio: Vec<f64> = lit.iter().map(|&p| se[p] / direct.stderr[p]).collect();
+        let [p10, median, p90] = [0.1, 0.5, 0.9].map(|q| quantile(ratio.clone(), q));
         let variance = |se: &[f64]| lit.iter().map(|&p| se[p] * se[p]).sum::<f64>();
         let mean_ratio = (variance(&se) / variance(&direct.stderr)).sqrt();
         let saved = 1.0 - t_both / (t_low + t_high);
