@@ -930,3 +930,82 @@ fn a_kernel_the_cpu_lacks_is_refused_with_a_clear_message() {
         }
     }
 }
+
+/// `SSSFIT_KERNEL` pins the kernel of the binary: each kernel this CPU has gives the same bytes run
+/// after run, the kernels agree to rounding (not bit for bit: that is why it can be pinned), and a name
+/// that is not a kernel, or one this CPU lacks, is refused before any work (exit code 2, the variable
+/// named, nothing written).
+#[test]
+fn the_kernel_pinned_by_the_environment_is_used_and_a_bad_one_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene.toml");
+    std::fs::write(
+        &scene,
+        "[sphere]\nradius = 5.0\n[camera]\nwidth = 12\nheight = 12\nextent = 11.0\n",
+    )
+    .unwrap();
+    let predict = |kernel: &str, out: &std::path::Path| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_sssfit"))
+            .env(lanes::KERNEL_VARIABLE, kernel)
+            .args([
+                "-q",
+                "predict",
+                "--model",
+                "directional",
+                "--sigma-a",
+                "0.02",
+            ])
+            .args([
+                "--sigma-s",
+                "0.6",
+                "--samples",
+                "64",
+                "--scene",
+                scene.to_str().unwrap(),
+            ])
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap()
+    };
+    let mut images = Vec::new();
+    for kernel in Kernel::all_available() {
+        let bytes: Vec<Vec<u8>> = (0..2)
+            .map(|run| {
+                let out = dir.path().join(format!("{}-{run}.exr", kernel.name()));
+                let o = predict(kernel.name(), &out);
+                common::cli::assert_success(&o);
+                std::fs::read(&out).unwrap()
+            })
+            .collect();
+        assert_eq!(bytes[0], bytes[1], "{kernel}");
+        let out = dir.path().join(format!("{}-0.exr", kernel.name()));
+        images.push(sssfit::image::read_exr(&out).unwrap());
+    }
+    let reference = images[0].channel(sssfit::image::channel::R).unwrap();
+    for image in &images[1..] {
+        for (a, b) in reference
+            .iter()
+            .zip(image.channel(sssfit::image::channel::R).unwrap())
+        {
+            assert!((a - b).abs() <= 1e-5 * a.abs().max(1e-6), "{a} {b}");
+        }
+    }
+    let missing: Vec<&str> = ["avx9"]
+        .into_iter()
+        .chain(
+            Isa::ALL
+                .into_iter()
+                .filter(|isa| !isa.available())
+                .map(|isa| isa.name()),
+        )
+        .collect();
+    for bad in missing {
+        let out = dir.path().join("bad.exr");
+        let o = predict(bad, &out);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {stderr}");
+        assert!(stderr.contains(&format!("SSSFIT_KERNEL={bad}")), "{stderr}");
+        assert!(!out.exists());
+    }
+}

@@ -212,7 +212,10 @@ pub fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    match run(cli) {
+    // A kernel pinned by the environment that cannot be used is an error before any work (the library
+    // would fall back on the best one, and give other bytes than asked for).
+    let checked = crate::lanes::Kernel::from_env().map_err(CliError::Input);
+    match checked.and_then(|_| run(cli)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("sssfit: error: {e}");

@@ -117,10 +117,46 @@ pub enum Kernel {
     Lanes(Isa),
 }
 
+/// The environment variable that pins the kernel ([`Kernel::from_env`]).
+pub const KERNEL_VARIABLE: &str = "SSSFIT_KERNEL";
+
 impl Kernel {
-    /// The lane kernel of the best instruction set this CPU has.
+    /// The kernel the models use: the one [`KERNEL_VARIABLE`] names where it is set (a valid name, on
+    /// this CPU; [`Kernel::from_env`] says why not), else the lanes of the best instruction set this CPU
+    /// has.
+    ///
+    /// The kernels agree to rounding, not bit for bit: lanes of another width sum in another order, and
+    /// AVX2 and AVX-512 fuse multiply-adds. So the same command gives the same bytes on machines with
+    /// the same instruction set; `SSSFIT_KERNEL=avx2` (or `baseline`) pins them across machines that
+    /// differ (docs/benchmarks.md, "The kernels across instruction sets").
     pub fn best() -> Kernel {
-        Kernel::Lanes(Isa::detect())
+        match Kernel::from_env() {
+            Ok(Some(kernel)) => kernel,
+            _ => Kernel::Lanes(Isa::detect()),
+        }
+    }
+
+    /// The kernel [`KERNEL_VARIABLE`] names: `None` where it is not set, an error naming the value
+    /// where it is not a kernel's name or this CPU cannot run it.
+    pub fn from_env() -> Result<Option<Kernel>, String> {
+        let Some(value) = std::env::var_os(KERNEL_VARIABLE) else {
+            return Ok(None);
+        };
+        let value = value.to_string_lossy();
+        let kernel: Kernel = value
+            .parse()
+            .map_err(|e| format!("{KERNEL_VARIABLE}={value}: {e}"))?;
+        if !kernel.available() {
+            return Err(format!(
+                "{KERNEL_VARIABLE}={value}: this CPU cannot run it (it can: {})",
+                Kernel::all_available()
+                    .iter()
+                    .map(|k| k.name())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+        Ok(Some(kernel))
     }
 
     /// Every kernel this CPU can run: the scalar one, then the lanes from the baseline up.
