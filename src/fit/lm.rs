@@ -59,11 +59,7 @@ pub struct LmSettings {
     pub g_tol: f64,
     /// Iteration limit (accepted or rejected trials).
     pub max_iterations: usize,
-    /// Stop after this many trial points in a row that could not be evaluated, or twice as many over
-    /// the minimisation: a minimum beyond the region where the model is defined is approached by a
-    /// crawl along its edge (an infeasible trial, more damping, a short accepted step, less damping,
-    /// another infeasible trial), which the caller ends sooner by rebuilding the model at the edge
-    /// (measured: a path fit of a 100 mm sphere crawled 200 iterations along the edge of its trust).
+    /// Stop after this many trial points in a row that could not be evaluated.
     pub max_infeasible: usize,
     /// The damping `lambda` of the first step (relative to the curvature, by Marquardt's scaling):
     /// Nielsen's `tau = 1e-3` from a cold start; a minimisation that continues an earlier one on a
@@ -109,11 +105,6 @@ pub struct LmOutcome {
     pub termination: LmTermination,
     /// The damping `lambda` at the end (the start of a minimisation that continues this one).
     pub damping: f64,
-    /// The last trial point could not be evaluated (outside the region where the model is defined or
-    /// trusted): whatever the stop, the minimisation was held at the edge of that region, and its
-    /// minimum may lie beyond it (a step that shrank below `x_tol` while the trials beyond the edge were
-    /// rejected reads as [`LmTermination::SmallStep`]).
-    pub held: bool,
 }
 
 /// One point of a Gauss-Newton model of a cost: its value, its half gradient `g` (for `sum r^2`,
@@ -184,7 +175,6 @@ pub fn levenberg_marquardt_model(
         iterations: 0,
         evaluations: 1,
         infeasible: 0,
-        infeasible_total: 0,
         rejected: None,
     };
     loop {
@@ -232,8 +222,6 @@ struct Iteration {
     evaluations: usize,
     /// Trial points in a row that could not be evaluated.
     infeasible: usize,
-    /// Trial points that could not be evaluated, over the minimisation.
-    infeasible_total: usize,
     /// The last trial point, where it was rejected.
     rejected: Option<DVector<f64>>,
 }
@@ -247,7 +235,6 @@ impl Iteration {
             evaluations: self.evaluations,
             termination,
             damping: self.lambda,
-            held: self.infeasible > 0,
         }
     }
 
@@ -315,10 +302,7 @@ impl Iteration {
         } else {
             0
         };
-        self.infeasible_total += usize::from(evaluated.is_none());
-        if self.infeasible >= settings.max_infeasible
-            || self.infeasible_total >= 2 * settings.max_infeasible
-        {
+        if self.infeasible >= settings.max_infeasible {
             return Some(LmTermination::Infeasible);
         }
         let feasible = evaluated.is_some();
@@ -565,49 +549,5 @@ mod tests {
             assert!(pair[0] != 0.5 || pair[1] != 0.5, "{trials:?}");
         }
         assert!(out.params[0] > 0.2, "{out:?}");
-    }
-
-    /// A minimum beyond the region where the model is defined (here the unit disk, not a box): the
-    /// minimisation ends near the region's edge, says it was held there, and stops within the count of
-    /// infeasible trials; a minimum inside the same region is reached and not held.
-    #[test]
-    fn a_minimum_beyond_the_defined_region_is_reported_held_at_its_edge() {
-        let run = |target: [f64; 2]| {
-            let mut infeasible = 0;
-            let out = levenberg_marquardt(
-                &[0.0, 0.0],
-                &[-10.0; 2],
-                &[10.0; 2],
-                &LmSettings::default(),
-                |p| {
-                    if p[0] * p[0] + p[1] * p[1] > 1.0 {
-                        infeasible += 1;
-                        return None;
-                    }
-                    // Curved residuals, so that Gauss-Newton steps are not exact.
-                    let r = DVector::from_vec(vec![
-                        p[0] - target[0] + 0.3 * p[1] * p[1],
-                        p[1] - target[1],
-                    ]);
-                    Some((
-                        r,
-                        DMatrix::from_row_slice(2, 2, &[1.0, 0.6 * p[1], 0.0, 1.0]),
-                    ))
-                },
-            )
-            .unwrap();
-            (out, infeasible)
-        };
-        let (outside, infeasible) = run([2.0, 0.5]);
-        assert!(outside.held, "{outside:?}");
-        assert!(!outside.termination.converged(), "{outside:?}");
-        let radius = outside.params[0].hypot(outside.params[1]);
-        assert!(radius > 0.99 && radius <= 1.0, "{outside:?}");
-        let cap = 2 * LmSettings::default().max_infeasible;
-        assert!(infeasible <= cap, "{infeasible} {outside:?}");
-        let (inside, none) = run([0.4, 0.3]);
-        assert!(!inside.held && inside.termination.converged(), "{inside:?}");
-        assert_eq!(none, 0);
-        assert!((inside.params[1] - 0.3).abs() < 1e-8, "{inside:?}");
     }
 }

@@ -9,13 +9,11 @@
 //!    its own random streams (the images' model noises are then independent, and their information
 //!    adds).
 //! 3. **Solve** with the reweighted models inside their trusted region (Levenberg-Marquardt rejects
-//!    every trial point where the effective sample size of any image's record has collapsed). A solve
-//!    held at the edge of that region, or at its iteration limit, has not found the records' minimum.
-//! 4. **Re-record** at the estimate unless the records are settled: the solve converged inside the
-//!    trusted region, and the model is still as good at the estimate as at its reference (the relative
-//!    effective sample size there is at least [`SETTLED_ESS`] for every record), or the estimate is
-//!    within [`SETTLED_STEP`] of its own standard errors from the reference (a new record with as many
-//!    samples could not place it better). Once
+//!    every trial point where the effective sample size of any image's record has collapsed).
+//! 4. **Re-record** at the estimate unless the records are settled: the model is still as good there
+//!    as at its reference (the relative effective sample size at the estimate is at least
+//!    [`SETTLED_ESS`] for every record), or the estimate is within [`SETTLED_STEP`] of its own standard
+//!    errors from the reference (a new record with as many samples could not place it better). Once
 //!    settled, the next records have 4 times the samples, up to the asked-for count. The fit is done
 //!    when records with the full count are settled.
 //!
@@ -676,12 +674,9 @@ impl Rebuild for Recording {
         let step = step_in_stderr(problem, p);
         // A solve cut by the deadline has not settled, whatever its step.
         let cut = phase.solve.stop == SolverStop::Lm(LmTermination::TimeLimit);
-        // A solve that did not converge (its iteration limit), or was held at the edge of the record's
-        // trust, has not found the record's minimum: its step in standard errors says nothing.
         let settled = (self.ess >= SETTLED_ESS || step <= SETTLED_STEP)
             && !on_trust_face(p, &phase.bounds)
             && !phase.solve.left_trust
-            && phase.solve.stop.converged()
             && !cut;
         self.say(problem, p, phase.solve.iterations, step, settled);
         let path = &options.path;

@@ -106,7 +106,7 @@ fn lm<P: LeastSquares>(
         residual_evaluations: out.evaluations,
         jacobian_evaluations: out.evaluations,
         stop: SolverStop::Lm(out.termination),
-        left_trust: out.termination == LmTermination::Infeasible || out.held,
+        left_trust: out.termination == LmTermination::Infeasible,
         damping: Some(out.damping),
     })
 }
