@@ -241,7 +241,13 @@ pub(crate) fn fit_from<R: Rebuild>(
     let p = phases.p;
     problem.settle_responses(p);
     let optimum = at_optimum(&problem, p);
-    let intervals = intervals(&problem, p, optimum.stats.se_log, optimum.stats.at_lower);
+    let intervals = intervals(
+        &problem,
+        p,
+        optimum.stats.se_log,
+        optimum.stats.at_lower,
+        optimum.profile_scale,
+    );
     let mut fit = channel_fit(channel, phases, &optimum, init, intervals);
     camera_estimates(&problem, p, &optimum, &mut fit);
     fit.noise = noise

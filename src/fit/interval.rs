@@ -12,7 +12,10 @@
 //! `P(t)` is the profile of the cost: its minimum over the other coefficient (and every free exposure
 //! and offset, which the problem profiles already) with coefficient `k` held at `ln sigma_k = t`;
 //! `s^2` is the residual variance of the plain squared residuals (for a Monte Carlo model these include
-//! its own noise, so that the threshold does too). A side that reaches the range's limit
+//! its own noise, so that the threshold does too). For a Monte Carlo model each coefficient's
+//! thresholds are also multiplied by the factor of [`super::statistics::profile_scale`], the
+//! sandwich's variance over the one the cost's curvature implies: the profile runs along one record,
+//! whose noise moves the whole valley of the cost and not the rise along it. A side that reaches the range's limit
 //! ([`super::SIGMA_RANGE`]), or the edge of the region where the model is trusted, without the cost
 //! rising that far is open: the interval is then a bound on the other side.
 
@@ -92,13 +95,14 @@ impl Interval {
 }
 
 /// The interval of each coefficient at the optimum `p` of `problem`, whose standard errors of `ln
-/// sigma` are `se_log` (infinite where undefined) and whose coefficients at their lower limit are
-/// `at_lower` (the module documentation's table).
+/// sigma` are `se_log` (infinite where undefined), whose coefficients at their lower limit are
+/// `at_lower`, and whose profile thresholds are multiplied by `scale` (the module documentation).
 pub(crate) fn intervals<M: ImageModel>(
     problem: &JointProblem<M>,
     p: [f64; 2],
     se_log: [f64; 2],
     at_lower: [bool; 2],
+    scale: [f64; 2],
 ) -> [Interval; 2] {
     let names = NAMES;
     let (r, _) = problem.residuals_and_jacobian_at(p);
@@ -118,14 +122,25 @@ pub(crate) fn intervals<M: ImageModel>(
     [0, 1].map(|k| {
         let se = se_log[k];
         let other = 1 - k;
+        let scaled = match scale[k] > 1.0 {
+            true => format!(
+                "; its threshold {:.2} times the residual variance's for the model's own noise",
+                scale[k]
+            ),
+            false => String::new(),
+        };
         if at_lower[k] {
-            let upper = profile.end(k, 1.0, CHI2_90);
+            let upper = profile.end(k, 1.0, CHI2_90 * scale[k]);
             return Interval {
                 kind: IntervalKind::UpperBound,
                 level: 0.95,
                 lower: None,
                 upper: upper.value(),
-                note: Some(format!("{} at its lower limit{}", names[k], upper.note("above"))),
+                note: Some(format!(
+                    "{} at its lower limit{}{scaled}",
+                    names[k],
+                    upper.note("above")
+                )),
             };
         }
         let quadratic = Interval {
@@ -139,7 +154,8 @@ pub(crate) fn intervals<M: ImageModel>(
         if se.is_finite() && (se <= QUADRATIC_LIMIT || at_lower[other]) {
             return quadratic;
         }
-        let (lower, upper) = (profile.end(k, -1.0, CHI2_95), profile.end(k, 1.0, CHI2_95));
+        let rise = CHI2_95 * scale[k];
+        let (lower, upper) = (profile.end(k, -1.0, rise), profile.end(k, 1.0, rise));
         let why = match se.is_finite() {
             true => format!(
                 "the standard error of ln {} is {se:.2}: the cost is not quadratic over its interval",
@@ -152,7 +168,7 @@ pub(crate) fn intervals<M: ImageModel>(
             level: 0.95,
             lower: lower.value(),
             upper: upper.value(),
-            note: Some(format!("{why}{}", Side::notes(lower, upper))),
+            note: Some(format!("{why}{}{scaled}", Side::notes(lower, upper))),
         }
     })
 }
@@ -452,6 +468,31 @@ mod tests {
             // The bisection to 1e-4 with a Newton minimum at every point took hundreds.
             let n = problem.evaluations.load(Ordering::Relaxed);
             assert!(n <= 60, "{n} evaluations on side {direction}");
+        }
+    }
+
+    #[test]
+    fn a_scaled_threshold_moves_the_ends_to_where_the_profile_has_risen_by_its_multiple() {
+        // A Monte Carlo model whose sandwich variance is 4 times the curvature's: the ends where
+        // (e^t - 1)^2 / w^2 = 4 x 3.84, e^t = 1 +- 2 w sqrt(3.84), twice as far in e^t as unscaled.
+        let problem = Skewed {
+            w: 0.2,
+            v: 0.1,
+            trust: [f64::INFINITY; 2],
+            evaluations: AtomicUsize::new(0),
+        };
+        let profile = profile(&problem, true);
+        let half = 2.0 * problem.w * CHI2_95.sqrt();
+        for (direction, exact) in [(1.0, (1.0 + half).ln()), (-1.0, (1.0 - half).ln())] {
+            let Side::At(t) = profile.end(0, direction, 4.0 * CHI2_95) else {
+                panic!("side {direction} not found");
+            };
+            let e = exact.exp();
+            let slope = (2.0 * (e - 1.0) * e / (problem.w * problem.w)).abs();
+            assert!(
+                (t - exact).abs() <= END_TOL / slope + 1e-9,
+                "{t} against {exact}"
+            );
         }
     }
 

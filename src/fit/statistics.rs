@@ -111,6 +111,8 @@ pub(crate) struct Noise {
     pub model: [f64; 2],
     /// From the observation's noise alone.
     pub observation: [f64; 2],
+    /// The factor on each coefficient's profile-likelihood threshold ([`profile_scale`]).
+    pub profile_scale: [f64; 2],
 }
 
 /// Everything a fit reports at its optimum.
@@ -124,6 +126,9 @@ pub(crate) struct Optimum {
     /// The two shares of the standard errors of `ln sigma` (model, observation), for a Monte Carlo
     /// model.
     pub shares: Option<([f64; 2], [f64; 2])>,
+    /// The factor on each coefficient's profile-likelihood threshold ([`profile_scale`]): 1 for a
+    /// deterministic model.
+    pub profile_scale: [f64; 2],
     /// Each observation's share of the fit.
     pub observations: Vec<ObservationFit>,
 }
@@ -144,6 +149,7 @@ pub(crate) fn at_optimum<M: ImageModel>(problem: &JointProblem<M>, p: [f64; 2]) 
     };
     let noise = noise_at(problem, p, &stats);
     let shares = noise.as_ref().map(|n| (n.model, n.observation));
+    let profile_scale = noise.as_ref().map_or([1.0; 2], |n| n.profile_scale);
     if let Some(n) = noise {
         stats.se_log = n.stats.se_log;
         stats.correlation = n.stats.correlation;
@@ -153,8 +159,42 @@ pub(crate) fn at_optimum<M: ImageModel>(problem: &JointProblem<M>, p: [f64; 2]) 
         stats,
         linear,
         shares,
+        profile_scale,
         observations,
     }
+}
+
+/// The factor on the profile-likelihood threshold of a coefficient of a Monte Carlo model: the
+/// sandwich's variance `sandwich` over the one the cost's curvature implies with the residual
+/// variance, `curvature = s^2 (E^-1)_kk` (`E` the expected normal matrix), at least 1.
+///
+/// The profile of the cost moves along one record, whose noise is the same at every point: its rise
+/// measures the observation's information (and the model's noise as if it were independent between
+/// pixels), not how far the record's own noise moves the whole valley of the cost. The sandwich
+/// does ([`sandwich`]). For a scalar parameter the likelihood-ratio statistic scaled by `V_curvature /
+/// V_sandwich` is again chi-square with one degree of freedom to first order (the adjustment of
+/// Chandler and Bate 2007 for a misspecified likelihood), so the threshold `3.84 s^2` becomes `3.84
+/// s^2` times this factor, and where the cost is quadratic the interval is the sandwich's. Measured: a
+/// free-exposure path fit of a 24 x 24 photograph (R = 5 mm, sigma_a 0.02, 1024 samples per pixel)
+/// reported `0.034 +- 0.029` with the profile interval `[0.0247, 0.0461]`, which excluded the truth,
+/// and the fit's seed alone moved the estimate from 0.0013 to 0.036 (six seeds). At least 1: the
+/// threshold with the residual variance stays the floor. Where `E` is not positive definite (no
+/// standard error) the ratio of the coefficient alone is used, `(M_kk / E_kk^2) / (s^2 / E_kk)`; 1
+/// where that is undefined too (a coefficient at its limit, `E_kk <= 0`).
+pub(crate) fn profile_scale(sandwich: f64, curvature: f64) -> f64 {
+    if sandwich.is_finite() && curvature.is_finite() && curvature > 0.0 {
+        (sandwich / curvature).max(1.0)
+    } else {
+        1.0
+    }
+}
+
+/// [`profile_scale`] of each coefficient alone: its meat `M_kk` (both shares) over `s^2 E_kk`.
+fn diagonal_scale(stats: &Statistics, expected: Matrix2<f64>, meat: Matrix2<f64>) -> [f64; 2] {
+    [0, 1].map(|k| match expected[(k, k)] > 0.0 && !stats.at_lower[k] {
+        true => profile_scale(meat[(k, k)], stats.residual_variance * expected[(k, k)]),
+        false => 1.0,
+    })
 }
 
 /// The covariance of `(ln sigma_a, ln sigma_s, alpha)` with the free linear parameters `alpha` at
@@ -377,6 +417,7 @@ fn conditional_sandwich(
         stats: out,
         model: se(mm),
         observation: se(mo),
+        profile_scale: diagonal_scale(stats, expected, meat_observation + meat_model),
     }
 }
 
@@ -411,15 +452,19 @@ fn sandwich(
             stats: out,
             model: [f64::INFINITY; 2],
             observation: [f64::INFINITY; 2],
+            profile_scale: diagonal_scale(stats, expected, meat_observation + meat_model),
         };
     };
-    let (se, correlation) = spread(&(a * (meat_observation + meat_model) * a));
+    let total = a * (meat_observation + meat_model) * a;
+    let (se, correlation) = spread(&total);
     out.se_log = se;
     out.correlation = correlation;
     Noise {
         stats: out,
         model: spread(&(a * meat_model * a)).0,
         observation: spread(&(a * meat_observation * a)).0,
+        profile_scale: [0, 1]
+            .map(|k| profile_scale(total[(k, k)], stats.residual_variance * a[(k, k)])),
     }
 }
 
@@ -491,6 +536,43 @@ mod tests {
             jtj: Matrix2::new(4.0, 1.0, 1.0, 2.0),
             pixels: 4,
         }
+    }
+
+    #[test]
+    fn the_profile_scale_is_the_sandwichs_variance_over_the_curvatures_and_at_least_one() {
+        // Inside the range: (A M A)_kk / (s^2 A_kk), with A = E^-1 and s^2 = 0.5.
+        let mut stats = at_limit();
+        stats.at_lower = [false, false];
+        let expected = Matrix2::new(4.0, 1.0, 1.0, 2.0);
+        let (obs, model) = (
+            Matrix2::new(9.0, 5.0, 5.0, 3.0),
+            Matrix2::new(7.0, 3.0, 3.0, 1.0),
+        );
+        let noise = sandwich(&stats, expected, obs, model);
+        let a = expected.try_inverse().unwrap();
+        let total = a * (obs + model) * a;
+        for k in 0..2 {
+            let ratio = total[(k, k)] / (0.5 * a[(k, k)]);
+            assert!(ratio > 1.0);
+            assert!(
+                (noise.profile_scale[k] / ratio - 1.0).abs() < 1e-12,
+                "{noise:?}"
+            );
+        }
+        // A sandwich smaller than the curvature's variance leaves the threshold as it was.
+        let small = sandwich(&stats, expected, obs * 1e-3, model * 1e-3);
+        assert_eq!(small.profile_scale, [1.0; 2]);
+        // Not positive definite: each coefficient alone, M_kk / (s^2 E_kk) where E_kk > 0.
+        let flat = Matrix2::new(4.0, 1.0, 1.0, -0.5);
+        let alone = sandwich(&stats, flat, obs, model);
+        assert!(
+            (alone.profile_scale[0] - 16.0 / (0.5 * 4.0)).abs() < 1e-12,
+            "{alone:?}"
+        );
+        assert_eq!(alone.profile_scale[1], 1.0);
+        // At a limit: the free coefficient alone, and 1 for the one at its limit.
+        let limit = sandwich(&at_limit(), expected, obs, model);
+        assert_eq!(limit.profile_scale, [1.0, 4.0 / (0.5 * 2.0)]);
     }
 
     #[test]
