@@ -13,10 +13,10 @@
 //! and offset, which the problem profiles already) with coefficient `k` held at `ln sigma_k = t`;
 //! `s^2` is the residual variance of the plain squared residuals (for a Monte Carlo model these include
 //! its own noise, so that the threshold does too). For a Monte Carlo model each coefficient's
-//! thresholds are also multiplied by the factor of [`super::statistics::profile_scale`], the
-//! sandwich's variance over the one the cost's curvature implies: the profile runs along one record,
-//! whose noise moves the whole valley of the cost and not the rise along it. A side that reaches the range's limit
-//! ([`super::SIGMA_RANGE`]), or the edge of the region where the model is trusted, without the cost
+//! thresholds are also multiplied by a factor, `(A M A)_kk / (s^2 A_kk)` (at least 1), the sandwich's
+//! variance over the one the cost's curvature implies (docs/fitting.md, "Intervals"): the profile runs
+//! along one record, whose noise moves the whole valley of the cost and not the rise along it. A side
+//! that reaches the range's limit ([`super::SIGMA_RANGE`]), or the edge of the region where the model is trusted, without the cost
 //! rising that far is open: the interval is then a bound on the other side.
 
 use super::joint::JointProblem;
