@@ -20,6 +20,15 @@ pub fn core(e: impl Message) -> PyErr {
     PyValueError::new_err(e.message(Front::Python))
 }
 
+/// The lane kernel that `SSSFIT_KERNEL` pins, checked as the command line checks it before any work:
+/// an unknown name, or one this CPU cannot run, is a `ValueError` naming the value (the core would
+/// otherwise fall back on the detected kernel in silence).
+pub fn kernel() -> Result<(), PyErr> {
+    sssfit::lanes::Kernel::from_env()
+        .map(|_| ())
+        .map_err(PyValueError::new_err)
+}
+
 /// A computation that failed (a fit that diverged, threads that cannot start): a `RuntimeError`.
 pub fn failure(e: impl Display) -> PyErr {
     PyRuntimeError::new_err(e.to_string())

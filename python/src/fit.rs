@@ -262,6 +262,7 @@ pub fn fit<'py>(
     mask: Option<&Bound<'py, PyAny>>,
     saturation: Option<f64>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    crate::errors::kernel()?;
     // 1. Every input, before any work: the model and settings first, as the command line.
     let settings = Settings {
         method: method.to_string(),
@@ -451,6 +452,7 @@ pub fn fit_joint<'py>(
     mask: Option<&Bound<'py, PyAny>>,
     saturation: Option<f64>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    crate::errors::kernel()?;
     let settings = Settings {
         method: method.to_string(),
         init,

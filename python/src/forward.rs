@@ -446,6 +446,7 @@ pub fn predict<'py>(
     gradients: bool,
     error: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
+    crate::errors::kernel()?;
     // 1. Validate every input before any work, in the command line's order.
     let model: BssrdfKind = parse(model)?;
     let material = scene.material(sigma_a, sigma_s)?;

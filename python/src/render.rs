@@ -98,6 +98,7 @@ pub fn render<'py>(
     threads: Option<i64>,
     progress: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
+    crate::errors::kernel()?;
     // 1. Every input, as the command line checks it (the core's checks), before any work.
     let material = scene.material(sigma_a, sigma_s)?;
     let settings = settings(
@@ -141,6 +142,7 @@ pub fn render_batches<'py>(
     threads: Option<i64>,
     progress: bool,
 ) -> PyResult<Bound<'py, PyBytes>> {
+    crate::errors::kernel()?;
     let material = scene.material(sigma_a, sigma_s)?;
     let settings = settings(
         &scene,

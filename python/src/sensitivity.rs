@@ -35,6 +35,7 @@ pub fn sensitivity<'py>(
     seed: i64,
     exposure: &str,
 ) -> PyResult<Bound<'py, PyAny>> {
+    crate::errors::kernel()?;
     let model: BssrdfKind = parse(model)?;
     let material = scene.material(sigma_a, sigma_s)?;
     let config = integrator_config(integrator, samples, tolerance, seed)?;

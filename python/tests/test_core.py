@@ -114,6 +114,24 @@ def test_material() -> None:
         sssfit.Material(0.01, float("nan"))
 
 
+def test_a_kernel_pinned_by_the_environment_is_checked_as_on_the_command_line(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    scene = sssfit.Scene.from_toml(SMALL_TOML)
+    # A name that is no kernel's: a ValueError naming it, from every entry point that computes.
+    monkeypatch.setenv("SSSFIT_KERNEL", "avx9000")
+    for call in (lambda: sssfit.predict(scene, "directional", 0.01, 0.3),
+                 lambda: sssfit.render(scene, 0.01, 0.3, spp=16, batches=2),
+                 lambda: sssfit.fit(scene, "directional", np.zeros((24, 24)))):
+        with pytest.raises(ValueError, match="SSSFIT_KERNEL=avx9000: "):
+            call()
+    # The scalar kernel, which every CPU runs, gives the detected kernel's image to rounding.
+    monkeypatch.setenv("SSSFIT_KERNEL", "scalar")
+    scalar = sssfit.predict(scene, "directional", 0.01, 0.3)["value"]
+    monkeypatch.delenv("SSSFIT_KERNEL")
+    detected = sssfit.predict(scene, "directional", 0.01, 0.3)["value"]
+    np.testing.assert_allclose(scalar, detected, rtol=1e-12, atol=0)
+
+
 # ---- the forward model ------------------------------------------------------------------------------
 
 
