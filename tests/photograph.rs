@@ -7,6 +7,7 @@ use crate::common;
 
 use common::{integrator, predicted, small_scene};
 use sssfit::camera::Camera;
+use sssfit::fit::interval::{IntervalKind, Z95};
 use sssfit::fit::{
     ChannelFit, Exposure, FitOptions, JointObservation, Mask, Observation, Offset, PathFitOptions,
     Selection, fit_joint,
@@ -413,5 +414,43 @@ fn a_mask_that_leaves_fewer_pixels_than_parameters_is_refused() {
     assert!(
         e.to_string().contains("no more than the 4 parameters"),
         "{e}"
+    );
+}
+
+#[test]
+fn a_path_fits_profile_interval_is_as_wide_as_its_standard_error_says_where_the_cost_is_near_quadratic()
+ {
+    // A free-exposure photograph (24 x 24, R = 5 mm) whose path fit ends with a standard error of ln
+    // sigma_a just above the quadratic limit (0.25), so that the profile interval is reported. Its
+    // cost is nearly quadratic there, so the profile's interval and the sandwich's quadratic one
+    // should agree; the profile runs along one record and, unscaled, measured only the observation's
+    // share of the variance: an interval about 2.5 times narrower in ln sigma_a (the scale is 6.0).
+    let truth = [0.02, 0.6];
+    let scene =
+        Scene::from_toml("[sphere]\nradius = 5.0\n[camera]\nwidth = 24\nheight = 24\n").unwrap();
+    let render = rendered(&scene, truth, 4096, 11);
+    let photo = photograph(&render, &scene, &camera(12.0, max_of(&render), 4), "photo");
+    let path = PathFitOptions {
+        spp: 1024,
+        seed: 12,
+        model_noise_share: 1.0,
+        ..PathFitOptions::default()
+    };
+    let options = FitOptions {
+        path,
+        ..options(Exposure::Free)
+    };
+    let (report, _) = fit_joint(std::slice::from_ref(&photo), ModelKind::Path, &options).unwrap();
+    let c = &report.channels[0];
+    let interval = &c.intervals[0];
+    let se = c.stderr_sigma_a / c.sigma_a;
+    assert_eq!(interval.kind, IntervalKind::Profile, "{c:?}");
+    assert!(se > 0.25 && se < 0.4, "{se}: {c:?}");
+    let (lower, upper) = (interval.lower.unwrap(), interval.upper.unwrap());
+    let ratio = (upper / lower).ln() / (2.0 * Z95 * se);
+    // 0.80 measured (the profile is not exactly quadratic); unscaled, 0.32.
+    assert!(
+        (0.6..1.4).contains(&ratio),
+        "{ratio}: {interval:?}, se(ln) {se}"
     );
 }
