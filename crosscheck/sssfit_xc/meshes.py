@@ -66,10 +66,24 @@ def ellipsoid(semi_axes=SEMI_AXES, euler_deg=EULER_DEG, subdivisions=SUBDIVISION
     return (v * np.array(semi_axes)) @ rotation(euler_deg).T, t
 
 
-def write_obj(path: str, vertices: np.ndarray, triangles: np.ndarray) -> None:
+#: Every mesh a fixture may name, by its file name: what makes it, and what its OBJ's first line says.
+MESHES = {
+    "ellipsoid_6x4x3.obj": (ellipsoid, f"ellipsoid, semi-axes {SEMI_AXES} mm, turned by {EULER_DEG} degrees (x, y, z)"),
+}
+
+
+def write_mesh(path: str, name: str) -> None:
+    """Write the mesh named `name` (a key of `MESHES`) to `path`; an unknown name is a ValueError that
+    lists the known ones (a fixture naming another mesh would otherwise get the ellipsoid's triangles)."""
+    if name not in MESHES:
+        raise ValueError(f"no mesh named {name!r} in sssfit_xc/meshes.py (known: {', '.join(sorted(MESHES))})")
+    make, description = MESHES[name]
+    write_obj(path, *make(), description)
+
+
+def write_obj(path: str, vertices: np.ndarray, triangles: np.ndarray, description: str) -> None:
     """`v` lines with repr (round-trip) coordinates and 1-based `f` lines, atomically."""
-    lines = [f"# ellipsoid, semi-axes {SEMI_AXES} mm, turned by {EULER_DEG} degrees (x, y, z), "
-             f"{len(triangles)} triangles; sssfit_xc/meshes.py"]
+    lines = [f"# {description}, {len(triangles)} triangles; sssfit_xc/meshes.py"]
     lines += [f"v {x!r} {y!r} {z!r}" for x, y, z in vertices.tolist()]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in triangles.tolist()]
     tmp = path + ".tmp"
@@ -88,7 +102,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="the OBJ file to write")
     args = ap.parse_args(argv)
     v, t = ellipsoid()
-    write_obj(args.out, v, t)
+    write_obj(args.out, v, t, MESHES["ellipsoid_6x4x3.obj"][1])
     print(f"{args.out}: {len(v)} vertices, {len(t)} triangles, bounding radius {bounding_radius(v):.4f} mm")
     return 0
 

@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         if args.only and args.only not in case.name:
             continue
         if case.mesh is not None:
-            meshes.write_obj(os.path.join(args.out, case.mesh), *meshes.ellipsoid())
+            meshes.write_mesh(os.path.join(args.out, case.mesh), case.mesh)
         t = time.time()
         value, se = render_fixture(case, args.passes, args.spp_per_pass, args.seed, args.out)
         seconds = time.time() - t

@@ -1,6 +1,7 @@
 """pytest wrapper of the cross-check harness (no Rust needed): tables, I/O, and the comparison logic."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -91,3 +92,19 @@ def test_eta1_rule_only_changes_eta1(small):
     e1 = q["eta"] == 1.0
     assert np.array_equal(base[~e1], high[~e1])
     assert np.any(base[e1] != high[e1])
+
+
+def test_every_fixture_mesh_is_made_from_its_own_name_and_is_the_committed_file(tmp_path):
+    # The Mitsuba fixtures write the mesh their case names (not the ellipsoid whatever the name), and it
+    # is byte for byte the OBJ committed beside the fixture that sssfit reads.
+    from sssfit_xc import meshes
+    from sssfit_xc.mitsuba_fixtures import FIXTURES
+
+    named = [c for c in FIXTURES if c.mesh is not None]
+    assert named
+    for case in named:
+        meshes.write_mesh(str(tmp_path / case.mesh), case.mesh)
+        committed = Path(__file__).resolve().parents[1] / "fixtures" / case.mesh
+        assert (tmp_path / case.mesh).read_bytes() == committed.read_bytes(), case.name
+    with pytest.raises(ValueError, match="no mesh named 'torus.obj'.*known: ellipsoid_6x4x3.obj"):
+        meshes.write_mesh(str(tmp_path / "torus.obj"), "torus.obj")
