@@ -442,58 +442,58 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_ends_are_where_the_closed_form_profile_reaches_its_threshold_in_few_evaluations() {
-        let problem = Skewed {
-            w: 0.5,
+    /// Check that both ends of `problem`'s interval of `p0` at the threshold `rise` are where its
+    /// closed-form profile `(e^t - 1)^2 / w^2` reaches it, `e^t = 1 +- half`, to `END_TOL s^2` of the
+    /// cost; the evaluations each side took.
+    fn check_ends(problem: &Skewed, monte_carlo: bool, rise: f64, half: f64) -> Vec<usize> {
+        let profile = profile(problem, monte_carlo);
+        [(1.0, (1.0 + half).ln()), (-1.0, (1.0 - half).ln())]
+            .map(|(direction, exact)| {
+                problem.evaluations.store(0, Ordering::Relaxed);
+                let Side::At(t) = profile.end(0, direction, rise) else {
+                    panic!("side {direction} not found");
+                };
+                // END_TOL s^2 of the cost, through the profile's slope 2 (e^t - 1) e^t / w^2.
+                let e = exact.exp();
+                let slope = (2.0 * (e - 1.0) * e / (problem.w * problem.w)).abs();
+                assert!(
+                    (t - exact).abs() <= END_TOL / slope + 1e-9,
+                    "{t} against {exact}"
+                );
+                problem.evaluations.load(Ordering::Relaxed)
+            })
+            .to_vec()
+    }
+
+    fn skewed(w: f64) -> Skewed {
+        Skewed {
+            w,
             v: 0.1,
             trust: [f64::INFINITY; 2],
             evaluations: AtomicUsize::new(0),
-        };
-        let profile = profile(&problem, false);
-        // (e^t - 1)^2 / w^2 = 3.84: e^t = 1 +- w sqrt(3.84).
-        let half = problem.w * CHI2_95.sqrt();
-        for (direction, exact) in [(1.0, (1.0 + half).ln()), (-1.0, (1.0 - half).ln())] {
-            problem.evaluations.store(0, Ordering::Relaxed);
-            let Side::At(t) = profile.end(0, direction, CHI2_95) else {
-                panic!("side {direction} not found");
-            };
-            // END_TOL s^2 of the cost, through the profile's slope 2 (e^t - 1) e^t / w^2.
-            let e = exact.exp();
-            let slope = (2.0 * (e - 1.0) * e / (problem.w * problem.w)).abs();
-            assert!(
-                (t - exact).abs() <= END_TOL / slope + 1e-9,
-                "{t} against {exact}"
-            );
-            // The bisection to 1e-4 with a Newton minimum at every point took hundreds.
-            let n = problem.evaluations.load(Ordering::Relaxed);
-            assert!(n <= 60, "{n} evaluations on side {direction}");
         }
+    }
+
+    #[test]
+    fn the_ends_are_where_the_closed_form_profile_reaches_its_threshold_in_few_evaluations() {
+        // (e^t - 1)^2 / w^2 = 3.84: e^t = 1 +- w sqrt(3.84).
+        let problem = skewed(0.5);
+        let evaluations = check_ends(&problem, false, CHI2_95, problem.w * CHI2_95.sqrt());
+        // The bisection to 1e-4 with a Newton minimum at every point took hundreds.
+        assert!(evaluations.iter().all(|&n| n <= 60), "{evaluations:?}");
     }
 
     #[test]
     fn a_scaled_threshold_moves_the_ends_to_where_the_profile_has_risen_by_its_multiple() {
         // A Monte Carlo model whose sandwich variance is 4 times the curvature's: the ends where
         // (e^t - 1)^2 / w^2 = 4 x 3.84, e^t = 1 +- 2 w sqrt(3.84), twice as far in e^t as unscaled.
-        let problem = Skewed {
-            w: 0.2,
-            v: 0.1,
-            trust: [f64::INFINITY; 2],
-            evaluations: AtomicUsize::new(0),
-        };
-        let profile = profile(&problem, true);
-        let half = 2.0 * problem.w * CHI2_95.sqrt();
-        for (direction, exact) in [(1.0, (1.0 + half).ln()), (-1.0, (1.0 - half).ln())] {
-            let Side::At(t) = profile.end(0, direction, 4.0 * CHI2_95) else {
-                panic!("side {direction} not found");
-            };
-            let e = exact.exp();
-            let slope = (2.0 * (e - 1.0) * e / (problem.w * problem.w)).abs();
-            assert!(
-                (t - exact).abs() <= END_TOL / slope + 1e-9,
-                "{t} against {exact}"
-            );
-        }
+        let problem = skewed(0.2);
+        check_ends(
+            &problem,
+            true,
+            4.0 * CHI2_95,
+            2.0 * problem.w * CHI2_95.sqrt(),
+        );
     }
 
     #[test]
