@@ -9,6 +9,12 @@
 //! is an independent render of the truth, with the standard errors of its batches, as `sssfit render`
 //! writes it, and every fit records its own paths with its own seed.
 //!
+//! With a camera ([`CoverageSettings::camera`]) every replicate is a photograph instead: the noise-free
+//! prediction (dipoles) or the render (path model) through the synthetic camera ([`Camera`]: exposure,
+//! black level, shot and read noise, a seed per replicate), without standard errors, fitted as a
+//! photograph is (the exposure and the black level free, the background pixels fitted, the noise model
+//! estimated from the residuals): the coverage of the intervals a photograph's fit reports.
+//!
 //! The intervals of a fit are quadratic in `ln sigma` (the fit's parameters), so each replicate is
 //! scored by `z = (ln estimate - ln truth) / se_log` with `se_log = stderr / estimate`; the 68% interval
 //! covers the truth where `|z| <= 1`, the 95% one where `|z| <= 1.959964`. A replicate without a finite
@@ -22,7 +28,8 @@
 //! | [`Summary`] | per coefficient: mean `z`, spread over claim, coverage with Wilson intervals, bias |
 //! | [`study`] | the whole study, replicate after replicate |
 
-use crate::fit::{FitError, FitOptions, Observation, Selection};
+use crate::camera::Camera;
+use crate::fit::{Exposure, FitError, FitOptions, Observation, Offset, Selection};
 use crate::forward::{BssrdfImage, ForwardError};
 use crate::image::ExrImage;
 use crate::image_model::{ImageModel, ModelKind};
@@ -85,6 +92,7 @@ impl From<SettingError> for CoverageError {
 /// | `noise` | fraction | the dipoles' pixel noise, relative to each pixel's value |
 /// | `observed_spp` | samples per pixel | the path model's replicate renders (a multiple of [`RENDER_BATCHES`]) |
 /// | `seed` | | the seed of every replicate's noise, render and record |
+/// | `camera` | | where set, every replicate is its photograph (the camera's seed replaced by each replicate's), fitted with the exposure and the black level free |
 /// | `fit` | | the fit's options (integrator, path model's samples); the path model's seed is replaced by each replicate's |
 #[derive(Debug, Clone, PartialEq)]
 pub struct CoverageSettings {
@@ -100,6 +108,8 @@ pub struct CoverageSettings {
     pub observed_spp: u64,
     /// The seed of the replicates.
     pub seed: u64,
+    /// The camera that photographs every replicate, if any.
+    pub camera: Option<Camera>,
     /// The fit's options.
     pub fit: FitOptions,
 }
@@ -124,6 +134,9 @@ impl CoverageSettings {
         )?;
         let truth = Material::new(self.truth[0], self.truth[1], scene.g, scene.eta)
             .map_err(CoverageError::Material)?;
+        if let Some(camera) = &self.camera {
+            camera.validate()?;
+        }
         self.fit
             .integrator
             .validate()
@@ -157,11 +170,24 @@ impl CoverageSettings {
         }
     }
 
-    /// The fit's options of replicate `k`: the path model's records seeded by the replicate.
+    /// The fit's options of replicate `k`: the path model's records seeded by the replicate; for a
+    /// photograph, the exposure and the black level free (the noise model as the options say).
     pub fn fit_options(&self, k: usize) -> FitOptions {
         let mut options = self.fit.clone();
         options.path.seed = replicate_seed(self.seed, k, 2);
+        if self.camera.is_some() {
+            options.exposure = Exposure::Free;
+            options.offset = Offset::Free;
+        }
         options
+    }
+
+    /// The camera of replicate `k`: the study's, with a seed of the replicate's own.
+    fn camera_of(&self, k: usize) -> Option<Camera> {
+        self.camera.as_ref().map(|c| Camera {
+            seed: replicate_seed(self.seed, k, 3),
+            ..*c
+        })
     }
 }
 
@@ -497,6 +523,15 @@ fn path_replicate(
     ))
 }
 
+/// The photograph by `camera` of the radiance `radiance` (every pixel, row-major, in the 32-bit floats of
+/// a file), without standard errors.
+fn photographed(camera: &Camera, scene: &Scene, radiance: &[f64]) -> ExrImage {
+    let radiance: Vec<f64> = radiance.iter().map(|&v| f64::from(v as f32)).collect();
+    let photo = camera.photograph(&radiance, 0);
+    let values = photo.values.iter().map(|&v| v as f32).collect();
+    ExrImage::grey(scene.camera.width, scene.camera.height, values, None)
+}
+
 /// The fit of replicate `k`'s observation `exr`, scored against `truth`.
 fn fit_replicate(
     scene: &Scene,
@@ -509,8 +544,13 @@ fn fit_replicate(
         error,
     };
     let what = format!("replicate {k}");
-    let observation = Observation::select(exr, &what, scene, &Selection::default())
-        .map_err(|e| failure(e.into()))?;
+    // A photograph's background pixels measure its black level.
+    let selection = Selection {
+        background: settings.camera.is_some(),
+        ..Selection::default()
+    };
+    let observation =
+        Observation::select(exr, &what, scene, &selection).map_err(|e| failure(e.into()))?;
     let options = settings.fit_options(k);
     match crate::fit::fit(scene, settings.model, &observation, &options) {
         Ok((report, _)) => {
@@ -557,14 +597,23 @@ pub fn study(
     if let Some(kind) = settings.model.bssrdf() {
         let predicted = predicted_truth(scene, kind, settings, &truth)?;
         for k in 0..settings.replicates {
-            let exr = dipole_replicate(&predicted, scene, settings.noise, settings.seed, k);
+            let exr = match settings.camera_of(k) {
+                Some(camera) => photographed(&camera, scene, &predicted.values),
+                None => dipole_replicate(&predicted, scene, settings.noise, settings.seed, k),
+            };
             replicates.push(fit_replicate(scene, settings, &exr, k)?);
             done(&replicates[k]);
         }
     } else {
         let renderer = Renderer::new(scene, &truth).map_err(CoverageError::Render)?;
         for k in 0..settings.replicates {
-            let exr = path_replicate(&renderer, settings, k)?;
+            let mut exr = path_replicate(&renderer, settings, k)?;
+            if let Some(camera) = settings.camera_of(k) {
+                let radiance: Vec<f64> = exr
+                    .channel(crate::image::channel::R)
+                    .map_or_else(Vec::new, |r| r.iter().map(|&v| f64::from(v)).collect());
+                exr = photographed(&camera, scene, &radiance);
+            }
             replicates.push(fit_replicate(scene, settings, &exr, k)?);
             done(&replicates[k]);
         }

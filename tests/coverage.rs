@@ -20,6 +20,7 @@ fn settings(model: ModelKind, replicates: usize) -> CoverageSettings {
         noise: 0.01,
         observed_spp: 256,
         seed: 1,
+        camera: None,
         fit: FitOptions {
             integrator: IntegratorConfig::of(IntegratorKind::Quadrature, 64),
             path: PathFitOptions {
@@ -67,6 +68,40 @@ fn the_directional_dipoles_intervals_cover_the_truth_as_claimed() {
     // Known standard errors: the residual variance is 1 within its spread sqrt(2 / N).
     let s2 = result.summary.mean_residual_variance;
     assert!((s2 - 1.0).abs() < 0.1, "mean s^2 {s2}");
+}
+
+#[test]
+fn the_directional_dipoles_intervals_of_photographs_cover_the_truth_as_claimed() {
+    // 60 photographs of the noise-free prediction (16 x 16, R = 5 mm): exposure 2.5, and against a
+    // scale of 2.5 x 0.085 a black level of 5%, shot noise of 1% and read noise of 0.2% of it; fitted
+    // with the exposure and the black level free and the noise model estimated. The same binomial
+    // bounds as for known standard errors (fewer than 52 of 60, or than 30, each with probability
+    // 3e-3). Measured (seed 1): 57 and 57 of 60, 40 and 35; spread over claim 0.99 and 0.98.
+    let scene = small_scene(5.0, 16);
+    let mut s = settings(ModelKind::Directional, 60);
+    let peak = 2.5 * 0.085;
+    s.camera = Some(sssfit::camera::Camera {
+        exposure: 2.5,
+        black_level: 0.05 * peak,
+        shot: 1e-4 * peak,
+        read_noise: 2e-3 * peak,
+        ..sssfit::camera::Camera::default()
+    });
+    let result = study(&scene, &s, |_| {}).unwrap();
+    assert_eq!(result.summary.failed, 0);
+    for c in &result.summary.coefficients {
+        let what = c.coefficient;
+        assert_eq!(c.without_stderr, 0, "{what}");
+        assert!(c.coverage95.covered >= 52, "{what}: {c:?}");
+        assert!(c.coverage68.covered >= 30, "{what}: {c:?}");
+        assert!(
+            (0.75..1.3).contains(&c.spread_ratio),
+            "{what}: spread / claimed {}",
+            c.spread_ratio
+        );
+    }
+    // Replicates differ by their camera's seed.
+    assert_ne!(result.replicates[0].estimate, result.replicates[1].estimate);
 }
 
 #[test]
@@ -253,12 +288,15 @@ fn bad_input_exits_2_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let missing = dir.path().join("missing.toml");
-    let cases: [(&[(&str, &str)], &str); 5] = [
+    let cases: [(&[(&str, &str)], &str); 7] = [
         (&[("--replicates", "1")], "--replicates 1"),
         (&[("--noise", "-1")], "--noise -1"),
         (&[("--sigma-a", "NaN")], "sigma_a"),
         (&[("--tolerance", "1e-3")], "--tolerance"),
         (&[("--size", "0")], "--size 0"),
+        // A photograph's camera: checked as `sssfit photograph` checks it, and only with an exposure.
+        (&[("--exposure", "-1")], "--exposure -1"),
+        (&[("--shot", "1e-4")], "--exposure"),
     ];
     for (extra, expected) in cases {
         let output = run_coverage(&out, extra, None);

@@ -2,6 +2,7 @@
 
 use super::sensitivity::csv_number;
 use super::{CliError, SceneArgs};
+use crate::camera::Camera;
 use crate::coverage::{
     COEFFICIENTS, CoefficientSummary, Coverage, CoverageSettings, Study, Z68, Z95, study,
 };
@@ -46,6 +47,39 @@ pub struct CoverageArgs {
     /// `--model path`: samples per pixel of the fit's final record.
     #[arg(long, default_value_t = 1024)]
     pub spp: u64,
+    /// `--model path`: the largest share of each coefficient's variance that the model's own noise may
+    /// have (1: no snapshot), as `sssfit fit` has it.
+    #[arg(long, default_value_t = 0.5, allow_negative_numbers = true)]
+    pub model_noise_share: f64,
+    /// Photograph every replicate with this exposure (as `sssfit photograph`, with `--black-level`,
+    /// `--shot` and `--read-noise`; a seed per replicate) and fit it as a photograph: the exposure and
+    /// the black level free, the noise model estimated. `--noise` is then not used.
+    #[arg(long, allow_negative_numbers = true)]
+    pub exposure: Option<f64>,
+    /// With `--exposure`: the black level added to every pixel (image units).
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        requires = "exposure",
+        allow_negative_numbers = true
+    )]
+    pub black_level: f64,
+    /// With `--exposure`: the shot noise's variance per unit of signal.
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        requires = "exposure",
+        allow_negative_numbers = true
+    )]
+    pub shot: f64,
+    /// With `--exposure`: the read noise's standard deviation (image units).
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        requires = "exposure",
+        allow_negative_numbers = true
+    )]
+    pub read_noise: f64,
     /// Seed of the replicates' noise, renders and records.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -77,9 +111,23 @@ struct Report<'a> {
     observed_spp: Option<u64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     spp: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    model_noise_share: Option<f64>,
+    /// The camera of the photographs (its seed is each replicate's).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    camera: Option<CameraReport>,
     seed: u64,
     integrator: String,
     summary: &'a crate::coverage::Summary,
+}
+
+/// The camera of a study of photographs, as `coverage.json` records it.
+#[derive(Debug, serde::Serialize)]
+struct CameraReport {
+    exposure: f64,
+    black_level: f64,
+    shot: f64,
+    read_noise: f64,
 }
 
 /// Every input, validated: the scene and the study's settings.
@@ -112,10 +160,18 @@ fn prepare(args: &CoverageArgs) -> Result<(Scene, CoverageSettings), CliError> {
         noise: args.noise,
         observed_spp: args.observed_spp,
         seed: args.seed,
+        camera: args.exposure.map(|exposure| Camera {
+            exposure,
+            black_level: args.black_level,
+            shot: args.shot,
+            read_noise: args.read_noise,
+            ..Camera::default()
+        }),
         fit: FitOptions {
             integrator,
             path: PathFitOptions {
                 spp: args.spp,
+                model_noise_share: args.model_noise_share,
                 ..PathFitOptions::default()
             },
             ..FitOptions::default()
@@ -158,9 +214,18 @@ pub(super) fn run(args: &CoverageArgs, quiet: bool) -> Result<(), CliError> {
         height: scene.camera.height,
         truth: settings.truth,
         replicates: settings.replicates,
-        noise: (settings.model != ModelKind::Path).then_some(settings.noise),
+        noise: (settings.model != ModelKind::Path && settings.camera.is_none())
+            .then_some(settings.noise),
         observed_spp: (settings.model == ModelKind::Path).then_some(settings.observed_spp),
         spp: (settings.model == ModelKind::Path).then_some(settings.fit.path.spp),
+        model_noise_share: (settings.model == ModelKind::Path)
+            .then_some(settings.fit.path.model_noise_share),
+        camera: settings.camera.as_ref().map(|c| CameraReport {
+            exposure: c.exposure,
+            black_level: c.black_level,
+            shot: c.shot,
+            read_noise: c.read_noise,
+        }),
         seed: settings.seed,
         integrator: settings.fit.integrator.describe(),
         summary: &result.summary,
@@ -244,17 +309,27 @@ fn row(c: &CoefficientSummary) -> String {
 
 /// The Markdown table of a study, with a heading line of what it ran on.
 fn table(scene: &Scene, settings: &CoverageSettings, result: &Study) -> String {
-    let observations = match settings.model {
-        ModelKind::Path => format!(
-            "renders of {} samples per pixel, records of {}",
-            settings.observed_spp, settings.fit.path.spp
+    let mut observations = match (settings.model, &settings.camera) {
+        (ModelKind::Path, _) => format!(
+            "renders of {} samples per pixel, records of {} (model-noise share {})",
+            settings.observed_spp, settings.fit.path.spp, settings.fit.path.model_noise_share
         ),
-        _ => format!(
+        (_, Some(_)) => format!(
+            "the noise-free prediction, {}",
+            settings.fit.integrator.describe()
+        ),
+        (_, None) => format!(
             "relative pixel noise {} (standard errors of the truth), {}",
             settings.noise,
             settings.fit.integrator.describe()
         ),
     };
+    if let Some(c) = &settings.camera {
+        observations += &format!(
+            "; photographed (exposure {}, black level {}, shot {}, read noise {}) and fitted with the exposure and the black level free",
+            c.exposure, c.black_level, c.shot, c.read_noise
+        );
+    }
     let mut s = format!(
         "Coverage of the intervals: model {}, R = {} mm, {} x {} pixels, truth sigma_a = {}, sigma_s = {} mm^-1, {} replicates (seed {}), {observations}\n\n",
         settings.model,
