@@ -32,6 +32,24 @@ fn settings(model: ModelKind, replicates: usize) -> CoverageSettings {
     }
 }
 
+/// Assert that 60 replicates' intervals cover the truth as honest ones would: every one with a
+/// standard error, at least 52 covered at 95% and 30 at 68% (each bound with probability 3e-3,
+/// binomial), and the estimates' spread 0.75 to 1.3 of the claimed standard errors.
+#[track_caller]
+fn assert_covered_as_claimed(summary: &sssfit::coverage::Summary) {
+    for c in &summary.coefficients {
+        let what = c.coefficient;
+        assert_eq!(c.without_stderr, 0, "{what}");
+        assert!(c.coverage95.covered >= 52, "{what}: {c:?}");
+        assert!(c.coverage68.covered >= 30, "{what}: {c:?}");
+        assert!(
+            (0.75..1.3).contains(&c.spread_ratio),
+            "{what}: spread / claimed {}",
+            c.spread_ratio
+        );
+    }
+}
+
 #[test]
 fn the_directional_dipoles_intervals_cover_the_truth_as_claimed() {
     // 60 replicates at 1% noise of a 16 x 16 image at R = 5 mm. With honest standard errors the 95%
@@ -47,17 +65,10 @@ fn the_directional_dipoles_intervals_cover_the_truth_as_claimed() {
     assert_eq!(seen, 60);
     assert_eq!(result.summary.failed, 0);
     assert_eq!(result.summary.not_converged, 0);
+    assert_covered_as_claimed(&result.summary);
     for c in &result.summary.coefficients {
         let what = c.coefficient;
-        assert_eq!(c.without_stderr, 0, "{what}");
-        assert!(c.coverage95.covered >= 52, "{what}: {c:?}");
-        assert!(c.coverage68.covered >= 30, "{what}: {c:?}");
         assert!(c.mean_z.abs() < 0.45, "{what}: mean z {}", c.mean_z);
-        assert!(
-            (0.75..1.3).contains(&c.spread_ratio),
-            "{what}: spread / claimed {}",
-            c.spread_ratio
-        );
         assert!(
             c.mean_relative_bias.abs() < 3.0 * c.stderr_relative_bias,
             "{what}: relative bias {} +- {}",
@@ -89,17 +100,7 @@ fn the_directional_dipoles_intervals_of_photographs_cover_the_truth_as_claimed()
     });
     let result = study(&scene, &s, |_| {}).unwrap();
     assert_eq!(result.summary.failed, 0);
-    for c in &result.summary.coefficients {
-        let what = c.coefficient;
-        assert_eq!(c.without_stderr, 0, "{what}");
-        assert!(c.coverage95.covered >= 52, "{what}: {c:?}");
-        assert!(c.coverage68.covered >= 30, "{what}: {c:?}");
-        assert!(
-            (0.75..1.3).contains(&c.spread_ratio),
-            "{what}: spread / claimed {}",
-            c.spread_ratio
-        );
-    }
+    assert_covered_as_claimed(&result.summary);
     // Replicates differ by their camera's seed.
     assert_ne!(result.replicates[0].estimate, result.replicates[1].estimate);
 }
