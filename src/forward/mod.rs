@@ -301,11 +301,7 @@ impl IntegratorConfig {
                 &self.kernel,
                 format!(
                     "needs an instruction set this CPU does not have (available: {})",
-                    Kernel::all_available()
-                        .iter()
-                        .map(|k| k.name())
-                        .collect::<Vec<_>>()
-                        .join(", ")
+                    Kernel::available_names()
                 ),
             );
         }

@@ -149,11 +149,7 @@ impl Kernel {
         if !kernel.available() {
             return Err(format!(
                 "{KERNEL_VARIABLE}={value}: this CPU cannot run it (it can: {})",
-                Kernel::all_available()
-                    .iter()
-                    .map(|k| k.name())
-                    .collect::<Vec<_>>()
-                    .join(", ")
+                Kernel::available_names()
             ));
         }
         Ok(Some(kernel))
@@ -164,6 +160,15 @@ impl Kernel {
         std::iter::once(Kernel::Scalar)
             .chain(Isa::all_available().into_iter().map(Kernel::Lanes))
             .collect()
+    }
+
+    /// The names of [`Kernel::all_available`], comma-separated (for messages).
+    pub fn available_names() -> String {
+        Kernel::all_available()
+            .iter()
+            .map(|k| k.name())
+            .collect::<Vec<_>>()
+            .join(", ")
     }
 
     /// Whether this CPU can run it.
