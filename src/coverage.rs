@@ -505,15 +505,19 @@ fn dipole_replicate(truth: &Truth, scene: &Scene, noise: f64, seed: u64, k: usiz
 }
 
 /// The observation of replicate `k` of the path model: a render of the truth with its standard
-/// errors, in the 32-bit floats of the file `sssfit render` writes.
+/// errors, in the 32-bit floats of the file `sssfit render` writes; or, with a camera, its photograph.
 fn path_replicate(
     renderer: &Renderer,
+    scene: &Scene,
     settings: &CoverageSettings,
     k: usize,
 ) -> Result<ExrImage, CoverageError> {
     let rendered = renderer
         .render(&settings.render_settings(k), true)
         .map_err(CoverageError::Render)?;
+    if let Some(camera) = settings.camera_of(k) {
+        return Ok(photographed(&camera, scene, &rendered.radiance.values));
+    }
     let to_f32 = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
     Ok(ExrImage::grey(
         rendered.radiance.width,
@@ -523,8 +527,8 @@ fn path_replicate(
     ))
 }
 
-/// The photograph by `camera` of the radiance `radiance` (every pixel, row-major, in the 32-bit floats of
-/// a file), without standard errors.
+/// The photograph by `camera` of the radiance `radiance` (every pixel, row-major), rounded first to the
+/// 32-bit floats of a file as `sssfit photograph` reads them, without standard errors.
 fn photographed(camera: &Camera, scene: &Scene, radiance: &[f64]) -> ExrImage {
     let radiance: Vec<f64> = radiance.iter().map(|&v| f64::from(v as f32)).collect();
     let photo = camera.photograph(&radiance, 0);
@@ -607,13 +611,7 @@ pub fn study(
     } else {
         let renderer = Renderer::new(scene, &truth).map_err(CoverageError::Render)?;
         for k in 0..settings.replicates {
-            let mut exr = path_replicate(&renderer, settings, k)?;
-            if let Some(camera) = settings.camera_of(k) {
-                let radiance: Vec<f64> = exr
-                    .channel(crate::image::channel::R)
-                    .map_or_else(Vec::new, |r| r.iter().map(|&v| f64::from(v)).collect());
-                exr = photographed(&camera, scene, &radiance);
-            }
+            let exr = path_replicate(&renderer, scene, settings, k)?;
             replicates.push(fit_replicate(scene, settings, &exr, k)?);
             done(&replicates[k]);
         }
