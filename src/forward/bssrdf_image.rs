@@ -113,14 +113,78 @@ impl BssrdfImage {
     }
 
     /// Rebuild the sample set around a new reference material (same scene and integrator settings;
-    /// the quadrature keeps what does not depend on the material, [`ImageIntegral::recentred`]; a
-    /// mesh's quadrature is chosen again for it).
+    /// the quadrature keeps what does not depend on the material, and under error control every
+    /// pixel's level, [`ImageIntegral::recentred`]; a mesh's quadrature is chosen again for it).
     pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
         match &mut self.integral {
             Integral::Sphere(integral) => integral.recentre(reference)?,
             Integral::Mesh(m) => {
                 **m = MeshIntegral::build(m.scene(), m.shared_mesh(), *m.settings(), reference)?
             }
+        }
+        self.reference = *reference;
+        Ok(())
+    }
+
+    /// The error control at `material` (not the reference): the pixels whose estimated error there
+    /// misses `tolerance` get finer rules, the others keep theirs (`ImageIntegral::refine_at`; where
+    /// the sample sets are not kept, every rule is chosen again at `material`, which becomes the
+    /// reference). Returns the worst estimated errors `[value, gradients]` before the refinement and
+    /// whether any rule changed; `None` where there is no error control (mc, qmc, a fixed rule, a mesh).
+    pub fn refine(
+        &mut self,
+        material: &Material,
+        tolerance: f64,
+    ) -> Result<Option<([f64; 2], bool)>, ForwardError> {
+        let Integral::Sphere(integral) = &mut self.integral else {
+            return Ok(None);
+        };
+        if integral.levels.is_none() {
+            return Ok(None);
+        }
+        let refined = match self.kind {
+            BssrdfKind::Directional => integral.refine_at(&DirectionalDipole, material, tolerance),
+            BssrdfKind::Dipole => integral.refine_at(&ClassicDipole, material, tolerance),
+        };
+        if let Some((worst, n)) = refined {
+            return Ok(Some((worst, n > 0)));
+        }
+        let factor = integral.config().gradient_factor;
+        let Some(estimate) = self.error_estimate(material) else {
+            return Ok(None);
+        };
+        let worst = [estimate.worst_value(), estimate.worst_gradient()];
+        let misses = worst[0].max(worst[1] / factor) > tolerance;
+        if misses {
+            self.rechoose(material)?;
+        }
+        Ok(Some((worst, misses)))
+    }
+
+    /// [`BssrdfImage::recentre`], with the error control's rules chosen again at `reference`
+    /// ([`ImageIntegral::rechosen`]; the same as `recentre` with a fixed rule, and on a mesh).
+    pub fn rechoose(&mut self, reference: &Material) -> Result<(), ForwardError> {
+        match &mut self.integral {
+            Integral::Sphere(integral) => **integral = integral.rechosen(reference)?,
+            Integral::Mesh(_) => return self.recentre(reference),
+        }
+        self.reference = *reference;
+        Ok(())
+    }
+
+    /// The same image with the sample set of `config` built from scratch at `reference` (under error
+    /// control every rule chosen there; on a mesh, whose quadrature has no such settings, the same as
+    /// [`BssrdfImage::recentre`]).
+    pub fn rebuild_with(
+        &mut self,
+        config: IntegratorConfig,
+        reference: &Material,
+    ) -> Result<(), ForwardError> {
+        match &mut self.integral {
+            Integral::Sphere(integral) => {
+                **integral = integral.rebuilt(config, reference, &[self.kind])?
+            }
+            Integral::Mesh(_) => return self.recentre(reference),
         }
         self.reference = *reference;
         Ok(())

@@ -26,7 +26,8 @@
 //! estimates the error again at any other material.
 
 use super::{
-    ImageIntegral, IntegratorConfig, IntegratorKind, Prediction, Sample, quadrature_split,
+    Azimuth, ImageIntegral, IntegratorConfig, IntegratorKind, Prediction, RadialMap, Sample,
+    quadrature_split,
 };
 use crate::derivatives::seed_sigma;
 use crate::image::Image;
@@ -67,16 +68,33 @@ pub(super) struct Levels {
     pub total_samples: usize,
 }
 
-/// What the error control chose for one pixel: the points of its rule, per model the estimated errors
-/// and the values `(L, dL/dsigma_a, dL/dsigma_s)` at the reference, the length of the rule's sample
-/// set, and the set itself when it is kept.
-type Chosen = (
-    usize,
-    Vec<[f64; 3]>,
-    Vec<[f64; 3]>,
-    usize,
-    Option<Vec<Sample>>,
-);
+/// What the error control chose for one pixel.
+struct Chosen {
+    /// The points of its rule.
+    points: usize,
+    /// Per model: the estimated relative errors of the value and the two gradients at the reference.
+    errors: Vec<[f64; 3]>,
+    /// Per model: `(L, dL/dsigma_a, dL/dsigma_s)` of the kept rule at the reference.
+    values: Vec<[f64; 3]>,
+    /// The length of the rule's sample set.
+    length: usize,
+    /// The rule's sample set and its azimuths, when they are kept.
+    kept: Option<(Vec<Sample>, Vec<Azimuth>)>,
+}
+
+/// The sample sets of the computed pixels' kept rules and their azimuths (with the switch points of
+/// their lit intervals), in order.
+pub(super) type KeptRules = (Vec<Vec<Sample>>, Vec<Vec<Azimuth>>);
+
+/// A pixel's finer rule of [`ImageIntegral::refine_at`].
+struct Refined {
+    /// Its points.
+    points: usize,
+    /// Its sample set.
+    samples: Vec<Sample>,
+    /// Its azimuths, with the switch points of their lit intervals.
+    azimuths: Vec<Azimuth>,
+}
 
 /// The estimated relative error of every pixel of a prediction (0 outside the sphere).
 #[derive(Debug, Clone, PartialEq)]
@@ -227,12 +245,20 @@ impl ImageIntegral {
         out
     }
 
-    /// [`ImageIntegral::quadrature_samples`] into `out` (cleared first; its memory is reused).
-    fn quadrature_samples_into(&self, px: &super::PixelGeometry, n: usize, out: &mut Vec<Sample>) {
+    /// [`ImageIntegral::quadrature_samples`] into `out` (cleared first; its memory is reused), and the
+    /// rule's azimuths (the same samples as [`super::SamplingContext::quadrature`]).
+    fn quadrature_samples_into(
+        &self,
+        px: &super::PixelGeometry,
+        n: usize,
+        out: &mut Vec<Sample>,
+    ) -> Vec<Azimuth> {
         let (n_phi, n_theta) = quadrature_split(n, self.optical_radius);
+        let azimuths = self.context.azimuths(px, n_phi, &self.rules);
         out.clear();
         self.context
-            .quadrature(px, n_phi, n_theta, &self.rules, out);
+            .radial_quadrature(px, &azimuths, n_theta, &self.rules, out);
+        azimuths
     }
 
     /// `(L, dL/dsigma_a, dL/dsigma_s)` of one pixel over `samples` for the model `kind`.
@@ -251,8 +277,8 @@ impl ImageIntegral {
 
     /// The error control at build time: for every computed pixel, the rule of the smallest level whose
     /// estimated error (against the level below) is within `tolerance` for every model of `models` at
-    /// the reference material, with its sample set if `keep` (else `None`: a forward model that only
-    /// serves its own evaluation at the reference never reads them).
+    /// the reference material, with its sample set and its azimuths if `keep` (else `None`: a forward
+    /// model that only serves its own evaluation at the reference never reads them).
     ///
     /// The levels of a pixel are placed one after the other in one buffer per worker, whose memory is
     /// reused (fresh memory for every level, and its page faults, were a seventh of a build in a fresh
@@ -262,7 +288,7 @@ impl ImageIntegral {
         tolerance: f64,
         models: &[BssrdfKind],
         keep: bool,
-    ) -> (Levels, Option<Vec<Vec<Sample>>>) {
+    ) -> (Levels, Option<KeptRules>) {
         let c = seed_sigma(&self.reference).coefficients();
         let sigma = [self.reference.sigma_a, self.reference.sigma_s];
         let top = self.config.top_level();
@@ -273,17 +299,18 @@ impl ImageIntegral {
             .par_iter()
             .map_init(Vec::new, |buffer: &mut Vec<Sample>, px| {
                 self.progress.inc(1);
-                let mut values = |n: usize| -> Vec<[f64; 3]> {
-                    self.quadrature_samples_into(px, n, buffer);
-                    models
+                let mut values = |n: usize| -> (Vec<[f64; 3]>, Vec<Azimuth>) {
+                    let azimuths = self.quadrature_samples_into(px, n, buffer);
+                    let values = models
                         .iter()
                         .map(|&m| self.pixel_triple(m, &c, px, buffer))
-                        .collect()
+                        .collect();
+                    (values, azimuths)
                 };
                 let mut n = 2 * FIRST_LEVEL;
-                let mut coarse = values(FIRST_LEVEL);
+                let (mut coarse, _) = values(FIRST_LEVEL);
                 // The guard of the first comparison: the difference of the rules of 32 and 64 points.
-                let guard = values(FIRST_LEVEL / 2);
+                let (guard, _) = values(FIRST_LEVEL / 2);
                 let mut previous: Option<Vec<[f64; 3]>> = Some(
                     guard
                         .iter()
@@ -292,7 +319,7 @@ impl ImageIntegral {
                         .collect(),
                 );
                 loop {
-                    let fine = values(n);
+                    let (fine, azimuths) = values(n);
                     let differences: Vec<[f64; 3]> = coarse
                         .iter()
                         .zip(&fine)
@@ -309,8 +336,13 @@ impl ImageIntegral {
                         .map(|e| scaled_worst(*e, self.config.gradient_factor))
                         .fold(0.0, f64::max);
                     if worst <= tolerance || n >= top {
-                        let kept = keep.then(|| buffer.to_vec());
-                        return (n, errors, fine, buffer.len(), kept);
+                        return Chosen {
+                            points: n,
+                            errors,
+                            values: fine,
+                            length: buffer.len(),
+                            kept: keep.then(|| (buffer.to_vec(), azimuths)),
+                        };
                     }
                     n *= 2;
                     coarse = fine;
@@ -325,17 +357,80 @@ impl ImageIntegral {
             values: vec![Vec::with_capacity(chosen.len()); models.len()],
             total_samples: 0,
         };
-        let mut sets = Vec::with_capacity(if keep { chosen.len() } else { 0 });
-        for (n, errors, values, length, samples) in chosen {
-            levels.samples.push(n);
-            levels.total_samples += length;
-            for (m, (e, v)) in errors.into_iter().zip(values).enumerate() {
+        let capacity = if keep { chosen.len() } else { 0 };
+        let (mut sets, mut azimuths) = (Vec::with_capacity(capacity), Vec::with_capacity(capacity));
+        for pixel in chosen {
+            levels.samples.push(pixel.points);
+            levels.total_samples += pixel.length;
+            for (m, (e, v)) in pixel.errors.into_iter().zip(pixel.values).enumerate() {
                 levels.estimates[m].push(e);
                 levels.values[m].push(v);
             }
-            sets.extend(samples);
+            if let Some((set, a)) = pixel.kept {
+                sets.push(set);
+                azimuths.push(a);
+            }
         }
-        (levels, keep.then_some(sets))
+        (levels, keep.then_some((sets, azimuths)))
+    }
+
+    /// Re-centre the error control's rules on `reference` in place, keeping what a re-centring does
+    /// not change: every pixel keeps the level its rule was chosen at, and the rule's azimuths with
+    /// the switch points of their lit intervals (which do not depend on the material); only the radial
+    /// nodes are placed again by the new reference's radial map, into the memory of the old ones. A
+    /// pixel whose split into azimuths and radial nodes changes with the new optical radius
+    /// ([`quadrature_split`]) gets its azimuths again. The estimates and values at the old reference
+    /// are dropped (an estimate at the new one is computed where asked,
+    /// [`ImageIntegral::error_estimate`]).
+    ///
+    /// The rules are not chosen again: a fit's re-centrings move the reference by less and less, and
+    /// choosing again (climbing every pixel's levels from 32 points with gradients) cost two thirds of
+    /// an error-controlled fit (issue 32); the fit estimates the error at its optimum and chooses the
+    /// rules there if the kept ones miss the tolerance (`fit::recentre`).
+    ///
+    /// Returns `false`, and changes nothing, where the sample sets or their azimuths are not kept
+    /// (beyond the memory budget): then only choosing again rebuilds the rules.
+    pub(super) fn recentre_levels(&mut self, reference: &Material) -> bool {
+        let (Some(levels), Some(_), Some(_)) = (&self.levels, &self.cache, &self.azimuths) else {
+            return false;
+        };
+        let levels = Arc::clone(levels);
+        let before = self.optical_radius;
+        self.context.map = RadialMap::for_profile(&reference.coefficients(), self.context.radius);
+        self.optical_radius = reference.coefficients().sigma_t_p * self.context.radius;
+        self.reference = *reference;
+        self.geometry = std::mem::take(&mut self.geometry).recycled();
+        let mut sets = self.cache.take().unwrap_or_default();
+        let mut azimuths = self
+            .azimuths
+            .take()
+            .map(|a| Arc::try_unwrap(a).unwrap_or_else(|shared| (*shared).clone()))
+            .unwrap_or_default();
+        self.progress.restart(self.pixels.len() as u64, "samples");
+        sets.par_iter_mut()
+            .zip(azimuths.par_iter_mut())
+            .zip(self.pixels.par_iter().zip(&levels.samples))
+            .for_each(|((out, azimuths), (px, &n))| {
+                self.progress.inc(1);
+                let (n_phi, n_theta) = quadrature_split(n, self.optical_radius);
+                if quadrature_split(n, before).0 != n_phi {
+                    *azimuths = self.context.azimuths(px, n_phi, &self.rules);
+                }
+                out.clear();
+                self.context
+                    .radial_quadrature(px, azimuths, n_theta, &self.rules, out);
+            });
+        self.progress.finish();
+        self.levels = Some(Arc::new(Levels {
+            models: levels.models.clone(),
+            samples: levels.samples.clone(),
+            estimates: vec![Vec::new(); levels.models.len()],
+            values: vec![Vec::new(); levels.models.len()],
+            total_samples: sets.iter().map(Vec::len).sum(),
+        }));
+        self.keep_sets(sets);
+        self.azimuths = Some(Arc::new(azimuths));
+        true
     }
 
     /// The same forward model with every pixel's rule `factor` times as many points (for checks of the
@@ -424,25 +519,10 @@ impl ImageIntegral {
         });
         let computed = stored.unwrap_or_else(|| {
             let c = seed_sigma(material).coefficients();
-            let sigma = [material.sigma_a, material.sigma_s];
             self.pixels
                 .par_iter()
                 .enumerate()
-                .map(|(k, px)| {
-                    let n = self.rule_points(k);
-                    let value = |n: usize| {
-                        triple(&self.pixel_value(model, &c, px, &self.quadrature_samples(px, n)))
-                    };
-                    let fine =
-                        self.with_samples(k, px, |s| triple(&self.pixel_value(model, &c, px, s)));
-                    let half = value(n / 2);
-                    // The difference before, where its coarser level exists (under error control the
-                    // first comparison, of 64 and 128 points, has the guard of 32 and 64; a fixed rule
-                    // the same way).
-                    let previous = (n / 4 >= FIRST_LEVEL / 2)
-                        .then(|| relative_errors(value(n / 4), half, sigma));
-                    estimated(relative_errors(half, fine, sigma), previous)
-                })
+                .map(|(k, px)| self.pixel_estimate(model, &c, k, px).0)
                 .collect()
         });
         let expanded = self.expand_with(&computed);
@@ -452,6 +532,130 @@ impl ImageIntegral {
             d_sigma_a: image(1),
             d_sigma_s: image(2),
         })
+    }
+
+    /// The estimated relative errors of computed pixel `k`'s rule at the coefficients `c` (seeded on
+    /// `(sigma_a, sigma_s)`), from the rules of half and a quarter as many points; with the rule's
+    /// `(L, dL/dsigma_a, dL/dsigma_s)` and the difference from the rule of half as many points.
+    fn pixel_estimate<M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<Grad2>,
+        k: usize,
+        px: &super::PixelGeometry,
+    ) -> ([f64; 3], [f64; 3], [f64; 3]) {
+        let sigma = [c.material.sigma_a.re, c.material.sigma_s.re];
+        let n = self.rule_points(k);
+        let value =
+            |n: usize| triple(&self.pixel_value(model, c, px, &self.quadrature_samples(px, n)));
+        let fine = self.with_samples(k, px, |s| triple(&self.pixel_value(model, c, px, s)));
+        let half = value(n / 2);
+        // The difference before, where its coarser level exists (under error control the first
+        // comparison, of 64 and 128 points, has the guard of 32 and 64; a fixed rule the same way).
+        let previous =
+            (n / 4 >= FIRST_LEVEL / 2).then(|| relative_errors(value(n / 4), half, sigma));
+        let difference = relative_errors(half, fine, sigma);
+        (estimated(difference, previous), fine, difference)
+    }
+
+    /// The error control at a material other than the reference, in place: every computed pixel
+    /// whose estimated error at `material` for `model` misses `tolerance` (value; gradients
+    /// `gradient_factor` times it) climbs from its level to the first one that meets it there (or the
+    /// top level), as [`ImageIntegral::choose_levels`] climbs from the first; every other pixel keeps
+    /// its rule. Returns the worst estimated errors `[value, gradients]` before the refinement and the
+    /// number of pixels refined; `None`, changing nothing, without error control or where the sample
+    /// sets or their azimuths are not kept.
+    ///
+    /// A fit's optimum is near the reference its rules were chosen at, so that only the pixels whose
+    /// error was at the tolerance there miss it at the optimum: refining these costs a few pixels'
+    /// climbs, where choosing every rule again cost a build (issue 32).
+    pub(super) fn refine_at<M: BssrdfModel>(
+        &mut self,
+        model: &M,
+        material: &Material,
+        tolerance: f64,
+    ) -> Option<([f64; 2], usize)> {
+        let (Some(levels), Some(_), Some(_)) = (&self.levels, &self.cache, &self.azimuths) else {
+            return None;
+        };
+        let levels = Arc::clone(levels);
+        let c = seed_sigma(material).coefficients();
+        let outcome: Vec<([f64; 3], Option<Refined>)> = self
+            .pixels
+            .par_iter()
+            .enumerate()
+            .map(|(k, px)| self.climb_from(model, &c, k, px, tolerance))
+            .collect();
+        // The worst value and gradient errors (a NaN counts as infinite, as in `max3`).
+        let worst = outcome.iter().fold([0.0f64; 2], |w, (e, _)| {
+            [max3([e[0], w[0], 0.0]), max3([e[1], e[2], w[1]])]
+        });
+        let refined = outcome.iter().filter(|(_, new)| new.is_some()).count();
+        if refined == 0 {
+            return Some((worst, 0));
+        }
+        let mut samples = levels.samples.clone();
+        let mut sets = self.cache.take().unwrap_or_default();
+        let mut azimuths = self
+            .azimuths
+            .take()
+            .map(|a| Arc::try_unwrap(a).unwrap_or_else(|shared| (*shared).clone()))
+            .unwrap_or_default();
+        for (k, (_, new)) in outcome.into_iter().enumerate() {
+            if let Some(r) = new {
+                (samples[k], sets[k], azimuths[k]) = (r.points, r.samples, r.azimuths);
+            }
+        }
+        self.levels = Some(Arc::new(Levels {
+            models: levels.models.clone(),
+            samples,
+            estimates: vec![Vec::new(); levels.models.len()],
+            values: vec![Vec::new(); levels.models.len()],
+            total_samples: sets.iter().map(Vec::len).sum(),
+        }));
+        self.geometry = std::mem::take(&mut self.geometry).recycled();
+        self.keep_sets(sets);
+        self.azimuths = Some(Arc::new(azimuths));
+        Some((worst, refined))
+    }
+
+    /// One pixel of [`ImageIntegral::refine_at`]: its estimated errors at the coefficients `c`, and
+    /// where they miss `tolerance` the first finer rule that meets it there (or the top level).
+    fn climb_from<M: BssrdfModel>(
+        &self,
+        model: &M,
+        c: &Coefficients<Grad2>,
+        k: usize,
+        px: &super::PixelGeometry,
+        tolerance: f64,
+    ) -> ([f64; 3], Option<Refined>) {
+        let sigma = [c.material.sigma_a.re, c.material.sigma_s.re];
+        let (factor, top) = (self.config.gradient_factor, self.config.top_level());
+        let (errors, mut coarse, mut previous) = self.pixel_estimate(model, c, k, px);
+        let mut n = self.rule_points(k);
+        if scaled_worst(errors, factor) <= tolerance || n >= top {
+            return (errors, None);
+        }
+        let mut samples = Vec::new();
+        loop {
+            n *= 2;
+            let azimuths = self.quadrature_samples_into(px, n, &mut samples);
+            let fine = triple(&self.pixel_value(model, c, px, &samples));
+            let difference = relative_errors(coarse, fine, sigma);
+            let e = estimated(difference, Some(previous));
+            if scaled_worst(e, factor) <= tolerance || n >= top {
+                let points = n;
+                return (
+                    errors,
+                    Some(Refined {
+                        points,
+                        samples,
+                        azimuths,
+                    }),
+                );
+            }
+            (coarse, previous) = (fine, difference);
+        }
     }
 
     /// The full image of per-pixel triples (mirror copies filled, background 0).

@@ -510,11 +510,12 @@ impl ImageIntegral {
             levels: None,
         };
         if let Some(tolerance) = adaptive {
-            let (levels, sets) = model.choose_levels(tolerance, models, config.cache_bytes > 0);
+            let (levels, kept) = model.choose_levels(tolerance, models, config.cache_bytes > 0);
             let bytes = levels.total_samples * std::mem::size_of::<Sample>();
             model.levels = Some(Arc::new(levels));
-            if let Some(sets) = sets.filter(|_| bytes <= config.cache_bytes) {
+            if let Some((sets, azimuths)) = kept.filter(|_| bytes <= config.cache_bytes) {
                 model.keep_sets(sets);
+                model.azimuths = Some(Arc::new(azimuths));
             }
             return Ok(model);
         }
@@ -542,16 +543,14 @@ impl ImageIntegral {
     /// reference changes the split into azimuths and radial nodes). The switch points' grid does not
     /// depend on the material either, so a build from scratch finds the same points. Otherwise (Monte
     /// Carlo, QMC, sample sets not kept) it is [`ImageIntegral::new`].
+    ///
+    /// Under error control every pixel keeps the level of its rule as well (`recentre_levels`; where
+    /// the sample sets are not kept, the rules are chosen again, [`ImageIntegral::rechosen`]).
     pub fn recentred(&self, reference: &Material) -> Result<Self, ForwardError> {
-        if let Some(levels) = &self.levels {
-            // The error control chooses the rules again for the new reference.
-            return Self::build_for(
-                &self.scene,
-                self.config,
-                reference,
-                self.progress.clone(),
-                &levels.models,
-            );
+        if self.levels.is_some() {
+            let mut model = self.clone();
+            model.recentre(reference)?;
+            return Ok(model);
         }
         let optical_radius = reference.coefficients().sigma_t_p * self.context.radius;
         let same_split = self.config.quadrature_split(optical_radius)
@@ -573,6 +572,12 @@ impl ImageIntegral {
     /// of the default scene, 44 MB and up to 120 MB of geometry, cost its page faults at every
     /// re-centring of a fit). The same sample sets as [`ImageIntegral::recentred`], bit for bit.
     pub fn recentre(&mut self, reference: &Material) -> Result<(), ForwardError> {
+        if self.levels.is_some() {
+            if !self.recentre_levels(reference) {
+                *self = self.rechosen(reference)?;
+            }
+            return Ok(());
+        }
         let optical_radius = reference.coefficients().sigma_t_p * self.context.radius;
         let same_split = self.config.quadrature_split(optical_radius)
             == self.config.quadrature_split(self.optical_radius);
@@ -600,6 +605,33 @@ impl ImageIntegral {
         self.progress.finish();
         self.keep_sets(sets);
         Ok(())
+    }
+
+    /// The same forward model with its rules chosen again at `reference`: under error control every
+    /// pixel climbs its levels again there (a build from scratch for the models the control served);
+    /// with a fixed rule it is [`ImageIntegral::recentred`].
+    pub fn rechosen(&self, reference: &Material) -> Result<Self, ForwardError> {
+        match &self.levels {
+            Some(levels) => self.rebuilt(self.config, reference, &levels.models),
+            None => self.recentred(reference),
+        }
+    }
+
+    /// The same scene's forward model with other settings, built from scratch at `reference` (under
+    /// error control, the rules chosen for `models`), reporting to the same progress.
+    pub fn rebuilt(
+        &self,
+        config: IntegratorConfig,
+        reference: &Material,
+        models: &[BssrdfKind],
+    ) -> Result<Self, ForwardError> {
+        Self::build_for(
+            &self.scene,
+            config,
+            reference,
+            self.progress.clone(),
+            models,
+        )
     }
 
     /// A copy that shares nothing of the sample sets (for [`ImageIntegral::recentred`]).
@@ -1386,6 +1418,100 @@ mod tests {
                 copied.image(&ClassicDipole, &third)
             );
         }
+    }
+
+    /// Under error control a re-centring keeps every pixel's level and places only the radial nodes
+    /// again: every kept sample set is, bit for bit, the rule of its level built from scratch at the
+    /// new reference (also for the pixels whose split into azimuths and radial nodes changes with the
+    /// optical radius, 0.7 to 3.6 here), and the estimates of the old reference are not served.
+    #[test]
+    fn an_error_controlled_recentring_keeps_the_levels_and_rebuilds_the_radial_nodes() {
+        let first = Material::new(0.02, 0.05, 0.0, 1.33).unwrap();
+        let second = Material::new(0.06, 0.3, 0.0, 1.33).unwrap();
+        let mut scene = Scene::paper_default(10.0).unwrap();
+        scene.camera.width = 20;
+        scene.camera.height = 20;
+        let config = IntegratorConfig::with_tolerance(1e-2);
+        let mut model = ImageIntegral::new(&scene, config, &first).unwrap();
+        let levels = model.levels.as_ref().unwrap().samples.clone();
+        let before = model.pixel_samples();
+        model.recentre(&second).unwrap();
+        assert_eq!(model.reference(), &second);
+        assert_eq!(model.levels.as_ref().unwrap().samples, levels);
+        let (mut split_changed, mut moved) = (0, 0);
+        for (k, px) in model.pixels.iter().enumerate() {
+            let n = model.rule_points(k);
+            let fresh = model.quadrature_samples(px, n);
+            assert_eq!(model.cached(k).unwrap(), &fresh[..], "pixel {k}");
+            split_changed += usize::from(
+                quadrature_split(n, model.optical_radius).0
+                    != quadrature_split(n, first.coefficients().sigma_t_p * 10.0).0,
+            );
+            moved += usize::from(before[k].1 != fresh);
+        }
+        assert!(split_changed > 10, "{split_changed} pixels changed split");
+        assert_eq!(moved, model.pixels.len());
+        // The estimate at the new reference is computed, not the old reference's.
+        let estimate = model.error_estimate(&DirectionalDipole, &second).unwrap();
+        let fresh = model
+            .refined(1)
+            .unwrap()
+            .error_estimate(&DirectionalDipole, &second)
+            .unwrap();
+        assert_eq!(estimate, fresh);
+    }
+
+    /// The error control at a material far from the reference: the pixels whose estimated error
+    /// misses the tolerance there climb to a rule that meets it, the others keep theirs; afterwards
+    /// every pixel meets it at that material (none reaches the top level here), the levels only grew,
+    /// and a second refinement changes nothing.
+    #[test]
+    fn refining_at_a_material_raises_only_the_pixels_that_miss_it() {
+        let reference = Material::new(0.01, 0.5, 0.0, 1.33).unwrap();
+        let far = Material::new(0.003, 2.0, 0.0, 1.33).unwrap();
+        let mut scene = Scene::paper_default(5.0).unwrap();
+        scene.camera.width = 20;
+        scene.camera.height = 20;
+        let tolerance = 1e-2;
+        let mut model = ImageIntegral::new(
+            &scene,
+            IntegratorConfig::with_tolerance(tolerance),
+            &reference,
+        )
+        .unwrap();
+        let before = model.levels.as_ref().unwrap().samples.clone();
+        let missed = model.error_estimate(&ClassicDipole, &far).unwrap();
+        let (worst, refined) = model.refine_at(&ClassicDipole, &far, tolerance).unwrap();
+        assert_eq!(worst, [missed.worst_value(), missed.worst_gradient()]);
+        let factor = model.config.gradient_factor;
+        assert!(worst[0].max(worst[1] / factor) > tolerance, "{worst:?}");
+        let after = model.levels.as_ref().unwrap().samples.clone();
+        let grown = before.iter().zip(&after).filter(|(b, a)| a > b).count();
+        assert!(before.iter().zip(&after).all(|(b, a)| a >= b));
+        assert_eq!(grown, refined);
+        assert!(
+            refined > 0 && refined < before.len(),
+            "{refined} of {}",
+            before.len()
+        );
+        let met = model.error_estimate(&ClassicDipole, &far).unwrap();
+        assert!(met.worst_value() <= tolerance, "{}", met.worst_value());
+        assert!(
+            met.worst_gradient() <= factor * tolerance,
+            "{}",
+            met.worst_gradient()
+        );
+        assert!(after.iter().all(|&n| n < model.config.top_level()));
+        for (k, px) in model.pixels.iter().enumerate() {
+            assert_eq!(
+                model.cached(k).unwrap(),
+                &model.quadrature_samples(px, after[k])[..]
+            );
+        }
+        assert_eq!(
+            model.refine_at(&ClassicDipole, &far, tolerance).unwrap().1,
+            0
+        );
     }
 
     /// Every instruction set this CPU has at its own width, and every lane width on the baseline (the
