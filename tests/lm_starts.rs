@@ -1,12 +1,18 @@
 //! Levenberg-Marquardt from far starts (issue 32): self-fits of the paper's scene with a 7.3 mm sphere
 //! recovered to 1e-6 in at most 25 iterations over all phases, from (0.2, 2.0), from the corners of the
-//! paper's range and from 3 times beyond them, both dipoles, the default integrator (the error
-//! control); and Nelder-Mead at least 10 times dearer from the far start. A 32 x 32 image keeps it quick;
-//! `examples/lm_starts.rs` gives the table at 128 x 128 (docs/benchmarks.md).
+//! paper's range and from 3 times beyond them, both dipoles, with the fixed rule of 256 points (the
+//! observation's own rule: an exact self-fit) and with the default integrator (the error control, in at
+//! most 25 iterations as well); and Nelder-Mead at least 10 times dearer from the far start. A 32 x 32
+//! image keeps it quick; `examples/lm_starts.rs` gives the table at 128 x 128 (docs/benchmarks.md).
+//!
+//! Under the error control the observation's rules are chosen at the truth, a fit's at the reference
+//! of its first re-centring (and kept while the later ones move it by little), so that a self-fit is
+//! exact only to the quadrature's own error: the estimates from every start agree to within
+//! [`EC_AGREEMENT`], and recover the truth to as much.
 
 use crate::common::small_scene;
 use sssfit::fit::{CORNERS, ChannelFit, FitOptions, Method, Observation, fit};
-use sssfit::forward::{BssrdfImage, IntegratorConfig};
+use sssfit::forward::{BssrdfImage, IntegratorConfig, IntegratorKind};
 use sssfit::image::ExrImage;
 use sssfit::image_model::ImageModel;
 use sssfit::material::Material;
@@ -19,10 +25,15 @@ const TRUTH: [f64; 2] = [0.023, 0.71];
 /// The bound on lm's iterations, over all phases.
 const MAX_ITERATIONS: usize = 25;
 
-/// The model's own prediction at the truth with the default integrator, stored in f32 (as in an EXR).
-fn observation(scene: &Scene, model: BssrdfKind) -> Observation {
+/// How closely the error-controlled self-fits recover the truth: their rules were chosen at another
+/// reference than the observation's (measured: at most 4.2e-6, the classic dipole from (0.1, 3.0), at
+/// tolerance 1e-3 per pixel; the other starts 5e-9 to 6e-8).
+const EC_AGREEMENT: f64 = 1e-4;
+
+/// The model's own prediction at the truth with `integrator`, stored in f32 (as in an EXR).
+fn observation(scene: &Scene, model: BssrdfKind, integrator: IntegratorConfig) -> Observation {
     let m = Material::new(TRUTH[0], TRUTH[1], scene.g, scene.eta).unwrap();
-    let image = BssrdfImage::new(scene, model, IntegratorConfig::default(), &m).unwrap();
+    let image = BssrdfImage::new(scene, model, integrator, &m).unwrap();
     let v: Vec<f32> = image.evaluate(&m).iter().map(|&x| x as f32).collect();
     let exr = ExrImage::grey(scene.camera.width, scene.camera.height, v, None);
     Observation::from_exr(&exr, "prediction", scene, false).unwrap()
@@ -46,10 +57,12 @@ fn run(
     obs: &Observation,
     method: Method,
     init: [f64; 2],
+    integrator: IntegratorConfig,
 ) -> ChannelFit {
     let options = FitOptions {
         method,
         init,
+        integrator,
         ..FitOptions::default()
     };
     fit(scene, model, obs, &options).unwrap().0.channels[0].clone()
@@ -64,26 +77,30 @@ fn relative_error(c: &ChannelFit) -> f64 {
 #[test]
 fn lm_recovers_self_fits_from_far_starts_in_few_iterations() {
     let scene = small_scene(7.3, 32);
-    for model in BssrdfKind::ALL {
-        let obs = observation(&scene, model);
-        for init in starts() {
-            let c = run(&scene, model, &obs, Method::Lm, init);
-            let err = relative_error(&c);
-            println!(
-                "{model} from {init:?}: error {err:.1e}, {} iterations, {} evaluations, {} phases, {}",
-                c.iterations, c.residual_evaluations, c.phases, c.termination
-            );
-            assert!(c.converged, "{model} from {init:?}: {c:?}");
-            assert!(
-                err < 1e-6,
-                "{model} from {init:?}: relative error {err:.2e}"
-            );
-            assert!(
-                c.iterations <= MAX_ITERATIONS,
-                "{model} from {init:?}: {} iterations in {} phases",
-                c.iterations,
-                c.phases
-            );
+    let fixed = IntegratorConfig::of(IntegratorKind::Quadrature, 256);
+    for (integrator, bound) in [(fixed, 1e-6), (IntegratorConfig::default(), EC_AGREEMENT)] {
+        for model in BssrdfKind::ALL {
+            let obs = observation(&scene, model, integrator);
+            for init in starts() {
+                let c = run(&scene, model, &obs, Method::Lm, init, integrator);
+                let err = relative_error(&c);
+                let rule = integrator.describe();
+                println!(
+                    "{rule}: {model} from {init:?}: error {err:.1e}, {} iterations, {} evaluations, {} phases, {}",
+                    c.iterations, c.residual_evaluations, c.phases, c.termination
+                );
+                assert!(c.converged, "{rule}: {model} from {init:?}: {c:?}");
+                assert!(
+                    err < bound,
+                    "{rule}: {model} from {init:?}: relative error {err:.2e}"
+                );
+                assert!(
+                    c.iterations <= MAX_ITERATIONS,
+                    "{rule}: {model} from {init:?}: {} iterations in {} phases",
+                    c.iterations,
+                    c.phases
+                );
+            }
         }
     }
 }
@@ -92,9 +109,17 @@ fn lm_recovers_self_fits_from_far_starts_in_few_iterations() {
 fn nelder_mead_needs_ten_times_lm_evaluations_from_a_far_start() {
     let scene = small_scene(7.3, 32);
     let model = BssrdfKind::Directional;
-    let obs = observation(&scene, model);
-    let lm = run(&scene, model, &obs, Method::Lm, [0.2, 2.0]);
-    let nm = run(&scene, model, &obs, Method::NelderMead, [0.2, 2.0]);
+    let integrator = IntegratorConfig::default();
+    let obs = observation(&scene, model, integrator);
+    let lm = run(&scene, model, &obs, Method::Lm, [0.2, 2.0], integrator);
+    let nm = run(
+        &scene,
+        model,
+        &obs,
+        Method::NelderMead,
+        [0.2, 2.0],
+        integrator,
+    );
     println!(
         "lm {} evaluations, Nelder-Mead {} (error {:.1e})",
         lm.residual_evaluations,

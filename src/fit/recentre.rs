@@ -12,10 +12,16 @@
 //!
 //! **The error control at the optimum**, under a tolerance (with a fixed rule the user chose the rule,
 //! and the estimate would cost the rules of N/2 and N/4 points with gradients, 25-35% of an lm fit:
-//! `predict --error-map` gives it): the error is estimated again at the optimum, the worst over the
-//! problem's images; if it misses the tolerance (the last sample set was chosen at another
-//! reference), the sample sets are re-centred on the optimum, where the rules are chosen for it, the
-//! phases run again from there, and the error is estimated at their optimum.
+//! `predict --error-map` gives it). The first phase runs on a provisional fixed rule
+//! ([`PROVISIONAL_POINTS`]); the first re-centring chooses the rules (every pixel climbs its levels at
+//! the new reference), and so does a later re-centring that moves the reference by more than
+//! [`RECHOOSE_MOVE`]; a smaller re-centring keeps every pixel's level, azimuths and switch points and
+//! places only the radial nodes again (`ImageIntegral::recentre`), as the fixed rule's do. At the
+//! optimum the error is estimated again, the worst over the problem's images, and the pixels that
+//! miss the tolerance there get finer rules (`BssrdfImage::refine`: they climb from their level, the
+//! others keep theirs); if any rule changed, the phases run again from the optimum and the error is
+//! estimated at their optimum. Choosing every rule again at every re-centring cost two thirds of an
+//! error-controlled fit (issue 32; docs/benchmarks.md).
 
 use super::joint::{JointObservation, JointProblem};
 use super::options::{FitError, FitOptions};
@@ -23,7 +29,7 @@ use super::problem::on_trust_face;
 use super::rebuild::{AtOptimum, Next, Phase, Rebuild};
 use super::report::{ChannelFit, End};
 use super::statistics::Optimum;
-use crate::forward::BssrdfImage;
+use crate::forward::{BssrdfImage, IntegratorConfig};
 use crate::image_model::ModelKind;
 use crate::material::Material;
 use crate::models::BssrdfKind;
@@ -41,7 +47,27 @@ pub(crate) struct Recentring {
     retried: bool,
     /// The quadrature's worst estimated error at the optimum, `[value, gradients]`.
     estimate: Option<[f64; 2]>,
+    /// The move of the last phase (in `ln sigma`), which the next re-centring follows.
+    last_move: f64,
+    /// Whether the sample sets are the first phase's provisional fixed rule ([`PROVISIONAL_POINTS`]),
+    /// which the first re-centring replaces by the error control's rules.
+    provisional: bool,
 }
+
+/// The points of the fixed rule of an error-controlled fit's first phase. That phase only steers the
+/// estimate from the start to near the optimum, where the first re-centring chooses the error
+/// control's rules; choosing them at the start as well (every pixel climbing its levels) cost a fifth
+/// to a third of an error-controlled fit at 1e-2 (issue 32, docs/benchmarks.md), for rules that
+/// missed the tolerance at the optimum anyway. 128 points is the error control's first rule but one.
+const PROVISIONAL_POINTS: usize = 128;
+
+/// A re-centring that moves the reference by more than this (in `ln sigma`, either coefficient)
+/// chooses the error control's rules again at the new reference; a smaller one keeps every pixel's
+/// level (`ImageIntegral::recentre`). The first re-centring of a fit from its start moves by the
+/// distance to the optimum (0.5 from the default start in the fit benchmark), where rules chosen at
+/// the start missed the tolerance at the optimum in every case measured (issue 32); the later ones by
+/// 1e-3 and less, over which the rules' errors hardly change.
+const RECHOOSE_MOVE: f64 = 0.1;
 
 impl Recentring {
     /// The rule of the BSSRDF `kind`.
@@ -52,6 +78,8 @@ impl Recentring {
             previous_reference: None,
             retried: false,
             estimate: None,
+            last_move: f64::INFINITY,
+            provisional: false,
         }
     }
 
@@ -130,16 +158,21 @@ impl Rebuild for Recentring {
         reference: &Material,
         options: &FitOptions,
     ) -> Result<Vec<BssrdfImage>, FitError> {
+        // The first phase on a provisional fixed rule where the error control will choose the rules
+        // at the first re-centring (there is one after the first phase unless a fit has one phase).
+        self.provisional =
+            options.integrator.adaptive_tolerance().is_some() && options.max_phases > 1;
+        let config = match self.provisional {
+            true => IntegratorConfig {
+                tolerance: None,
+                samples: PROVISIONAL_POINTS,
+                ..options.integrator
+            },
+            false => options.integrator,
+        };
         observations
             .iter()
-            .map(|o| {
-                Ok(BssrdfImage::new(
-                    &o.scene,
-                    self.kind,
-                    options.integrator,
-                    reference,
-                )?)
-            })
+            .map(|o| Ok(BssrdfImage::new(&o.scene, self.kind, config, reference)?))
             .collect()
     }
 
@@ -169,6 +202,7 @@ impl Rebuild for Recentring {
         if phase.index > 0 {
             self.previous_move = moved;
         }
+        self.last_move = moved;
         self.previous_reference = Some(r);
         if phase.index + 1 < options.max_phases.max(1) {
             return Ok(Next::Rebuild);
@@ -185,14 +219,24 @@ impl Rebuild for Recentring {
         Ok(Next::Stop(End::NotSettled { last_move: moved }))
     }
 
+    /// Re-centre every image's sample sets on `reference`: after the provisional first phase the
+    /// error control's rules are chosen there, later again after a move of more than
+    /// [`RECHOOSE_MOVE`], and kept after a smaller one.
     fn rebuild(
         &mut self,
         problem: &mut JointProblem<BssrdfImage>,
         reference: &Material,
-        _options: &FitOptions,
+        options: &FitOptions,
     ) -> Result<(), FitError> {
+        let provisional = std::mem::take(&mut self.provisional);
+        let choose = self.last_move > RECHOOSE_MOVE;
         for member in problem.members_mut() {
-            member.model_mut().recentre(reference)?;
+            let model = member.model_mut();
+            match (provisional, choose) {
+                (true, _) => model.rebuild_with(options.integrator, reference)?,
+                (false, true) => model.rechoose(reference)?,
+                (false, false) => model.recentre(reference)?,
+            }
         }
         Ok(())
     }
@@ -208,15 +252,26 @@ impl Rebuild for Recentring {
         let Some(tolerance) = options.integrator.adaptive_tolerance() else {
             return Ok(AtOptimum::Done);
         };
-        self.estimate = Self::error_at(problem, p);
-        let factor = options.integrator.gradient_factor;
-        let misses = |e: [f64; 2]| e[0].max(e[1] / factor) > tolerance;
-        if self.retried || !self.estimate.is_some_and(misses) {
+        let material = problem.material_at(p);
+        if self.retried {
+            self.estimate = Self::error_at(problem, p);
+            return Ok(AtOptimum::Done);
+        }
+        // The estimate at the optimum; the pixels that miss the tolerance there get finer rules.
+        let (mut worst, mut changed) = (None::<[f64; 2]>, false);
+        for member in problem.members_mut() {
+            let Some((e, refined)) = member.model_mut().refine(&material, tolerance)? else {
+                self.estimate = None;
+                return Ok(AtOptimum::Done);
+            };
+            worst = Some(worst.map_or(e, |w| [w[0].max(e[0]), w[1].max(e[1])]));
+            changed |= refined;
+        }
+        self.estimate = worst;
+        if !changed {
             return Ok(AtOptimum::Done);
         }
         self.retried = true;
-        let optimum = problem.material_at(p);
-        self.rebuild(problem, &optimum, options)?;
         Ok(AtOptimum::Again)
     }
 
