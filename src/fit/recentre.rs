@@ -43,8 +43,11 @@ pub(crate) struct Recentring {
     /// The reference of the phase before the last (the estimate two phases ago), to tell an
     /// alternation.
     previous_reference: Option<[f64; 2]>,
-    /// Whether the error control at the optimum has re-centred there once.
+    /// Whether the error control at the optimum has refined the rules there once.
     retried: bool,
+    /// Whether the next phase 0 continues the sequence of re-centrings before it: after a refinement
+    /// at the optimum, which keeps the reference, its solve is judged as the last phase's successor.
+    continuing: bool,
     /// The quadrature's worst estimated error at the optimum, `[value, gradients]`.
     estimate: Option<[f64; 2]>,
     /// The move of the last phase (in `ln sigma`), which the next re-centring follows.
@@ -56,10 +59,13 @@ pub(crate) struct Recentring {
 
 /// The points of the fixed rule of an error-controlled fit's first phase. That phase only steers the
 /// estimate from the start to near the optimum, where the first re-centring chooses the error
-/// control's rules; choosing them at the start as well (every pixel climbing its levels) cost a fifth
-/// to a third of an error-controlled fit at 1e-2 (issue 32, docs/benchmarks.md), for rules that
-/// missed the tolerance at the optimum anyway. 128 points is the error control's first rule but one.
-const PROVISIONAL_POINTS: usize = 128;
+/// control's rules; choosing them at the start as well (every pixel climbing its levels) cost a climb
+/// for rules that missed the tolerance at the optimum anyway. 256 points (the fixed rule's default)
+/// leave the first re-centring within 3e-3 of the optimum; 128 points left it 5e-2 away, where the
+/// rules chosen there missed the tolerance at the optimum and the fit solved again: measured on the
+/// fit benchmark, the fits with 256 were the fastest of 256, 128 and no provisional rule (issue 32,
+/// docs/benchmarks.md).
+const PROVISIONAL_POINTS: usize = 256;
 
 /// A re-centring that moves the reference by more than this (in `ln sigma`, either coefficient)
 /// chooses the error control's rules again at the new reference; a smaller one keeps every pixel's
@@ -77,6 +83,7 @@ impl Recentring {
             previous_move: f64::INFINITY,
             previous_reference: None,
             retried: false,
+            continuing: false,
             estimate: None,
             last_move: f64::INFINITY,
             provisional: false,
@@ -186,14 +193,17 @@ impl Rebuild for Recentring {
         p: [f64; 2],
         options: &FitOptions,
     ) -> Result<Next, FitError> {
-        if phase.index == 0 {
+        // A phase 0 after a refinement at the optimum solved on the same reference as the phase
+        // before it, whose contraction still predicts what a re-centring would move (`settles`).
+        let continues = phase.index > 0 || std::mem::take(&mut self.continuing);
+        if !continues {
             self.previous_move = f64::INFINITY;
             self.previous_reference = None;
         }
         let on_face = on_trust_face(p, &phase.bounds);
         let r = phase.reference;
         let moved = (p[0] - r[0]).abs().max((p[1] - r[1]).abs());
-        if !on_face && phase.index > 0 && settles(moved, self.previous_move) {
+        if !on_face && continues && settles(moved, self.previous_move) {
             return Ok(Next::Settled);
         }
         if !on_face && alternates(p, self.previous_reference, moved) {
@@ -272,6 +282,7 @@ impl Rebuild for Recentring {
             return Ok(AtOptimum::Done);
         }
         self.retried = true;
+        self.continuing = true;
         Ok(AtOptimum::Again)
     }
 
