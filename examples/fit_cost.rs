@@ -3,10 +3,11 @@
 //! start, of an observation predicted at tolerance 1e-5 (stored in f32, as in an EXR file) at sigma_a =
 //! 0.01, sigma_s = 0.3 mm^-1, so that each rule's own error shows in its estimate.
 //!
-//! `cargo run --release --example fit_cost -- [--repeat N] [--unweighted]` prints the table of
-//! docs/benchmarks.md ("Error-controlled fits at the same final accuracy"); `--unweighted` fits the
-//! plain squared error (no noise model). The rules (fixed 256, 512, 1024 and 2048 points, the error
-//! control at tolerances 1e-2, 3e-3 and its default 1e-3) alternate, fit by fit, `N` times each
+//! `cargo run --release --example fit_cost -- [--repeat N] [--unweighted] [--radius R] [--model M]`
+//! prints the table of docs/benchmarks.md ("Error-controlled fits at the same final accuracy");
+//! `--unweighted` fits the plain squared error (no noise model); `--radius` and `--model` (directional,
+//! dipole) keep only the cases of that radius or model. The rules (fixed 256, 512, 1024 and 2048 points,
+//! the error control at tolerances 1e-2, 3e-3 and its default 1e-3) alternate, fit by fit, `N` times each
 //! (default 3, after one untimed fit); the table gives the medians of the wall times. Its last column
 //! compares each error control with the cheapest fixed rule whose estimate is at least as accurate (the
 //! larger of the two relative errors against the truth). A second table gives issue 32's bar the other
@@ -91,6 +92,19 @@ fn main() {
         .and_then(|i| args.get(i + 1))
         .map_or(3, |s| s.parse().unwrap());
     let weighted = !args.iter().any(|a| a == "--unweighted");
+    let value_of = |flag: &str| {
+        args.iter()
+            .position(|a| a == flag)
+            .and_then(|i| args.get(i + 1))
+            .cloned()
+    };
+    // `--radius R` and `--model NAME` restrict the cases (for profiling one of them).
+    let radii: Vec<f64> = value_of("--radius").map_or(vec![1.0, 5.0, 10.0, 100.0], |r| {
+        vec![r.parse().expect("--radius takes a number (mm)")]
+    });
+    let models: Vec<BssrdfKind> = value_of("--model").map_or(BssrdfKind::ALL.to_vec(), |m| {
+        vec![m.parse().expect("--model takes directional or dipole")]
+    });
     let truth = [0.01, 0.3];
     let quadrature = |n| IntegratorConfig::of(IntegratorKind::Quadrature, n);
     let rules = [
@@ -115,9 +129,9 @@ fn main() {
     );
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let mut summary = Vec::new();
-    for radius in [1.0, 5.0, 10.0, 100.0] {
+    for &radius in &radii {
         let scene = Scene::paper_default(radius).unwrap();
-        for model in BssrdfKind::ALL {
+        for &model in &models {
             let obs = observation(&scene, model, truth);
             let options = |integrator| FitOptions {
                 integrator,
