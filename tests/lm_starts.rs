@@ -1,14 +1,10 @@
 //! Levenberg-Marquardt from far starts (issue 32): self-fits of the paper's scene with a 7.3 mm sphere
 //! recovered to 1e-6 in at most 25 iterations over all phases, from (0.2, 2.0), from the corners of the
 //! paper's range and from 3 times beyond them, both dipoles, with the fixed rule of 256 points (the
-//! observation's own rule: an exact self-fit) and with the default integrator (the error control, in at
-//! most 25 iterations as well); and Nelder-Mead at least 10 times dearer from the far start. A 32 x 32
-//! image keeps it quick; `examples/lm_starts.rs` gives the table at 128 x 128 (docs/benchmarks.md).
-//!
-//! Under the error control the observation's rules are chosen at the truth, a fit's at the reference
-//! of its first re-centring (and kept while the later ones move it by little), so that a self-fit is
-//! exact only to the quadrature's own error: the estimates from every start agree to within
-//! [`EC_AGREEMENT`], and recover the truth to as much.
+//! observation's own rule) and with the default integrator (the error control, whose rules at the
+//! optimum are chosen within 1e-4 of it, `fit::recentre`); and Nelder-Mead at least 10 times dearer from
+//! the far start. A 32 x 32 image keeps it quick; `examples/lm_starts.rs` gives the table at 128 x 128
+//! (docs/benchmarks.md).
 
 use crate::common::small_scene;
 use sssfit::fit::{CORNERS, ChannelFit, FitOptions, Method, Observation, fit};
@@ -24,11 +20,6 @@ const TRUTH: [f64; 2] = [0.023, 0.71];
 
 /// The bound on lm's iterations, over all phases.
 const MAX_ITERATIONS: usize = 25;
-
-/// How closely the error-controlled self-fits recover the truth: their rules were chosen at another
-/// reference than the observation's (measured: at most 4.2e-6, the classic dipole from (0.1, 3.0), at
-/// tolerance 1e-3 per pixel; the other starts 5e-9 to 6e-8).
-const EC_AGREEMENT: f64 = 1e-4;
 
 /// The model's own prediction at the truth with `integrator`, stored in f32 (as in an EXR).
 fn observation(scene: &Scene, model: BssrdfKind, integrator: IntegratorConfig) -> Observation {
@@ -78,7 +69,7 @@ fn relative_error(c: &ChannelFit) -> f64 {
 fn lm_recovers_self_fits_from_far_starts_in_few_iterations() {
     let scene = small_scene(7.3, 32);
     let fixed = IntegratorConfig::of(IntegratorKind::Quadrature, 256);
-    for (integrator, bound) in [(fixed, 1e-6), (IntegratorConfig::default(), EC_AGREEMENT)] {
+    for integrator in [fixed, IntegratorConfig::default()] {
         for model in BssrdfKind::ALL {
             let obs = observation(&scene, model, integrator);
             for init in starts() {
@@ -91,7 +82,7 @@ fn lm_recovers_self_fits_from_far_starts_in_few_iterations() {
                 );
                 assert!(c.converged, "{rule}: {model} from {init:?}: {c:?}");
                 assert!(
-                    err < bound,
+                    err < 1e-6,
                     "{rule}: {model} from {init:?}: relative error {err:.2e}"
                 );
                 assert!(

@@ -20,8 +20,9 @@
 //! optimum the error is estimated again, the worst over the problem's images, and the pixels that
 //! miss the tolerance there get finer rules (`BssrdfImage::refine`: they climb from their level, the
 //! others keep theirs); if any rule changed, the phases run again from the optimum and the error is
-//! estimated at their optimum. Choosing every rule again at every re-centring cost two thirds of an
-//! error-controlled fit (issue 32; docs/benchmarks.md).
+//! estimated at their optimum. Choosing the rules at the start and at every re-centring had cost three
+//! climbs, with the estimate at the optimum two thirds of an error-controlled fit at 1e-2; the
+//! provisional phase and the kept rules make such fits 5-17% faster (issue 32; docs/benchmarks.md).
 
 use super::joint::{JointObservation, JointProblem};
 use super::options::{FitError, FitOptions};
@@ -69,11 +70,14 @@ const PROVISIONAL_POINTS: usize = 256;
 
 /// A re-centring that moves the reference by more than this (in `ln sigma`, either coefficient)
 /// chooses the error control's rules again at the new reference; a smaller one keeps every pixel's
-/// level (`ImageIntegral::recentre`). The first re-centring of a fit from its start moves by the
-/// distance to the optimum (0.5 from the default start in the fit benchmark), where rules chosen at
-/// the start missed the tolerance at the optimum in every case measured (issue 32); the later ones by
-/// 1e-3 and less, over which the rules' errors hardly change.
-const RECHOOSE_MOVE: f64 = 0.1;
+/// level (`ImageIntegral::recentre`). After the provisional phase the re-centrings move by about
+/// 5e-1, 3e-3 and 1e-6 (the fit benchmark), so that the rules are chosen at the first two references
+/// and kept at the last: the rules at the optimum are then those chosen within 1e-4 of it, and a fit of
+/// the model's own prediction recovers it as exactly as with rules chosen at every re-centring (to
+/// 1.8e-7 at most from the far starts of `examples/lm_starts.rs`). With 0.1 the rules were chosen at
+/// the first reference only, some 3e-3 from the optimum: 7-10% faster again, but the self-fits
+/// recovered the truth to 3.3e-6 only, depending on the start (issue 32, docs/benchmarks.md).
+const RECHOOSE_MOVE: f64 = 1e-4;
 
 impl Recentring {
     /// The rule of the BSSRDF `kind`.
