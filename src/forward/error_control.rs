@@ -399,13 +399,7 @@ impl ImageIntegral {
         self.context.map = RadialMap::for_profile(&reference.coefficients(), self.context.radius);
         self.optical_radius = reference.coefficients().sigma_t_p * self.context.radius;
         self.reference = *reference;
-        self.geometry = std::mem::take(&mut self.geometry).recycled();
-        let mut sets = self.cache.take().unwrap_or_default();
-        let mut azimuths = self
-            .azimuths
-            .take()
-            .map(|a| Arc::try_unwrap(a).unwrap_or_else(|shared| (*shared).clone()))
-            .unwrap_or_default();
+        let (mut sets, mut azimuths) = self.take_kept();
         self.progress.restart(self.pixels.len() as u64, "samples");
         sets.par_iter_mut()
             .zip(azimuths.par_iter_mut())
@@ -421,16 +415,42 @@ impl ImageIntegral {
                     .radial_quadrature(px, azimuths, n_theta, &self.rules, out);
             });
         self.progress.finish();
+        self.keep_rules(&levels.models, levels.samples.clone(), sets, azimuths);
+        true
+    }
+
+    /// The kept sample sets and their azimuths, taken out to be changed in place (the azimuths copied
+    /// where another model shares them).
+    fn take_kept(&mut self) -> KeptRules {
+        let sets = self.cache.take().unwrap_or_default();
+        let azimuths = self
+            .azimuths
+            .take()
+            .map(|a| Arc::try_unwrap(a).unwrap_or_else(|shared| (*shared).clone()))
+            .unwrap_or_default();
+        (sets, azimuths)
+    }
+
+    /// Keep the rules of `samples` points per computed pixel for `models`, with their sample sets and
+    /// azimuths; their estimates and values are computed where asked (the lane kernels' geometry of
+    /// the old sets is recycled).
+    fn keep_rules(
+        &mut self,
+        models: &[BssrdfKind],
+        samples: Vec<usize>,
+        sets: Vec<Vec<Sample>>,
+        azimuths: Vec<Vec<Azimuth>>,
+    ) {
         self.levels = Some(Arc::new(Levels {
-            models: levels.models.clone(),
-            samples: levels.samples.clone(),
-            estimates: vec![Vec::new(); levels.models.len()],
-            values: vec![Vec::new(); levels.models.len()],
+            models: models.to_vec(),
+            samples,
+            estimates: vec![Vec::new(); models.len()],
+            values: vec![Vec::new(); models.len()],
             total_samples: sets.iter().map(Vec::len).sum(),
         }));
+        self.geometry = std::mem::take(&mut self.geometry).recycled();
         self.keep_sets(sets);
         self.azimuths = Some(Arc::new(azimuths));
-        true
     }
 
     /// The same forward model with every pixel's rule `factor` times as many points (for checks of the
@@ -595,27 +615,13 @@ impl ImageIntegral {
             return Some((worst, 0));
         }
         let mut samples = levels.samples.clone();
-        let mut sets = self.cache.take().unwrap_or_default();
-        let mut azimuths = self
-            .azimuths
-            .take()
-            .map(|a| Arc::try_unwrap(a).unwrap_or_else(|shared| (*shared).clone()))
-            .unwrap_or_default();
+        let (mut sets, mut azimuths) = self.take_kept();
         for (k, (_, new)) in outcome.into_iter().enumerate() {
             if let Some(r) = new {
                 (samples[k], sets[k], azimuths[k]) = (r.points, r.samples, r.azimuths);
             }
         }
-        self.levels = Some(Arc::new(Levels {
-            models: levels.models.clone(),
-            samples,
-            estimates: vec![Vec::new(); levels.models.len()],
-            values: vec![Vec::new(); levels.models.len()],
-            total_samples: sets.iter().map(Vec::len).sum(),
-        }));
-        self.geometry = std::mem::take(&mut self.geometry).recycled();
-        self.keep_sets(sets);
-        self.azimuths = Some(Arc::new(azimuths));
+        self.keep_rules(&levels.models, samples, sets, azimuths);
         Some((worst, refined))
     }
 
