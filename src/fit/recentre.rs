@@ -17,10 +17,12 @@
 //! the new reference), and so does a later re-centring that moves the reference by more than
 //! [`RECHOOSE_MOVE`]; a smaller re-centring keeps every pixel's level, azimuths and switch points and
 //! places only the radial nodes again (`ImageIntegral::recentre`), as the fixed rule's do. At the
-//! optimum the error is estimated again, the worst over the problem's images, and the pixels that
-//! miss the tolerance there get finer rules (`BssrdfImage::refine`: they climb from their level, the
-//! others keep theirs); if any rule changed, the phases run again from the optimum and the error is
-//! estimated at their optimum. Choosing the rules at the start and at every re-centring had cost three
+//! optimum, where the rules were chosen within [`RECHOOSE_MOVE`] of it (the usual end: chosen at the
+//! second re-centring, the last move about 1e-6), their estimate at that reference is the report's;
+//! otherwise the error is estimated again at the optimum, the worst over the problem's images, and the
+//! pixels that miss the tolerance there get finer rules (`BssrdfImage::refine`: they climb from their
+//! level, the others keep theirs); if any rule changed, the phases run again from the optimum and the
+//! error is estimated at their optimum. Choosing the rules at the start and at every re-centring had cost three
 //! climbs, with the estimate at the optimum two thirds of an error-controlled fit at 1e-2; the
 //! provisional phase and the kept rules make such fits 5-17% faster (issue 32; docs/benchmarks.md).
 
@@ -105,6 +107,37 @@ impl Recentring {
             worst = Some(worst.map_or(e, |w| [w[0].max(e[0]), w[1].max(e[1])]));
         }
         worst
+    }
+}
+
+impl Recentring {
+    /// The worst estimated relative errors `[value, gradients]` over every image at the reference its
+    /// rules were chosen at, where that is the forward model's reference (no re-centring or
+    /// refinement since) and within [`RECHOOSE_MOVE`] of the optimum `p` in both coefficients (in `ln
+    /// sigma`); `None` otherwise.
+    ///
+    /// They stand for the estimate at the optimum: the estimate is a smooth function of the material
+    /// (common random numbers), and the move left, about 1e-6 in a fit that settles (the contraction of
+    /// the re-centrings, [`settles`]), changes it by a like fraction, far below its own accuracy (a
+    /// difference of two rules, not a bound). Estimating it again at the optimum cost the rules of N/2
+    /// and N/4 points at every pixel, 15-20% of an error-controlled fit; and at a tolerance met by a
+    /// hair at the reference, the estimate at the optimum missed it by such a fraction (0.06%) and the
+    /// fit solved again for a move of 3.5e-6 (issue 32, docs/benchmarks.md).
+    fn chosen_near(problem: &JointProblem<BssrdfImage>, p: [f64; 2]) -> Option<[f64; 2]> {
+        let mut worst = [0.0f64; 2];
+        for m in problem.members() {
+            let integral = m.model().integral()?;
+            let (value, gradient) = integral.reference_error()?;
+            let r = integral.reference();
+            let moved = (p[0] - r.sigma_a.ln())
+                .abs()
+                .max((p[1] - r.sigma_s.ln()).abs());
+            if moved.is_nan() || moved > RECHOOSE_MOVE {
+                return None;
+            }
+            worst = [worst[0].max(value), worst[1].max(gradient)];
+        }
+        Some(worst)
     }
 }
 
@@ -269,6 +302,12 @@ impl Rebuild for Recentring {
         let material = problem.material_at(p);
         if self.retried {
             self.estimate = Self::error_at(problem, p);
+            return Ok(AtOptimum::Done);
+        }
+        // Rules chosen within RECHOOSE_MOVE of the optimum: their estimate there stands for the
+        // optimum's.
+        if let Some(worst) = Self::chosen_near(problem, p) {
+            self.estimate = Some(worst);
             return Ok(AtOptimum::Done);
         }
         // The estimate at the optimum; the pixels that miss the tolerance there get finer rules.
