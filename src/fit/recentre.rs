@@ -22,9 +22,10 @@
 //! otherwise the error is estimated again at the optimum, the worst over the problem's images, and the
 //! pixels that miss the tolerance there get finer rules (`BssrdfImage::refine`: they climb from their
 //! level, the others keep theirs); if any rule changed, the phases run again from the optimum and the
-//! error is estimated at their optimum. Choosing the rules at the start and at every re-centring had cost three
-//! climbs, with the estimate at the optimum two thirds of an error-controlled fit at 1e-2; the
-//! provisional phase and the kept rules make such fits 5-17% faster (issue 32; docs/benchmarks.md).
+//! error is estimated at their optimum. Choosing the rules at the start and at every re-centring had
+//! cost three climbs, with the estimate at the optimum two thirds of an error-controlled fit at 1e-2;
+//! the provisional phase and the kept rules make such fits 5-17% faster, the estimate from the rules'
+//! reference 13-16% faster again (issue 32; docs/benchmarks.md).
 
 use super::joint::{JointObservation, JointProblem};
 use super::options::{FitError, FitOptions};
@@ -108,9 +109,7 @@ impl Recentring {
         }
         worst
     }
-}
 
-impl Recentring {
     /// The worst estimated relative errors `[value, gradients]` over every image at the reference its
     /// rules were chosen at, where that is the forward model's reference (no re-centring or
     /// refinement since) and within [`RECHOOSE_MOVE`] of the optimum `p` in both coefficients (in `ln
