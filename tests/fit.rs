@@ -444,7 +444,7 @@ fn worst_estimate(
 fn a_joint_fit_under_a_tolerance_reports_the_worst_estimated_error_of_its_images() {
     // Spheres of 2 and 30 mm, fitted from a decade away at the tolerance 1e-3: the report's estimate at
     // the optimum is within the tolerance (gradients 10 times it) and is the worst of the two images'
-    // own estimates at the reference their rules were chosen at, from forward models built
+    // own estimates at the material their rules' levels were chosen at, from forward models built
     // independently for it.
     let truth = [0.02, 0.6];
     let observations = joint_observations(&[(2.0, 12), (30.0, 14)], BssrdfKind::Directional, truth);
@@ -461,27 +461,39 @@ fn a_joint_fit_under_a_tolerance_reports_the_worst_estimated_error_of_its_images
     assert!(c.converged, "{c:?}");
     let [value, gradient] = c.estimated_error.expect("an estimate under a tolerance");
     assert!(value <= 1e-3 && gradient <= 1e-2, "{:?}", c.estimated_error);
-    // Every member was re-centred on the same reference, where the rules were chosen, within 1e-4 of
-    // the optimum (in ln sigma): the report gives their estimate there, that of forward models built
-    // for it from scratch.
+    // Every member was re-centred on the same reference; their rules' levels were chosen at one
+    // material, within 2e-4 of the optimum (in ln sigma; re-centrings that keep the levels may have
+    // followed): the report gives their estimate there, that of forward models built for that
+    // material from scratch.
     let reference = *problems[0].members()[0].model().reference();
+    let chosen = problems[0].members()[0]
+        .model()
+        .integral()
+        .unwrap()
+        .chosen_error()
+        .unwrap()
+        .0;
     for m in problems[0].members() {
         assert_eq!(m.model().reference(), &reference);
+        assert_eq!(
+            m.model().integral().unwrap().chosen_error().unwrap().0,
+            chosen
+        );
     }
-    let moved = (c.sigma_a / reference.sigma_a)
+    let moved = (c.sigma_a / chosen.sigma_a)
         .ln()
         .abs()
-        .max((c.sigma_s / reference.sigma_s).ln().abs());
+        .max((c.sigma_s / chosen.sigma_s).ln().abs());
     assert!(
-        moved <= 1e-4,
-        "the optimum {moved:e} from the rules' reference"
+        moved <= 2e-4,
+        "the optimum {moved:e} from the rules' material"
     );
     let want = worst_estimate(
         &observations,
         BssrdfKind::Directional,
         config,
-        &reference,
-        [reference.sigma_a, reference.sigma_s],
+        &chosen,
+        [chosen.sigma_a, chosen.sigma_s],
     );
     for (got, want) in [value, gradient].into_iter().zip(want) {
         assert!((got - want).abs() <= 1e-12 * want, "{got:e} vs {want:e}");

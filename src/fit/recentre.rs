@@ -17,8 +17,8 @@
 //! the new reference), and so does a later re-centring that moves the reference by more than
 //! [`RECHOOSE_MOVE`]; a smaller re-centring keeps every pixel's level, azimuths and switch points and
 //! places only the radial nodes again (`ImageIntegral::recentre`), as the fixed rule's do. At the
-//! optimum, where the rules were chosen within [`RECHOOSE_MOVE`] of it (the usual end: chosen at the
-//! second re-centring, the last move about 1e-6), their estimate at that reference is the report's;
+//! optimum, where the rules' levels were chosen within [`ESTIMATE_MOVE`] of it (the usual end: chosen
+//! at the second re-centring, the last move about 1e-6), their estimate there is the report's;
 //! otherwise the error is estimated again at the optimum, the worst over the problem's images, and the
 //! pixels that miss the tolerance there get finer rules (`BssrdfImage::refine`: they climb from their
 //! level, the others keep theirs); if any rule changed, the phases run again from the optimum and the
@@ -82,6 +82,14 @@ const PROVISIONAL_POINTS: usize = 256;
 /// recovered the truth to 3.3e-6 only, depending on the start (issue 32, docs/benchmarks.md).
 const RECHOOSE_MOVE: f64 = 1e-4;
 
+/// The error control's estimate where the rules' levels were chosen stands for the estimate at the
+/// optimum when the optimum is within this (in `ln sigma`, both coefficients) of that material
+/// ([`Recentring::chosen_near`]). Twice [`RECHOOSE_MOVE`]: the re-centrings after a choice each move
+/// by at most that, and their sum can pass it a little (measured: 1.02e-4 and 1.05e-4 from two of
+/// the far starts of `examples/lm_starts.rs`); a move of 2e-4 changes the estimate by a like
+/// fraction.
+const ESTIMATE_MOVE: f64 = 2.0 * RECHOOSE_MOVE;
+
 impl Recentring {
     /// The rule of the BSSRDF `kind`.
     pub(crate) fn new(kind: BssrdfKind) -> Self {
@@ -110,28 +118,28 @@ impl Recentring {
         worst
     }
 
-    /// The worst estimated relative errors `[value, gradients]` over every image at the reference its
-    /// rules were chosen at, where that is the forward model's reference (no re-centring or
-    /// refinement since) and within [`RECHOOSE_MOVE`] of the optimum `p` in both coefficients (in `ln
-    /// sigma`); `None` otherwise.
+    /// The worst estimated relative errors `[value, gradients]` over every image at the material its
+    /// rules' levels were chosen at, where that is within [`ESTIMATE_MOVE`] of the optimum `p` in both
+    /// coefficients (in `ln sigma`) and no refinement changed the levels since
+    /// (`ImageIntegral::chosen_error`; re-centrings that keep the levels may have placed the radial
+    /// nodes again since, each after a move of at most [`RECHOOSE_MOVE`]); `None` otherwise.
     ///
     /// They stand for the estimate at the optimum: the estimate is a smooth function of the material
-    /// (common random numbers), and the move left, about 1e-6 in a fit that settles (the contraction of
-    /// the re-centrings, [`settles`]), changes it by a like fraction, far below its own accuracy (a
-    /// difference of two rules, not a bound). Estimating it again at the optimum cost the rules of N/2
-    /// and N/4 points at every pixel, 15-20% of an error-controlled fit; and at a tolerance met by a
-    /// hair at the reference, the estimate at the optimum missed it by such a fraction (0.06%) and the
-    /// fit solved again for a move of 3.5e-6 (issue 32, docs/benchmarks.md).
+    /// and of the reference the nodes are placed for (common random numbers), and the move left,
+    /// about 1e-6 in a fit that settles (the contraction of the re-centrings, [`settles`]), changes it
+    /// by a like fraction, far below its own accuracy (a difference of two rules, not a bound).
+    /// Estimating it again at the optimum cost the rules of N/2 and N/4 points at every pixel, 15-20%
+    /// of an error-controlled fit; and at a tolerance met by a hair where the rules were chosen, the
+    /// estimate at the optimum missed it by such a fraction (0.06%) and the fit solved again for a
+    /// move of 3.5e-6 (issue 32, docs/benchmarks.md).
     fn chosen_near(problem: &JointProblem<BssrdfImage>, p: [f64; 2]) -> Option<[f64; 2]> {
         let mut worst = [0.0f64; 2];
         for m in problem.members() {
-            let integral = m.model().integral()?;
-            let (value, gradient) = integral.reference_error()?;
-            let r = integral.reference();
-            let moved = (p[0] - r.sigma_a.ln())
+            let (at, [value, gradient]) = m.model().integral()?.chosen_error()?;
+            let moved = (p[0] - at.sigma_a.ln())
                 .abs()
-                .max((p[1] - r.sigma_s.ln()).abs());
-            if moved.is_nan() || moved > RECHOOSE_MOVE {
+                .max((p[1] - at.sigma_s.ln()).abs());
+            if moved.is_nan() || moved > ESTIMATE_MOVE {
                 return None;
             }
             worst = [worst[0].max(value), worst[1].max(gradient)];
@@ -303,7 +311,7 @@ impl Rebuild for Recentring {
             self.estimate = Self::error_at(problem, p);
             return Ok(AtOptimum::Done);
         }
-        // Rules chosen within RECHOOSE_MOVE of the optimum: their estimate there stands for the
+        // Rules chosen within ESTIMATE_MOVE of the optimum: their estimate there stands for the
         // optimum's.
         if let Some(worst) = Self::chosen_near(problem, p) {
             self.estimate = Some(worst);

@@ -66,6 +66,10 @@ pub(super) struct Levels {
     /// The samples of all the rules together (the sets' lengths, summed: known whether or not the
     /// sets are kept).
     pub total_samples: usize,
+    /// The material the levels were chosen at and the worst estimated errors `[value, gradients]`
+    /// there (every model): kept over the re-centrings that keep the levels, dropped where a
+    /// refinement changes them ([`ImageIntegral::chosen_error`]).
+    pub chosen: Option<(Material, [f64; 2])>,
 }
 
 /// What the error control chose for one pixel.
@@ -206,6 +210,16 @@ pub(super) fn estimated(d: [f64; 3], d_prev: Option<[f64; 3]>) -> [f64; 3] {
             0.0
         };
         (d[j] * (rho / (1.0 - rho)).max(1.0)).max(FASTEST_CONVERGENCE * prev[j])
+    })
+}
+
+/// The worst `[value, gradients]` of per-model, per-pixel estimates (a NaN counts as infinite).
+fn worst_of(estimates: &[Vec<[f64; 3]>]) -> [f64; 2] {
+    estimates.iter().flatten().fold([0.0, 0.0], |[v, g], e| {
+        [
+            max3([e[0], 0.0, 0.0]).max(v),
+            max3([0.0, e[1], e[2]]).max(g),
+        ]
     })
 }
 
@@ -356,6 +370,7 @@ impl ImageIntegral {
             estimates: vec![Vec::with_capacity(chosen.len()); models.len()],
             values: vec![Vec::with_capacity(chosen.len()); models.len()],
             total_samples: 0,
+            chosen: None,
         };
         let capacity = if keep { chosen.len() } else { 0 };
         let (mut sets, mut azimuths) = (Vec::with_capacity(capacity), Vec::with_capacity(capacity));
@@ -371,6 +386,7 @@ impl ImageIntegral {
                 azimuths.push(a);
             }
         }
+        levels.chosen = Some((self.reference, worst_of(&levels.estimates)));
         (levels, keep.then_some((sets, azimuths)))
     }
 
@@ -416,6 +432,7 @@ impl ImageIntegral {
             });
         self.progress.finish();
         self.keep_rules(&levels.models, levels.samples.clone(), sets, azimuths);
+        self.keep_chosen(levels.chosen);
         true
     }
 
@@ -447,6 +464,7 @@ impl ImageIntegral {
             estimates: vec![Vec::new(); models.len()],
             values: vec![Vec::new(); models.len()],
             total_samples: sets.iter().map(Vec::len).sum(),
+            chosen: None,
         }));
         self.geometry = std::mem::take(&mut self.geometry).recycled();
         self.keep_sets(sets);
@@ -479,6 +497,7 @@ impl ImageIntegral {
             estimates: vec![Vec::new(); levels.models.len()],
             values: vec![Vec::new(); levels.models.len()],
             total_samples: sets.iter().map(Vec::len).sum(),
+            chosen: None,
         }));
         model.keep_sets(sets);
         Ok(model)
@@ -510,13 +529,28 @@ impl ImageIntegral {
     pub fn reference_error(&self) -> Option<(f64, f64)> {
         let levels = self.levels.as_ref().filter(|l| !l.estimates[0].is_empty());
         levels.map(|l| {
-            l.estimates.iter().flatten().fold((0.0, 0.0), |(v, g), e| {
-                (
-                    max3([e[0], 0.0, 0.0]).max(v),
-                    max3([0.0, e[1], e[2]]).max(g),
-                )
-            })
+            let [v, g] = worst_of(&l.estimates);
+            (v, g)
         })
+    }
+
+    /// The material the error control chose the rules' levels at and the worst estimated errors
+    /// `[value, gradients]` (every model served) of the rules it chose there: kept over re-centrings
+    /// that keep the levels and place only the radial nodes again ([`ImageIntegral::recentre`]),
+    /// dropped by a refinement or a re-choice elsewhere (`None` then, and without error control).
+    /// After such a re-centring they are the estimate of the rules as they were at that material, not
+    /// at the new reference: a fit takes them for its optimum where that is within 1e-4 of the
+    /// material (`fit::recentre`).
+    pub fn chosen_error(&self) -> Option<(Material, [f64; 2])> {
+        self.levels.as_ref().and_then(|l| l.chosen)
+    }
+
+    /// Restore the material the levels were chosen at and their estimate there after a re-centring
+    /// that kept the levels ([`ImageIntegral::chosen_error`]).
+    fn keep_chosen(&mut self, chosen: Option<(Material, [f64; 2])>) {
+        if let Some(levels) = self.levels.as_mut() {
+            Arc::make_mut(levels).chosen = chosen;
+        }
     }
 
     /// The quadrature's estimate of its relative error in every pixel for `model` at `material` (value and

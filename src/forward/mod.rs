@@ -1435,9 +1435,15 @@ mod tests {
         let mut model = ImageIntegral::new(&scene, config, &first).unwrap();
         let levels = model.levels.as_ref().unwrap().samples.clone();
         let before = model.pixel_samples();
+        let (v, g) = model.reference_error().unwrap();
+        assert_eq!(model.chosen_error(), Some((first, [v, g])));
         model.recentre(&second).unwrap();
         assert_eq!(model.reference(), &second);
         assert_eq!(model.levels.as_ref().unwrap().samples, levels);
+        // The levels' material and their estimate there are kept; the estimate at the reference is
+        // not served any more (it would be the old nodes').
+        assert_eq!(model.chosen_error(), Some((first, [v, g])));
+        assert_eq!(model.reference_error(), None);
         let (mut split_changed, mut moved) = (0, 0);
         for (k, px) in model.pixels.iter().enumerate() {
             let n = model.rule_points(k);
@@ -1481,7 +1487,10 @@ mod tests {
         .unwrap();
         let before = model.levels.as_ref().unwrap().samples.clone();
         let missed = model.error_estimate(&ClassicDipole, &far).unwrap();
+        assert!(model.chosen_error().is_some());
         let (worst, refined) = model.refine_at(&ClassicDipole, &far, tolerance).unwrap();
+        // Levels changed by a refinement were chosen at no one material.
+        assert_eq!(model.chosen_error(), None);
         assert_eq!(worst, [missed.worst_value(), missed.worst_gradient()]);
         let factor = model.config.gradient_factor;
         assert!(worst[0].max(worst[1] / factor) > tolerance, "{worst:?}");
