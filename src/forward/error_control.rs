@@ -431,8 +431,8 @@ impl ImageIntegral {
                     .radial_quadrature(px, azimuths, n_theta, &self.rules, out);
             });
         self.progress.finish();
-        self.keep_rules(&levels.models, levels.samples.clone(), sets, azimuths);
-        self.keep_chosen(levels.chosen);
+        let samples = levels.samples.clone();
+        self.keep_rules(&levels.models, samples, sets, azimuths, levels.chosen);
         true
     }
 
@@ -450,13 +450,15 @@ impl ImageIntegral {
 
     /// Keep the rules of `samples` points per computed pixel for `models`, with their sample sets and
     /// azimuths; their estimates and values are computed where asked (the lane kernels' geometry of
-    /// the old sets is recycled).
+    /// the old sets is recycled). `chosen`: where the levels were chosen and their estimate there
+    /// ([`ImageIntegral::chosen_error`]; `None` for levels a refinement changed).
     fn keep_rules(
         &mut self,
         models: &[BssrdfKind],
         samples: Vec<usize>,
         sets: Vec<Vec<Sample>>,
         azimuths: Vec<Vec<Azimuth>>,
+        chosen: Option<(Material, [f64; 2])>,
     ) {
         self.levels = Some(Arc::new(Levels {
             models: models.to_vec(),
@@ -464,7 +466,7 @@ impl ImageIntegral {
             estimates: vec![Vec::new(); models.len()],
             values: vec![Vec::new(); models.len()],
             total_samples: sets.iter().map(Vec::len).sum(),
-            chosen: None,
+            chosen,
         }));
         self.geometry = std::mem::take(&mut self.geometry).recycled();
         self.keep_sets(sets);
@@ -539,18 +541,10 @@ impl ImageIntegral {
     /// that keep the levels and place only the radial nodes again ([`ImageIntegral::recentre`]),
     /// dropped by a refinement or a re-choice elsewhere (`None` then, and without error control).
     /// After such a re-centring they are the estimate of the rules as they were at that material, not
-    /// at the new reference: a fit takes them for its optimum where that is within 1e-4 of the
+    /// at the new reference: a fit takes them for its optimum where that is within 2e-4 of the
     /// material (`fit::recentre`).
     pub fn chosen_error(&self) -> Option<(Material, [f64; 2])> {
         self.levels.as_ref().and_then(|l| l.chosen)
-    }
-
-    /// Restore the material the levels were chosen at and their estimate there after a re-centring
-    /// that kept the levels ([`ImageIntegral::chosen_error`]).
-    fn keep_chosen(&mut self, chosen: Option<(Material, [f64; 2])>) {
-        if let Some(levels) = self.levels.as_mut() {
-            Arc::make_mut(levels).chosen = chosen;
-        }
     }
 
     /// The quadrature's estimate of its relative error in every pixel for `model` at `material` (value and
@@ -655,7 +649,7 @@ impl ImageIntegral {
                 (samples[k], sets[k], azimuths[k]) = (r.points, r.samples, r.azimuths);
             }
         }
-        self.keep_rules(&levels.models, samples, sets, azimuths);
+        self.keep_rules(&levels.models, samples, sets, azimuths, None);
         Some((worst, refined))
     }
 
