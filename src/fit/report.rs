@@ -70,8 +70,9 @@ pub struct ChannelFit {
     pub observations: Vec<ObservationFit>,
     /// The quadrature's worst estimated relative error over the image at the optimum, `[value,
     /// gradients]`, under a tolerance: the estimate where the rules' levels were chosen if that is
-    /// within 2e-4 of the optimum in `ln sigma` (the usual end of a fit), else estimated again there ([`crate::forward::ImageIntegral::error_estimate`]); absent for a fixed rule, mc, qmc and
-    /// the path model. For a joint fit the worst over all its images.
+    /// within 2e-4 of the optimum in `ln sigma` (the usual end of a fit), else estimated again there
+    /// ([`crate::forward::ImageIntegral::error_estimate`]); absent for a fixed rule, mc, qmc and the
+    /// path model. For a joint fit the worst over all its images.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub estimated_error: Option<[f64; 2]>,
     /// The estimated exposure (image units per unit of the model's radiance) where one exposure
